@@ -1,0 +1,212 @@
+"""Reverse-process samplers: DDPM (eq. 33/46) and DDIM, with or without gradients.
+
+A sampler takes ``denoise(x_k, k) -> ε̂`` — a closure that already holds the
+conditioning (the observation embedding is computed once by the caller, never
+once per step) — and returns x⁰. ``k`` is passed as a ``(B,)`` long tensor
+filled with the current step.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from .schedule import NoiseSchedule
+
+__all__ = ["Denoiser", "SamplerConfig", "ddpm_sample", "ddim_sample", "ddim_timesteps", "sample"]
+
+Denoiser = Callable[[Tensor, Tensor], Tensor]
+
+
+def _randn(shape: Sequence[int], like: Tensor, generator: torch.Generator | None) -> Tensor:
+    return torch.randn(tuple(shape), generator=generator, device=like.device, dtype=like.dtype)
+
+
+def _init_noise(
+    shape: Sequence[int], schedule: NoiseSchedule, x_init: Tensor | None,
+    generator: torch.Generator | None,
+) -> Tensor:
+    if x_init is not None:
+        if tuple(x_init.shape) != tuple(shape):
+            raise ValueError(f"x_init has shape {tuple(x_init.shape)}, expected {tuple(shape)}")
+        return x_init
+    return _randn(shape, schedule.betas, generator)
+
+
+def _maybe_clip(x0: Tensor, schedule: NoiseSchedule, clip_sample: bool | None) -> Tensor:
+    clip = schedule.clip_sample if clip_sample is None else clip_sample
+    return x0.clamp(-schedule.clip_range, schedule.clip_range) if clip else x0
+
+
+def ddpm_sample(
+    denoise: Denoiser,
+    shape: Sequence[int],
+    schedule: NoiseSchedule,
+    *,
+    generator: torch.Generator | None = None,
+    x_init: Tensor | None = None,
+    clip_sample: bool | None = None,
+    variance: str = "fixed_small",
+    grad: bool = False,
+) -> Tensor:
+    """Ancestral DDPM sampling over all K steps of ``schedule``.
+
+    Each step forms x̂⁰ (eq. 34), optionally clips it, and draws x^{k−1} from the
+    posterior q(x^{k−1} | x^k, x̂⁰): without clipping its mean is exactly eq. 33's
+    (x^k − β_k/√(1 − ᾱ_k)·ε̂)/√α_k. ``variance="fixed_small"`` (default, as
+    diffusers/Diffusion Policy) uses β̃_k; ``"fixed_large"`` uses β_k = 1 − α_k as
+    written in eq. 33/46. No noise is added at the last step (k = 0).
+
+    Args:
+        denoise: ``(x_k, k) -> ε̂``.
+        shape: shape of the sample, batch dims first.
+        schedule: the noise schedule the denoiser was trained with.
+        generator: makes the initial and per-step noise reproducible.
+        x_init: optional x^K (otherwise drawn from N(0, I)).
+        clip_sample: override ``schedule.clip_sample``.
+        variance: ``"fixed_small"`` or ``"fixed_large"``.
+        grad: keep the autograd graph through every step (the iterative Q-loss
+            of eq. 46); otherwise run under ``torch.no_grad``.
+
+    Example:
+        >>> import torch
+        >>> sched = NoiseSchedule(10)
+        >>> x = ddpm_sample(lambda x, k: torch.zeros_like(x), (2, 3), sched,
+        ...                 generator=torch.Generator().manual_seed(0))
+        >>> x.shape
+        torch.Size([2, 3])
+    """
+    if variance not in ("fixed_small", "fixed_large"):
+        raise ValueError(f"variance must be 'fixed_small' or 'fixed_large', got {variance!r}")
+    ctx = contextlib.nullcontext() if grad else torch.no_grad()
+    with ctx:
+        x = _init_noise(shape, schedule, x_init, generator)
+        batch = shape[0] if len(shape) else 1
+        for step in range(schedule.num_steps - 1, -1, -1):
+            k = torch.full((batch,), step, dtype=torch.long, device=x.device)
+            eps = denoise(x, k)
+            x0 = _maybe_clip(schedule.predict_x0(x, k, eps), schedule, clip_sample)
+            mean, var = schedule.posterior_mean_variance(x0, x, k)
+            if step > 0:
+                if variance == "fixed_large":
+                    var = schedule.betas[step].to(x.dtype)
+                x = mean + var.clamp_min(1e-20).sqrt() * _randn(x.shape, x, generator)
+            else:
+                x = mean
+    return x
+
+
+def ddim_timesteps(num_train_steps: int, num_inference_steps: int) -> list[int]:
+    """The DDIM sub-sequence of train steps, noisiest first ("leading" spacing).
+
+    >>> ddim_timesteps(100, 4)
+    [75, 50, 25, 0]
+    """
+    if not 1 <= num_inference_steps <= num_train_steps:
+        raise ValueError(
+            f"num_inference_steps must lie in [1, {num_train_steps}], got {num_inference_steps}"
+        )
+    ratio = num_train_steps // num_inference_steps
+    return [i * ratio for i in range(num_inference_steps)][::-1]
+
+
+def ddim_sample(
+    denoise: Denoiser,
+    shape: Sequence[int],
+    schedule: NoiseSchedule,
+    num_inference_steps: int | None = None,
+    *,
+    eta: float = 0.0,
+    generator: torch.Generator | None = None,
+    x_init: Tensor | None = None,
+    clip_sample: bool | None = None,
+    grad: bool = False,
+) -> Tensor:
+    """DDIM sampling (Song et al.) over ``num_inference_steps`` of the train schedule.
+
+    x^{k'} = √ᾱ_{k'} x̂⁰ + √(1 − ᾱ_{k'} − σ²) ε̂ + σ z, with k' the previous step
+    of the sub-sequence (ᾱ = 1 past the end) and σ = η·√β̃. With ``eta=0`` the
+    step is the deterministic probability-flow update; with all K steps and
+    ``eta=1`` it is DDPM with fixed-small variance.
+
+    Example:
+        >>> import torch
+        >>> sched = NoiseSchedule(100)
+        >>> x = ddim_sample(lambda x, k: torch.zeros_like(x), (2, 3), sched, 5,
+        ...                 generator=torch.Generator().manual_seed(0))
+        >>> x.shape
+        torch.Size([2, 3])
+    """
+    steps = ddim_timesteps(schedule.num_steps, num_inference_steps or schedule.num_steps)
+    ctx = contextlib.nullcontext() if grad else torch.no_grad()
+    with ctx:
+        x = _init_noise(shape, schedule, x_init, generator)
+        batch = shape[0] if len(shape) else 1
+        abar_all = schedule.alphas_cumprod.to(x.dtype)
+        for i, step in enumerate(steps):
+            k = torch.full((batch,), step, dtype=torch.long, device=x.device)
+            eps = denoise(x, k)
+            x0 = _maybe_clip(schedule.predict_x0(x, k, eps), schedule, clip_sample)
+            abar = abar_all[step]
+            abar_prev = abar_all[steps[i + 1]] if i + 1 < len(steps) else abar_all.new_ones(())
+            sigma2 = eta**2 * (1 - abar_prev) / (1 - abar) * (1 - abar / abar_prev)
+            x = abar_prev.sqrt() * x0 + (1 - abar_prev - sigma2).clamp_min(0).sqrt() * eps
+            if eta > 0 and i + 1 < len(steps):
+                x = x + sigma2.sqrt() * _randn(x.shape, x, generator)
+    return x
+
+
+@dataclass
+class SamplerConfig:
+    """Which reverse process a module runs at inference.
+
+    Args:
+        kind: ``"ddpm"`` (all K steps) or ``"ddim"``.
+        num_inference_steps: DDIM steps (ignored by DDPM); ``None`` = K.
+        eta: DDIM stochasticity.
+        clip_sample: override the schedule's clipping.
+
+    >>> SamplerConfig("ddim", 5).kind
+    'ddim'
+    """
+
+    kind: str = "ddpm"
+    num_inference_steps: int | None = None
+    eta: float = 0.0
+    clip_sample: bool | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("ddpm", "ddim"):
+            raise ValueError(f"sampler kind must be 'ddpm' or 'ddim', got {self.kind!r}")
+
+
+def sample(
+    denoise: Denoiser,
+    shape: Sequence[int],
+    schedule: NoiseSchedule,
+    config: SamplerConfig | None = None,
+    *,
+    generator: torch.Generator | None = None,
+    x_init: Tensor | None = None,
+    grad: bool = False,
+) -> Tensor:
+    """Run the sampler named by ``config`` (DDPM by default).
+
+    >>> import torch
+    >>> sample(lambda x, k: torch.zeros_like(x), (1, 2), NoiseSchedule(4)).shape
+    torch.Size([1, 2])
+    """
+    config = config or SamplerConfig()
+    if config.kind == "ddim":
+        return ddim_sample(
+            denoise, shape, schedule, config.num_inference_steps, eta=config.eta,
+            generator=generator, x_init=x_init, clip_sample=config.clip_sample, grad=grad,
+        )
+    return ddpm_sample(
+        denoise, shape, schedule, generator=generator, x_init=x_init,
+        clip_sample=config.clip_sample, grad=grad,
+    )
