@@ -55,9 +55,10 @@ class NoiseSchedule(nn.Module):
     """A discrete DDPM noise schedule with ᾱ stored as buffers.
 
     Holds ``betas``, ``alphas`` (= 1 − β) and ``alphas_cumprod`` (ᾱ) as
-    float64 buffers (cast to the sample's dtype on use), so ``.to(device, dtype)`` moves them with the model that owns the
-    schedule. The same object serves training (:meth:`add_noise`, eq. 32),
-    the snapshot step (:meth:`predict_x0`, eq. 34/47) and the samplers in
+    float64 buffers, cast to the sample's dtype on use; ``.to(device)`` moves
+    them with the model that owns the schedule. The same object serves
+    training (:meth:`add_noise`, eq. 32), the snapshot step
+    (:meth:`predict_x0`, eq. 34/47) and the samplers in
     :mod:`torchrl_hdp.diffusion.samplers`, so training and inference cannot
     disagree about the schedule.
 
