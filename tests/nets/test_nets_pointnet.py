@@ -251,3 +251,25 @@ def test_make_point_encoder_names():
     assert enc(cloud()).shape == (2, 256)
     with pytest.raises(ValueError, match="pointnet_hdp, pointnet, pointnet_nobn, pointnet2"):
         make_point_encoder("dgcnn", 6)
+
+
+def test_pointnet_hdp_vmap_over_parameters():
+    """Twin critics vmap over stacked parameters; the NaN check still runs there."""
+    import copy
+
+    from torch.func import functional_call, stack_module_state
+
+    torch.manual_seed(0)
+    encs = [PointNetEncoder(6, channels=(8, 16)) for _ in range(2)]
+    params, buffers = stack_module_state(encs)
+    base = copy.deepcopy(encs[0]).to("meta")
+
+    def call(p, b, x):
+        return functional_call(base, (p, b), (x,))
+
+    x = cloud()
+    out = torch.vmap(call, in_dims=(0, 0, None))(params, buffers, x)
+    torch.testing.assert_close(out, torch.stack([e(x) for e in encs]))
+    x[0, 0, 0] = float("nan")
+    with pytest.raises(ValueError, match="point_cloud contains NaN/inf"):
+        torch.vmap(call, in_dims=(0, 0, None))(params, buffers, x)

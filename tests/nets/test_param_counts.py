@@ -56,3 +56,19 @@ def test_critic_count():
 def test_diffusion_policy_unet_cross_check(n_res_blocks, down_dims, expected):
     net = ConditionalUnet1D(2, 20 * 2, 128, down_dims, n_res_blocks=n_res_blocks)
     assert n_params(net) == expected
+
+
+def test_official_square_config_counts():
+    """The authors' Square config: state 54-D (both frames), the Actor's own point
+    encoder 64-128 (128-D embedding); Guider and Critic use 64-128-256.
+    With it the Actor lands inside the paper's 9.5 +- 0.2 M."""
+    state = 54
+    actor = n_params(
+        ConditionalUnet1D(ACT, state + 128 + CONTACT, 128, (128, 256, 512), n_res_blocks=1),
+        PointNetEncoder(6, channels=(64, 128)),
+    )
+    assert actor == 9_661_770 and abs(actor / 1e6 - 9.5) <= 0.2
+    guider = n_params(DenoisingMLP(CONTACT, state + PCD), PointNetEncoder(6))
+    assert guider == 1_289_416 and abs(guider / 1e6 - 1.2) <= 0.1
+    critic = 2 * n_params(CriticMLP(state + PCD + CONTACT + T_R * ACT), PointNetEncoder(6))
+    assert critic == 820_866 and abs(critic / 1e6 - 0.8) <= 0.4
