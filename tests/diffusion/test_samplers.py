@@ -47,7 +47,7 @@ def test_ddpm_matches_float64_reference_with_same_noise(clip):
     sched = NoiseSchedule(10, clip_sample=clip).double()
     g = torch.Generator().manual_seed(3)
     shape = (4, 3)
-    out = ddpm_sample(_linear_eps, shape, sched, generator=g)
+    out = ddpm_sample(_linear_eps, shape, sched, generator=g, dtype=torch.float64)
     # replay the generator's draws: x^K first, then one draw per step K-1 … 1
     g = torch.Generator().manual_seed(3)
     x = torch.randn(shape, generator=g, dtype=torch.float64)
@@ -101,8 +101,9 @@ def test_ddim_all_steps_equals_deterministic_ode_step():
 def test_ddim_eta1_all_steps_equals_ddpm_fixed_small():
     sched = NoiseSchedule(10, clip_sample=False).double()
     a = ddim_sample(_linear_eps, (5, 2), sched, 10, eta=1.0,
-                    generator=torch.Generator().manual_seed(7))
-    b = ddpm_sample(_linear_eps, (5, 2), sched, generator=torch.Generator().manual_seed(7))
+                    generator=torch.Generator().manual_seed(7), dtype=torch.float64)
+    b = ddpm_sample(_linear_eps, (5, 2), sched, generator=torch.Generator().manual_seed(7),
+                    dtype=torch.float64)
     torch.testing.assert_close(a, b, rtol=0, atol=1e-10)
 
 
@@ -117,9 +118,11 @@ def test_ddim_few_steps_recovers_point_mass():
         return (x - ab.sqrt() * c) / (1 - ab).sqrt()
 
     for n in (100, 10, 5):
-        out = ddim_sample(eps_opt, (4, 2), sched, n, generator=torch.Generator().manual_seed(0))
+        out = ddim_sample(eps_opt, (4, 2), sched, n, dtype=torch.float64,
+                          generator=torch.Generator().manual_seed(0))
         torch.testing.assert_close(out, c.expand(4, 2), rtol=0, atol=1e-8)
-    out = ddpm_sample(eps_opt, (4, 2), sched, generator=torch.Generator().manual_seed(0))
+    out = ddpm_sample(eps_opt, (4, 2), sched, generator=torch.Generator().manual_seed(0),
+                      dtype=torch.float64)
     torch.testing.assert_close(out, c.expand(4, 2), rtol=0, atol=1e-8)
 
 

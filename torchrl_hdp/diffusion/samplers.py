@@ -28,13 +28,17 @@ def _randn(shape: Sequence[int], like: Tensor, generator: torch.Generator | None
 
 def _init_noise(
     shape: Sequence[int], schedule: NoiseSchedule, x_init: Tensor | None,
-    generator: torch.Generator | None,
+    generator: torch.Generator | None, dtype: torch.dtype | None,
 ) -> Tensor:
     if x_init is not None:
         if tuple(x_init.shape) != tuple(shape):
             raise ValueError(f"x_init has shape {tuple(x_init.shape)}, expected {tuple(shape)}")
         return x_init
-    return _randn(shape, schedule.betas, generator)
+    # the schedule's buffers are float64; the sample takes the caller's dtype
+    dtype = dtype or torch.get_default_dtype()
+    return torch.randn(
+        tuple(shape), generator=generator, device=schedule.betas.device, dtype=dtype
+    )
 
 
 def _maybe_clip(x0: Tensor, schedule: NoiseSchedule, clip_sample: bool | None) -> Tensor:
@@ -52,6 +56,7 @@ def ddpm_sample(
     clip_sample: bool | None = None,
     variance: str = "fixed_small",
     grad: bool = False,
+    dtype: torch.dtype | None = None,
 ) -> Tensor:
     """Ancestral DDPM sampling over all K steps of ``schedule``.
 
@@ -71,6 +76,7 @@ def ddpm_sample(
         variance: ``"fixed_small"`` or ``"fixed_large"``.
         grad: keep the autograd graph through every step (the iterative Q-loss
             of eq. 46); otherwise run under ``torch.no_grad``.
+        dtype: dtype of the drawn x^K (default: torch's default dtype).
 
     Example:
         >>> import torch
@@ -84,7 +90,7 @@ def ddpm_sample(
         raise ValueError(f"variance must be 'fixed_small' or 'fixed_large', got {variance!r}")
     ctx = contextlib.nullcontext() if grad else torch.no_grad()
     with ctx:
-        x = _init_noise(shape, schedule, x_init, generator)
+        x = _init_noise(shape, schedule, x_init, generator, dtype)
         batch = shape[0] if len(shape) else 1
         for step in range(schedule.num_steps - 1, -1, -1):
             k = torch.full((batch,), step, dtype=torch.long, device=x.device)
@@ -125,6 +131,7 @@ def ddim_sample(
     x_init: Tensor | None = None,
     clip_sample: bool | None = None,
     grad: bool = False,
+    dtype: torch.dtype | None = None,
 ) -> Tensor:
     """DDIM sampling (Song et al.) over ``num_inference_steps`` of the train schedule.
 
@@ -144,7 +151,7 @@ def ddim_sample(
     steps = ddim_timesteps(schedule.num_steps, num_inference_steps or schedule.num_steps)
     ctx = contextlib.nullcontext() if grad else torch.no_grad()
     with ctx:
-        x = _init_noise(shape, schedule, x_init, generator)
+        x = _init_noise(shape, schedule, x_init, generator, dtype)
         batch = shape[0] if len(shape) else 1
         abar_all = schedule.alphas_cumprod.to(x.dtype)
         for i, step in enumerate(steps):
@@ -193,6 +200,7 @@ def sample(
     generator: torch.Generator | None = None,
     x_init: Tensor | None = None,
     grad: bool = False,
+    dtype: torch.dtype | None = None,
 ) -> Tensor:
     """Run the sampler named by ``config`` (DDPM by default).
 
@@ -205,8 +213,9 @@ def sample(
         return ddim_sample(
             denoise, shape, schedule, config.num_inference_steps, eta=config.eta,
             generator=generator, x_init=x_init, clip_sample=config.clip_sample, grad=grad,
+            dtype=dtype,
         )
     return ddpm_sample(
         denoise, shape, schedule, generator=generator, x_init=x_init,
-        clip_sample=config.clip_sample, grad=grad,
+        clip_sample=config.clip_sample, grad=grad, dtype=dtype,
     )

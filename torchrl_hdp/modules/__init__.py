@@ -1,0 +1,17 @@
+"""TensorDict modules of HDP: observation encoder, Guider, Actor, Critic, HDPPolicy."""
+
+from .actor import Actor
+from .base import ConditionalDiffusionModule
+from .critic import Critic
+from .encoder import ObservationEncoder
+from .guider import Guider
+from .policy import HDPPolicy
+
+__all__ = [
+    "Actor",
+    "ConditionalDiffusionModule",
+    "Critic",
+    "Guider",
+    "HDPPolicy",
+    "ObservationEncoder",
+]

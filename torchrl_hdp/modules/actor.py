@@ -1,0 +1,150 @@
+"""The Actor: a conditional DDPM over action chunks A_t ~ p(A | O_t, C_t) (eq. 43)."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import InteractionType
+from tensordict.utils import NestedKey
+from torch import Tensor
+
+from ..diffusion import NoiseSchedule, SamplerConfig
+from ..nets import ConditionalUnet1D
+from ._checks import check_trailing, fetch
+from .base import ConditionalDiffusionModule
+from .encoder import ObservationEncoder
+
+__all__ = ["Actor"]
+
+
+class Actor(ConditionalDiffusionModule):
+    """Samples a T_p × action_dim chunk given the observation and the objective contact.
+
+    Reads ``observation`` (*batch, T_o, obs_dim), optionally ``point_cloud``
+    (*batch, T_o, N, 3) and ``objective_contact`` (*batch, contact_dim); writes
+    ``action`` (*batch, T_p, action_dim). The ε-network is Diffusion Policy's
+    1-D conv UNet with FiLM (global condition = [observation embedding,
+    objective contact]); ``contact_dim=0`` drops the contact condition (the
+    paper's no-OC ablation — with ``point_cloud=False`` this *is* Diffusion
+    Policy). Horizon semantics (Diffusion Policy's): prediction index 0 is the
+    time of the first observation frame, so the action at the current time t is
+    index T_o − 1, and a policy executes indices T_o − 1 … T_o − 2 + T_a.
+
+    Args:
+        obs_dim, action_dim, contact_dim: sizes (contact_dim 0 = no-OC).
+        T_o, T_p: observation frames and predicted actions.
+        point_cloud: condition on an object point cloud too.
+        down_dims, n_res_blocks, kernel_size, n_groups, step_embed_dim: UNet shape
+            (paper: (128, 256, 512), one residual block per level, kernel 5).
+        num_diffusion_steps: K (paper: 10).
+        sampler: reverse process at inference (DDPM over all K by default).
+        observation_key, point_cloud_key, contact_key, out_key: TensorDict keys.
+        default_interaction_type, deterministic_seed, generator: see
+            :class:`~torchrl_hdp.modules.base.ConditionalDiffusionModule`.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> actor = Actor(obs_dim=20, action_dim=2, contact_dim=3, down_dims=(32, 64))
+        >>> td = TensorDict({"observation": torch.randn(4, 2, 20),
+        ...                  "objective_contact": torch.randn(4, 3)}, [4])
+        >>> actor(td)["action"].shape
+        torch.Size([4, 16, 2])
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        action_dim: int,
+        contact_dim: int,
+        T_o: int = 2,
+        T_p: int = 16,
+        *,
+        point_cloud: bool = False,
+        down_dims: tuple[int, ...] = (128, 256, 512),
+        n_res_blocks: int = 1,
+        kernel_size: int = 5,
+        n_groups: int = 8,
+        step_embed_dim: int = 128,
+        num_diffusion_steps: int = 10,
+        beta_schedule: str = "squaredcos_cap_v2",
+        clip_sample: bool = True,
+        sampler: SamplerConfig | None = None,
+        point_encoder: str = "pointnet_hdp",
+        point_embed_dim: int = 256,
+        observation_key: NestedKey = "observation",
+        point_cloud_key: NestedKey = "point_cloud",
+        contact_key: NestedKey = "objective_contact",
+        out_key: NestedKey = "action",
+        default_interaction_type: InteractionType = InteractionType.RANDOM,
+        deterministic_seed: int = 0,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__(sampler, default_interaction_type, deterministic_seed, generator)
+        if contact_dim < 0:
+            raise ValueError(f"contact_dim must be >= 0 (0 = no-OC), got {contact_dim}")
+        self.action_dim = int(action_dim)
+        self.contact_dim = int(contact_dim)
+        self.T_p = int(T_p)
+        self.encoder = ObservationEncoder(
+            obs_dim, T_o, point_cloud=point_cloud, point_encoder=point_encoder,
+            point_embed_dim=point_embed_dim,
+        )
+        self.denoiser = ConditionalUnet1D(
+            self.action_dim,
+            self.encoder.out_dim + self.contact_dim,
+            diffusion_step_embed_dim=step_embed_dim,
+            down_dims=tuple(down_dims),
+            kernel_size=kernel_size,
+            n_groups=n_groups,
+            n_res_blocks=n_res_blocks,
+        )
+        self.denoiser.check_horizon(self.T_p)  # fail at construction, not at first call
+        self.schedule = NoiseSchedule(num_diffusion_steps, beta_schedule, clip_sample=clip_sample)
+        self.sample_shape = (self.T_p, self.action_dim)
+        self.observation_key = observation_key
+        self.point_cloud_key = point_cloud_key
+        self.contact_key = contact_key
+        self.out_key = out_key
+        self.in_keys = (
+            [observation_key]
+            + ([point_cloud_key] if point_cloud else [])
+            + ([contact_key] if self.contact_dim else [])
+        )
+        self.out_keys = [out_key]
+
+    @property
+    def T_o(self) -> int:
+        return self.encoder.T_o
+
+    def condition(
+        self, observation: Tensor, point_cloud: Tensor | None = None, contact: Tensor | None = None
+    ) -> Tensor:
+        """Global condition [embedding(O_t), C_t] for a flat batch (encoder runs once)."""
+        cond = self.encode(observation, point_cloud)
+        if self.contact_dim:
+            if contact is None:
+                raise ValueError("Actor was built with contact_dim > 0: pass objective_contact")
+            cond = torch.cat([cond, contact.to(cond.dtype)], dim=-1)
+        return cond
+
+    def condition_from(self, td: TensorDictBase) -> tuple[torch.Size, Tensor]:
+        batch, obs, pc = self._read_observation(td, self.observation_key, self.point_cloud_key)
+        contact = None
+        if self.contact_dim:
+            owner = type(self).__name__
+            contact = fetch(td, self.contact_key, owner)
+            c_batch = check_trailing(
+                contact, self.contact_key, (self.contact_dim,), owner, finite=True
+            )
+            if c_batch != batch:
+                raise ValueError(
+                    f"Actor: {self.contact_key!r} has batch shape {tuple(c_batch)} but "
+                    f"{self.observation_key!r} has {tuple(batch)}"
+                )
+            contact = contact.reshape(-1, self.contact_dim)
+        return batch, self.condition(obs, pc, contact)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        batch, actions = self.sample_from(tensordict)
+        tensordict.set(self.out_key, actions.reshape(*batch, self.T_p, self.action_dim))
+        return tensordict

@@ -1,0 +1,114 @@
+"""What the Guider and the Actor share: encoder, schedule, sampler, exploration mode."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import InteractionType, TensorDictModuleBase
+from tensordict.nn.probabilistic import interaction_type
+from tensordict.utils import NestedKey
+from torch import Tensor, nn
+
+from ..diffusion import NoiseSchedule, SamplerConfig, sample
+from ._checks import check_trailing, fetch
+from .encoder import ObservationEncoder
+
+__all__ = ["ConditionalDiffusionModule"]
+
+_DETERMINISTIC = (
+    InteractionType.DETERMINISTIC, InteractionType.MODE, InteractionType.MEAN,
+    InteractionType.MEDIAN,
+)
+
+
+class ConditionalDiffusionModule(TensorDictModuleBase):
+    """Base of :class:`Guider` and :class:`Actor`: a conditional DDPM over one key.
+
+    Subclasses set ``self.encoder``, ``self.denoiser``, ``self.schedule``,
+    ``self.sample_shape`` and implement :meth:`condition_from` (reads the
+    conditioning entries of a TensorDict and returns the flattened batch shape
+    and the conditioning vector) and :meth:`predict_noise`.
+
+    Exploration: under ``set_exploration_type(RANDOM)`` (and by default, see
+    ``default_interaction_type``) each call draws fresh noise from ``generator``
+    (or the global RNG). Under DETERMINISTIC/MODE/MEAN the initial and per-step
+    noise come from a generator seeded with ``deterministic_seed``, so the same
+    input always gives the same sample (a diffusion model has no closed-form
+    mode; this is its reproducible stand-in).
+    """
+
+    schedule: NoiseSchedule
+    encoder: ObservationEncoder
+    denoiser: nn.Module
+    sample_shape: tuple[int, ...]
+
+    def __init__(
+        self,
+        sampler: SamplerConfig | None,
+        default_interaction_type: InteractionType,
+        deterministic_seed: int,
+        generator: torch.Generator | None,
+    ) -> None:
+        super().__init__()
+        self.sampler = sampler or SamplerConfig()
+        self.default_interaction_type = InteractionType(default_interaction_type)
+        self.deterministic_seed = int(deterministic_seed)
+        self.generator = generator
+        self.encoder_calls = 0  # counted so tests can check "once per call"
+
+    # -- what subclasses provide -------------------------------------------------
+    def condition_from(self, td: TensorDictBase) -> tuple[torch.Size, Tensor]:
+        raise NotImplementedError
+
+    def predict_noise(self, x_k: Tensor, k: Tensor | int, cond: Tensor) -> Tensor:
+        """ε̂(x^k, k | cond) for a flat batch (the network call of eq. 42/44/47)."""
+        return self.denoiser(x_k, k, cond)
+
+    # -- shared ----------------------------------------------------------------------
+    def encode(self, observation: Tensor, point_cloud: Tensor | None) -> Tensor:
+        self.encoder_calls += 1
+        return self.encoder(observation, point_cloud)
+
+    def _read_observation(
+        self, td: TensorDictBase, obs_key: NestedKey, pc_key: NestedKey
+    ) -> tuple[torch.Size, Tensor, Tensor | None]:
+        owner = type(self).__name__
+        obs = fetch(td, obs_key, owner)
+        batch = check_trailing(obs, obs_key, (self.encoder.T_o, self.encoder.obs_dim), owner)
+        pc = None
+        if self.encoder.point_cloud:
+            pc = fetch(td, pc_key, owner)
+            pc_batch = check_trailing(pc, pc_key, (self.encoder.T_o, None, 3), owner, finite=True)
+            if pc_batch != batch:
+                raise ValueError(
+                    f"{owner}: {pc_key!r} has batch shape {tuple(pc_batch)} but {obs_key!r} "
+                    f"has {tuple(batch)}"
+                )
+            pc = pc.reshape(-1, *pc.shape[len(batch):])
+        return batch, obs.reshape(-1, *obs.shape[len(batch):]), pc
+
+    def _generator(self, device: torch.device) -> torch.Generator | None:
+        mode = interaction_type()
+        if mode is None:
+            mode = self.default_interaction_type
+        if mode in _DETERMINISTIC:
+            return torch.Generator(device=device).manual_seed(self.deterministic_seed)
+        return self.generator
+
+    def sample_from(
+        self, td: TensorDictBase, *, grad: bool = False, x_init: Tensor | None = None
+    ) -> tuple[torch.Size, Tensor]:
+        """Encode once, run the reverse process, return ``(batch_shape, x⁰)`` flat."""
+        batch, cond = self.condition_from(td)
+        B = cond.shape[0]
+        x0 = sample(
+            lambda x, k: self.predict_noise(x, k, cond),
+            (B, *self.sample_shape),
+            self.schedule,
+            self.sampler,
+            generator=self._generator(cond.device),
+            x_init=x_init,
+            grad=grad,
+            dtype=cond.dtype,
+        )
+        return batch, x0

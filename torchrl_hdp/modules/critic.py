@@ -1,0 +1,141 @@
+"""The Critic: Q(O_t, C_t, A_t[:T_r]) — one head; the losses make the twins."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torch import Tensor
+
+from ..nets import CriticMLP
+from ._checks import check_trailing, fetch
+from .encoder import ObservationEncoder
+
+__all__ = ["Critic"]
+
+
+class Critic(TensorDictModuleBase):
+    """One Q head on the observation, the objective contact and T_r actions.
+
+    Reads ``observation`` (*batch, T_o, obs_dim), optionally ``point_cloud``,
+    ``objective_contact`` (*batch, contact_dim) and ``action``; writes
+    ``state_action_value`` (*batch, 1). Given a whole chunk (*batch, T_p, A)
+    it scores the T_r actions executed from now, ``action[..., action_offset :
+    action_offset + T_r, :]`` with ``action_offset = T_o − 1`` by default (the
+    slice the paper's Q term uses, eq. 45); given exactly T_r actions it uses
+    them as they are. Each head has its own observation encoder (its own
+    PointNet, as in the official implementation).
+
+    Twin critics with twin targets follow TorchRL's convention: the loss holds
+    ``num_qvalue_nets`` parameter copies of this module (see
+    :class:`~torchrl_hdp.objectives.HDPCriticLoss`), so one definition serves
+    both heads and both targets.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> critic = Critic(obs_dim=20, action_dim=2, contact_dim=3, T_r=8,
+        ...                 hidden_dims=(64, 64))
+        >>> td = TensorDict({"observation": torch.randn(4, 2, 20),
+        ...                  "objective_contact": torch.randn(4, 3),
+        ...                  "action": torch.randn(4, 16, 2)}, [4])
+        >>> critic(td)["state_action_value"].shape
+        torch.Size([4, 1])
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        action_dim: int,
+        contact_dim: int,
+        T_o: int = 2,
+        T_r: int = 8,
+        *,
+        point_cloud: bool = False,
+        hidden_dims: tuple[int, ...] = (512, 256, 128),
+        point_encoder: str = "pointnet_hdp",
+        point_embed_dim: int = 256,
+        action_offset: int | None = None,
+        observation_key: NestedKey = "observation",
+        point_cloud_key: NestedKey = "point_cloud",
+        contact_key: NestedKey = "objective_contact",
+        action_key: NestedKey = "action",
+        out_key: NestedKey = "state_action_value",
+    ) -> None:
+        super().__init__()
+        if T_r < 1:
+            raise ValueError(f"T_r must be >= 1, got {T_r}")
+        self.action_dim = int(action_dim)
+        self.contact_dim = int(contact_dim)
+        self.T_r = int(T_r)
+        self.action_offset = T_o - 1 if action_offset is None else int(action_offset)
+        self.encoder = ObservationEncoder(
+            obs_dim, T_o, point_cloud=point_cloud, point_encoder=point_encoder,
+            point_embed_dim=point_embed_dim,
+        )
+        in_dim = self.encoder.out_dim + self.contact_dim + self.T_r * self.action_dim
+        self.q_net = CriticMLP(in_dim, hidden_dims)
+        self.observation_key = observation_key
+        self.point_cloud_key = point_cloud_key
+        self.contact_key = contact_key
+        self.action_key = action_key
+        self.out_key = out_key
+        self.in_keys = (
+            [observation_key]
+            + ([point_cloud_key] if point_cloud else [])
+            + ([contact_key] if self.contact_dim else [])
+            + [action_key]
+        )
+        self.out_keys = [out_key]
+
+    @property
+    def T_o(self) -> int:
+        return self.encoder.T_o
+
+    def scored_actions(self, action: Tensor) -> Tensor:
+        """The T_r actions Q scores: the whole input if it has T_r steps, else a slice."""
+        steps = action.shape[-2]
+        if steps == self.T_r:
+            return action
+        end = self.action_offset + self.T_r
+        if steps < end:
+            raise ValueError(
+                f"Critic: {self.action_key!r} has {steps} steps; it needs exactly T_r={self.T_r} "
+                f"or at least action_offset + T_r = {end} to score "
+                f"[{self.action_offset}:{end}]"
+            )
+        return action[..., self.action_offset:end, :]
+
+    def q_value(
+        self, observation: Tensor, point_cloud: Tensor | None, contact: Tensor | None,
+        action: Tensor,
+    ) -> Tensor:
+        """Q for a flat batch; ``action`` (B, ≥T_r, A)."""
+        parts = [self.encoder(observation, point_cloud)]
+        if self.contact_dim:
+            parts.append(contact.to(parts[0].dtype))
+        parts.append(self.scored_actions(action).reshape(action.shape[0], -1))
+        return self.q_net(torch.cat(parts, dim=-1))
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        owner = "Critic"
+        obs = fetch(tensordict, self.observation_key, owner)
+        batch = check_trailing(obs, self.observation_key, (self.T_o, self.encoder.obs_dim), owner)
+        n = len(batch)
+        pc = None
+        if self.encoder.point_cloud:
+            pc = fetch(tensordict, self.point_cloud_key, owner)
+            check_trailing(pc, self.point_cloud_key, (self.T_o, None, 3), owner, finite=True)
+            pc = pc.reshape(-1, *pc.shape[n:])
+        contact = None
+        if self.contact_dim:
+            contact = fetch(tensordict, self.contact_key, owner)
+            check_trailing(contact, self.contact_key, (self.contact_dim,), owner)
+            contact = contact.reshape(-1, self.contact_dim)
+        action = fetch(tensordict, self.action_key, owner)
+        check_trailing(action, self.action_key, (None, self.action_dim), owner)
+        q = self.q_value(
+            obs.reshape(-1, *obs.shape[n:]), pc, contact, action.reshape(-1, *action.shape[n:])
+        )
+        tensordict.set(self.out_key, q.reshape(*batch, 1))
+        return tensordict

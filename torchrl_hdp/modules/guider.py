@@ -1,0 +1,109 @@
+"""The Guider: a conditional DDPM over the objective contact C_t ~ p(C | O_t) (eq. 41)."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import InteractionType
+from tensordict.utils import NestedKey
+from torch import Tensor
+
+from ..diffusion import NoiseSchedule, SamplerConfig
+from ..nets import DenoisingMLP
+from .base import ConditionalDiffusionModule
+from .encoder import ObservationEncoder
+
+__all__ = ["Guider"]
+
+
+class Guider(ConditionalDiffusionModule):
+    """Samples the objective contact given the observation window.
+
+    Reads ``observation`` (*batch, T_o, obs_dim) and, when built with
+    ``point_cloud=True``, ``point_cloud`` (*batch, T_o, N, 3); writes
+    ``objective_contact`` (*batch, contact_dim). The denoiser is the paper's
+    MLP (1024-512-256, eq. 41–42) on [step embedding, observation embedding,
+    noisy contact]; the observation is encoded once per call and the DDPM
+    (squared-cosine, 100 steps, x̂⁰ clipped) reuses it at every step.
+
+    Args:
+        obs_dim: size of one frame of low-dim state.
+        contact_dim: size of the objective contact (F·D positions + F flags).
+        T_o: observation frames.
+        point_cloud: condition on an object point cloud too.
+        hidden_dims: widths of the denoising MLP.
+        num_diffusion_steps: K (paper: 100).
+        beta_schedule: see :class:`~torchrl_hdp.diffusion.NoiseSchedule`.
+        sampler: reverse process at inference (DDPM over all K by default).
+        point_encoder: point-cloud encoder name.
+        observation_key, point_cloud_key, out_key: TensorDict keys.
+        default_interaction_type: exploration mode when none is set.
+        deterministic_seed: noise seed used under DETERMINISTIC exploration.
+        generator: noise source under RANDOM exploration (global RNG if None).
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> guider = Guider(obs_dim=20, contact_dim=3, hidden_dims=(64, 64),
+        ...                 num_diffusion_steps=10)
+        >>> td = TensorDict({"observation": torch.randn(5, 2, 20)}, [5])
+        >>> guider(td)["objective_contact"].shape
+        torch.Size([5, 3])
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        contact_dim: int,
+        T_o: int = 2,
+        *,
+        point_cloud: bool = False,
+        hidden_dims: tuple[int, ...] = (1024, 512, 256),
+        step_embed_dim: int = 128,
+        num_diffusion_steps: int = 100,
+        beta_schedule: str = "squaredcos_cap_v2",
+        clip_sample: bool = True,
+        sampler: SamplerConfig | None = None,
+        point_encoder: str = "pointnet_hdp",
+        point_embed_dim: int = 256,
+        observation_key: NestedKey = "observation",
+        point_cloud_key: NestedKey = "point_cloud",
+        out_key: NestedKey = "objective_contact",
+        default_interaction_type: InteractionType = InteractionType.RANDOM,
+        deterministic_seed: int = 0,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__(sampler, default_interaction_type, deterministic_seed, generator)
+        if contact_dim < 1:
+            raise ValueError(f"Guider needs contact_dim >= 1, got {contact_dim}")
+        self.contact_dim = int(contact_dim)
+        self.encoder = ObservationEncoder(
+            obs_dim, T_o, point_cloud=point_cloud, point_encoder=point_encoder,
+            point_embed_dim=point_embed_dim,
+        )
+        self.denoiser = DenoisingMLP(
+            self.contact_dim, self.encoder.out_dim, hidden_dims, step_embed_dim
+        )
+        self.schedule = NoiseSchedule(num_diffusion_steps, beta_schedule, clip_sample=clip_sample)
+        self.sample_shape = (self.contact_dim,)
+        self.observation_key = observation_key
+        self.point_cloud_key = point_cloud_key
+        self.out_key = out_key
+        self.in_keys = [observation_key] + ([point_cloud_key] if point_cloud else [])
+        self.out_keys = [out_key]
+
+    @property
+    def T_o(self) -> int:
+        return self.encoder.T_o
+
+    def condition(self, observation: Tensor, point_cloud: Tensor | None = None) -> Tensor:
+        """Observation embedding for a flat batch (the Guider's condition O_t)."""
+        return self.encode(observation, point_cloud)
+
+    def condition_from(self, td: TensorDictBase) -> tuple[torch.Size, Tensor]:
+        batch, obs, pc = self._read_observation(td, self.observation_key, self.point_cloud_key)
+        return batch, self.condition(obs, pc)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        batch, contact = self.sample_from(tensordict)
+        tensordict.set(self.out_key, contact.reshape(*batch, self.contact_dim))
+        return tensordict

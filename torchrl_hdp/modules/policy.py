@@ -1,0 +1,117 @@
+"""HDPPolicy: Guider → (prompt) → Actor, executing T_a actions per plan."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torchrl.modules.tensordict_module.actors import MultiStepActorWrapper
+
+from ._checks import check_trailing
+from .actor import Actor
+from .guider import Guider
+
+__all__ = ["HDPPolicy"]
+
+
+class HDPPolicy(TensorDictModuleBase):
+    """The hierarchical planner: objective contact, then an action chunk toward it.
+
+    One call: the Guider predicts C_t into ``guider_contact``; if a ``prompt``
+    entry is present, its finite rows replace the Guider's contact (a row of
+    NaN means "no prompt for this sample"); the contact actually used is written
+    to ``objective_contact``; the Actor predicts the whole chunk into
+    ``action_plan`` (*batch, T_p, A), and the T_a actions to execute,
+    ``action_plan[..., T_o−1 : T_o−1+T_a, :]`` (Diffusion Policy's indices),
+    go to ``action_chunk`` (*batch, T_a, A). With ``guider=None`` (no-OC /
+    Diffusion Policy) the Actor is called on the observation alone.
+
+    For an environment, :meth:`multistep` wraps the planner in TorchRL's
+    :class:`~torchrl.modules.MultiStepActorWrapper`: it plans once every T_a
+    steps and feeds ``action`` one step at a time (the env needs an
+    ``InitTracker`` transform, and a ``CatFrames(T_o, dim=-2)`` on the
+    observation keys for the history). Use the EMA weights for inference.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> guider = Guider(20, 3, hidden_dims=(32,), num_diffusion_steps=5)
+        >>> actor = Actor(20, 2, 3, down_dims=(32, 64))
+        >>> policy = HDPPolicy(guider, actor, T_a=8)
+        >>> out = policy(TensorDict({"observation": torch.randn(2, 2, 20)}, [2]))
+        >>> out["action_chunk"].shape, out["objective_contact"].shape
+        (torch.Size([2, 8, 2]), torch.Size([2, 3]))
+    """
+
+    def __init__(
+        self,
+        guider: Guider | None,
+        actor: Actor,
+        T_a: int = 8,
+        *,
+        prompt_key: NestedKey = "prompt",
+        guider_contact_key: NestedKey = "guider_contact",
+        plan_key: NestedKey = "action_plan",
+        chunk_key: NestedKey = "action_chunk",
+    ) -> None:
+        super().__init__()
+        if guider is None and actor.contact_dim:
+            raise ValueError("an Actor conditioned on a contact (contact_dim > 0) needs a Guider")
+        if guider is not None and guider.contact_dim != actor.contact_dim:
+            raise ValueError(
+                f"Guider predicts contact_dim={guider.contact_dim} but the Actor expects "
+                f"contact_dim={actor.contact_dim}"
+            )
+        if not 1 <= T_a <= actor.T_p - actor.T_o + 1:
+            raise ValueError(
+                f"T_a must lie in [1, T_p - T_o + 1] = [1, {actor.T_p - actor.T_o + 1}], got {T_a}"
+            )
+        self.guider = guider
+        self.actor = actor
+        self.T_a = int(T_a)
+        self.prompt_key = prompt_key
+        self.guider_contact_key = guider_contact_key
+        self.plan_key = plan_key
+        self.chunk_key = chunk_key
+        in_keys = list(actor.in_keys)
+        if guider is not None:
+            in_keys = list(dict.fromkeys(guider.in_keys + [k for k in in_keys
+                                                           if k != actor.contact_key]))
+        self.in_keys = in_keys
+        self.out_keys = [plan_key, chunk_key] + (
+            [guider_contact_key, actor.contact_key] if guider is not None else []
+        )
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        actor = self.actor
+        if self.guider is not None:
+            batch, contact = self.guider.sample_from(tensordict)
+            contact = contact.reshape(*batch, -1)
+            tensordict.set(self.guider_contact_key, contact)
+            prompt = tensordict.get(self.prompt_key, None)
+            if prompt is not None:
+                check_trailing(prompt, self.prompt_key, (actor.contact_dim,), "HDPPolicy")
+                use = torch.isfinite(prompt).all(-1, keepdim=True)
+                contact = torch.where(use, prompt.to(contact.dtype), contact)
+            tensordict.set(actor.contact_key, contact)
+        batch, plan = actor.sample_from(tensordict)
+        plan = plan.reshape(*batch, actor.T_p, actor.action_dim)
+        start = actor.T_o - 1
+        tensordict.set(self.plan_key, plan)
+        tensordict.set(self.chunk_key, plan[..., start:start + self.T_a, :])
+        return tensordict
+
+    def multistep(
+        self, action_key: NestedKey = "action", init_key: NestedKey = "is_init"
+    ) -> MultiStepActorWrapper:
+        """This planner inside TorchRL's receding-horizon executor (T_a actions per plan).
+
+        >>> guider = Guider(20, 3, hidden_dims=(32,), num_diffusion_steps=5)
+        >>> policy = HDPPolicy(guider, Actor(20, 2, 3, down_dims=(32, 64)), T_a=4)
+        >>> type(policy.multistep()).__name__
+        'MultiStepActorWrapper'
+        """
+        return MultiStepActorWrapper(
+            self, n_steps=self.T_a, action_keys=[action_key], chunk_keys=[self.chunk_key],
+            init_key=init_key,
+        )
