@@ -1,0 +1,66 @@
+"""Helpers shared by the HDP losses: input checks and module introspection.
+
+Nothing here is public API; the losses document the behaviour.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torch import Tensor, nn
+
+__all__ = ["check_finite", "check_last_dim", "module_key", "uses_point_cloud", "get_entry"]
+
+
+def _key_str(key: NestedKey) -> str:
+    return repr(key) if isinstance(key, tuple) else f"'{key}'"
+
+
+def get_entry(tensordict: TensorDictBase, key: NestedKey, what: str = "loss") -> Tensor:
+    """``tensordict.get(key)`` with an error that names the key and what needs it."""
+    value = tensordict.get(key, None)
+    if value is None:
+        raise KeyError(
+            f"the {what} needs the entry {_key_str(key)}, which the input TensorDict lacks "
+            f"(its keys: {sorted(map(str, tensordict.keys(True, True)))})"
+        )
+    return value
+
+
+def check_finite(tensordict: TensorDictBase, keys: Iterable[NestedKey]) -> None:
+    """Raise ``ValueError`` naming the first key whose floating entry holds NaN or inf."""
+    for key in keys:
+        value = tensordict.get(key, None)
+        if isinstance(value, Tensor) and value.is_floating_point():
+            if not bool(torch.isfinite(value).all()):
+                n_bad = int((~torch.isfinite(value)).sum())
+                raise ValueError(
+                    f"entry {_key_str(key)} holds {n_bad} non-finite value(s) (NaN or inf); "
+                    "clean the batch or pass check_inputs=False to skip this check"
+                )
+
+
+def check_last_dim(value: Tensor, expected: int, key: NestedKey, what: str) -> None:
+    """Raise ``ValueError`` naming ``key`` when ``value.shape[-1] != expected``."""
+    if value.ndim == 0 or value.shape[-1] != expected:
+        raise ValueError(
+            f"entry {_key_str(key)} has shape {tuple(value.shape)}: the {what} expects a "
+            f"last dimension of {expected}"
+        )
+
+
+def module_key(module: nn.Module, attr: str, default: NestedKey) -> NestedKey:
+    """The key a TensorDict module reads for one role (``observation_key``, ...)."""
+    return getattr(module, attr, default)
+
+
+def uses_point_cloud(module: nn.Module) -> bool:
+    """Whether an HDP module was built with a point-cloud encoder."""
+    flag = getattr(module, "point_cloud", None)
+    if isinstance(flag, bool):
+        return flag
+    pc_key = getattr(module, "point_cloud_key", "point_cloud")
+    return pc_key in list(getattr(module, "in_keys", []))

@@ -1,0 +1,347 @@
+"""HDPCriticLoss: twin-critic TD regression on demo macro-transitions (eqs. 49, 433)."""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModuleBase, dispatch
+from tensordict.utils import NestedKey
+from torch import Tensor
+from torchrl.objectives.common import LossModule
+from torchrl.objectives.utils import _vmap_func, distance_loss
+
+from ._utils import check_finite, check_last_dim, get_entry, module_key, uses_point_cloud
+
+__all__ = ["HDPCriticLoss", "MAJOR_NOISE"]
+
+#: ``noise_level`` value the data pipeline's ActionNoise writes for major noise.
+MAJOR_NOISE = 2
+
+
+def _reset_parameters(module: torch.nn.Module) -> None:
+    for m in module.modules():
+        if m is not module and hasattr(m, "reset_parameters"):
+            m.reset_parameters()
+
+
+class HDPCriticLoss(LossModule):
+    r"""TD loss of HDP's twin critics on demonstrated macro-transitions, eqs. 49 and 433.
+
+    For each of the ``num_qvalue_nets`` heads Q_i (twin critics, each with its
+    own target copy Q'_i updated by :class:`~torchrl.objectives.SoftUpdate`)
+
+    .. math::
+        y = r + (1 - d)\,\gamma\,\min_i Q'_i(O_{t+T_r}, C'_{t+T_r}, A_{t+T_r})
+        \qquad \mathcal{L}_c = \sum_i (Q_i(O_t, C_t, A_t) - y)^2
+
+    with the **dataset's** next chunk A_{t+T_r} (eq. 49, SARSA-style, as the
+    official implementation). Samples whose action carries *major* noise
+    (``noise_level == 2``, written by the data pipeline's ActionNoise
+    transform) regress to y = 0 (eq. 433); without a ``noise_level`` entry all
+    samples are treated as clean. The critic scores the T_r actions
+    ``action[..., T_o-1 : T_o-1+T_r, :]`` of each chunk (its ``action_offset``).
+
+    Twin heads: pass one Critic (``num_qvalue_nets`` copies are made, each
+    re-initialised with its layers' own ``reset_parameters``, so the heads
+    start from distinct, properly initialised weights) or a list of Critics
+    (stacked as given). Note: TorchRL 0.14.1's ``convert_to_functional(module,
+    expand_dim=n)`` would instead resample every parameter uniformly in
+    [min, max] of the original tensor — distinct but not the layer's own init —
+    while a list goes through ``TensorDict.from_modules`` and keeps each
+    module's init, which is why a single module is turned into a list here.
+    The heads run in one ``torch.vmap`` call (``deactivate_vmap=True`` loops).
+    The loss owns the critic parameters (``qvalue_network_params``) and their
+    targets (``target_qvalue_network_params``); :class:`HDPActorLoss` reads the
+    same tensors when given this loss.
+
+    Args:
+        critic: one :class:`~torchrl_hdp.modules.Critic` or a list of them.
+
+    Keyword Args:
+        num_qvalue_nets: number of heads (default 2).
+        gamma: discount γ per macro-step (default 0.95).
+        loss_function: ``"l2"`` (default, the paper's MSE), ``"l1"`` or ``"smooth_l1"``.
+        reduction: ``"mean"`` (default), ``"sum"`` or ``"none"`` (per sample, heads summed).
+        check_inputs: check shapes and finiteness, naming the bad key (default ``True``).
+        deactivate_vmap: loop over heads instead of ``torch.vmap``.
+        use_prioritized_weights: use ``priority_weight`` when present (``"auto"``).
+
+    Input keys (:meth:`set_keys`): ``observation``, ``point_cloud`` (if used),
+    ``objective_contact``, ``action``, ``noise_level`` and, under ``"next"``,
+    the same observation/contact/action entries plus ``reward`` and ``done``.
+    Outputs: ``loss_qvalue`` and the metrics ``q_value`` (mean over heads and
+    batch), ``target_value`` (mean y), ``td_error`` (mean |Q − y|).
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.objectives import SoftUpdate
+        >>> from torchrl_hdp.modules import Critic
+        >>> from torchrl_hdp.objectives import HDPCriticLoss
+        >>> critic = Critic(obs_dim=5, action_dim=2, contact_dim=3, T_o=2, T_r=4,
+        ...                 hidden_dims=(32, 32))
+        >>> loss = HDPCriticLoss(critic, gamma=0.95)
+        >>> updater = SoftUpdate(loss, tau=0.005)
+        >>> B = 4
+        >>> batch = TensorDict({
+        ...     "observation": torch.randn(B, 2, 5), "objective_contact": torch.randn(B, 3),
+        ...     "action": torch.randn(B, 8, 2), "noise_level": torch.zeros(B, dtype=torch.long),
+        ...     "next": {"observation": torch.randn(B, 2, 5),
+        ...              "objective_contact": torch.randn(B, 3),
+        ...              "action": torch.randn(B, 8, 2), "reward": torch.zeros(B, 1),
+        ...              "done": torch.zeros(B, 1, dtype=torch.bool)},
+        ... }, [B])
+        >>> out = loss(batch)
+        >>> out["loss_qvalue"].backward()
+        >>> updater.step()
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Configurable keys of :class:`HDPCriticLoss`.
+
+        Attributes:
+            observation: O_t (and ``("next", observation)`` = O_{t+T_r}).
+            point_cloud: object point cloud (only if the critic uses one).
+            objective_contact: C_t (and ``("next", ·)`` = C'_{t+T_r}).
+            action: A_t (and ``("next", ·)`` = A_{t+T_r}).
+            reward: read under ``"next"``. Defaults to ``"reward"``.
+            done: read under ``"next"``; 1 − done masks the bootstrap.
+            noise_level: 0 clean, 1 minor, 2 major (eq. 433); absent = clean.
+            state_action_value: the critic's output key.
+            priority_weight: importance weights of a prioritized buffer.
+        """
+
+        observation: NestedKey = "observation"
+        point_cloud: NestedKey = "point_cloud"
+        objective_contact: NestedKey = "objective_contact"
+        action: NestedKey = "action"
+        reward: NestedKey = "reward"
+        done: NestedKey = "done"
+        noise_level: NestedKey = "noise_level"
+        state_action_value: NestedKey = "state_action_value"
+        priority_weight: NestedKey = "priority_weight"
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+    out_keys = ["loss_qvalue", "q_value", "target_value", "td_error"]
+
+    qvalue_network: TensorDictModuleBase
+    qvalue_network_params: TensorDictParams
+    target_qvalue_network_params: TensorDictParams
+
+    def __init__(
+        self,
+        critic: TensorDictModuleBase | list[TensorDictModuleBase],
+        *,
+        num_qvalue_nets: int = 2,
+        gamma: float = 0.95,
+        loss_function: str = "l2",
+        reduction: str | None = None,
+        check_inputs: bool = True,
+        deactivate_vmap: bool = False,
+        use_prioritized_weights: str | bool = "auto",
+    ) -> None:
+        super().__init__()
+        self.reduction = "mean" if reduction is None else reduction
+        if self.reduction not in ("mean", "sum", "none"):
+            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
+        if loss_function not in ("l2", "l1", "smooth_l1"):
+            raise ValueError(f"unknown loss_function {loss_function!r}")
+        if isinstance(critic, (list, tuple)):
+            critics = list(critic)
+            if len(critics) != num_qvalue_nets:
+                num_qvalue_nets = len(critics)
+        else:
+            critics = [critic]
+            for _ in range(num_qvalue_nets - 1):
+                twin = copy.deepcopy(critic)
+                _reset_parameters(twin)  # distinct, properly initialised head
+                critics.append(twin)
+        if num_qvalue_nets < 1:
+            raise ValueError("num_qvalue_nets must be >= 1")
+        self.num_qvalue_nets = num_qvalue_nets
+        self.loss_function = loss_function
+        self.check_inputs = check_inputs
+        self.deactivate_vmap = deactivate_vmap
+        self.use_prioritized_weights = use_prioritized_weights
+        self.register_coeff_buffer("gamma", float(gamma))
+        ref = critics[0]
+        self._use_pc = uses_point_cloud(ref)
+        self._use_contact = int(getattr(ref, "contact_dim", 1)) > 0
+        self.contact_dim = getattr(ref, "contact_dim", None)
+        self.action_dim = getattr(ref, "action_dim", None)
+        self.T_r = getattr(ref, "T_r", None)
+        self.action_offset = getattr(ref, "action_offset", None)
+        # keys the critic module itself reads / writes
+        self._net_keys = {
+            "observation": module_key(ref, "observation_key", "observation"),
+            "point_cloud": module_key(ref, "point_cloud_key", "point_cloud"),
+            "objective_contact": module_key(ref, "contact_key", "objective_contact"),
+            "action": module_key(ref, "action_key", "action"),
+        }
+        self._net_out_key = module_key(ref, "out_key", "state_action_value")
+        self.convert_to_functional(
+            critics, "qvalue_network", expand_dim=num_qvalue_nets, create_target_params=True
+        )
+        self._in_keys = None
+        self._make_vmap()
+
+    # ------------------------------------------------------------------ keys
+    def _make_vmap(self) -> None:
+        net = self.qvalue_network
+        if callable(getattr(net, "q_value", None)):
+            # tensor path: the inputs are shared by the heads (in_dims None), params batched
+            self._vmap_qvalue = _vmap_func(
+                net, (None, None, None, None, 0), func="q_value",
+                randomness=self.vmap_randomness, pseudo_vmap=self.deactivate_vmap,
+            )
+            self._tensor_path = True
+        else:  # any TensorDictModule critic: expand the input TensorDict over the heads
+            self._vmap_qvalue = _vmap_func(
+                net, randomness=self.vmap_randomness, pseudo_vmap=self.deactivate_vmap
+            )
+            self._tensor_path = False
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        self._set_in_keys()
+
+    def _roles(self) -> list[str]:
+        roles = ["observation"]
+        if self._use_pc:
+            roles.append("point_cloud")
+        if self._use_contact:
+            roles.append("objective_contact")
+        roles.append("action")
+        return roles
+
+    def _set_in_keys(self) -> None:
+        k = self.tensor_keys
+        keys: list[NestedKey] = []
+        for role in self._roles():
+            key = getattr(k, role)
+            keys.append(key)
+            keys.append(("next", *((key,) if isinstance(key, str) else key)))
+        keys += [("next", k.reward), ("next", k.done)]
+        self._in_keys = keys
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        if self._in_keys is None:
+            self._set_in_keys()
+        return self._in_keys
+
+    @in_keys.setter
+    def in_keys(self, values: list[NestedKey]) -> None:
+        self._in_keys = values
+
+    # --------------------------------------------------------------- helpers
+    @staticmethod
+    def _nested(prefix: str | None, key: NestedKey) -> NestedKey:
+        if prefix is None:
+            return key
+        return (prefix, *((key,) if isinstance(key, str) else key))
+
+    def network_input(
+        self, tensordict: TensorDictBase, prefix: str | None = None, action: Tensor | None = None
+    ) -> dict[str, Tensor | None]:
+        """The critic's inputs by role (flat batch), read with the loss keys.
+
+        Reads under ``prefix`` (e.g. ``"next"``); ``action`` replaces the action
+        entry (used by :class:`HDPActorLoss` to score Â⁰).
+        """
+        entries: dict[str, Tensor | None] = {
+            "observation": None, "point_cloud": None, "objective_contact": None, "action": None
+        }
+        for role in self._roles():
+            if role == "action" and action is not None:
+                entries[role] = action
+            else:
+                key = self._nested(prefix, getattr(self.tensor_keys, role))
+                entries[role] = get_entry(tensordict, key, "HDPCriticLoss")
+        batch_shape = entries["action"].shape[:-2]
+        n = batch_shape.numel()
+        return {
+            role: None if v is None else v.reshape(n, *v.shape[len(batch_shape):])
+            for role, v in entries.items()
+        }
+
+    def qvalues(self, inputs: dict[str, Tensor | None], params: TensorDictBase) -> Tensor:
+        """Q of every head, shape (num_qvalue_nets, n), with the given stacked params."""
+        if self._tensor_path:
+            out = self._vmap_qvalue(
+                inputs["observation"], inputs["point_cloud"], inputs["objective_contact"],
+                inputs["action"], params,
+            )
+            return out.squeeze(-1)
+        n = inputs["action"].shape[0]
+        td = TensorDict(
+            {self._net_keys[r]: v for r, v in inputs.items() if v is not None}, batch_size=[n]
+        ).expand(self.num_qvalue_nets, n)
+        return self._vmap_qvalue(td, params).get(self._net_out_key).squeeze(-1)
+
+    def _check(self, tensordict: TensorDictBase) -> None:
+        k = self.tensor_keys
+        for prefix in (None, "next"):
+            if self._use_contact and self.contact_dim is not None:
+                key = self._nested(prefix, k.objective_contact)
+                check_last_dim(get_entry(tensordict, key, "HDPCriticLoss"),
+                               int(self.contact_dim), key, "Critic (contact_dim)")
+            key = self._nested(prefix, k.action)
+            act = get_entry(tensordict, key, "HDPCriticLoss")
+            if self.action_dim is not None:
+                check_last_dim(act, int(self.action_dim), key, "Critic (action_dim)")
+            if self.T_r is not None and act.ndim >= 2:
+                need = int(self.T_r) if act.shape[-2] == self.T_r else (
+                    int(self.action_offset or 0) + int(self.T_r))
+                if act.shape[-2] < need:
+                    raise ValueError(
+                        f"entry {key!r} holds {act.shape[-2]} actions: the critic scores "
+                        f"T_r={self.T_r} actions from offset {self.action_offset}"
+                    )
+        check_finite(tensordict, self.in_keys)
+
+    # --------------------------------------------------------------- forward
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Compute ``loss_qvalue`` (eqs. 49, 433) and the Q/target/TD-error metrics."""
+        k = self.tensor_keys
+        if self.check_inputs:
+            self._check(tensordict)
+        reward = get_entry(tensordict, ("next", k.reward), "HDPCriticLoss")
+        done = get_entry(tensordict, ("next", k.done), "HDPCriticLoss")
+        batch_shape = get_entry(tensordict, k.action, "HDPCriticLoss").shape[:-2]
+        n = batch_shape.numel()
+        reward = reward.reshape(n).to(torch.float32)
+        done = done.reshape(n).to(torch.float32)
+
+        with torch.no_grad():
+            next_q = self.qvalues(
+                self.network_input(tensordict, "next"), self.target_qvalue_network_params
+            )
+            target = reward + (1.0 - done) * self.gamma * next_q.min(0).values  # eq. 49
+            noise_level = tensordict.get(k.noise_level, None)
+            if noise_level is not None:
+                major = noise_level.reshape(n) == MAJOR_NOISE
+                target = torch.where(major, torch.zeros_like(target), target)  # eq. 433
+
+        q = self.qvalues(self.network_input(tensordict), self.qvalue_network_params)
+        loss = distance_loss(q, target.expand_as(q), self.loss_function).sum(0)
+        loss = loss.reshape(batch_shape)
+        weights = self._maybe_get_priority_weight(tensordict)
+        if weights is not None:
+            weights = weights.reshape(batch_shape)
+        loss = self._reduce_loss(loss, tensordict=tensordict, weights=weights)
+        q_d = q.detach()
+        return TensorDict(
+            {
+                "loss_qvalue": loss,
+                "q_value": q_d.mean(),
+                "target_value": target.mean(),
+                "td_error": (q_d - target).abs().mean(),
+            },
+            batch_size=[],
+        )

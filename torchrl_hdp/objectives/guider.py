@@ -1,0 +1,165 @@
+"""GuiderLoss: ε-prediction loss of the Guider on the objective contact (paper eq. 42)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModuleBase, dispatch
+from tensordict.utils import NestedKey
+from torchrl.objectives.common import LossModule
+
+from ._utils import check_finite, check_last_dim, get_entry, uses_point_cloud
+
+__all__ = ["GuiderLoss"]
+
+
+class GuiderLoss(LossModule):
+    r"""ε-MSE of the Guider's denoiser on the objective contact, eq. 42.
+
+    For each sample a diffusion step k ~ U{0, …, K−1} and a noise z ~ N(0, I) are
+    drawn, the demonstrated objective contact C_t is noised to
+    C^k = √ᾱ_k C_t + √(1 − ᾱ_k) z (eq. 32) and the loss is
+
+    .. math::  \mathcal{L}_g = \lVert z - \epsilon_\omega(C^k, k, O_t) \rVert^2
+
+    averaged over the contact dimensions (one value per sample), then reduced
+    over the batch. The observation encoder runs once per sample
+    (``guider.condition``), the denoiser once (``guider.predict_noise``).
+
+    Args:
+        guider: the :class:`~torchrl_hdp.modules.Guider` (its parameters are the
+            ones trained; the loss holds them functionally, TorchRL-style).
+
+    Keyword Args:
+        reduction: ``"mean"`` (default), ``"sum"`` or ``"none"`` (one value per
+            sample, shaped like the batch).
+        check_inputs: check the contact dimension and that every input entry is
+            finite, raising a ``ValueError`` that names the key (default
+            ``True``; ``False`` skips the checks for speed).
+        use_prioritized_weights: weight samples by ``priority_weight`` when
+            present (``"auto"``, default), always (``True``) or never.
+
+    Input keys (configurable with :meth:`set_keys`): ``observation`` (B, T_o,
+    obs_dim), ``point_cloud`` (only if the Guider uses one) and
+    ``objective_contact`` (B, contact_dim). Output: ``loss_guider``.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_hdp.modules import Guider
+        >>> from torchrl_hdp.objectives import GuiderLoss
+        >>> guider = Guider(obs_dim=5, contact_dim=3, hidden_dims=(32, 32))
+        >>> loss = GuiderLoss(guider)
+        >>> batch = TensorDict({
+        ...     "observation": torch.randn(4, 2, 5),
+        ...     "objective_contact": torch.rand(4, 3) * 2 - 1,
+        ... }, [4])
+        >>> out = loss(batch)
+        >>> out["loss_guider"].shape
+        torch.Size([])
+        >>> out["loss_guider"].backward()
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Configurable input keys of :class:`GuiderLoss`.
+
+        Attributes:
+            observation: the observation window O_t. Defaults to ``"observation"``.
+            point_cloud: the object point cloud. Defaults to ``"point_cloud"``.
+            objective_contact: the target C_t. Defaults to ``"objective_contact"``.
+            priority_weight: importance weights of a prioritized buffer.
+                Defaults to ``"priority_weight"``.
+        """
+
+        observation: NestedKey = "observation"
+        point_cloud: NestedKey = "point_cloud"
+        objective_contact: NestedKey = "objective_contact"
+        priority_weight: NestedKey = "priority_weight"
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+    out_keys = ["loss_guider"]
+
+    guider_network: TensorDictModuleBase
+    guider_network_params: TensorDictParams
+    target_guider_network_params: TensorDictParams
+
+    def __init__(
+        self,
+        guider: TensorDictModuleBase,
+        *,
+        reduction: str | None = None,
+        check_inputs: bool = True,
+        use_prioritized_weights: str | bool = "auto",
+    ) -> None:
+        super().__init__()
+        self.reduction = "mean" if reduction is None else reduction
+        if self.reduction not in ("mean", "sum", "none"):
+            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
+        self.check_inputs = check_inputs
+        self.use_prioritized_weights = use_prioritized_weights
+        self._use_pc = uses_point_cloud(guider)
+        self.contact_dim = int(guider.contact_dim) if hasattr(guider, "contact_dim") else None
+        self.convert_to_functional(guider, "guider_network")
+        self._in_keys = None
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        self._set_in_keys()
+
+    def _set_in_keys(self) -> None:
+        keys = [self.tensor_keys.observation, self.tensor_keys.objective_contact]
+        if self._use_pc:
+            keys.insert(1, self.tensor_keys.point_cloud)
+        self._in_keys = keys
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        if self._in_keys is None:
+            self._set_in_keys()
+        return self._in_keys
+
+    @in_keys.setter
+    def in_keys(self, values: list[NestedKey]) -> None:
+        self._in_keys = values
+
+    @property
+    def schedule(self):
+        """The Guider's :class:`~torchrl_hdp.diffusion.NoiseSchedule`."""
+        return self.guider_network.schedule
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Compute ``loss_guider`` (eq. 42) on a batch of demo tuples."""
+        keys = self.tensor_keys
+        contact = get_entry(tensordict, keys.objective_contact, "GuiderLoss")
+        obs = get_entry(tensordict, keys.observation, "GuiderLoss")
+        pc = get_entry(tensordict, keys.point_cloud, "GuiderLoss") if self._use_pc else None
+        if self.check_inputs:
+            if self.contact_dim is not None:
+                check_last_dim(contact, self.contact_dim, keys.objective_contact, "Guider")
+            check_finite(tensordict, self.in_keys)
+        batch_shape = contact.shape[:-1]
+        n = batch_shape.numel()
+        # flatten any batch dims: the networks take one flat batch
+        contact = contact.reshape(n, contact.shape[-1])
+        obs = obs.reshape(n, *obs.shape[len(batch_shape):])
+        if pc is not None:
+            pc = pc.reshape(n, *pc.shape[len(batch_shape):])
+
+        schedule = self.schedule
+        k = schedule.sample_timesteps((n,), device=contact.device)  # random k per sample
+        noise = torch.randn_like(contact)
+        c_k = schedule.add_noise(contact, k, noise)  # eq. 32
+        with self.guider_network_params.to_module(self.guider_network):
+            cond = self.guider_network.condition(obs, pc) if self._use_pc else (
+                self.guider_network.condition(obs))
+            eps = self.guider_network.predict_noise(c_k, k, cond)
+        loss = (eps - noise).pow(2).mean(-1).reshape(batch_shape)  # eq. 42
+        weights = self._maybe_get_priority_weight(tensordict)
+        if weights is not None:
+            weights = weights.reshape(batch_shape)
+        loss = self._reduce_loss(loss, tensordict=tensordict, weights=weights)
+        return TensorDict({"loss_guider": loss}, batch_size=[])
