@@ -5,10 +5,11 @@ from .base import ConditionalDiffusionModule
 from .critic import Critic
 from .encoder import ObservationEncoder
 from .guider import Guider
-from .policy import HDPPolicy
+from .policy import ChunkExecutor, HDPPolicy
 
 __all__ = [
     "Actor",
+    "ChunkExecutor",
     "ConditionalDiffusionModule",
     "Critic",
     "Guider",

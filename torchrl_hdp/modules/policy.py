@@ -12,7 +12,37 @@ from ._checks import check_trailing
 from .actor import Actor
 from .guider import Guider
 
-__all__ = ["HDPPolicy"]
+__all__ = ["ChunkExecutor", "HDPPolicy"]
+
+
+class ChunkExecutor(MultiStepActorWrapper):
+    """TorchRL's ``MultiStepActorWrapper`` that also accepts an unbatched TensorDict.
+
+    TorchRL 0.14.1 filters the input with a boolean mask, which gives an
+    unbatched (``batch_size=[]``) TensorDict a batch of one and then rejects
+    its own chunk; here such inputs run with a leading batch of one and the
+    results are written back without it.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> from torchrl_hdp import Actor, Guider, HDPPolicy
+        >>> guider = Guider(20, 3, hidden_dims=(32,), num_diffusion_steps=5)
+        >>> planner = HDPPolicy(guider, Actor(20, 2, 3, down_dims=(32, 64)), T_a=4)
+        >>> td = TensorDict({"observation": torch.randn(2, 20),
+        ...                  "is_init": torch.ones(1, dtype=torch.bool)})
+        >>> planner.multistep()(td)["action"].shape
+        torch.Size([2])
+    """
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if tensordict.batch_dims:
+            return super().forward(tensordict)
+        batched = super().forward(tensordict.unsqueeze(0).to_tensordict())
+        for key, value in batched.items(True, True):
+            if key == self.init_key:
+                continue
+            tensordict.set(key, value.squeeze(0))
+        return tensordict
 
 
 class HDPPolicy(TensorDictModuleBase):
@@ -103,15 +133,15 @@ class HDPPolicy(TensorDictModuleBase):
 
     def multistep(
         self, action_key: NestedKey = "action", init_key: NestedKey = "is_init"
-    ) -> MultiStepActorWrapper:
+    ) -> ChunkExecutor:
         """This planner inside TorchRL's receding-horizon executor (T_a actions per plan).
 
         >>> guider = Guider(20, 3, hidden_dims=(32,), num_diffusion_steps=5)
         >>> policy = HDPPolicy(guider, Actor(20, 2, 3, down_dims=(32, 64)), T_a=4)
         >>> type(policy.multistep()).__name__
-        'MultiStepActorWrapper'
+        'ChunkExecutor'
         """
-        return MultiStepActorWrapper(
+        return ChunkExecutor(
             self, n_steps=self.T_a, action_keys=[action_key], chunk_keys=[self.chunk_key],
             init_key=init_key,
         )

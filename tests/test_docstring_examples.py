@@ -1,0 +1,28 @@
+"""Every ``>>>`` example in the public modules runs and prints what it says."""
+
+import doctest
+import importlib
+
+import pytest
+
+MODULES = [
+    "torchrl_hdp.diffusion.schedule",
+    "torchrl_hdp.diffusion.samplers",
+    "torchrl_hdp.modules.encoder",
+    "torchrl_hdp.modules.guider",
+    "torchrl_hdp.modules.actor",
+    "torchrl_hdp.modules.critic",
+    "torchrl_hdp.modules.policy",
+    "torchrl_hdp.objectives.ema",
+    "torchrl_hdp.envs.history",
+]
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_examples(name):
+    module = importlib.import_module(name)
+    import torch
+
+    result = doctest.testmod(module, extraglobs={"torch": torch}, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0, f"{name} has no examples"
+    assert result.failed == 0
