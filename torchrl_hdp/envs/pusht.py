@@ -1,0 +1,427 @@
+"""Push-T as a TorchRL environment (pymunk 7), faithful to the reference task.
+
+The physics, geometry, reset distribution and coverage metric live in
+:mod:`torchrl_hdp.envs.pusht_sim`; this module adds the TorchRL specs, the HDP contact keys and
+rendering.
+
+Observation keys (all float32 unless said):
+
+=================  ==========  =====================================================================
+key                shape       meaning
+=================  ==========  =====================================================================
+``observation``    (20,)       Diffusion Policy's low-dim obs: 9 keypoints (flattened x, y), then
+                               agent x, y
+``agent_pos``      (2,)        agent centre
+``block_pose``     (3,)        block x, y (body origin) and theta wrapped to [0, 2 pi) (reference)
+``keypoints``      (9, 2)      :data:`~torchrl_hdp.envs.pusht_sim.KEYPOINTS_LOCAL` in the world:
+                               the T's 8 outline vertices, then its centre of gravity
+``fingers``        (1, 2)      the agent as a one-finger end-effector (= ``agent_pos``)
+``in_contact``     (1,) bool   the agent touched the block in any of the action's 10 substeps
+                               (pymunk ``post_solve`` callback)
+``contact_point``  (1, 2)      the last contact point of those substeps, on the block's surface,
+                               world frame; 0 when not in contact
+``object_pose``    (3,)        = ``block_pose`` (the key HDP's contact algorithm reads)
+``coverage``       (1,)        area(T n goal) / area(goal)
+``success``        (1,) bool   coverage > 0.95
+=================  ==========  =====================================================================
+
+``reward`` = clip(coverage / 0.95, 0, 1); ``terminated`` = success; ``truncated`` after
+``max_steps`` (300) steps; ``done`` = terminated or truncated.
+
+Actions are target positions ``(x, y)`` for the PD controller. Non-finite actions raise a
+``ValueError``; finite actions outside the workspace are clipped to ``[0, 512]`` (the reference
+does not clip; inside the workspace the two agree exactly).
+
+Resetting: ``env.set_seed(s)`` makes the next reset the reference's initial state for seed ``s``
+and the following resets seeds ``s + 1, s + 2, ...``. A reset can instead be given a state, as the
+reference's ``reset_to_state``: a TensorDict entry ``"reset_state"`` (5,) =
+``[agent_x, agent_y, block_x, block_y, theta]`` (works through ``SerialEnv``/``ParallelEnv``), or
+``env.reset(reset_state=...)`` on a single env; ``"reset_seed"`` (or ``reset_seed=``) picks a seed.
+A given state is validated and an impossible one raises ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from PIL import Image, ImageDraw
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from torchrl_hdp.envs.pusht_sim import (
+    AGENT_RADIUS,
+    GOAL_POSE,
+    KEYPOINTS_LOCAL,
+    SUCCESS_THRESHOLD,
+    WALL_HI,
+    WALL_LO,
+    WALL_RADIUS,
+    WINDOW_SIZE,
+    PushTSim,
+    block_polygons,
+    reference_initial_state,
+    t_polygon,
+)
+
+__all__ = ["PushTEnv", "render_pusht", "validate_pusht_state"]
+
+_TWO_PI = 2.0 * math.pi
+_KP_LIST = [(float(u), float(v)) for u, v in KEYPOINTS_LOCAL]
+
+
+def validate_pusht_state(agent_pos: Sequence[float], block_pose: Sequence[float]) -> None:
+    """Raise ``ValueError`` if the agent/block state is physically impossible.
+
+    Impossible: non-finite values, the T overlapping a wall or lying outside the workspace,
+    the agent overlapping a wall, or the agent overlapping the T.
+
+    Example:
+        >>> validate_pusht_state((100.0, 100.0), (256.0, 256.0, 0.0))
+    """
+    vals = [float(v) for v in (*agent_pos, *block_pose)]
+    if len(vals) != 5 or not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"Push-T state must be 5 finite numbers, got {vals}")
+    ax, ay = vals[:2]
+    inner_lo, inner_hi = WALL_LO + WALL_RADIUS, WALL_HI - WALL_RADIUS
+    poly = t_polygon(vals[2:])
+    x0, y0, x1, y1 = poly.bounds
+    if x0 < inner_lo or y0 < inner_lo or x1 > inner_hi or y1 > inner_hi:
+        raise ValueError(
+            f"impossible Push-T pose: the block at {vals[2:]} overlaps the walls "
+            f"(its bounds {tuple(round(b, 1) for b in poly.bounds)} leave [{inner_lo}, {inner_hi}])"
+        )
+    r = AGENT_RADIUS
+    if min(ax, ay) < inner_lo + r or max(ax, ay) > inner_hi - r:
+        raise ValueError(f"impossible Push-T pose: the agent at {(ax, ay)} overlaps the walls")
+    from shapely.geometry import Point
+
+    if poly.distance(Point(ax, ay)) < r:
+        raise ValueError(
+            f"impossible Push-T pose: the agent at {(ax, ay)} overlaps the block at {vals[2:]}"
+        )
+
+
+def _rgb(name: str) -> tuple[int, int, int]:
+    return {
+        "white": (255, 255, 255),
+        "wall": (211, 211, 211),  # LightGray
+        "goal": (144, 238, 144),  # LightGreen
+        "block": (119, 136, 153),  # LightSlateGray
+        "agent": (65, 105, 225),  # RoyalBlue
+        "contact": (220, 20, 60),
+        "objective": (255, 140, 0),
+        "trajectory": (148, 0, 211),
+        "prompt": (255, 0, 255),
+        "action": (255, 0, 0),
+    }[name]
+
+
+def render_pusht(
+    agent_pos: Sequence[float],
+    block_pose: Sequence[float],
+    *,
+    size: int = WINDOW_SIZE,
+    contact_point: Sequence[float] | None = None,
+    overlays: Mapping[str, Any] | None = None,
+) -> np.ndarray:
+    """Draw a Push-T state with PIL; returns uint8 ``(size, size, 3)``.
+
+    Layers: walls, goal T (green), block (grey), agent (blue), the current contact point (red dot)
+    if given, then ``overlays`` (all in world coordinates, pixels):
+
+    * ``"objective_contact"``: ``(K, 2)`` or ``(K, 3)`` points (a third column is a flag; points
+      with flag <= 0.5 are skipped), drawn as orange rings;
+    * ``"trajectory"``: ``(N, 2)`` predicted agent positions, a purple polyline with dots;
+    * ``"prompt"``: ``(2,)`` a magenta cross (a human prompt);
+    * ``"action"``: ``(2,)`` a small red cross (the latest action, as the reference draws it).
+
+    Example:
+        >>> render_pusht((100, 100), (256, 256, 0.0), size=96).shape
+        (96, 96, 3)
+    """
+    ss = 2  # supersample for smooth edges
+    W = WINDOW_SIZE * ss
+    img = Image.new("RGB", (W, W), _rgb("white"))
+    d = ImageDraw.Draw(img)
+
+    def px(p: Sequence[float]) -> tuple[float, float]:
+        return (float(p[0]) * ss, float(p[1]) * ss)
+
+    lo, hi = WALL_LO, WALL_HI
+    for a, b in (
+        ((lo, hi), (lo, lo)),
+        ((lo, lo), (hi, lo)),
+        ((hi, lo), (hi, hi)),
+        ((lo, hi), (hi, hi)),
+    ):
+        d.line([px(a), px(b)], fill=_rgb("wall"), width=int(2 * WALL_RADIUS * ss))
+    for piece in block_polygons(GOAL_POSE):
+        d.polygon([px(p) for p in piece], fill=_rgb("goal"))
+    for piece in block_polygons(block_pose):
+        d.polygon([px(p) for p in piece], fill=_rgb("block"))
+    ax, ay = px(agent_pos)
+    r = AGENT_RADIUS * ss
+    d.ellipse([ax - r, ay - r, ax + r, ay + r], fill=_rgb("agent"))
+    if contact_point is not None:
+        cx, cy = px(contact_point)
+        d.ellipse([cx - 4 * ss, cy - 4 * ss, cx + 4 * ss, cy + 4 * ss], fill=_rgb("contact"))
+    overlays = dict(overlays or {})
+    unknown = set(overlays) - {"objective_contact", "trajectory", "prompt", "action"}
+    if unknown:
+        raise ValueError(f"unknown render overlays {sorted(unknown)}")
+    if overlays.get("trajectory") is not None:
+        traj = np.asarray(overlays["trajectory"], dtype=np.float64).reshape(-1, 2)
+        pts = [px(p) for p in traj]
+        if len(pts) > 1:
+            d.line(pts, fill=_rgb("trajectory"), width=2 * ss)
+        for x, y in pts:
+            d.ellipse([x - 3 * ss, y - 3 * ss, x + 3 * ss, y + 3 * ss], fill=_rgb("trajectory"))
+    if overlays.get("objective_contact") is not None:
+        oc = np.asarray(overlays["objective_contact"], dtype=np.float64)
+        oc = oc.reshape(-1, oc.shape[-1])
+        for row in oc:
+            if oc.shape[-1] >= 3 and row[2] <= 0.5:
+                continue
+            x, y = px(row[:2])
+            rr = 7 * ss
+            d.ellipse([x - rr, y - rr, x + rr, y + rr], outline=_rgb("objective"), width=3 * ss)
+    for key, half, width in (("prompt", 12, 3), ("action", 6, 2)):
+        if overlays.get(key) is not None:
+            x, y = px(np.asarray(overlays[key], dtype=np.float64).reshape(2))
+            h = half * ss
+            d.line([(x - h, y - h), (x + h, y + h)], fill=_rgb(key), width=width * ss)
+            d.line([(x - h, y + h), (x + h, y - h)], fill=_rgb(key), width=width * ss)
+    img = img.resize((size, size), Image.Resampling.LANCZOS)
+    return np.asarray(img, dtype=np.uint8)
+
+
+class PushTEnv(EnvBase):
+    """Push-T (Diffusion Policy's reference task) as a TorchRL ``EnvBase``, with HDP's contact keys.
+
+    See the module docstring for the observation keys, the reset/seed semantics and the action
+    clipping. ``batch_size`` is ``[]``; batch with ``SerialEnv``/``ParallelEnv``.
+
+    Args:
+        seed: seed of the first reset (``None``: a random one). ``set_seed`` overrides it.
+        max_steps: steps before ``truncated`` (reference: 300).
+        shape_friction: shape friction (reference's effective value: 0, see ``pusht_sim``).
+        render_size: default image side of :meth:`render`.
+        device: torch device of the outputs.
+
+    Example:
+        >>> env = PushTEnv(seed=0)
+        >>> td = env.rollout(3)
+        >>> td["next", "observation"].shape
+        torch.Size([3, 20])
+    """
+
+    def __init__(
+        self,
+        *,
+        seed: int | None = None,
+        max_steps: int = 300,
+        shape_friction: float = 0.0,
+        render_size: int = WINDOW_SIZE,
+        device: torch.device | str | None = "cpu",
+    ) -> None:
+        super().__init__(device=device, batch_size=torch.Size([]))
+        self.max_steps = int(max_steps)
+        self.render_size = int(render_size)
+        self.sim = PushTSim(shape_friction=shape_friction)
+        self._next_seed = int(np.random.SeedSequence().entropy % (2**31)) if seed is None else seed
+        self._step_count = 0
+        self._last_action: tuple[float, float] | None = None
+        self._last_contact: tuple[float, float] | None = None
+        self._make_specs()
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        f32 = torch.float32
+        ws = float(WINDOW_SIZE)
+        self.observation_spec = Composite(
+            observation=Unbounded(shape=(20,), dtype=f32),
+            agent_pos=Unbounded(shape=(2,), dtype=f32),
+            block_pose=Unbounded(shape=(3,), dtype=f32),
+            keypoints=Unbounded(shape=(9, 2), dtype=f32),
+            fingers=Unbounded(shape=(1, 2), dtype=f32),
+            in_contact=Categorical(2, shape=(1,), dtype=torch.bool),
+            contact_point=Unbounded(shape=(1, 2), dtype=f32),
+            object_pose=Unbounded(shape=(3,), dtype=f32),
+            coverage=Bounded(0.0, 1.0, shape=(1,), dtype=f32),
+            success=Categorical(2, shape=(1,), dtype=torch.bool),
+            shape=(),
+        )
+        self.action_spec = Bounded(0.0, ws, shape=(2,), dtype=f32)
+        self.reward_spec = Bounded(0.0, 1.0, shape=(1,), dtype=f32)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(1,), dtype=torch.bool),
+            terminated=Categorical(2, shape=(1,), dtype=torch.bool),
+            truncated=Categorical(2, shape=(1,), dtype=torch.bool),
+            shape=(),
+        )
+
+    # ------------------------------------------------------------------ seeding / state
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is not None:
+            self._next_seed = int(seed)
+
+    def _observe(self, cov: float, extra: tuple[float, bool, bool] | None = None) -> TensorDictBase:
+        """Build the output TensorDict; ``extra = (reward, terminated, truncated)`` after a step."""
+        sim = self.sim
+        ax, ay = sim.agent_pos
+        bx, by, th = sim.block_pose
+        th_w = th % _TWO_PI
+        c, s = math.cos(th), math.sin(th)
+        touched = sim.touched
+        cp = sim.contact_point if touched else None
+        self._last_contact = cp
+        success = cov > SUCCESS_THRESHOLD
+        # One float buffer and one bool buffer, sliced into non-overlapping views: building a
+        # dozen small tensors separately costs more than the physics step itself.
+        kp: list[float] = []
+        for u, v in _KP_LIST:
+            kp += (c * u - s * v + bx, s * u + c * v + by)
+        # Layout: observation 0:20 | keypoints 20:38 | agent_pos | fingers | block_pose |
+        # object_pose | contact_point 48:50 | coverage 50 | reward 51.
+        vals = kp + [ax, ay] + kp + [ax, ay, ax, ay, bx, by, th_w, bx, by, th_w]
+        vals += [cp[0], cp[1]] if cp is not None else [0.0, 0.0]
+        vals += [cov, 0.0 if extra is None else extra[0]]
+        f = torch.from_numpy(np.array(vals, dtype=np.float32))
+        terminated = success if extra is not None else False
+        truncated = extra[2] if extra is not None else False
+        bools = torch.from_numpy(
+            np.array([touched, success, terminated, truncated, terminated or truncated])
+        )
+        out = {
+            "observation": f[0:20],
+            "keypoints": f[20:38].view(9, 2),
+            "agent_pos": f[38:40],
+            "fingers": f[40:42].view(1, 2),
+            "block_pose": f[42:45],
+            "object_pose": f[45:48],
+            "contact_point": f[48:50].view(1, 2),
+            "coverage": f[50:51],
+            "in_contact": bools[0:1],
+            "success": bools[1:2],
+            "terminated": bools[2:3],
+            "truncated": bools[3:4],
+            "done": bools[4:5],
+        }
+        if extra is not None:
+            out["reward"] = f[51:52]
+        dev = self.device
+        if dev is not None and dev.type != "cpu":
+            out = {k: v.to(dev) for k, v in out.items()}
+        return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=dev)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        state = kwargs.pop("reset_state", None)
+        seed = kwargs.pop("reset_seed", None)
+        if tensordict is not None:
+            if state is None and "reset_state" in tensordict.keys():
+                state = tensordict.get("reset_state")
+            if seed is None and "reset_seed" in tensordict.keys():
+                seed = tensordict.get("reset_seed")
+        if state is not None:
+            state = [float(v) for v in torch.as_tensor(state).reshape(-1).tolist()]
+            validate_pusht_state(state[:2], state[2:])
+        else:
+            if seed is None:
+                seed = self._next_seed
+                self._next_seed += 1
+            state = reference_initial_state(int(torch.as_tensor(seed).reshape(-1)[0]))
+        self.sim.reset_to(state)
+        self._step_count = 0
+        self._last_action = None
+        return self._observe(self.sim.coverage())
+
+    def set_state(self, agent_pos: Sequence[float], block_pose: Sequence[float]) -> TensorDictBase:
+        """Teleport the agent and the block (velocities zeroed) within the current episode.
+
+        The state is validated (``ValueError`` for an impossible pose); the step counter is kept.
+        Returns the observation TensorDict of the new state. To start a *new* episode from a state
+        use ``env.reset(reset_state=[ax, ay, bx, by, theta])`` instead.
+
+        Example:
+            >>> env = PushTEnv(seed=0); _ = env.reset()
+            >>> env.set_state((100.0, 100.0), (256.0, 256.0, math.pi / 4))["coverage"].item()
+            1.0
+        """
+        validate_pusht_state(agent_pos, block_pose)
+        ax, ay = (float(v) for v in agent_pos)
+        bx, by, th = (float(v) for v in block_pose)
+        self.sim.set_full_state([ax, ay, 0.0, 0.0, bx, by, th, 0.0, 0.0, 0.0])
+        self.sim.touched, self.sim.contact_point = False, None
+        return self._observe(self.sim.coverage())
+
+    # ------------------------------------------------------------------ step
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        a = action.reshape(-1).tolist()
+        if len(a) != 2:
+            raise ValueError(
+                f"PushTEnv action must have 2 entries (x, y), got shape {action.shape}"
+            )
+        x, y = float(a[0]), float(a[1])
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"PushTEnv action must be finite, got action={a}")
+        # Targets outside the workspace are clipped to it (documented; the reference does not).
+        x = min(max(x, 0.0), float(WINDOW_SIZE))
+        y = min(max(y, 0.0), float(WINDOW_SIZE))
+        self._last_action = (x, y)
+        self.sim.step((x, y))
+        self._step_count += 1
+        cov = self.sim.coverage()
+        reward = min(max(cov / SUCCESS_THRESHOLD, 0.0), 1.0)
+        truncated = self._step_count >= self.max_steps
+        return self._observe(cov, (reward, cov > SUCCESS_THRESHOLD, truncated))
+
+    # ------------------------------------------------------------------ visualisation
+    def block_polygons(self, pose: Sequence[float] | None = None) -> list[np.ndarray]:
+        """The block's two convex pieces (bar, stem), ``(4, 2)`` each, world frame.
+
+        ``pose`` defaults to the current block pose; pass ``GOAL_POSE`` for the goal.
+
+        Example:
+            >>> env = PushTEnv(seed=0); _ = env.reset(); len(env.block_polygons())
+            2
+        """
+        return block_polygons(self.sim.block_pose if pose is None else pose)
+
+    def render(
+        self,
+        mode: str = "rgb_array",
+        *,
+        size: int | None = None,
+        overlays: Mapping[str, Any] | None = None,
+        show_contact: bool = True,
+        show_action: bool = False,
+    ) -> np.ndarray:
+        """Render the current state to a uint8 ``(H, W, 3)`` array (no display needed).
+
+        ``overlays`` is passed to :func:`render_pusht` (``objective_contact``, ``trajectory``,
+        ``prompt``, ``action``); ``show_contact`` draws the current contact point,
+        ``show_action`` the latest action.
+
+        Example:
+            >>> env = PushTEnv(seed=0); _ = env.reset()
+            >>> env.render(size=96, overlays={"prompt": (256, 256)}).shape
+            (96, 96, 3)
+        """
+        if mode != "rgb_array":
+            raise ValueError(f"PushTEnv.render supports mode='rgb_array' only, got {mode!r}")
+        ov = dict(overlays or {})
+        if show_action and self._last_action is not None:
+            ov.setdefault("action", self._last_action)
+        return render_pusht(
+            self.sim.agent_pos,
+            self.sim.block_pose,
+            size=size or self.render_size,
+            contact_point=self._last_contact if show_contact else None,
+            overlays=ov,
+        )
