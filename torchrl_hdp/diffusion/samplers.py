@@ -41,11 +41,6 @@ def _init_noise(
     )
 
 
-def _maybe_clip(x0: Tensor, schedule: NoiseSchedule, clip_sample: bool | None) -> Tensor:
-    clip = schedule.clip_sample if clip_sample is None else clip_sample
-    return x0.clamp(-schedule.clip_range, schedule.clip_range) if clip else x0
-
-
 def ddpm_sample(
     denoise: Denoiser,
     shape: Sequence[int],
@@ -88,19 +83,30 @@ def ddpm_sample(
     """
     if variance not in ("fixed_small", "fixed_large"):
         raise ValueError(f"variance must be 'fixed_small' or 'fixed_large', got {variance!r}")
+    clip = schedule.clip_sample if clip_sample is None else clip_sample
+    bound = schedule.clip_range
+    # The step k is the same for the whole batch, so every coefficient is a python
+    # float computed once here; the loop is then a handful of tensor ops per step.
+    abar = schedule.alphas_cumprod.tolist()
+    betas = schedule.betas.tolist()
     ctx = contextlib.nullcontext() if grad else torch.no_grad()
     with ctx:
         x = _init_noise(shape, schedule, x_init, generator, dtype)
         batch = shape[0] if len(shape) else 1
         for step in range(schedule.num_steps - 1, -1, -1):
+            ab, ab_prev, beta = abar[step], (abar[step - 1] if step else 1.0), betas[step]
             k = torch.full((batch,), step, dtype=torch.long, device=x.device)
             eps = denoise(x, k)
-            x0 = _maybe_clip(schedule.predict_x0(x, k, eps), schedule, clip_sample)
-            mean, var = schedule.posterior_mean_variance(x0, x, k)
+            x0 = (x - (1 - ab) ** 0.5 * eps) / ab**0.5  # eq. 34
+            if clip:
+                x0 = x0.clamp(-bound, bound)
+            # posterior mean of q(x^{k-1} | x^k, x̂⁰); unclipped it is eq. 33's mean
+            mean = (ab_prev**0.5 * beta / (1 - ab)) * x0 + (
+                (1 - beta) ** 0.5 * (1 - ab_prev) / (1 - ab)
+            ) * x
             if step > 0:
-                if variance == "fixed_large":
-                    var = schedule.betas[step].to(x.dtype)
-                x = mean + var.clamp_min(1e-20).sqrt() * _randn(x.shape, x, generator)
+                var = beta if variance == "fixed_large" else (1 - ab_prev) / (1 - ab) * beta
+                x = mean + max(var, 1e-20) ** 0.5 * _randn(x.shape, x, generator)
             else:
                 x = mean
     return x
@@ -149,21 +155,25 @@ def ddim_sample(
         torch.Size([2, 3])
     """
     steps = ddim_timesteps(schedule.num_steps, num_inference_steps or schedule.num_steps)
+    clip = schedule.clip_sample if clip_sample is None else clip_sample
+    bound = schedule.clip_range
+    abar = schedule.alphas_cumprod.tolist()
     ctx = contextlib.nullcontext() if grad else torch.no_grad()
     with ctx:
         x = _init_noise(shape, schedule, x_init, generator, dtype)
         batch = shape[0] if len(shape) else 1
-        abar_all = schedule.alphas_cumprod.to(x.dtype)
         for i, step in enumerate(steps):
+            ab = abar[step]
+            ab_prev = abar[steps[i + 1]] if i + 1 < len(steps) else 1.0
             k = torch.full((batch,), step, dtype=torch.long, device=x.device)
             eps = denoise(x, k)
-            x0 = _maybe_clip(schedule.predict_x0(x, k, eps), schedule, clip_sample)
-            abar = abar_all[step]
-            abar_prev = abar_all[steps[i + 1]] if i + 1 < len(steps) else abar_all.new_ones(())
-            sigma2 = eta**2 * (1 - abar_prev) / (1 - abar) * (1 - abar / abar_prev)
-            x = abar_prev.sqrt() * x0 + (1 - abar_prev - sigma2).clamp_min(0).sqrt() * eps
+            x0 = (x - (1 - ab) ** 0.5 * eps) / ab**0.5  # eq. 34
+            if clip:
+                x0 = x0.clamp(-bound, bound)
+            sigma2 = eta**2 * (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
+            x = ab_prev**0.5 * x0 + max(1 - ab_prev - sigma2, 0.0) ** 0.5 * eps
             if eta > 0 and i + 1 < len(steps):
-                x = x + sigma2.sqrt() * _randn(x.shape, x, generator)
+                x = x + sigma2**0.5 * _randn(x.shape, x, generator)
     return x
 
 

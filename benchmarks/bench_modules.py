@@ -1,0 +1,95 @@
+"""Batch-1 inference latency of the Guider, the Actor and the whole HDPPolicy call.
+
+Paper-size networks (appendix "Hyperparameters for Networks") for two tasks:
+Push-T (20-D observation, 2-D actions, 3-D contact, no point cloud) and a 3-D
+task (13-D proprioception + 1024-point cloud, 10-D actions, 8-D contact).
+
+    python benchmarks/bench_modules.py [--repeats 20] [--threads N] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_hdp import Actor, Guider, HDPPolicy, SamplerConfig
+
+try:
+    from benchmarks.common import fmt, header, time_call, write_result
+except ImportError:  # run as a script
+    from common import fmt, header, time_call, write_result
+
+TASKS = {
+    "Push-T": dict(obs_dim=20, action_dim=2, contact_dim=3, point_cloud=False),
+    "3-D (Can/Square)": dict(obs_dim=13, action_dim=10, contact_dim=8, point_cloud=True),
+}
+
+
+def build(task: dict, sampler: SamplerConfig | None = None, quick: bool = False):
+    dims = (32, 64) if quick else (128, 256, 512)
+    hidden = (64, 64) if quick else (1024, 512, 256)
+    guider = Guider(task["obs_dim"], task["contact_dim"], 2, point_cloud=task["point_cloud"],
+                    hidden_dims=hidden, num_diffusion_steps=100)
+    actor = Actor(task["obs_dim"], task["action_dim"], task["contact_dim"], 2, 16,
+                  point_cloud=task["point_cloud"], down_dims=dims, num_diffusion_steps=10,
+                  sampler=sampler)
+    return guider.eval(), actor.eval()
+
+
+def inputs(task: dict, n_points: int) -> TensorDict:
+    g = torch.Generator().manual_seed(0)
+    data = {"observation": torch.randn(1, 2, task["obs_dim"], generator=g),
+            "objective_contact": torch.randn(1, task["contact_dim"], generator=g)}
+    if task["point_cloud"]:
+        data["point_cloud"] = torch.randn(1, 2, n_points, 3, generator=g)
+    return TensorDict(data, [1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--quick", action="store_true", help="tiny nets, 3 repeats (CI)")
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    repeats = 3 if args.quick else args.repeats
+    n_points = 64 if args.quick else 1024
+    rows = []
+    with torch.inference_mode(), set_exploration_type(ExplorationType.RANDOM):
+        for name, task in TASKS.items():
+            td = inputs(task, n_points)
+            guider, actor = build(task, quick=args.quick)
+            _, ddim10 = build(task, SamplerConfig("ddim", 10), args.quick)
+            _, ddim5 = build(task, SamplerConfig("ddim", 5), args.quick)
+            ddim10.load_state_dict(actor.state_dict())
+            ddim5.load_state_dict(actor.state_dict())
+            policy = HDPPolicy(guider, actor, T_a=8)
+            cases = [
+                ("Guider, DDPM 100 steps", lambda g=guider, td=td: g(td.clone())),
+                ("Actor, DDPM 10 steps", lambda a=actor, td=td: a(td.clone())),
+                ("Actor, DDIM 10 steps", lambda a=ddim10, td=td: a(td.clone())),
+                ("Actor, DDIM 5 steps", lambda a=ddim5, td=td: a(td.clone())),
+                ("HDPPolicy (Guider 100 + Actor 10)",
+                 lambda p=policy, td=td: p(td.clone().exclude("objective_contact"))),
+            ]
+            n_params = sum(p.numel() for p in actor.parameters()) / 1e6
+            for label, fn in cases:
+                t = time_call(fn, repeats=repeats)
+                rows.append(f"| {name} | {label} | {fmt(t)} |")
+                print(rows[-1], flush=True)
+            rows.append(f"| {name} | (Actor params: {n_params:.2f} M) | |")
+    md = header("Batch-1 inference latency (bench_modules)")
+    md += (f"Median (min–max) of {repeats} calls after 3 warm-up calls, batch 1, CPU, "
+           "`torch.inference_mode`, RANDOM exploration.\n\n"
+           "| task | call | latency ms |\n|---|---|---|\n" + "\n".join(rows) + "\n")
+    if not args.quick:
+        write_result("modules", md)
+    print(md)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,73 @@
+"""Shared helpers for the benchmark scripts: timing with repeats, the machine line, output."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+
+
+def time_call(fn: Callable[[], object], repeats: int = 20, warmup: int = 3) -> tuple[float, ...]:
+    """(median, min, max) wall time of ``fn()`` in milliseconds over ``repeats`` calls."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times), min(times), max(times)
+
+
+def machine_line() -> str:
+    """One line naming the machine, torch version and thread count."""
+    cpu = "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return (
+        f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} cores, "
+        f"torch {torch.__version__}, torch threads {torch.get_num_threads()}, "
+        f"python {platform.python_version()}"
+    )
+
+
+def header(title: str) -> str:
+    """Markdown heading with the date, the machine and the exact command."""
+    cmd = "python " + " ".join([Path(sys.argv[0]).as_posix().split("/work/main/")[-1]]
+                               + sys.argv[1:])
+    return (
+        f"## {title}\n\n- date: {_dt.date.today().isoformat()}\n- machine: {machine_line()}\n"
+        f"- command: `{cmd}`\n\n"
+    )
+
+
+def write_result(name: str, markdown: str) -> Path:
+    """Write ``benchmarks/results/<name>.md`` atomically (temp file, then rename)."""
+    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
+    path = RESULTS_DIR / f"{name}.md"
+    fd, tmp = tempfile.mkstemp(dir=RESULTS_DIR, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(markdown)
+    os.replace(tmp, path)
+    return path
+
+
+def fmt(t: tuple[float, ...]) -> str:
+    """'median (min–max)' in ms."""
+    return f"{t[0]:.1f} ({t[1]:.1f}–{t[2]:.1f})"
