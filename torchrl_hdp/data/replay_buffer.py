@@ -1,0 +1,265 @@
+"""HDP macro-transition tuples from a TorchRL replay buffer.
+
+Horizons (Diffusion Policy's, written down once). For an anchor step ``t`` of
+an episode (the current observation):
+
+* ``observation``      frames ``t - T_o + 1 .. t``                (B, T_o, ...)
+* ``action``           frames ``t - T_o + 1 .. t - T_o + T_p``    (B, T_p, A)
+* ``next/observation`` the same window ``T_r`` steps later        (B, T_o, ...)
+* ``next/action``      the same window ``T_r`` steps later        (B, T_p, A)
+* ``objective_contact``, ``next/objective_contact``, ``next/reward``,
+  ``next/done`` (and every other stored entry) at the anchor ``t``.
+
+Every frame index is clamped to its own episode: windows never cross an
+episode boundary and the edges repeat the first/last frame (Diffusion
+Policy's padding), the same continuation the contact labels assume. Anchors
+are drawn uniformly over all steps of all episodes.
+
+Why not ``SliceSampler``: its ``span``/``pad_output`` options truncate or pad
+with zeros; they cannot repeat edge frames, and the obs/action/next windows
+overlap. :class:`HDPWindowSampler` therefore samples anchors and returns a
+``(B, W)`` index of clamped frame indices (W = T_r + max(T_o, T_p)); the
+:class:`HDPWindows` transform slices that window into the tuple.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.data import (
+    LazyMemmapStorage,
+    LazyTensorStorage,
+    TensorDictReplayBuffer,
+)
+from torchrl.data.replay_buffers.samplers import Sampler
+from torchrl.envs.transforms import Transform
+
+__all__ = ["HDPWindowSampler", "HDPWindows", "make_replay_buffer"]
+
+
+class HDPWindowSampler(Sampler):
+    """Sample anchors uniformly and return their clamped ``(B, W)`` frame indices.
+
+    Args:
+        episode_lengths: length of each episode, in storage order (episode ``e``
+            occupies ``[sum(len[:e]), sum(len[:e+1]))``).
+
+    Keyword Args:
+        T_o, T_p, T_r: observation, prediction and Q-learning horizons.
+        seed: seed of the sampler's ``torch.Generator``.
+
+    Example:
+        >>> s = HDPWindowSampler([3, 4], T_o=2, T_p=3, T_r=1, seed=0)
+        >>> idx, _ = s.sample(None, 5)
+        >>> idx.shape
+        torch.Size([5, 4])
+    """
+
+    def __init__(
+        self, episode_lengths: Sequence[int], *, T_o: int, T_p: int, T_r: int,
+        seed: int | None = None,
+    ) -> None:
+        lengths = torch.as_tensor(list(episode_lengths), dtype=torch.long)
+        if lengths.numel() == 0 or (lengths < 1).any():
+            raise ValueError(f"need at least one episode, all of length >= 1, got {lengths}")
+        for name, v in (("T_o", T_o), ("T_p", T_p), ("T_r", T_r)):
+            if int(v) != v or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        self.ends = torch.cumsum(lengths, 0)
+        self.starts = self.ends - lengths
+        self.T_o, self.T_p, self.T_r = int(T_o), int(T_p), int(T_r)
+        self.width = self.T_r + max(self.T_o, self.T_p)
+        self.offsets = torch.arange(self.width) - (self.T_o - 1)
+        self.generator = torch.Generator()
+        self.generator.manual_seed(int(seed) if seed is not None else torch.seed())
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.ends[-1])
+
+    def windows(self, anchors: torch.Tensor) -> torch.Tensor:
+        """Clamped frame indices ``(B, W)`` of the given global anchor steps."""
+        ep = torch.searchsorted(self.ends, anchors, right=True)
+        lo, hi = self.starts[ep, None], self.ends[ep, None] - 1
+        return torch.minimum(torch.maximum(anchors[:, None] + self.offsets, lo), hi)
+
+    def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:
+        if storage is not None and len(storage) < self.n_steps:
+            raise RuntimeError(
+                f"storage holds {len(storage)} steps, the sampler expects {self.n_steps}"
+            )
+        anchors = torch.randint(self.n_steps, (batch_size,), generator=self.generator)
+        return self.windows(anchors), {}
+
+    def _empty(self) -> None:
+        pass
+
+    def dumps(self, path) -> None:
+        torch.save(self.state_dict(), f"{path}/hdp_window_sampler.pt")
+
+    def loads(self, path) -> None:
+        self.load_state_dict(torch.load(f"{path}/hdp_window_sampler.pt"))
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"ends": self.ends, "generator": self.generator.get_state()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.ends = state_dict["ends"]
+        self.starts = torch.cat([self.ends.new_zeros(1), self.ends[:-1]])
+        self.generator.set_state(state_dict["generator"])
+
+
+class HDPWindows(Transform):
+    """Slice sampled ``(B, W)`` frame windows into HDP tuples of batch ``(B,)``.
+
+    Runs at sample time (``forward``); ``inv`` is the identity. See the module
+    docstring for the index arithmetic.
+
+    Keyword Args:
+        T_o, T_p, T_r: horizons.
+        observation_keys: windowed over ``T_o`` (missing ones are skipped).
+        action_keys: windowed over ``T_p``.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> w = TensorDict(observation=torch.arange(10.).view(2, 5, 1),
+        ...                action=torch.arange(10.).view(2, 5, 1), batch_size=[2, 5])
+        >>> out = HDPWindows(T_o=2, T_p=3, T_r=2)(w)
+        >>> out["next", "observation"][0, :, 0].tolist()
+        [2.0, 3.0]
+    """
+
+    def __init__(
+        self,
+        *,
+        T_o: int,
+        T_p: int,
+        T_r: int,
+        observation_keys: Sequence[NestedKey] = ("observation", "point_cloud"),
+        action_keys: Sequence[NestedKey] = ("action",),
+    ) -> None:
+        super().__init__(in_keys=[], out_keys=[])
+        self.T_o, self.T_p, self.T_r = int(T_o), int(T_p), int(T_r)
+        self.observation_keys = list(observation_keys)
+        self.action_keys = list(action_keys)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict)
+
+    def _call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if tensordict.batch_dims != 2:
+            raise ValueError(f"HDPWindows expects a (B, W) window batch, got {tensordict.shape}")
+        T_o, T_p, T_r = self.T_o, self.T_p, self.T_r
+        out = tensordict[:, T_o - 1].clone(recurse=False)  # anchor entries
+        keys = tensordict.keys(include_nested=True, leaves_only=True)
+        for key, horizon in [(k, T_o) for k in self.observation_keys] + [
+            (k, T_p) for k in self.action_keys
+        ]:
+            if key not in keys:
+                continue
+            value = tensordict.get(key)
+            out.set(key, value[:, :horizon])
+            nkey = ("next", key) if isinstance(key, str) else ("next", *key)
+            out.set(nkey, value[:, T_r : T_r + horizon])
+        return out
+
+    def inv(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+
+def make_replay_buffer(
+    episodes: Sequence[TensorDictBase],
+    *,
+    T_o: int,
+    T_p: int,
+    T_r: int,
+    batch_size: int,
+    storage: str = "memmap",
+    scratch_dir: str | None = None,
+    prefetch: int | None = None,
+    transforms: Sequence[Transform] = (),
+    seed: int | None = None,
+    observation_keys: Sequence[NestedKey] = ("observation", "point_cloud"),
+    action_keys: Sequence[NestedKey] = ("action",),
+) -> TensorDictReplayBuffer:
+    """A ``TensorDictReplayBuffer`` that samples HDP macro-transition tuples.
+
+    Each episode td (batch ``(N,)``, holding ``observation``, ``action``, and
+    either the contact labels or what :class:`~torchrl_hdp.data.PhasedContacts`
+    needs to compute them) is written with ``extend``, one episode at a time,
+    so write-time transforms (``inv``) see whole episodes. ``episode`` and
+    ``step`` entries (int64) are added. Sampled batches follow DESIGN.md's
+    contract; see the module docstring for the windows.
+
+    Args:
+        episodes: the episodes, each a TensorDict with batch ``(N,)``.
+
+    Keyword Args:
+        T_o, T_p, T_r: horizons. batch_size: samples per ``rb.sample()``.
+        storage: ``"memmap"`` (``LazyMemmapStorage`` under ``scratch_dir``, a
+            temporary directory by default) or ``"tensor"`` (in RAM).
+        prefetch: batches prefetched by background threads.
+        transforms: appended in order; their ``inv`` runs on write (e.g.
+            ``PhasedContacts``), their ``forward`` on sample after the tuple is
+            built (e.g. ``Normaliser``, ``ActionNoise``).
+        seed: seed of the anchor sampler.
+        observation_keys, action_keys: entries windowed over T_o / T_p.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> ep = TensorDict(observation=torch.randn(20, 5), action=torch.randn(20, 2),
+        ...                 objective_contact=torch.zeros(20, 3), batch_size=[20])
+        >>> rb = make_replay_buffer([ep, ep[:7]], T_o=2, T_p=16, T_r=8, batch_size=4,
+        ...                         storage="tensor", seed=0)
+        >>> batch = rb.sample()
+        >>> batch["action"].shape, batch["next", "observation"].shape
+        (torch.Size([4, 16, 2]), torch.Size([4, 2, 5]))
+    """
+    episodes = list(episodes)
+    if not episodes:
+        raise ValueError("make_replay_buffer needs at least one episode")
+    lengths = []
+    for e, ep in enumerate(episodes):
+        if not isinstance(ep, TensorDictBase) or ep.batch_dims != 1:
+            raise ValueError(f"episode {e}: expected a TensorDict with batch (N,), got {type(ep)} "
+                             f"{getattr(ep, 'shape', None)}")
+        lengths.append(ep.shape[0])
+    total = sum(lengths)
+    if storage == "memmap":
+        if scratch_dir is None:
+            scratch_dir = tempfile.mkdtemp(prefix="hdp_rb_")
+        store = LazyMemmapStorage(total, scratch_dir=scratch_dir)
+    elif storage == "tensor":
+        store = LazyTensorStorage(total)
+    else:
+        raise ValueError(f"storage must be 'memmap' or 'tensor', got {storage!r}")
+    sampler = HDPWindowSampler(lengths, T_o=T_o, T_p=T_p, T_r=T_r, seed=seed)
+    rb = TensorDictReplayBuffer(
+        storage=store, sampler=sampler, batch_size=batch_size, prefetch=prefetch
+    )
+    rb.append_transform(
+        HDPWindows(T_o=T_o, T_p=T_p, T_r=T_r, observation_keys=observation_keys,
+                   action_keys=action_keys)
+    )
+    for t in transforms:
+        rb.append_transform(t)
+    for e, ep in enumerate(episodes):
+        ep = ep.clone(recurse=False)
+        n = ep.shape[0]
+        ep.set("episode", torch.full((n,), e, dtype=torch.long))
+        ep.set("step", torch.arange(n, dtype=torch.long))
+        rb.extend(ep)
+    if len(rb) != total:
+        raise RuntimeError(f"wrote {len(rb)} steps, expected {total}")
+    return rb
+

@@ -1,0 +1,276 @@
+"""Replay-buffer transforms: contact labelling at write time, action noise at sample time."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.envs.transforms import Transform
+
+from .contacts import phased_objective_contacts
+
+__all__ = ["PhasedContacts", "ActionNoise", "label_episode"]
+
+
+def _episode_slices(td: TensorDictBase, episode_key: NestedKey | None) -> list[slice]:
+    """Consecutive runs of equal ``episode_key`` values (the whole td if absent)."""
+    n = td.shape[0]
+    if episode_key is None or episode_key not in td.keys(include_nested=True):
+        return [slice(0, n)]
+    ep = td.get(episode_key).reshape(n, -1)[:, 0]
+    cut = torch.nonzero(ep[1:] != ep[:-1]).flatten() + 1
+    bounds = [0, *cut.tolist(), n]
+    return [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
+
+
+def label_episode(
+    td: TensorDictBase,
+    *,
+    fingers_key: NestedKey = "fingers",
+    in_contact_key: NestedKey = "in_contact",
+    object_pose_key: NestedKey = "object_pose",
+    contact_points_key: NestedKey | None = None,
+    out_keys: Sequence[NestedKey] = (
+        "objective_contact",
+        ("next", "objective_contact"),
+        ("next", "reward"),
+        ("next", "done"),
+    ),
+    episode_name: str = "episode",
+    **kwargs,
+) -> TensorDictBase:
+    """Write objective contacts, next contacts, reward and done into an episode td (in place).
+
+    ``td`` has batch ``(N,)``; ``kwargs`` go to
+    :func:`~torchrl_hdp.data.contacts.phased_objective_contacts`. Rewards and
+    dones are written with a trailing singleton dim (TorchRL convention).
+    Errors name ``episode_name`` and the missing/bad key.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict(fingers=torch.zeros(5, 1, 2),
+        ...                 in_contact=torch.zeros(5, 1, dtype=torch.bool),
+        ...                 object_pose=torch.zeros(5, 3), batch_size=[5])
+        >>> out = label_episode(td, T_r=2, R=10.0, tau_l=1.0, tau_r=0.1, tau_f=1.0)
+        >>> out["next", "reward"].shape
+        torch.Size([5, 1])
+    """
+    if td.batch_dims != 1:
+        raise ValueError(f"{episode_name}: expected an episode td with batch (N,), got {td.shape}")
+    arrays = {}
+    for name, key in (
+        ("fingers", fingers_key),
+        ("in_contact", in_contact_key),
+        ("object_pose", object_pose_key),
+        ("contact_points", contact_points_key),
+    ):
+        if key is None:
+            continue
+        if key not in td.keys(include_nested=True):
+            raise KeyError(f"{episode_name}: missing key {key!r} needed for the contact labels")
+        arrays[name] = td.get(key).detach().cpu().numpy()
+    try:
+        lab = phased_objective_contacts(
+            arrays["fingers"],
+            arrays["in_contact"],
+            arrays["object_pose"],
+            contact_points=arrays.get("contact_points"),
+            **kwargs,
+        )
+    except ValueError as err:
+        raise ValueError(f"{episode_name}: {err}") from err
+    k_c, k_nc, k_r, k_d = out_keys
+    dev = td.device
+    td.set(k_c, torch.as_tensor(lab.objective_contact, device=dev))
+    td.set(k_nc, torch.as_tensor(lab.next_objective_contact, device=dev))
+    td.set(k_r, torch.as_tensor(lab.reward, device=dev).unsqueeze(-1))
+    td.set(k_d, torch.as_tensor(lab.done, device=dev).unsqueeze(-1))
+    return td
+
+
+class PhasedContacts(Transform):
+    """Label episodes with phased objective contacts when they are written (``inv``).
+
+    Appended to a replay buffer, ``rb.extend(episode_td)`` runs Algorithm 1 once
+    per episode (batch ``(N,)``) and stores ``objective_contact``,
+    ``("next", "objective_contact")``, ``("next", "reward")`` (N, 1) and
+    ``("next", "done")`` (N, 1). If the extended td holds several episodes, the
+    ``episode_key`` entry splits them (consecutive equal values). ``forward``
+    (sampling) is the identity.
+
+    Keyword Args:
+        T_r, R, tau_l, tau_r, tau_f, scheme, final_contact, quat_order: see
+            :func:`~torchrl_hdp.data.contacts.phased_objective_contacts`.
+        fingers_key, in_contact_key, object_pose_key, contact_points_key: input keys.
+        out_keys: the four output keys, in the order above.
+        episode_key: key that separates episodes in one ``extend`` (default "episode").
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+        >>> _ = rb.append_transform(PhasedContacts(T_r=2, R=10.0, tau_l=1.0, tau_r=0.1, tau_f=1.0))
+        >>> ep = TensorDict(fingers=torch.zeros(5, 1, 2),
+        ...                 in_contact=torch.ones(5, 1, dtype=torch.bool),
+        ...                 object_pose=torch.zeros(5, 3), batch_size=[5])
+        >>> _ = rb.extend(ep)
+        >>> rb[:]["objective_contact"].shape
+        torch.Size([5, 3])
+    """
+
+    def __init__(
+        self,
+        *,
+        T_r: int,
+        R: float,
+        tau_l: float,
+        tau_r: float,
+        tau_f: float,
+        scheme: str = "phased",
+        final_contact: bool = False,
+        quat_order: str = "xyzw",
+        fingers_key: NestedKey = "fingers",
+        in_contact_key: NestedKey = "in_contact",
+        object_pose_key: NestedKey = "object_pose",
+        contact_points_key: NestedKey | None = None,
+        out_keys: Sequence[NestedKey] = (
+            "objective_contact",
+            ("next", "objective_contact"),
+            ("next", "reward"),
+            ("next", "done"),
+        ),
+        episode_key: NestedKey | None = "episode",
+    ) -> None:
+        in_keys = [fingers_key, in_contact_key, object_pose_key]
+        if contact_points_key is not None:
+            in_keys.append(contact_points_key)
+        super().__init__(in_keys=[], out_keys=[], in_keys_inv=in_keys, out_keys_inv=list(out_keys))
+        if len(out_keys) != 4:
+            raise ValueError(f"out_keys must name 4 entries, got {out_keys!r}")
+        self.label_kwargs = dict(
+            T_r=T_r, R=R, tau_l=tau_l, tau_r=tau_r, tau_f=tau_f, scheme=scheme,
+            final_contact=final_contact, quat_order=quat_order,
+        )
+        self.keys = dict(
+            fingers_key=fingers_key, in_contact_key=in_contact_key,
+            object_pose_key=object_pose_key, contact_points_key=contact_points_key,
+            out_keys=tuple(out_keys),
+        )
+        self.episode_key = episode_key
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+    def _call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+    def inv(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self._inv_call(tensordict.clone(recurse=False))
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        slices = _episode_slices(tensordict, self.episode_key)
+        if len(slices) == 1:
+            return label_episode(tensordict, **self.keys, **self.label_kwargs)
+        parts = []
+        for sl in slices:
+            part = tensordict[sl].clone(recurse=False)
+            name = f"episode {tensordict.get(self.episode_key)[sl.start].flatten()[0].item()}"
+            parts.append(
+                label_episode(part, episode_name=name, **self.keys, **self.label_kwargs)
+            )
+        return torch.cat(parts, 0)
+
+
+class ActionNoise(Transform):
+    """Minor/major action noise of eq. 431, with the reward rule of eq. 432.
+
+    Each sample of the batch is, independently, clean (probability
+    ``p_clean``), gets minor noise ``clip(mu1 * N(0, I), tau_n1, tau_n2)``
+    (``p_minor``), or major noise ``mu2 * N(0, I)`` (the rest). On major noise
+    the reward is set to 0 (eq. 432) and, by default, done to True, so the plain
+    TD target ``r + (1 - d) gamma Q'`` equals eq. 433's 0; ``noise_level``
+    (B, 1) records 0 clean / 1 minor / 2 major for losses that want it. The
+    official choice is 50 % / 25 % / 25 %, ``mu1 = 0.1``, ``mu2 = 1`` and
+    ``tau_n = +-`` half a finger radius, in the units of the action it sees
+    (normalised if a normaliser ran before it). Runs at sample time
+    (``forward``), seeded through its own ``torch.Generator``.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> t = ActionNoise(tau_n1=-0.05, tau_n2=0.05, seed=0)
+        >>> nxt = TensorDict(reward=torch.ones(8, 1),
+        ...                  done=torch.zeros(8, 1, dtype=torch.bool), batch_size=[8])
+        >>> td = TensorDict(action=torch.zeros(8, 16, 2), next=nxt, batch_size=[8])
+        >>> out = t(td)
+        >>> sorted(out["noise_level"].unique().tolist()) <= [0, 1, 2]
+        True
+    """
+
+    def __init__(
+        self,
+        *,
+        tau_n1: float,
+        tau_n2: float,
+        mu1: float = 0.1,
+        mu2: float = 1.0,
+        p_clean: float = 0.5,
+        p_minor: float = 0.25,
+        action_key: NestedKey = "action",
+        reward_key: NestedKey = ("next", "reward"),
+        done_key: NestedKey | None = ("next", "done"),
+        noise_level_key: NestedKey = "noise_level",
+        seed: int | None = None,
+    ) -> None:
+        super().__init__(in_keys=[action_key], out_keys=[action_key, noise_level_key])
+        if not (0 <= p_clean and 0 <= p_minor and p_clean + p_minor <= 1):
+            raise ValueError(f"need p_clean, p_minor >= 0 and p_clean + p_minor <= 1, got "
+                             f"{p_clean}, {p_minor}")
+        if tau_n1 > tau_n2:
+            raise ValueError(f"tau_n1 ({tau_n1}) must be <= tau_n2 ({tau_n2})")
+        self.tau_n1, self.tau_n2, self.mu1, self.mu2 = tau_n1, tau_n2, mu1, mu2
+        self.p_clean, self.p_minor = p_clean, p_minor
+        self.action_key, self.reward_key, self.done_key = action_key, reward_key, done_key
+        self.noise_level_key = noise_level_key
+        self.generator = torch.Generator()
+        self.generator.manual_seed(int(seed) if seed is not None else torch.seed())
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict)
+
+    def _call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(self.action_key)
+        b = tensordict.batch_size[0]
+        g = self.generator
+        u = torch.rand(b, generator=g)
+        level = (u >= self.p_clean).long() + (u >= self.p_clean + self.p_minor).long()
+        z = torch.randn(action.shape, generator=g, dtype=action.dtype)
+        shape = (b,) + (1,) * (action.ndim - 1)
+        lv = level.view(shape).to(action.device)
+        z = z.to(action.device)
+        minor = (self.mu1 * z).clamp(self.tau_n1, self.tau_n2)  # eq. 431, P = 1
+        major = self.mu2 * z  # eq. 431, P = 0
+        noise = torch.where(lv == 1, minor, torch.where(lv == 2, major, torch.zeros_like(z)))
+        tensordict.set(self.action_key, action + noise)
+        is_major = (level == 2).to(action.device)
+        if self.reward_key in tensordict.keys(include_nested=True):
+            r = tensordict.get(self.reward_key)
+            mask = is_major.view((b,) + (1,) * (r.ndim - 1))
+            tensordict.set(self.reward_key, torch.where(mask, torch.zeros_like(r), r))  # eq. 432
+        if self.done_key is not None and self.done_key in tensordict.keys(include_nested=True):
+            d = tensordict.get(self.done_key)
+            mask = is_major.view((b,) + (1,) * (d.ndim - 1))
+            tensordict.set(self.done_key, d | mask)  # eq. 433 through the TD target
+        tensordict.set(self.noise_level_key, level.to(action.device).unsqueeze(-1))
+        return tensordict
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+    def inv(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
