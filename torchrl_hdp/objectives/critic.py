@@ -225,7 +225,9 @@ class HDPCriticLoss(LossModule):
             key = getattr(k, role)
             keys.append(key)
             keys.append(("next", *((key,) if isinstance(key, str) else key)))
-        keys += [("next", k.reward), ("next", k.done)]
+        # noise_level is optional (absent = all clean) but listed so that the
+        # no-tensordict call style can pass it
+        keys += [("next", k.reward), ("next", k.done), k.noise_level]
         self._in_keys = keys
 
     @property
