@@ -4,6 +4,8 @@
 """
 
 from .contacts import ContactLabels, phased_objective_contacts, pose_distance, pose_similarity
+from .episodes import load_dataset, load_meta, pad_episode, write_episode, write_meta
+from .normaliser import Normaliser
 from .replay_buffer import HDPWindows, HDPWindowSampler, make_replay_buffer
 from .transforms import ActionNoise, PhasedContacts, label_episode
 
@@ -12,10 +14,16 @@ __all__ = [
     "ContactLabels",
     "HDPWindowSampler",
     "HDPWindows",
+    "Normaliser",
     "PhasedContacts",
     "label_episode",
+    "load_dataset",
+    "load_meta",
     "make_replay_buffer",
+    "pad_episode",
     "phased_objective_contacts",
     "pose_distance",
     "pose_similarity",
+    "write_episode",
+    "write_meta",
 ]
