@@ -212,7 +212,7 @@ def test_set_state_keeps_episode() -> None:
     env.step(td.set("action", torch.tensor([100.0, 100.0])))
     out = env.set_state((60.0, 60.0), GOAL_POSE)
     assert out["coverage"].item() == pytest.approx(1.0, abs=1e-5)
-    assert env._step_count == 1
+    assert env.step_count == 1
 
 
 def test_block_polygons() -> None:

@@ -200,6 +200,16 @@ def render_pusht(
     return np.asarray(img, dtype=np.uint8)
 
 
+class _EpisodeState:
+    __slots__ = ("step_count", "last_action", "last_contact", "device")
+
+    def __init__(self) -> None:
+        self.step_count = 0
+        self.last_action: tuple[float, float] | None = None
+        self.last_contact: tuple[float, float] | None = None
+        self.device: torch.device | None = None
+
+
 class PushTEnv(EnvBase):
     """Push-T (Diffusion Policy's reference task) as a TorchRL ``EnvBase``, with HDP's contact keys.
 
@@ -234,10 +244,11 @@ class PushTEnv(EnvBase):
         self.render_size = int(render_size)
         self.sim = PushTSim(shape_friction=shape_friction)
         self._next_seed = int(np.random.SeedSequence().entropy % (2**31)) if seed is None else seed
-        self._step_count = 0
-        self._last_action: tuple[float, float] | None = None
-        self._last_contact: tuple[float, float] | None = None
+        # Per-step mutable state lives in a plain object: every attribute set on an EnvBase
+        # (an nn.Module) goes through Module.__setattr__, which costs more than a physics substep.
+        self._ep = _EpisodeState()
         self._make_specs()
+        self._ep.device = self.device
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
@@ -266,6 +277,16 @@ class PushTEnv(EnvBase):
         )
 
     # ------------------------------------------------------------------ seeding / state
+    @property
+    def step_count(self) -> int:
+        """Steps taken in the current episode.
+
+        Example:
+            >>> env = PushTEnv(seed=0); _ = env.reset(); env.step_count
+            0
+        """
+        return self._ep.step_count
+
     def _set_seed(self, seed: int | None) -> None:
         if seed is not None:
             self._next_seed = int(seed)
@@ -279,10 +300,10 @@ class PushTEnv(EnvBase):
         c, s = math.cos(th), math.sin(th)
         touched = sim.touched
         cp = sim.contact_point if touched else None
-        self._last_contact = cp
+        self._ep.last_contact = cp
         success = cov > SUCCESS_THRESHOLD
-        # One float buffer and one bool buffer, sliced into non-overlapping views: building a
-        # dozen small tensors separately costs more than the physics step itself.
+        # One float and one bool buffer, cut into non-overlapping views: building a dozen
+        # small tensors separately costs more than the physics step itself.
         kp: list[float] = []
         for u, v in _KP_LIST:
             kp += (c * u - s * v + bx, s * u + c * v + by)
@@ -291,30 +312,30 @@ class PushTEnv(EnvBase):
         vals = kp + [ax, ay] + kp + [ax, ay, ax, ay, bx, by, th_w, bx, by, th_w]
         vals += [cp[0], cp[1]] if cp is not None else [0.0, 0.0]
         vals += [cov, 0.0 if extra is None else extra[0]]
-        f = torch.from_numpy(np.array(vals, dtype=np.float32))
+        f = np.array(vals, dtype=np.float32)
         terminated = success if extra is not None else False
         truncated = extra[2] if extra is not None else False
-        bools = torch.from_numpy(
-            np.array([touched, success, terminated, truncated, terminated or truncated])
-        )
+        bools = np.array([touched, success, terminated, truncated, terminated or truncated])
+        # Views are cut in numpy and wrapped with from_numpy: torch slicing costs ~5 us a view.
+        fn = torch.from_numpy
         out = {
-            "observation": f[0:20],
-            "keypoints": f[20:38].view(9, 2),
-            "agent_pos": f[38:40],
-            "fingers": f[40:42].view(1, 2),
-            "block_pose": f[42:45],
-            "object_pose": f[45:48],
-            "contact_point": f[48:50].view(1, 2),
-            "coverage": f[50:51],
-            "in_contact": bools[0:1],
-            "success": bools[1:2],
-            "terminated": bools[2:3],
-            "truncated": bools[3:4],
-            "done": bools[4:5],
+            "observation": fn(f[0:20]),
+            "keypoints": fn(f[20:38].reshape(9, 2)),
+            "agent_pos": fn(f[38:40]),
+            "fingers": fn(f[40:42].reshape(1, 2)),
+            "block_pose": fn(f[42:45]),
+            "object_pose": fn(f[45:48]),
+            "contact_point": fn(f[48:50].reshape(1, 2)),
+            "coverage": fn(f[50:51]),
+            "in_contact": fn(bools[0:1]),
+            "success": fn(bools[1:2]),
+            "terminated": fn(bools[2:3]),
+            "truncated": fn(bools[3:4]),
+            "done": fn(bools[4:5]),
         }
         if extra is not None:
-            out["reward"] = f[51:52]
-        dev = self.device
+            out["reward"] = fn(f[51:52])
+        dev = self._ep.device
         if dev is not None and dev.type != "cpu":
             out = {k: v.to(dev) for k, v in out.items()}
         return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=dev)
@@ -336,8 +357,8 @@ class PushTEnv(EnvBase):
                 self._next_seed += 1
             state = reference_initial_state(int(torch.as_tensor(seed).reshape(-1)[0]))
         self.sim.reset_to(state)
-        self._step_count = 0
-        self._last_action = None
+        self._ep.step_count = 0
+        self._ep.last_action = None
         return self._observe(self.sim.coverage())
 
     def set_state(self, agent_pos: Sequence[float], block_pose: Sequence[float]) -> TensorDictBase:
@@ -373,12 +394,13 @@ class PushTEnv(EnvBase):
         # Targets outside the workspace are clipped to it (documented; the reference does not).
         x = min(max(x, 0.0), float(WINDOW_SIZE))
         y = min(max(y, 0.0), float(WINDOW_SIZE))
-        self._last_action = (x, y)
+        ep = self._ep
+        ep.last_action = (x, y)
         self.sim.step((x, y))
-        self._step_count += 1
+        ep.step_count += 1
         cov = self.sim.coverage()
         reward = min(max(cov / SUCCESS_THRESHOLD, 0.0), 1.0)
-        truncated = self._step_count >= self.max_steps
+        truncated = ep.step_count >= self.max_steps
         return self._observe(cov, (reward, cov > SUCCESS_THRESHOLD, truncated))
 
     # ------------------------------------------------------------------ visualisation
@@ -416,12 +438,12 @@ class PushTEnv(EnvBase):
         if mode != "rgb_array":
             raise ValueError(f"PushTEnv.render supports mode='rgb_array' only, got {mode!r}")
         ov = dict(overlays or {})
-        if show_action and self._last_action is not None:
-            ov.setdefault("action", self._last_action)
+        if show_action and self._ep.last_action is not None:
+            ov.setdefault("action", self._ep.last_action)
         return render_pusht(
             self.sim.agent_pos,
             self.sim.block_pose,
             size=size or self.render_size,
-            contact_point=self._last_contact if show_contact else None,
+            contact_point=self._ep.last_contact if show_contact else None,
             overlays=ov,
         )

@@ -1,0 +1,162 @@
+"""Push-T env throughput: TorchRL ``PushTEnv`` vs a minimal raw pymunk loop, and ``ParallelEnv(2)``.
+
+All loops replay the same pre-drawn uniform random targets in [0, 512]^2 (so the agent hits the
+block now and then), state observation, no rendering. The raw loop builds the same bodies and
+runs the same 10 PD substeps per action but computes no observation, coverage or contact.
+
+Run:
+    OMP_NUM_THREADS=1 python benchmarks/bench_pusht.py --steps 2000 --repeats 5
+
+Example:
+    >>> from benchmarks.bench_pusht import raw_pymunk_steps_per_s  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import functools
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import pymunk
+import torch
+from torchrl.envs import ParallelEnv
+
+from torchrl_hdp.envs.pusht import PushTEnv
+from torchrl_hdp.envs.pusht_sim import BAR_VERTS, STEM_VERTS
+
+
+def _actions(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(0.0, 512.0, size=(n, 2)).astype(np.float32)
+
+
+def raw_pymunk_steps_per_s(n: int, episode: int = 300) -> float:
+    """Control steps/s of a bare pymunk Push-T loop (same bodies, 10 PD substeps per action).
+
+    Example:
+        >>> raw_pymunk_steps_per_s(10) > 0
+        True
+    """
+    acts = _actions(n).tolist()
+
+    def build() -> tuple[pymunk.Space, pymunk.Body]:
+        space = pymunk.Space()
+        space.gravity, space.damping = (0, 0), 0.0
+        for a, b in (((5, 506), (5, 5)), ((5, 5), (506, 5)), ((506, 5), (506, 506)),
+                     ((5, 506), (506, 506))):  # fmt: skip
+            space.add(pymunk.Segment(space.static_body, a, b, 2))
+        agent = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        agent.position = (256, 400)
+        space.add(agent, pymunk.Circle(agent, 15))
+        i = pymunk.moment_for_poly(1, BAR_VERTS)
+        block = pymunk.Body(1, 2 * i)
+        s1, s2 = pymunk.Poly(block, BAR_VERTS), pymunk.Poly(block, STEM_VERTS)
+        block.center_of_gravity = (s1.center_of_gravity + s2.center_of_gravity) / 2
+        block.position = (256, 300)
+        space.add(block, s1, s2)
+        return space, agent
+
+    space, agent = build()
+    t0 = time.perf_counter()
+    for k, (ax, ay) in enumerate(acts):
+        if k % episode == 0:
+            space, agent = build()
+        for _ in range(10):
+            p, v = agent.position, agent.velocity
+            agent.velocity = (v.x + (100 * (ax - p.x) - 20 * v.x) * 0.01,
+                              v.y + (100 * (ay - p.y) - 20 * v.y) * 0.01)  # fmt: skip
+            space.step(0.01)
+    return n / (time.perf_counter() - t0)
+
+
+def env_steps_per_s(env, n: int) -> float:
+    """Env steps/s through TorchRL's ``step_and_maybe_reset`` (what ``rollout`` calls).
+
+    Counts every sub-env step, so a batched env of B workers counts B per call.
+
+    Example:
+        >>> env_steps_per_s(PushTEnv(seed=0), 10) > 0
+        True
+    """
+    b = max(1, env.batch_size.numel())
+    acts = torch.from_numpy(_actions(n * b)).reshape(n, *env.batch_size, 2)
+    td = env.reset()
+    t0 = time.perf_counter()
+    for k in range(n):
+        td.set("action", acts[k])
+        _, td = env.step_and_maybe_reset(td)
+    return n * b / (time.perf_counter() - t0)
+
+
+def _stats(xs: list[float]) -> str:
+    return f"{statistics.median(xs):,.0f} | {min(xs):,.0f} | {max(xs):,.0f}"
+
+
+def main() -> None:
+    """Run the benchmark and print/write a markdown table.
+
+    Example:
+        >>> import sys; sys.argv = ["bench", "--steps", "20", "--repeats", "1"]  # doctest: +SKIP
+        >>> main()  # doctest: +SKIP
+    """
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--parallel-steps", type=int, default=1000)
+    parser.add_argument("--out", default="benchmarks/results/pusht_env.md")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+
+    env = PushTEnv(seed=0)
+    env_steps_per_s(env, 200)  # warm-up
+    raw_pymunk_steps_per_s(200)
+    env_r, raw_r, ratio = [], [], []
+    for _ in range(args.repeats):  # interleaved, so machine load hits both alike
+        e = env_steps_per_s(env, args.steps)
+        r = raw_pymunk_steps_per_s(args.steps)
+        env_r.append(e)
+        raw_r.append(r)
+        ratio.append(e / r)
+    par = ParallelEnv(2, functools.partial(PushTEnv, seed=0))
+    par.set_seed(0)
+    env_steps_per_s(par, 50)
+    par_r = [env_steps_per_s(par, args.parallel_steps) for _ in range(max(1, args.repeats // 2))]
+    par.close()
+
+    lines = [
+        "# Push-T env throughput",
+        "",
+        f"- command: `OMP_NUM_THREADS=1 python benchmarks/bench_pusht.py --steps {args.steps} "
+        f"--repeats {args.repeats}`",
+        f"- machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores "
+        "(shared with other jobs), CPU only",
+        f"- torch {torch.__version__}, torch threads {torch.get_num_threads()}, "
+        f"pymunk {pymunk.version}, Python {platform.python_version()}",
+        f"- date: {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')}",
+        "- policy: pre-drawn uniform random targets; state obs; no rendering; "
+        f"{args.repeats} interleaved repeats",
+        "",
+        "| loop | steps/s median | min | max |",
+        "|---|---|---|---|",
+        f"| raw pymunk (10 PD substeps, nothing else) | {_stats(raw_r)} |",
+        f"| `PushTEnv` single (TorchRL `step_and_maybe_reset`) | {_stats(env_r)} |",
+        f"| `ParallelEnv(2, PushTEnv)` (total env steps) | {_stats(par_r)} |",
+        "",
+        f"Env / raw ratio (per repeat): median {statistics.median(ratio):.2f}, "
+        f"min {min(ratio):.2f}, max {max(ratio):.2f}.",
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+
+
+if __name__ == "__main__":
+    main()
