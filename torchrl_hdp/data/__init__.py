@@ -5,6 +5,12 @@
 
 from .contacts import ContactLabels, phased_objective_contacts, pose_distance, pose_similarity
 from .episodes import load_dataset, load_meta, pad_episode, write_episode, write_meta
+from .importers import (
+    from_lerobot,
+    import_diffusion_policy_zarr,
+    import_robomimic_hdf5,
+    pusht_observation,
+)
 from .normaliser import Normaliser
 from .replay_buffer import HDPWindows, HDPWindowSampler, make_replay_buffer
 from .transforms import ActionNoise, PhasedContacts, label_episode
@@ -16,6 +22,9 @@ __all__ = [
     "HDPWindows",
     "Normaliser",
     "PhasedContacts",
+    "from_lerobot",
+    "import_diffusion_policy_zarr",
+    "import_robomimic_hdf5",
     "label_episode",
     "load_dataset",
     "load_meta",
@@ -24,6 +33,7 @@ __all__ = [
     "phased_objective_contacts",
     "pose_distance",
     "pose_similarity",
+    "pusht_observation",
     "write_episode",
     "write_meta",
 ]
