@@ -1,0 +1,78 @@
+"""A planner that speaks the environment's units: normalise in, de-normalise out."""
+
+from __future__ import annotations
+
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+
+from ..data import Normaliser
+from ..modules import HDPPolicy
+from ..modules.policy import ChunkExecutor
+
+__all__ = ["EnvPolicy"]
+
+
+class EnvPolicy(TensorDictModuleBase):
+    """Wraps an :class:`HDPPolicy` so it reads raw env observations and writes raw actions.
+
+    The observation window is normalised on a copy (the rollout keeps the raw
+    values), the planner runs in the normalised space it was trained in, and
+    ``action_plan``/``action_chunk`` (and the objective/Guider contacts, and a
+    ``prompt`` given in env units) are mapped back to the environment's units.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_hdp import Actor, Guider, HDPPolicy
+        >>> norm = Normaliser().fit(TensorDict(observation=torch.rand(10, 20) * 512,
+        ...                                    action=torch.rand(10, 2) * 512, batch_size=[10]))
+        >>> planner = HDPPolicy(Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=4),
+        ...                     Actor(20, 2, 3, down_dims=(16, 32)), T_a=8)
+        >>> td = TensorDict(observation=torch.rand(2, 2, 20) * 512, batch_size=[2])
+        >>> EnvPolicy(planner, norm)(td)["action_chunk"].shape
+        torch.Size([2, 8, 2])
+    """
+
+    def __init__(
+        self, planner: HDPPolicy, normaliser: Normaliser | None,
+        observation_keys: tuple[NestedKey, ...] = ("observation",),
+    ) -> None:
+        super().__init__()
+        self.planner = planner
+        self.normaliser = normaliser
+        self.observation_keys = list(observation_keys)
+        self.in_keys = list(planner.in_keys) + (
+            [planner.prompt_key] if planner.guider is not None else []
+        )
+        self.out_keys = list(planner.out_keys)
+        self.T_a = planner.T_a
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        p = self.planner
+        keys = [k for k in p.in_keys if k in tensordict.keys(True)]
+        if p.prompt_key in tensordict.keys(True):
+            keys.append(p.prompt_key)
+        sub = tensordict.select(*keys).clone(recurse=False)
+        norm = self.normaliser
+        if norm is not None:
+            for k in self.observation_keys:
+                sub.set(k, norm.normalise_observation(sub.get(k)))
+            if p.prompt_key in sub.keys():
+                sub.set(p.prompt_key, norm.normalise_contact(sub.get(p.prompt_key)))
+        sub = p(sub)
+        for k in (p.plan_key, p.chunk_key):
+            value = sub.get(k)
+            tensordict.set(k, norm.denormalise_action(value) if norm is not None else value)
+        if p.guider is not None:
+            for k in (p.guider_contact_key, p.actor.contact_key):
+                value = sub.get(k)
+                tensordict.set(
+                    k, norm.normalise_contact(value, inverse=True) if norm is not None else value
+                )
+        return tensordict
+
+    def multistep(self, action_key: NestedKey = "action") -> ChunkExecutor:
+        """Receding-horizon execution in an env: T_a actions per plan."""
+        return ChunkExecutor(self, n_steps=self.T_a, action_keys=[action_key],
+                             chunk_keys=[self.planner.chunk_key])

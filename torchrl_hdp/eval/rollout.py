@@ -1,0 +1,131 @@
+"""The paper's evaluation protocol: test seeds, max reward per episode, checkpoint summary."""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from ..envs.history import observation_history
+
+__all__ = ["TEST_SEED_START", "evaluate", "protocol_summary", "test_seeds", "write_json"]
+
+#: Diffusion Policy / HDP evaluate on 50 test seeds starting at 100000.
+TEST_SEED_START = 100_000
+
+
+def test_seeds(n: int = 50, start: int = TEST_SEED_START) -> list[int]:
+    """The paper's test seeds.
+
+    >>> test_seeds(3)
+    [100000, 100001, 100002]
+    """
+    return list(range(start, start + n))
+
+
+test_seeds.__test__ = False  # not a pytest test
+
+
+def evaluate(
+    policy: TensorDictModuleBase,
+    make_env: Callable[[int], EnvBase],
+    seeds: Sequence[int],
+    *,
+    T_o: int = 2,
+    max_steps: int = 300,
+    num_envs: int = 10,
+    parallel: bool = False,
+    observation_keys: Sequence[str] = ("observation",),
+    success_key: str = "success",
+    exploration: ExplorationType = ExplorationType.RANDOM,
+) -> dict[str, Any]:
+    """Roll ``policy`` out once per seed and score each episode.
+
+    The score of an episode is the maximum reward over its steps up to its
+    first ``done`` (Push-T: reward = clip(coverage/0.95, 0, 1), so this is the
+    paper's Push-T score); ``success`` is whether ``success_key`` was ever set
+    (the success rate of the other tasks). Envs run ``num_envs`` at a time in
+    a ``SerialEnv`` (or ``ParallelEnv``) so the policy plans for all of them in
+    one batched call. ``policy`` is a receding-horizon executor (e.g.
+    ``EnvPolicy.multistep()``).
+
+    Returns a dict with ``per_seed`` (seed, score, success, length), ``score``
+    (mean), ``success_rate``.
+
+    Example:
+        >>> from torchrl_hdp.envs.pusht import PushTEnv
+        >>> from torchrl_hdp.eval.policy import EnvPolicy
+        >>> from torchrl_hdp import Actor, HDPPolicy
+        >>> planner = HDPPolicy(None, Actor(20, 2, 0, down_dims=(16, 32)), T_a=8)
+        >>> res = evaluate(EnvPolicy(planner, None).multistep(), lambda s: PushTEnv(seed=s),
+        ...                [0, 1], max_steps=16, num_envs=2)
+        >>> len(res["per_seed"]), 0.0 <= res["score"] <= 1.0
+        (2, True)
+    """
+    seeds = list(seeds)
+    per_seed: list[dict[str, Any]] = []
+    for start in range(0, len(seeds), num_envs):
+        chunk = seeds[start:start + num_envs]
+        fns = [(lambda s=s: make_env(s)) for s in chunk]
+        batched = (ParallelEnv if parallel and len(chunk) > 1 else SerialEnv)(len(chunk), fns)
+        env = TransformedEnv(batched, observation_history(T_o, observation_keys))
+        try:
+            with torch.no_grad(), set_exploration_type(exploration):
+                td = env.rollout(max_steps, policy, break_when_any_done=False)
+        finally:
+            env.close()
+        reward = td["next", "reward"].reshape(len(chunk), -1)
+        done = td["next", "done"].reshape(len(chunk), -1)
+        success = td["next", success_key].reshape(len(chunk), -1) if (
+            "next", success_key) in td.keys(True) else torch.zeros_like(done)
+        steps = torch.arange(reward.shape[1])
+        for i, seed in enumerate(chunk):
+            # envs auto-reset after done: only the first episode counts
+            first = int(steps[done[i]].min()) if done[i].any() else reward.shape[1] - 1
+            per_seed.append({
+                "seed": seed,
+                "score": float(reward[i, : first + 1].max()),
+                "success": bool(success[i, : first + 1].any()),
+                "length": first + 1,
+            })
+    return {
+        "per_seed": per_seed,
+        "score": statistics.fmean(r["score"] for r in per_seed),
+        "success_rate": statistics.fmean(float(r["success"]) for r in per_seed),
+    }
+
+
+def protocol_summary(histories: Sequence[Sequence[float]], last: int = 10) -> dict[str, float]:
+    """Max and mean-of-last-``last`` checkpoint scores, averaged over training seeds.
+
+    ``histories[s]`` is the list of checkpoint scores (in training order) of
+    training seed ``s`` — the paper reports both numbers as "max / avg".
+
+    >>> protocol_summary([[0.1, 0.5, 0.4], [0.3, 0.2, 0.6]], last=2)
+    {'max': 0.55, 'last': 0.425, 'n_seeds': 2}
+    """
+    if not histories or any(len(h) == 0 for h in histories):
+        raise ValueError("protocol_summary needs at least one score per training seed")
+    best = statistics.fmean(max(h) for h in histories)
+    tail = statistics.fmean(statistics.fmean(h[-last:]) for h in histories)
+    return {"max": round(best, 6), "last": round(tail, 6), "n_seeds": len(histories)}
+
+
+def write_json(obj: Any, path: str | os.PathLike) -> Path:
+    """Write JSON atomically (temp file in the same folder, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=2)
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,343 @@
+"""The HDP training loop used by every recipe: schedule, optimisers, EMA, checkpoints, logs.
+
+The paper's (and the official implementation's) order is ``"sequential"``:
+the Guider and the Critic are trained first, then the Actor against the
+frozen Critic. ``"joint"`` trains all three on every batch. Steps are
+gradient steps; a checkpoint holds everything needed to continue exactly
+(models, EMA copies, critic targets, optimisers, schedulers, normaliser,
+every RNG, the step counter and the config) and is written atomically, so a
+run killed at any moment restarts from its last checkpoint when the same
+command is run again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import random
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+from torchrl.record.loggers import Logger, get_logger
+from tqdm.auto import tqdm
+
+from .data import ActionNoise, Normaliser
+from .objectives import HDPLoss
+from .objectives.ema import PowerEMA
+
+__all__ = ["TrainConfig", "Trainer", "cosine_with_warmup", "atomic_save"]
+
+
+@dataclass
+class TrainConfig:
+    """Hyper-parameters of a training run (defaults: the paper's appendix tables).
+
+    ``pretrain_steps`` Guider + Critic steps, then ``actor_steps`` Actor steps
+    (``schedule="sequential"``); with ``schedule="joint"`` all three train for
+    ``actor_steps`` steps and ``pretrain_steps`` is ignored.
+    """
+
+    seed: int = 0
+    schedule: str = "sequential"
+    pretrain_steps: int = 1000
+    actor_steps: int = 1000
+    batch_size: int = 256
+    lr_guider: float = 1e-3
+    lr_critic: float = 1e-3
+    lr_actor: float = 1e-4
+    weight_decay: float = 1e-6
+    betas: tuple[float, float] = (0.95, 0.999)
+    warmup_steps: int = 500
+    ema_power: float = 0.75
+    ema_max: float = 0.9999
+    log_every: int = 50
+    ckpt_every: int = 500
+    eval_every: int = 0
+    logger: str = "csv"
+    out_dir: str = "outputs/run"
+    progress: bool = True
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.schedule not in ("sequential", "joint"):
+            raise ValueError(f"schedule must be 'sequential' or 'joint', got {self.schedule!r}")
+        self.betas = tuple(self.betas)  # OmegaConf gives lists
+
+    @property
+    def total_steps(self) -> int:
+        pre = self.pretrain_steps if self.schedule == "sequential" else 0
+        return pre + self.actor_steps
+
+
+def cosine_with_warmup(
+    optimizer: torch.optim.Optimizer, warmup_steps: int, total_steps: int
+) -> torch.optim.lr_scheduler.LambdaLR:
+    """Linear warm-up to the base lr, then a half cosine to 0 (Diffusion Policy's schedule).
+
+    >>> opt = torch.optim.SGD([nn.Parameter(torch.zeros(1))], lr=1.0)
+    >>> sched = cosine_with_warmup(opt, 2, 10)
+    >>> [round(sched.lr_lambdas[0](s), 3) for s in (0, 1, 2, 6, 10)]
+    [0.0, 0.5, 1.0, 0.5, 0.0]
+    """
+    total = max(total_steps, 1)
+
+    def factor(step: int) -> float:
+        if step < warmup_steps:
+            return step / max(1, warmup_steps)
+        progress = (step - warmup_steps) / max(1, total - warmup_steps)
+        return max(0.0, 0.5 * (1.0 + math.cos(math.pi * min(progress, 1.0))))
+
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+
+
+def atomic_save(obj: Any, path: str | os.PathLike) -> None:
+    """``torch.save`` to a temporary file in the same folder, then rename over ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _rng_state() -> dict[str, Any]:
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
+            "python": random.getstate()}
+
+
+def _set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+
+
+class Trainer:
+    """Trains an :class:`~torchrl_hdp.objectives.HDPLoss` on a replay buffer of HDP tuples.
+
+    Each gradient step samples one batch from ``replay_buffer``. The Guider
+    and the Actor learn from the clean batch; the Critic learns from a copy
+    with ``action_noise`` applied (eq. 431–433, as the official code does: the
+    noise augments the critic's data only). Targets follow TorchRL's
+    ``SoftUpdate`` after each critic step; the Actor and Guider have
+    :class:`~torchrl_hdp.objectives.ema.PowerEMA` copies, used for evaluation.
+
+    ``eval_fn(trainer, step) -> dict`` runs every ``eval_every`` steps (and at
+    the end); its scalars are logged and kept in ``trainer.eval_history``.
+
+    Example:
+        >>> # see recipes/pusht.py for a complete run
+        >>> Trainer.checkpoint_name
+        'last.pt'
+    """
+
+    checkpoint_name = "last.pt"
+
+    def __init__(
+        self,
+        loss: HDPLoss,
+        replay_buffer: Any,
+        config: TrainConfig,
+        *,
+        normaliser: Normaliser | None = None,
+        action_noise: ActionNoise | None = None,
+        eval_fn: Callable[[Trainer, int], dict[str, float]] | None = None,
+        logger: Logger | None = None,
+    ) -> None:
+        self.loss = loss
+        self.rb = replay_buffer
+        self.cfg = config
+        self.normaliser = normaliser
+        self.action_noise = action_noise
+        self.eval_fn = eval_fn
+        self.out_dir = Path(config.out_dir)
+        self.step = 0
+        self.eval_history: list[dict[str, float]] = []
+        torch.manual_seed(config.seed)
+        np.random.seed(config.seed)
+        random.seed(config.seed)
+
+        c = config
+        opt = dict(weight_decay=c.weight_decay, betas=c.betas)
+        self.optimizers: dict[str, torch.optim.Optimizer] = {}
+        self.schedulers: dict[str, torch.optim.lr_scheduler.LambdaLR] = {}
+        self.emas: dict[str, PowerEMA] = {}
+        pre = c.pretrain_steps if c.schedule == "sequential" else c.actor_steps
+        parts: list[tuple[str, nn.Module | None, float, int]] = [
+            ("guider", loss.guider_loss, c.lr_guider, pre),
+            ("critic", loss.critic_loss, c.lr_critic, pre),
+            ("actor", loss.actor_loss, c.lr_actor, c.actor_steps),
+        ]
+        for name, part, lr, steps in parts:
+            if part is None:
+                continue
+            params = [p for p in part.parameters() if p.requires_grad]
+            self.optimizers[name] = torch.optim.AdamW(params, lr=lr, **opt)
+            self.schedulers[name] = cosine_with_warmup(self.optimizers[name], c.warmup_steps, steps)
+        self.emas["actor"] = PowerEMA(loss.actor_loss.actor_network, c.ema_power, c.ema_max)
+        if loss.guider_loss is not None:
+            self.emas["guider"] = PowerEMA(loss.guider_loss.guider_network, c.ema_power, c.ema_max)
+        self.logger = logger if logger is not None else self._make_logger()
+
+    # ------------------------------------------------------------------ helpers
+    def _make_logger(self) -> Logger:
+        kind = self.cfg.logger
+        log_dir = str(self.out_dir / "logs")
+        return get_logger(kind, logger_name=log_dir, experiment_name="hdp")
+
+    @property
+    def ema_actor(self) -> nn.Module:
+        """The Actor's EMA copy (use it for evaluation and inference)."""
+        return self.emas["actor"].ema
+
+    @property
+    def ema_guider(self) -> nn.Module | None:
+        return self.emas["guider"].ema if "guider" in self.emas else None
+
+    def _phase(self, step: int) -> tuple[str, ...]:
+        if self.cfg.schedule == "joint":
+            return ("guider", "critic", "actor")
+        return ("guider", "critic") if step < self.cfg.pretrain_steps else ("actor",)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        transforms = {}
+        if self.action_noise is not None:
+            transforms["action_noise"] = self.action_noise.generator.get_state()
+        sampler = self.rb.sampler
+        return {
+            "step": self.step,
+            "config": dataclasses.asdict(self.cfg),
+            "loss": self.loss.state_dict(),
+            "emas": {k: v.state_dict() for k, v in self.emas.items()},
+            "optimizers": {k: v.state_dict() for k, v in self.optimizers.items()},
+            "schedulers": {k: v.state_dict() for k, v in self.schedulers.items()},
+            "normaliser": None if self.normaliser is None else self.normaliser.state_dict(),
+            "sampler": sampler.state_dict() if hasattr(sampler, "state_dict") else None,
+            "generators": transforms,
+            "rng": _rng_state(),
+            "eval_history": self.eval_history,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.loss.load_state_dict(state["loss"])
+        for k, v in state["emas"].items():
+            self.emas[k].load_state_dict(v)
+        for k, v in state["optimizers"].items():
+            self.optimizers[k].load_state_dict(v)
+        for k, v in state["schedulers"].items():
+            self.schedulers[k].load_state_dict(v)
+        if state["normaliser"] is not None and self.normaliser is not None:
+            self.normaliser.load_state_dict(state["normaliser"])
+        if state["sampler"] is not None:
+            self.rb.sampler.load_state_dict(state["sampler"])
+        if "action_noise" in state["generators"] and self.action_noise is not None:
+            self.action_noise.generator.set_state(state["generators"]["action_noise"])
+        _set_rng_state(state["rng"])
+        self.eval_history = list(state.get("eval_history", []))
+        self.step = int(state["step"])
+
+    def save_checkpoint(self) -> Path:
+        path = self.out_dir / self.checkpoint_name
+        atomic_save(self.state_dict(), path)
+        return path
+
+    def maybe_resume(self) -> bool:
+        """Load ``out_dir/last.pt`` if it exists; True when a run was resumed."""
+        path = self.out_dir / self.checkpoint_name
+        if not path.exists():
+            return False
+        self.load_state_dict(torch.load(path, weights_only=False))
+        return True
+
+    # ------------------------------------------------------------------ training
+    def train_step(self, batch: TensorDictBase) -> dict[str, float]:
+        """One gradient step of every network in the current phase; returns the losses."""
+        phase = self._phase(self.step)
+        logs: dict[str, float] = {}
+        losses: dict[str, torch.Tensor] = {}
+        if "guider" in phase and self.loss.guider_loss is not None:
+            losses["guider"] = self._sum(self.loss.guider_loss(batch), logs)
+        if "critic" in phase and self.loss.critic_loss is not None:
+            critic_batch = batch
+            if self.action_noise is not None:
+                critic_batch = self.action_noise(batch.clone())
+            losses["critic"] = self._sum(self.loss.critic_loss(critic_batch), logs)
+        if "actor" in phase:
+            losses["actor"] = self._sum(self.loss.actor_loss(batch), logs)
+        for name, value in logs.items():
+            if not math.isfinite(value):
+                raise FloatingPointError(
+                    f"{name} is {value} at step {self.step}; training stopped, the last good "
+                    f"checkpoint is {self.out_dir / self.checkpoint_name}"
+                )
+        for name, value in losses.items():
+            opt = self.optimizers[name]
+            opt.zero_grad(set_to_none=True)
+            value.backward()
+            opt.step()
+            self.schedulers[name].step()
+            if name in self.emas:
+                self.emas[name].step()
+        if "critic" in losses and self.loss.target_updater is not None:
+            self.loss.target_updater.step()
+        return logs
+
+    @staticmethod
+    def _sum(out: TensorDictBase, logs: dict[str, float]) -> torch.Tensor:
+        total = 0.0
+        for key, value in out.items():
+            name = key if isinstance(key, str) else "/".join(key)
+            if name.startswith("loss_"):
+                total = total + value
+            if value.numel() == 1:
+                logs[name] = float(value.detach())
+        return total
+
+    def fit(self) -> list[dict[str, float]]:
+        """Run (or resume) training to ``total_steps``; returns the evaluation history."""
+        cfg = self.cfg
+        total = cfg.total_steps
+        bar = tqdm(total=total, initial=self.step, disable=not cfg.progress, desc="HDP")
+        while self.step < total:
+            batch = self.rb.sample()
+            logs = self.train_step(batch)
+            self.step += 1
+            bar.update(1)
+            if self.step % cfg.log_every == 0 or self.step == total:
+                for name, value in logs.items():
+                    self.logger.log_scalar(name, value, step=self.step)
+                bar.set_postfix({k: f"{v:.4g}" for k, v in logs.items() if k.startswith("loss_")})
+            if cfg.eval_every and self.eval_fn is not None and (
+                self.step % cfg.eval_every == 0 or self.step == total
+            ):
+                self.evaluate()
+            if self.step % cfg.ckpt_every == 0 or self.step == total:
+                self.save_checkpoint()
+        bar.close()
+        return self.eval_history
+
+    def evaluate(self) -> dict[str, float]:
+        """Run ``eval_fn`` now and log its scalars."""
+        if self.eval_fn is None:
+            return {}
+        result = {"step": float(self.step), **self.eval_fn(self, self.step)}
+        for name, value in result.items():
+            if name != "step":
+                self.logger.log_scalar(f"eval/{name}", value, step=self.step)
+        self.eval_history.append(result)
+        return result
