@@ -1,0 +1,246 @@
+"""Benchmark of the HDP losses: oneshot vs iterative actor step, and HDP step vs diffusion BC.
+
+Measures, in one run on this machine (CPU):
+
+1. the actor-loss step (forward + backward + AdamW step) with ``denoising="oneshot"``
+   (snapshot gradient, eq. 47) vs ``"iterative"`` (full chain with gradients, eq. 46)
+   at K = 10, η = 1e-3, for the paper's 3-D Actor (obs 13-D × T_o = 2 + object point
+   cloud, action 10-D, T_p = 16, UNet down dims (128, 256, 512), one residual block);
+   time ratio (median / min / max over repeats, each repeat a pair of steps);
+2. the peak memory of each step: every mode runs in a **fresh subprocess** with
+   ``MALLOC_MMAP_THRESHOLD_=131072`` (glibc then maps and unmaps every large tensor,
+   so RSS follows live tensor memory); after two warm-up steps and ``malloc_trim``
+   the RSS is read, one measured step runs while a thread samples RSS every 0.5 ms,
+   and peak − baseline is reported. (On CPU ``tracemalloc`` does not see torch's
+   allocations, ``ru_maxrss`` keeps the warm-up's high mark, and RSS deltas inside one
+   process are blurred by the allocator's caching; a fresh process
+   per mode keeps them apart.) The warm-up steps allocate AdamW's state, so the
+   delta is the step's activations and gradients — what the two modes differ in;
+3. the full HDP step (Guider + twin Critic + Actor losses, one AdamW step each,
+   SoftUpdate) vs a plain diffusion-BC step of the same Actor (η = 0, no critic).
+
+Writes a markdown table to ``benchmarks/results/objectives.md``.
+
+Usage::
+
+    python benchmarks/bench_objectives.py                # batch 256, paper sizes
+    python benchmarks/bench_objectives.py --batch 32 --repeats 2   # quick check
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+from torchrl_hdp.modules import Actor, Critic, Guider
+from torchrl_hdp.objectives import HDPActorLoss, HDPCriticLoss, HDPLoss
+
+OBS, T_O, ACT, T_P, T_R, CON, K = 13, 2, 10, 16, 8, 8, 10
+
+
+def make_batch(batch: int, n_points: int) -> TensorDict:
+    g = torch.Generator().manual_seed(0)
+
+    def r(*s):
+        return torch.rand(*s, generator=g) * 2 - 1
+
+    return TensorDict({
+        "observation": r(batch, T_O, OBS), "point_cloud": r(batch, T_O, n_points, 3),
+        "objective_contact": r(batch, CON), "action": r(batch, T_P, ACT),
+        "noise_level": torch.randint(0, 3, (batch,), generator=g),
+        "next": {"observation": r(batch, T_O, OBS), "point_cloud": r(batch, T_O, n_points, 3),
+                 "objective_contact": r(batch, CON), "action": r(batch, T_P, ACT),
+                 "reward": torch.zeros(batch, 1), "done": torch.zeros(batch, 1, dtype=torch.bool)},
+    }, [batch])
+
+
+def make_actor() -> Actor:
+    return Actor(OBS, ACT, CON, T_O, T_P, point_cloud=True, down_dims=(128, 256, 512),
+                 n_res_blocks=1, num_diffusion_steps=K)
+
+
+def make_critic() -> Critic:
+    return Critic(OBS, ACT, CON, T_O, T_R, point_cloud=True, hidden_dims=(512, 256, 128))
+
+
+def make_guider() -> Guider:
+    return Guider(OBS, CON, T_O, point_cloud=True, hidden_dims=(1024, 512, 256),
+                  num_diffusion_steps=100)
+
+
+class ActorStep:
+    """One actor-loss step: forward, backward, AdamW (critic frozen)."""
+
+    def __init__(self, denoising: str | None) -> None:
+        torch.manual_seed(0)
+        self.actor = make_actor()
+        if denoising is None:  # plain diffusion BC: no critic at all
+            self.loss = HDPActorLoss(self.actor, None, eta=0.0)
+        else:
+            critic_loss = HDPCriticLoss(make_critic())
+            critic_loss._has_update_associated["qvalue_network"] = True
+            self.loss = HDPActorLoss(self.actor, critic_loss, eta=1e-3, denoising=denoising)
+        self.optim = torch.optim.AdamW(self.loss.parameters(), lr=1e-4, betas=(0.95, 0.999),
+                                       weight_decay=1e-6)
+
+    def __call__(self, batch: TensorDict) -> None:
+        out = self.loss(batch)
+        self.optim.zero_grad(set_to_none=True)
+        (out["loss_actor_bc"] + out["loss_actor_q"]).backward()
+        self.optim.step()
+
+
+class HDPStep:
+    """Guider + critic + actor losses, one AdamW per network, SoftUpdate on the critic."""
+
+    def __init__(self) -> None:
+        torch.manual_seed(0)
+        self.loss = HDPLoss(make_guider(), make_actor(), make_critic(), eta=1e-3)
+        lr = {"guider_loss": 1e-3, "critic_loss": 1e-3, "actor_loss": 1e-4}
+        self.optim = torch.optim.AdamW(
+            [{"params": list(getattr(self.loss, name).parameters()), "lr": v}
+             for name, v in lr.items()], betas=(0.95, 0.999), weight_decay=1e-6)
+
+    def __call__(self, batch: TensorDict) -> None:
+        out = self.loss(batch)
+        self.optim.zero_grad(set_to_none=True)
+        sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+        self.optim.step()
+        self.loss.update_targets()
+
+
+def _make(mode: str):
+    return {"oneshot": lambda: ActorStep("oneshot"), "iterative": lambda: ActorStep("iterative"),
+            "bc": lambda: ActorStep(None), "hdp": HDPStep}[mode]()
+
+
+def _rss_mib() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def mem_worker(mode: str, batch: int, n_points: int) -> dict:
+    import ctypes
+    import threading
+
+    step, td = _make(mode), make_batch(batch, n_points)
+    step(td)  # warm-up: allocates optimiser state and one-off caches
+    step(td)
+    ctypes.CDLL("libc.so.6").malloc_trim(0)  # give freed pages back before the baseline
+    base = _rss_mib()
+    peak = [base]
+    done = threading.Event()
+
+    def sample() -> None:  # torch ops release the GIL, so this samples during the step
+        while not done.is_set():
+            peak[0] = max(peak[0], _rss_mib())
+            time.sleep(0.0005)
+
+    thread = threading.Thread(target=sample)
+    thread.start()
+    step(td)
+    done.set()
+    thread.join()
+    return {"mode": mode, "base_mib": base, "peak_mib": peak[0], "delta_mib": peak[0] - base}
+
+
+def time_pair(a, b, td: TensorDict, repeats: int) -> tuple[list[float], list[float]]:
+    for _ in range(2):  # warm-up (first steps pay one-off allocation and kernel setup)
+        a(td), b(td)
+    ta, tb = [], []
+    for _ in range(repeats):  # interleaved, so machine load affects both alike
+        t0 = time.perf_counter()
+        a(td)
+        ta.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        b(td)
+        tb.append(time.perf_counter() - t0)
+    return ta, tb
+
+
+def _stats(num: list[float], den: list[float]) -> tuple[float, float, float]:
+    ratios = [x / y for x, y in zip(num, den)]
+    return statistics.median(ratios), min(ratios), max(ratios)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--points", type=int, default=256, help="points per object cloud")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--out", default=str(Path(__file__).parent / "results" / "objectives.md"))
+    p.add_argument("--mem-worker", default=None, help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.mem_worker:
+        print(json.dumps(mem_worker(args.mem_worker, args.batch, args.points)))
+        return
+
+    threads = torch.get_num_threads()
+    td = make_batch(args.batch, args.points)
+    one, it = _make("oneshot"), _make("iterative")
+    n_actor = sum(p.numel() for p in one.actor.parameters())
+    t_one, t_it = time_pair(one, it, td, args.repeats)
+    del one, it
+    bc, hdp = _make("bc"), _make("hdp")
+    t_bc, t_hdp = time_pair(bc, hdp, td, args.repeats)
+    del bc, hdp
+
+    mem = {}
+    for mode in ("oneshot", "iterative"):
+        res = subprocess.run(
+            [sys.executable, __file__, "--mem-worker", mode, "--batch", str(args.batch),
+             "--points", str(args.points)], capture_output=True, text=True, check=True,
+            # a fixed mmap threshold makes glibc map/unmap every large tensor, so the
+            # process RSS follows the live tensor memory instead of the heap's high mark
+            env={**os.environ, "MALLOC_MMAP_THRESHOLD_": "131072", "RL_WARNINGS": "0"})
+        mem[mode] = json.loads(res.stdout.strip().splitlines()[-1])
+
+    speed = _stats(t_it, t_one)
+    hdp_ratio = _stats(t_hdp, t_bc)
+    m1, mi = mem["oneshot"]["delta_mib"], mem["iterative"]["delta_mib"]
+    saving = 1 - m1 / mi
+    med = statistics.median
+    cmd = "python " + " ".join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]])
+    lines = [
+        "# HDP objectives benchmark", "",
+        f"- command: `OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', '')} {cmd}`",
+        f"- machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores "
+        f"(shared with other jobs), torch {torch.__version__}, {threads} threads, CPU",
+        f"- date: {_dt.datetime.now().isoformat(timespec='minutes')}",
+        f"- Actor: paper's 3-D Actor (obs {OBS}×{T_O} + point cloud {args.points} pts, "
+        f"action {ACT}, T_p {T_P}, down dims (128, 256, 512), 1 res block, K = {K}), "
+        f"{n_actor / 1e6:.1f} M params; batch {args.batch}; {args.repeats} repeats",
+        "- memory: peak RSS increase (sampled every 0.5 ms) of one step in a fresh process "
+        "after two warm-up steps (see the script's docstring)", "",
+        "| measurement | oneshot | iterative | ratio (median / min / max) | paper | target |",
+        "|---|---|---|---|---|---|",
+        f"| actor step time (s, median) | {med(t_one):.3f} | {med(t_it):.3f} | "
+        f"iterative/oneshot {speed[0]:.2f} / {speed[1]:.2f} / {speed[2]:.2f} | 4× | ≥ 5× |",
+        f"| actor step peak memory (MiB) | {m1:.0f} | {mi:.0f} | saving {100 * saving:.0f} % "
+        f"| 24 % | ≥ 30 % |", "",
+        "| measurement | plain diffusion BC | full HDP step | ratio (median / min / max) "
+        "| target |", "|---|---|---|---|---|",
+        f"| step time (s, median) | {med(t_bc):.3f} | {med(t_hdp):.3f} | HDP/BC "
+        f"{hdp_ratio[0]:.2f} / {hdp_ratio[1]:.2f} / {hdp_ratio[2]:.2f} | ≤ 1.3× |", "",
+        "Raw: " + json.dumps({"t_oneshot": t_one, "t_iterative": t_it, "t_bc": t_bc,
+                               "t_hdp": t_hdp, "mem": mem}),
+    ]
+    text = "\n".join(lines) + "\n"
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
