@@ -1,0 +1,152 @@
+"""Train and evaluate HDP on Push-T, end to end.
+
+    python recipes/pusht.py --preset smoke|cpu|paper [section.key=value ...]
+
+1. demonstrations: scripted expert demos in the native format (resumable);
+2. replay buffer of HDP tuples: phased objective contacts labelled on write,
+   min-max normalisation on sample;
+3. Guider + Critic, then the Actor against the frozen Critic (the official
+   order), with EMA weights, checkpoints that resume, csv logs;
+4. evaluation on the paper's test seeds (max reward per episode), results in
+   ``<out_dir>/eval.json``, a table on stdout and a rendered PNG.
+
+Running the same command again resumes from ``<out_dir>/last.pt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_hdp import Actor, Critic, Guider, HDPPolicy
+from torchrl_hdp.data import ActionNoise, Normaliser, PhasedContacts, make_replay_buffer
+from torchrl_hdp.envs.pusht import PushTEnv
+from torchrl_hdp.eval import EnvPolicy, evaluate, test_seeds, write_json
+from torchrl_hdp.objectives import HDPLoss
+from torchrl_hdp.train import TrainConfig, Trainer
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from pusht_dataset import generate  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+
+
+def load_config(preset: str, overrides: list[str]) -> DictConfig:
+    """The YAML defaults, merged with a preset and ``key=value`` overrides."""
+    base = OmegaConf.load(HERE / "pusht.yaml")
+    presets = base.pop("presets")
+    if preset not in presets:
+        raise SystemExit(f"unknown preset {preset!r}; choose from {sorted(presets)}")
+    return OmegaConf.merge(base, presets[preset], OmegaConf.from_dotlist(overrides))
+
+
+def make_modules(cfg: DictConfig) -> tuple[Guider | None, Actor, Critic | None]:
+    t, m = cfg.task, cfg.model
+    contact_dim = t.contact_dim if m.use_guider else 0
+    guider = Guider(t.obs_dim, t.contact_dim, t.T_o, hidden_dims=tuple(m.guider_hidden),
+                    num_diffusion_steps=m.guider_steps) if m.use_guider else None
+    actor = Actor(t.obs_dim, t.action_dim, contact_dim, t.T_o, t.T_p,
+                  down_dims=tuple(m.down_dims), n_res_blocks=m.n_res_blocks,
+                  num_diffusion_steps=m.actor_steps)
+    critic = Critic(t.obs_dim, t.action_dim, contact_dim, t.T_o, t.T_r,
+                    hidden_dims=tuple(m.critic_hidden)) if cfg.loss.eta > 0 else None
+    return guider, actor, critic
+
+
+def make_data(cfg: DictConfig):
+    t, d = cfg.task, cfg.data
+    episodes = generate(d.root, d.n_demos, seed=d.seed, imperfect=d.imperfect,
+                        max_steps=t.max_steps)
+    normaliser = Normaliser(n_fingers=t.n_fingers, contact_obs_dims=list(t.contact_obs_dims))
+    normaliser.fit(episodes)
+    labeller = PhasedContacts(T_r=t.T_r, R=t.R, tau_l=t.tau_l, tau_r=math.radians(t.tau_r_deg),
+                              tau_f=t.tau_f)
+    # the buffer is derived from the episodes: rebuilt from scratch on every (re)start
+    scratch = Path(cfg.train.out_dir) / "buffer"
+    shutil.rmtree(scratch, ignore_errors=True)
+    rb = make_replay_buffer(
+        episodes, T_o=t.T_o, T_p=t.T_p, T_r=t.T_r, batch_size=cfg.train.batch_size,
+        storage="memmap", scratch_dir=str(scratch),
+        transforms=[labeller, normaliser], seed=cfg.train.seed,
+        observation_keys=("observation",),
+    )
+    # minor noise is clipped to half a finger radius, in normalised action units (eq. 431)
+    half = 0.5 * t.finger_radius * float(normaliser.act_scale.mean())
+    noise = ActionNoise(tau_n1=-half, tau_n2=half, seed=cfg.train.seed)
+    return episodes, rb, normaliser, noise
+
+
+def make_eval(cfg: DictConfig, normaliser: Normaliser):
+    t, e = cfg.task, cfg.eval
+
+    def planner(trainer: Trainer) -> EnvPolicy:
+        guider = trainer.ema_guider
+        actor = trainer.ema_actor
+        return EnvPolicy(HDPPolicy(copy.deepcopy(guider) if guider is not None else None,
+                                   copy.deepcopy(actor), T_a=t.T_a), normaliser)
+
+    def run(trainer: Trainer, seeds: list[int]) -> dict:
+        def make_env(seed: int) -> PushTEnv:
+            return PushTEnv(seed=seed, max_steps=t.max_steps)
+
+        return evaluate(planner(trainer).multistep(), make_env, seeds, T_o=t.T_o,
+                        max_steps=t.max_steps, num_envs=e.num_envs, parallel=e.parallel)
+
+    def periodic(trainer: Trainer, step: int) -> dict[str, float]:
+        res = run(trainer, test_seeds(e.periodic_seeds))
+        return {"score": res["score"], "success_rate": res["success_rate"]}
+
+    return run, periodic, planner
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("overrides", nargs="*", help="section.key=value")
+    args = parser.parse_args(argv)
+    cfg = load_config(args.preset, args.overrides)
+    out = Path(cfg.train.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(cfg, out / "config.yaml")
+    torch.manual_seed(cfg.train.seed)
+
+    t0 = time.perf_counter()
+    episodes, rb, normaliser, noise = make_data(cfg)
+    guider, actor, critic = make_modules(cfg)
+    loss = HDPLoss(guider, actor, critic, eta=cfg.loss.eta, denoising=cfg.loss.denoising,
+                   gamma=cfg.loss.gamma, tau=cfg.loss.tau)
+    run_eval, periodic, planner = make_eval(cfg, normaliser)
+    train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train, resolve=True))
+    trainer = Trainer(loss, rb, train_cfg, normaliser=normaliser, action_noise=noise,
+                      eval_fn=periodic)
+    if trainer.maybe_resume():
+        print(f"resumed from {out / Trainer.checkpoint_name} at step {trainer.step}")
+    trainer.fit()
+    train_time = time.perf_counter() - t0
+
+    final = run_eval(trainer, test_seeds(cfg.eval.n_seeds))
+    result = {
+        "preset": args.preset, "steps": trainer.step, "train_seconds": round(train_time, 1),
+        "score": final["score"], "success_rate": final["success_rate"],
+        "periodic": trainer.eval_history, "per_seed": final["per_seed"],
+    }
+    write_json(result, out / "eval.json")
+    print(f"\n| preset | steps | demos | test seeds | score (mean max reward) | success |"
+          f"\n|---|---|---|---|---|---|"
+          f"\n| {args.preset} | {trainer.step} | {len(episodes)} | {cfg.eval.n_seeds} | "
+          f"{final['score']:.3f} | {final['success_rate']:.2f} |")
+    print(f"results: {out / 'eval.json'}; logs: {out / 'logs'}")
+    return result
+
+
+if __name__ == "__main__":
+    main()
