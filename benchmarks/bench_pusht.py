@@ -97,6 +97,68 @@ def _stats(xs: list[float]) -> str:
     return f"{statistics.median(xs):,.0f} | {min(xs):,.0f} | {max(xs):,.0f}"
 
 
+def _expert_episode(args: tuple[int, bool, int]) -> tuple[int, bool, int, float, float]:
+    from torchrl_hdp.experts.pusht import PushTExpert
+
+    seed, imperfect, n_candidates = args
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    ep = PushTExpert(seed=0, imperfect=imperfect, n_candidates=n_candidates).run_episode(seed)
+    dt = time.perf_counter() - t0
+    cov = float(ep["next", "coverage"].max())
+    return seed, bool(ep["next", "success"][-1].item()), ep.shape[0], cov, dt
+
+
+def expert_report(n: int, workers: int, n_candidates: int, out: str) -> str:
+    """Run the scripted expert (clean and imperfect) on seeds ``0..n-1``; write a markdown report.
+
+    Example:
+        >>> expert_report(2, 1, 16, "/tmp/pusht_expert.md")  # doctest: +SKIP
+    """
+    import multiprocessing as mp
+
+    lines = [
+        "# Push-T scripted expert",
+        "",
+        f"- command: `OMP_NUM_THREADS=1 python benchmarks/bench_pusht.py --expert {n} "
+        f"--workers {workers} --candidates {n_candidates}`",
+        f"- machine: {os.cpu_count()} cores (shared with other jobs), {workers} worker processes; "
+        f"date {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')}",
+        f"- episodes: reference initial states for seeds 0..{n - 1}, expert seed 0, "
+        "max 300 steps, success = coverage > 0.95",
+        "",
+        "| mode | success | episode length mean / median / p90 (all) | length of successes "
+        "mean | max coverage mean (failures) | time/episode mean / max (s) | wall (s) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    details = []
+    for imperfect in (False, True):
+        t0 = time.perf_counter()
+        with mp.get_context("fork").Pool(workers) as pool:
+            res = pool.map(_expert_episode, [(s, imperfect, n_candidates) for s in range(n)], 1)
+        wall = time.perf_counter() - t0
+        ok = np.array([r[1] for r in res])
+        ln = np.array([r[2] for r in res])
+        cov = np.array([r[3] for r in res])
+        dt = np.array([r[4] for r in res])
+        fail_cov = f"{cov[~ok].mean():.3f}" if (~ok).any() else "-"
+        lines.append(
+            f"| {'imperfect' if imperfect else 'clean'} | {ok.sum()}/{n} ({ok.mean():.0%}) | "
+            f"{ln.mean():.0f} / {np.median(ln):.0f} / {np.percentile(ln, 90):.0f} | "
+            f"{ln[ok].mean():.0f} | {fail_cov} | {dt.mean():.2f} / {dt.max():.2f} | {wall:.0f} |"
+        )
+        hist, edges = np.histogram(ln[ok], bins=[0, 50, 100, 150, 200, 250, 301])
+        details.append(
+            f"- {'imperfect' if imperfect else 'clean'}: failed seeds "
+            f"{[r[0] for r in res if not r[1]]}; successful-episode lengths by bin "
+            + ", ".join(f"{int(a)}-{int(b) - 1}: {h}" for a, b, h in zip(edges, edges[1:], hist))
+        )
+    text = "\n".join(lines + [""] + details + [""])
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    Path(out).write_text(text)
+    return text
+
+
 def main() -> None:
     """Run the benchmark and print/write a markdown table.
 
@@ -108,9 +170,17 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--parallel-steps", type=int, default=1000)
-    parser.add_argument("--out", default="benchmarks/results/pusht_env.md")
+    parser.add_argument("--out", default=None)
+    parser.add_argument("--expert", type=int, default=0, help="run N expert episodes instead")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--candidates", type=int, default=48)
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.expert:
+        out = args.out or "benchmarks/results/pusht_expert.md"
+        print(expert_report(args.expert, args.workers, args.candidates, out))
+        return
+    args.out = args.out or "benchmarks/results/pusht_env.md"
 
     env = PushTEnv(seed=0)
     env_steps_per_s(env, 200)  # warm-up
