@@ -27,7 +27,13 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_hdp import Actor, Critic, Guider, HDPPolicy
-from torchrl_hdp.data import ActionNoise, Normaliser, PhasedContacts, make_replay_buffer
+from torchrl_hdp.data import (
+    ActionNoise,
+    Normaliser,
+    PhasedContacts,
+    load_meta,
+    make_replay_buffer,
+)
 from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.eval import EnvPolicy, evaluate, test_seeds, write_json
 from torchrl_hdp.objectives import HDPLoss
@@ -40,12 +46,37 @@ HERE = Path(__file__).resolve().parent
 
 
 def load_config(preset: str, overrides: list[str]) -> DictConfig:
-    """The YAML defaults, merged with a preset and ``key=value`` overrides."""
+    """The YAML defaults, merged with a preset and ``key=value`` overrides.
+
+    Unknown presets and unknown keys are errors that list the valid ones.
+    """
     base = OmegaConf.load(HERE / "pusht.yaml")
     presets = base.pop("presets")
     if preset not in presets:
-        raise SystemExit(f"unknown preset {preset!r}; choose from {sorted(presets)}")
-    return OmegaConf.merge(base, presets[preset], OmegaConf.from_dotlist(overrides))
+        raise SystemExit(f"unknown preset {preset!r}; valid presets: {sorted(presets)}")
+    OmegaConf.set_struct(base, True)
+    for layer, name in ((presets[preset], f"preset {preset!r}"),
+                        (OmegaConf.from_dotlist(overrides), "the command line")):
+        for key in _leaf_keys(layer):
+            section, _, leaf = key.rpartition(".")
+            parent = OmegaConf.select(base, section) if section else base
+            if parent is None:
+                raise SystemExit(f"unknown config section {section!r} in {key!r} (from {name}); "
+                                 f"valid sections: {sorted(base)}")
+            if not isinstance(parent, DictConfig) or leaf not in parent:
+                valid = sorted(parent.keys()) if isinstance(parent, DictConfig) else sorted(base)
+                raise SystemExit(f"unknown config key {key!r} (from {name}); valid keys "
+                                 f"{'in ' + repr(section) if section else 'at the top'}: {valid}")
+        base = OmegaConf.merge(base, layer)
+    return base
+
+
+def _leaf_keys(cfg: DictConfig, prefix: str = "") -> list[str]:
+    keys = []
+    for k, v in cfg.items():
+        path = f"{prefix}{k}"
+        keys += _leaf_keys(v, path + ".") if isinstance(v, DictConfig) else [path]
+    return keys
 
 
 def make_modules(cfg: DictConfig) -> tuple[Guider | None, Actor, Critic | None]:
@@ -65,10 +96,11 @@ def make_data(cfg: DictConfig):
     t, d = cfg.task, cfg.data
     episodes = generate(d.root, d.n_demos, seed=d.seed, imperfect=d.imperfect,
                         max_steps=t.max_steps)
+    check_dataset(episodes, d.root, cfg)
     normaliser = Normaliser(n_fingers=t.n_fingers, contact_obs_dims=list(t.contact_obs_dims))
     normaliser.fit(episodes)
     labeller = PhasedContacts(T_r=t.T_r, R=t.R, tau_l=t.tau_l, tau_r=math.radians(t.tau_r_deg),
-                              tau_f=t.tau_f)
+                              tau_f=t.tau_f, scheme=t.contact_scheme)
     # the buffer is derived from the episodes: rebuilt from scratch on every (re)start
     scratch = Path(cfg.train.out_dir) / "buffer"
     shutil.rmtree(scratch, ignore_errors=True)
@@ -82,6 +114,23 @@ def make_data(cfg: DictConfig):
     half = 0.5 * t.finger_radius * float(normaliser.act_scale.mean())
     noise = ActionNoise(tau_n1=-half, tau_n2=half, seed=cfg.train.seed)
     return episodes, rb, normaliser, noise
+
+
+def check_dataset(episodes: list, root: str, cfg: DictConfig) -> None:
+    """A dataset of another task (or other dims) is an error naming what differs."""
+    meta = load_meta(root)
+    if meta.get("task") != "pusht":
+        raise SystemExit(f"{root}: meta.json names task {meta.get('task')!r}, expected 'pusht'")
+    t = cfg.task
+    want = {"observation": (t.obs_dim,), "action": (t.action_dim,),
+            "fingers": (t.n_fingers, 2), "in_contact": (t.n_fingers,), "object_pose": (3,)}
+    for i, ep in enumerate(episodes):
+        for key, shape in want.items():
+            if key not in ep.keys():
+                raise SystemExit(f"{root}: episode {i} has no {key!r} (keys: {sorted(ep.keys())})")
+            if tuple(ep[key].shape[1:]) != shape:
+                raise SystemExit(f"{root}: episode {i} {key!r} has per-step shape "
+                                 f"{tuple(ep[key].shape[1:])}, the config expects {shape}")
 
 
 def make_eval(cfg: DictConfig, normaliser: Normaliser):
@@ -110,10 +159,17 @@ def make_eval(cfg: DictConfig, normaliser: Normaliser):
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--preset", default="cpu")
-    parser.add_argument("overrides", nargs="*", help="section.key=value")
+    parser.add_argument("--preset", default=None, help="smoke | cpu (default) | paper")
+    parser.add_argument("overrides", nargs="*", help="preset=NAME and section.key=value")
     args = parser.parse_args(argv)
-    cfg = load_config(args.preset, args.overrides)
+    # Hydra-style `preset=smoke` works as well as `--preset smoke`
+    presets = [o.split("=", 1)[1] for o in args.overrides if o.startswith("preset=")]
+    overrides = [o for o in args.overrides if not o.startswith("preset=")]
+    for o in overrides:
+        if "=" not in o:
+            raise SystemExit(f"override {o!r} must look like section.key=value")
+    args.preset = args.preset or (presets[-1] if presets else "cpu")
+    cfg = load_config(args.preset, overrides)
     out = Path(cfg.train.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(cfg, out / "config.yaml")
@@ -125,7 +181,10 @@ def main(argv: list[str] | None = None) -> dict:
     loss = HDPLoss(guider, actor, critic, eta=cfg.loss.eta, denoising=cfg.loss.denoising,
                    gamma=cfg.loss.gamma, tau=cfg.loss.tau)
     run_eval, periodic, planner = make_eval(cfg, normaliser)
-    train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train, resolve=True))
+    # what a checkpoint must agree with to be resumed (see Trainer.load_state_dict)
+    signature = OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["task", "model", "loss"]),
+                                       resolve=True)
+    train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train, resolve=True), extra=signature)
     trainer = Trainer(loss, rb, train_cfg, normaliser=normaliser, action_noise=noise,
                       eval_fn=periodic)
     if trainer.maybe_resume():

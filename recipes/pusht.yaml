@@ -16,6 +16,7 @@ task:
   tau_f: 7.5           # px (a quarter of the 30 px end-effector)
   finger_radius: 15.0  # px; minor action noise is clipped to half of it
   max_steps: 300
+  contact_scheme: phased   # phased | nearest | none (the paper's OC ablation)
 data:
   root: outputs/data/pusht
   n_demos: 200
@@ -50,6 +51,7 @@ train:
   eval_every: 10000
   logger: csv
   out_dir: outputs/pusht
+  progress: true
 eval:
   n_seeds: 50          # test seeds 100000 … 100049
   periodic_seeds: 10
@@ -62,8 +64,8 @@ presets:
     model: {down_dims: [16, 32], guider_hidden: [32, 32], critic_hidden: [32, 32], guider_steps: 10}
     train: {pretrain_steps: 10, actor_steps: 10, batch_size: 8, warmup_steps: 2, log_every: 5,
             ckpt_every: 10, eval_every: 20, out_dir: outputs/pusht_smoke, progress: false}
-    eval: {n_seeds: 2, periodic_seeds: 1, num_envs: 2}
-    task: {max_steps: 24}
+    eval: {n_seeds: 50, periodic_seeds: 2, num_envs: 25}   # all 50 test seeds, short episodes
+    task: {max_steps: 16}
   cpu:                 # this 2-core CPU: a real but small run (see README for the time)
     data: {n_demos: 100}
     model: {down_dims: [64, 128, 256]}

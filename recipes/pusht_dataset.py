@@ -17,7 +17,7 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from torchrl_hdp.data import load_dataset, write_episode, write_meta
+from torchrl_hdp.data import load_dataset, load_meta, write_episode, write_meta
 
 KEEP = ("observation", "action", "agent_pos", "block_pose", "keypoints", "fingers",
         "in_contact", "contact_point", "object_pose", "coverage", "reward", "seed")
@@ -46,11 +46,20 @@ def generate(
     root = Path(root)
     if 1000 * seed + n > 100_000:
         raise ValueError(f"data seed {seed} with n={n} would overlap the test seeds 100000+")
-    write_meta(root, {
+    meta = {
         "task": "pusht", "n_demos": n, "data_seed": seed, "imperfect": imperfect,
         "expert": "torchrl_hdp.experts.pusht.PushTExpert", "max_steps": max_steps,
         "keys": list(KEEP), "contact": {"n_fingers": 1, "layout": "[x, y, flag]"},
-    })
+    }
+    if (root / "meta.json").exists():
+        # never mix demos of another task or another generator setting into one folder
+        old = load_meta(root)
+        for key in ("task", "data_seed", "imperfect", "max_steps"):
+            if old.get(key) != meta[key]:
+                raise SystemExit(f"{root}: meta.json names {key}={old.get(key)!r}, this run "
+                                 f"wants {meta[key]!r}; use another data.root")
+        meta["n_demos"] = max(n, int(old.get("n_demos", 0)))
+    write_meta(root, meta)
     missing = [i for i in range(n) if not _episode_dir(root, i).exists()]
     jobs = [(str(root), i, seed, imperfect, max_steps) for i in missing]
     if jobs:

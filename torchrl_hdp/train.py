@@ -115,6 +115,16 @@ def atomic_save(obj: Any, path: str | os.PathLike) -> None:
         raise
 
 
+def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
 def _rng_state() -> dict[str, Any]:
     return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
             "python": random.getstate()}
@@ -234,7 +244,25 @@ class Trainer:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.loss.load_state_dict(state["loss"])
+        """Restore a :meth:`state_dict`; a checkpoint of another configuration is an error.
+
+        ``config.extra`` (the recipe puts the task, model and loss sections
+        there) must match, and so must every parameter shape: nothing is
+        loaded partially.
+        """
+        saved = _flatten(state["config"].get("extra", {}))
+        current = _flatten(self.cfg.extra)
+        diff = sorted(k for k in set(saved) | set(current) if saved.get(k) != current.get(k))
+        if diff:
+            shown = ", ".join(f"{k}: {saved.get(k)!r} -> {current.get(k)!r}" for k in diff[:8])
+            raise ValueError(
+                f"the checkpoint was written with another configuration ({len(diff)} keys "
+                f"differ: {shown}); use another out_dir or the same config"
+            )
+        try:
+            self.loss.load_state_dict(state["loss"])
+        except RuntimeError as err:
+            raise ValueError(f"the checkpoint's networks do not fit this model: {err}") from err
         for k, v in state["emas"].items():
             self.emas[k].load_state_dict(v)
         for k, v in state["optimizers"].items():

@@ -1,0 +1,87 @@
+"""The Push-T recipe end to end (smoke preset) and its bad-input errors."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+pytest.importorskip("pymunk")
+ROOT = Path(__file__).resolve().parents[1]
+RECIPE = ROOT / "recipes" / "pusht.py"
+
+
+def run(*args, cwd, check=True):
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, str(RECIPE), *args], cwd=cwd, env=env,
+                         capture_output=True, text=True, timeout=600)
+    if check and out.returncode != 0:
+        raise AssertionError(out.stdout[-2000:] + out.stderr[-4000:])
+    return out
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    cwd = tmp_path_factory.mktemp("smoke")
+    out = run("preset=smoke", cwd=cwd)
+    return cwd, out
+
+
+def test_smoke_outputs_are_well_formed(smoke):
+    cwd, out = smoke
+    run_dir = cwd / "outputs" / "pusht_smoke"  # relative to the working directory
+    assert "| smoke | 20 |" in out.stdout
+    state = torch.load(run_dir / "last.pt", weights_only=False)
+    assert state["step"] == 20 and "loss" in state and "emas" in state
+    result = json.loads((run_dir / "eval.json").read_text())
+    assert len(result["per_seed"]) == 50
+    assert [r["seed"] for r in result["per_seed"]] == list(range(100000, 100050))
+    assert all(0.0 <= r["score"] <= 1.0 for r in result["per_seed"])
+    assert result["score"] == pytest.approx(
+        sum(r["score"] for r in result["per_seed"]) / 50)
+    assert (run_dir / "logs" / "hdp" / "scalars" / "loss_guider.csv").exists()
+
+
+def test_rerun_resumes_instead_of_retraining(smoke):
+    cwd, _ = smoke
+    out = run("preset=smoke", cwd=cwd)
+    assert "resumed from" in out.stdout and "at step 20" in out.stdout
+
+
+def test_incompatible_checkpoint_is_refused(smoke):
+    cwd, _ = smoke
+    out = run("preset=smoke", "model.down_dims=[8,16]", cwd=cwd, check=False)
+    assert out.returncode != 0
+    assert "another configuration (1 keys differ: model.down_dims" in out.stderr
+
+
+def test_unknown_preset_and_key(tmp_path):
+    out = run("preset=fast", cwd=tmp_path, check=False)
+    assert out.returncode != 0 and "valid presets: ['cpu', 'paper', 'smoke']" in out.stderr
+    out = run("preset=smoke", "train.sed=1", cwd=tmp_path, check=False)
+    assert "unknown config key 'train.sed'" in out.stderr and "'seed'" in out.stderr
+
+
+def test_dataset_of_another_task_is_refused(tmp_path):
+    from tensordict import TensorDict
+
+    from torchrl_hdp.data import write_episode
+
+    root = tmp_path / "data"
+    for i in range(2):
+        ep = TensorDict(observation=torch.zeros(20, 13), action=torch.zeros(20, 10),
+                        batch_size=[20])
+        write_episode(root, i, ep, meta={"task": "lift"})
+    out = run("preset=smoke", f"data.root={root}", cwd=tmp_path, check=False)
+    assert out.returncode != 0
+    assert "meta.json names task='lift', this run wants 'pusht'" in out.stderr
+    # a folder of Push-T-named data with other dims is refused by shape
+    write_episode(root, 0, TensorDict(observation=torch.zeros(20, 13), action=torch.zeros(20, 2),
+                                      batch_size=[20]), meta={"task": "pusht", "data_seed": 0,
+                  "imperfect": False, "max_steps": 16}, overwrite=True)
+    out = run("preset=smoke", f"data.root={root}", "data.n_demos=1", cwd=tmp_path, check=False)
+    expected = "episode 0 'observation' has per-step shape (13,), the config expects (20,)"
+    assert expected in out.stderr
