@@ -173,7 +173,7 @@ def main() -> None:
     parser.add_argument("--out", default=None)
     parser.add_argument("--expert", type=int, default=0, help="run N expert episodes instead")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--candidates", type=int, default=48)
+    parser.add_argument("--candidates", type=int, default=64)
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.expert:

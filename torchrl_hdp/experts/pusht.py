@@ -2,15 +2,17 @@
 
 Each *plan* samples candidate pushes: a contact point on the T's outline, the pre-push point one
 agent radius (+3 px) outside it along the edge's outward normal, a push direction (the inward
-normal turned by up to +-0.5 rad) and a push length (log-uniform, 3-70 px). Every candidate is
-simulated on a private :class:`~torchrl_hdp.envs.pusht_sim.PushTSim` (agent placed at the
-pre-push point, block at its current pose), followed by one release step, and scored by the mean
-distance of the T's 9 keypoints to the goal's. One of the *near-best* candidates is chosen at
-random (the demonstrator is multimodal: similar starts give different contact sequences).
+normal turned by up to +-0.5 rad) and a push length (log-uniform, 3-100 px, at most 20 px per
+step). When the agent already touches the T, *continued* pushes in random directions from its
+exact current state are sampled too. Every candidate is simulated on a private
+:class:`~torchrl_hdp.envs.pusht_sim.PushTSim` (the simulator is the model) and scored by the mean
+distance of the T's 9 keypoints to the goal's; candidates are ranked by cost decrease per step
+(travel estimate + push steps), and one of the *near-best* is chosen at random (the
+demonstrator is multimodal: similar starts give different contact sequences).
 
 Execution: the agent travels to the pre-push point without touching the T (straight when the
-segment keeps one agent radius of clearance, otherwise along the T's outline inflated by 23 px),
-pushes, releases, and plans again.
+segment keeps one agent radius of clearance, otherwise along the T's outline inflated by 23 px,
+cutting corners where a straight line stays clear), pushes, and plans again.
 
 ``imperfect=True`` adds what multi-human data has: hesitations (the agent holds still for a few
 steps), overshoots (a push executed 1.4-2x longer than planned, corrected by the next plans),
@@ -117,7 +119,7 @@ class PushTExpert:
         self,
         seed: int = 0,
         imperfect: bool = False,
-        n_candidates: int = 48,
+        n_candidates: int = 64,
         near_best: float = 0.15,
     ) -> None:
         self.seed = int(seed)
@@ -134,7 +136,7 @@ class PushTExpert:
         c = _EDGE_A[edge] + _EDGE_U[edge] * t[:, None]
         nrm = _EDGE_N[edge]
         delta = rng.uniform(-0.5, 0.5, size=n)
-        length = np.exp(rng.uniform(math.log(3.0), math.log(70.0), size=n))
+        length = np.exp(rng.uniform(math.log(3.0), math.log(100.0), size=n))
         return c, nrm, delta, length
 
     def plan(self, sim: PushTSim, rng: np.random.Generator) -> _Push | None:
@@ -196,7 +198,7 @@ class PushTExpert:
                 if float(np.dot([math.cos(ang), math.sin(ang)], normal)) > -0.2:
                     continue  # not a push into the block
             d = np.array([math.cos(ang), math.sin(ang)])
-            k = max(1, math.ceil(length[i] / 12.0))
+            k = max(1, math.ceil(length[i] / 20.0))
             targets = [tuple(start + d * length[i] * (m + 1) / k) for m in range(k)]
             for tgt in targets:
                 model.step(tgt)
@@ -248,7 +250,12 @@ class PushTExpert:
         path = min(options, key=len)
         if len(path) <= 2:  # already beside the goal on the detour ring
             return goal
-        return pts[path[min(len(path) - 1, 6)]]
+        # Shortcut: head for the farthest ring point (up to 150 px on) reachable in a straight
+        # line that keeps the agent 3 px off the T.
+        ahead = pts[path[1 : min(len(path), 31)]]
+        segs = shapely.linestrings(np.stack([np.broadcast_to(agent, ahead.shape), ahead], 1))
+        visible = np.flatnonzero(shapely.distance(poly, segs) >= AGENT_RADIUS + 3.0)
+        return ahead[visible[-1]] if len(visible) else pts[path[min(len(path) - 1, 4)]]
 
     # ------------------------------------------------------------------ episode
     def run_episode(
