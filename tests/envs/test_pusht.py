@@ -249,3 +249,19 @@ def test_render_png_with_overlays(tmp_path) -> None:
     assert path.stat().st_size > 1000
     with pytest.raises(ValueError, match="overlays"):
         render_pusht((100, 100), GOAL_POSE, overlays={"bogus": 1})
+
+
+def test_contact_point_on_rotated_stem_tip() -> None:
+    env = PushTEnv()
+    # Block at (256, 256) rotated by pi/2: local (u, v) -> world (256 - v, 256 + u), so the stem
+    # tip (local v = 120, |u| <= 15) is the world segment x = 136, y in [241, 271].
+    td = env.reset(reset_state=[90.0, 256.0, 256.0, 256.0, math.pi / 2])
+    for _ in range(10):
+        td = env.step(td.set("action", torch.tensor([150.0, 256.0])))["next"]
+        if td["in_contact"].item():
+            break
+    assert td["in_contact"].item()
+    cx, cy = td["contact_point"][0].tolist()
+    bx, _, th = td["block_pose"].tolist()
+    assert abs(cy - 256.0) < 0.5
+    assert abs(cx - (bx - 120.0 * math.sin(th))) < 1.0  # on the stem tip as it moves

@@ -21,7 +21,7 @@ key                shape       meaning
 ``contact_point``  (1, 2)      the last contact point of those substeps, on the block's surface,
                                world frame; 0 when not in contact
 ``object_pose``    (3,)        = ``block_pose`` (the key HDP's contact algorithm reads)
-``coverage``       (1,)        area(T n goal) / area(goal)
+``coverage``       (1,)        area(T & goal) / area(goal)
 ``success``        (1,) bool   coverage > 0.95
 =================  ==========  =====================================================================
 

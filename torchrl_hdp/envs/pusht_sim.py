@@ -18,7 +18,7 @@ Reference facts reproduced here (see ``shared/REFERENCE.md``):
 * Friction: the reference sets ``friction = 1`` on the *bodies*, which pymunk ignores (friction
   is a shape property, default 0). Every contact in the reference is therefore frictionless;
   ``shape_friction=0.0`` (our default) reproduces that behaviour.
-* Goal pose (256, 256, pi/4); coverage = area(T n goal T) / area(goal T) computed with shapely.
+* Goal pose (256, 256, pi/4); coverage = area(T & goal T) / area(goal T) computed with shapely.
 * Reset: ``np.random.RandomState(seed)`` draws agent x, agent y (``randint(50, 450)``),
   block x, block y (``randint(100, 400)``), then angle ``randn() * 2 pi - pi``, in that order; the
   state is applied (angle before position, so the body origin lands exactly on the drawn xy) and
@@ -170,13 +170,13 @@ def _cog_world(pose: Sequence[float]) -> tuple[float, float]:
 
 
 def coverage_of(pose: Sequence[float], goal_pose: Sequence[float] = GOAL_POSE) -> float:
-    """Coverage = area(T at ``pose`` n T at ``goal_pose``) / area(goal T), the reference metric.
+    """Coverage = area(T at ``pose`` & T at ``goal_pose``) / area(goal T), the reference metric.
 
     Computed with shapely (polygon intersection); poses whose bounding circles are disjoint
     return 0 without calling shapely.
 
     Example:
-        >>> coverage_of((256.0, 256.0, math.pi / 4))
+        >>> round(coverage_of((256.0, 256.0, math.pi / 4)), 9)
         1.0
     """
     gp = tuple(float(v) for v in goal_pose)
