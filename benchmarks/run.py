@@ -1,0 +1,67 @@
+"""Run the benchmark scripts and rebuild benchmarks/RESULTS.md from benchmarks/results/*.md.
+
+    python -m benchmarks.run                 # run every benchmark, then rebuild RESULTS.md
+    python -m benchmarks.run --only modules  # one benchmark
+    python -m benchmarks.run --collect       # only rebuild RESULTS.md from the saved tables
+
+Each script writes its own table (with date, machine, thread count and the
+exact command) to ``benchmarks/results/<name>.md``; RESULTS.md is those tables
+in a fixed order. The machines are shared and noisy: every speed figure is a
+median (min–max) of repeats, and comparisons are ratios measured side by side
+in one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ORDER = ["modules", "objectives", "data", "pusht_env", "pusht_expert", "train_pusht"]
+SCRIPTS = {"modules": "bench_modules.py", "objectives": "bench_objectives.py",
+           "data": "bench_data.py", "pusht_env": "bench_pusht.py"}
+
+
+def collect() -> Path:
+    """Concatenate the saved tables into RESULTS.md (atomically)."""
+    results = HERE / "results"
+    names = sorted(p.stem for p in results.glob("*.md"))
+    names = [n for n in ORDER if n in names] + [n for n in names if n not in ORDER]
+    parts = ["# Benchmark results\n\n"
+             "Written by `python -m benchmarks.run` from `benchmarks/results/*.md`; each "
+             "section names the command, machine, thread count and date that produced it.\n"]
+    for name in names:
+        text = (results / f"{name}.md").read_text().strip()
+        # one top-level section per table, whatever heading level the script used
+        lines = text.splitlines()
+        top = min((len(x) - len(x.lstrip("#")) for x in lines if x.startswith("#")), default=2)
+        shift = "#" * max(0, 2 - top)
+        parts.append("\n".join(shift + x if x.startswith("#") else x for x in lines) + "\n")
+    out = HERE / "RESULTS.md"
+    fd, tmp = tempfile.mkstemp(dir=HERE, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write("\n".join(parts))
+    os.replace(tmp, out)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--only", action="append", choices=sorted(SCRIPTS))
+    parser.add_argument("--collect", action="store_true")
+    args = parser.parse_args()
+    if not args.collect:
+        for name in args.only or list(SCRIPTS):
+            print(f"== {name}", flush=True)
+            subprocess.run([sys.executable, str(HERE / SCRIPTS[name])], check=True,
+                           cwd=HERE.parent)
+    print(f"wrote {collect()}")
+
+
+if __name__ == "__main__":
+    main()
