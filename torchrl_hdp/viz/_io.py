@@ -1,0 +1,130 @@
+"""Small helpers shared by the rerun logger and the plots: atomic writes, scalar CSVs."""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["atomic_path", "contact_points", "default_block_polygons", "read_scalar_csvs"]
+
+#: Push-T's goal pose (x, y, theta) and workspace side (REFERENCE.md)
+GOAL_POSE: tuple[float, float, float] = (256.0, 256.0, math.pi / 4)
+WORKSPACE = 512.0
+AGENT_RADIUS = 15.0
+
+
+def default_block_polygons(pose: Sequence[float]) -> list[np.ndarray]:
+    """Push-T's T at ``pose``: two ``(4, 2)`` polygons (``PushTEnv.block_polygons``)."""
+    from torchrl_hdp.envs.pusht_sim import block_polygons  # lazy: pymunk only when needed
+
+    return block_polygons(pose)
+
+
+def contact_points(contact: np.ndarray) -> np.ndarray:
+    """Finite points in contact, ``(K, 2)``, of a 2-D contact vector.
+
+    Push-T's ``[x, y, flag]``, or ``[x_1, y_1, …, x_F, y_F, flag_1, …, flag_F]`` for F fingers.
+
+    Example:
+        >>> contact_points(np.array([10.0, 20.0, 1.0])).tolist()
+        [[10.0, 20.0]]
+    """
+    c = contact.reshape(-1)
+    if c.size == 3:
+        pts, flags = c[:2].reshape(1, 2), c[2:]
+    else:
+        n = c.size // 3
+        pts, flags = c[: 2 * n].reshape(n, 2), c[2 * n:]
+    keep = np.isfinite(pts).all(-1) & ((flags > 0.5) if flags.size == len(pts) else True)
+    return pts[keep]
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; on success it is renamed onto ``path``.
+
+    A reader never sees a half-written file, and a failure leaves no temp file behind.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> out = pathlib.Path(tempfile.mkdtemp()) / "a.txt"
+        >>> with atomic_path(out) as tmp:
+        ...     _ = tmp.write_text("hi")
+        >>> out.read_text()
+        'hi'
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix + ".tmp")
+    os.close(fd)
+    tmp_path = Path(tmp)
+    os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def _umask() -> int:
+    """The process umask, read without changing it (``os.umask`` would, racing other threads)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except OSError:
+        pass
+    return 0o022
+
+
+def read_scalar_csvs(csv_dir: str | os.PathLike) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Read every scalar CSV of a run: ``{name: (steps int64, values float64)}``, sorted by name.
+
+    ``csv_dir`` is a TorchRL ``CSVLogger`` scalars folder (``<out>/logs/hdp/scalars``) or any
+    folder above it; files are found recursively, and a name is the file's path relative to the
+    ``scalars`` folder (or to ``csv_dir``) without ``.csv`` — ``eval/score.csv`` gives
+    ``"eval/score"``. Lines are ``step,value`` (a non-numeric header line is skipped). A step
+    logged twice (a resumed run re-logs the steps after its last checkpoint) keeps its last
+    value; steps come out sorted.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> d = pathlib.Path(tempfile.mkdtemp())
+        >>> _ = (d / "loss_actor.csv").write_text("0,1.0\\n1,0.5\\n1,0.4\\n")
+        >>> steps, values = read_scalar_csvs(d)["loss_actor"]
+        >>> steps.tolist(), values.tolist()
+        ([0, 1], [1.0, 0.4])
+    """
+    root = Path(csv_dir)
+    if not root.is_dir():
+        raise FileNotFoundError(f"no scalar CSV folder at {root}")
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for f in sorted(root.rglob("*.csv")):
+        rel = f.relative_to(root)
+        parts = rel.parts
+        if "scalars" in parts[:-1]:
+            last = max(i for i, p in enumerate(parts[:-1]) if p == "scalars")
+            rel = Path(*parts[last + 1:])
+        name = rel.with_suffix("").as_posix()
+        by_step: dict[int, float] = {}
+        for line in f.read_text().splitlines():
+            fields = line.strip().split(",")
+            if len(fields) < 2:
+                continue
+            try:
+                step, value = int(float(fields[0])), float(fields[1])
+            except ValueError:
+                continue  # header or a torn last line
+            by_step[step] = value
+        if not by_step:
+            continue
+        steps = np.array(sorted(by_step), dtype=np.int64)
+        out[name] = (steps, np.array([by_step[s] for s in steps.tolist()], dtype=np.float64))
+    return dict(sorted(out.items()))
