@@ -38,6 +38,13 @@ from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.eval import EnvPolicy, evaluate, test_seeds, write_json
 from torchrl_hdp.objectives import HDPLoss
 from torchrl_hdp.train import TrainConfig, Trainer
+from torchrl_hdp.viz import (
+    collect_rollouts,
+    log_pusht_rollout,
+    log_training_curves,
+    plot_rollout_grid,
+    plot_training_curves,
+)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from pusht_dataset import generate  # noqa: E402
@@ -156,6 +163,24 @@ def make_eval(cfg: DictConfig, normaliser: Normaliser):
     return run, periodic, planner
 
 
+def visualise(cfg: DictConfig, trainer: Trainer, planner, out: Path) -> None:
+    """Training curves (PNG + .rrd) and a few re-rolled test episodes (PNG grid + .rrd)."""
+    t = cfg.task
+    log_training_curves(out / "logs", out / "training_curves.rrd")
+    plot_training_curves(out / "logs", out / "training_curves.png")
+    seeds = test_seeds(cfg.eval.n_rendered)
+
+    def make_env(seed: int) -> PushTEnv:
+        return PushTEnv(seed=seed, max_steps=t.max_steps)
+
+    rollouts = collect_rollouts(planner(trainer).multistep(), make_env, seeds, T_o=t.T_o,
+                                max_steps=t.max_steps)
+    for i, seed in enumerate(seeds):
+        log_pusht_rollout(rollouts, out / "rerun" / f"eval_seed{seed}.rrd", episode=i,
+                          T_o=t.T_o, T_a=t.T_a)
+    plot_rollout_grid(rollouts, out / "rollouts.png", n=len(seeds), seeds=seeds)
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -199,6 +224,7 @@ def main(argv: list[str] | None = None) -> dict:
         "periodic": trainer.eval_history, "per_seed": final["per_seed"],
     }
     write_json(result, out / "eval.json")
+    visualise(cfg, trainer, planner, out)
     print(f"\n| preset | steps | demos | test seeds | score (mean max reward) | success |"
           f"\n|---|---|---|---|---|---|"
           f"\n| {args.preset} | {trainer.step} | {len(episodes)} | {cfg.eval.n_seeds} | "

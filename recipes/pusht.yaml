@@ -57,6 +57,7 @@ eval:
   periodic_seeds: 10
   num_envs: 10
   parallel: false
+  n_rendered: 4        # test episodes drawn to rollouts.png and rerun/*.rrd
 
 presets:
   smoke:               # CI: proves the whole pipeline runs (seconds)
@@ -64,7 +65,7 @@ presets:
     model: {down_dims: [16, 32], guider_hidden: [32, 32], critic_hidden: [32, 32], guider_steps: 10}
     train: {pretrain_steps: 10, actor_steps: 10, batch_size: 8, warmup_steps: 2, log_every: 5,
             ckpt_every: 10, eval_every: 20, out_dir: outputs/pusht_smoke, progress: false}
-    eval: {n_seeds: 50, periodic_seeds: 2, num_envs: 25}   # all 50 test seeds, short episodes
+    eval: {n_seeds: 50, periodic_seeds: 2, num_envs: 25, n_rendered: 2}   # all 50 test seeds, short episodes
     task: {max_steps: 16}
   cpu:                 # this 2-core CPU: a real but small run (see README for the time)
     data: {n_demos: 100}

@@ -43,6 +43,23 @@ def test_smoke_outputs_are_well_formed(smoke):
     assert result["score"] == pytest.approx(
         sum(r["score"] for r in result["per_seed"]) / 50)
     assert (run_dir / "logs" / "hdp" / "scalars" / "loss_guider.csv").exists()
+    for png in ("training_curves.png", "rollouts.png"):
+        assert (run_dir / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rrd = run_dir / "rerun" / "eval_seed100000.rrd"
+    verify = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify",
+                             str(rrd)], capture_output=True, text=True, timeout=120)
+    assert verify.returncode == 0, verify.stderr
+    from rerun.chunk import RrdReader
+
+    steps: dict[str, set] = {}
+    for chunk in RrdReader(rrd).stream().collect().stream():
+        batch = chunk.to_record_batch()
+        col = batch.column("step").to_pylist() if "step" in batch.schema.names else []
+        steps.setdefault(chunk.entity_path, set()).update(s for s in col if s is not None)
+    assert {"/world/block", "/world/agent", "/world/plan/predicted"} <= set(steps)
+    # the first episode of seed 100000 ran to its first done: one step per env step
+    first = result["per_seed"][0]["length"]
+    assert steps["/world/agent"] == set(range(first))
 
 
 def test_rerun_resumes_instead_of_retraining(smoke):
