@@ -101,3 +101,29 @@ def test_imperfect_episode_runs() -> None:
     assert ep.shape[0] == 60
     assert torch.isfinite(ep["action"]).all()
     assert ((ep["action"] >= 0) & (ep["action"] <= 512)).all()
+
+
+def test_clean_approach_does_not_touch_and_phases_are_recorded() -> None:
+    from torchrl_hdp.experts.pusht import PHASE_NAMES
+
+    n_approach = n_touch = 0
+    for seed in (0, 1):
+        ep = PushTExpert(seed=0).run_episode(seed=seed, max_steps=150)
+        phase = ep["expert_phase"][:, 0]
+        assert set(phase.unique().tolist()) <= {0, 1}  # clean: approach and push only
+        touched = ep["next", "in_contact"][:, 0]
+        approach = phase == 0
+        n_approach += int(approach.sum())
+        n_touch += int((touched & approach).sum())
+    assert n_approach > 20
+    # Moving around the T (the first approach step after a push may still be releasing it).
+    assert n_touch <= 0.05 * n_approach, (n_touch, n_approach)
+    assert PHASE_NAMES[3] == "accidental_touch"
+
+
+def test_imperfect_records_its_imperfections() -> None:
+    phases = set()
+    for seed in range(3):
+        ep = PushTExpert(seed=1, imperfect=True).run_episode(seed=seed, max_steps=120)
+        phases |= set(ep["expert_phase"][:, 0].tolist())
+    assert {0, 1, 2, 3} <= phases

@@ -49,7 +49,12 @@ from torchrl_hdp.envs.pusht_sim import (
     t_polygon,
 )
 
-__all__ = ["PushTExpert", "plan_cost"]
+__all__ = ["PushTExpert", "plan_cost", "PHASE_NAMES"]
+
+# What the expert was doing at each step (recorded as "expert_phase"): ground truth for checking
+# contact labelling (e.g. accidental touches should be merged away by the phased-contact step).
+PHASE_APPROACH, PHASE_PUSH, PHASE_HESITATE, PHASE_TOUCH = 0, 1, 2, 3
+PHASE_NAMES = {0: "approach", 1: "push", 2: "hesitate", 3: "accidental_touch"}
 
 _GOAL_KP = pose_to_world(KEYPOINTS_LOCAL, GOAL_POSE)
 _LO, _HI = 23.0, 489.0  # where the agent's centre may go without touching the walls
@@ -270,7 +275,8 @@ class PushTExpert:
         (``observation``, ``agent_pos``, ``block_pose``, ``keypoints``, ``fingers``,
         ``in_contact``, ``contact_point``, ``object_pose``, ``coverage``), ``action`` at t,
         ``reward`` (after the action, also under ``next``), the full next state under ``next``,
-        and ``seed`` (N, 1) int64. The episode stops at success (coverage > 0.95) or
+        ``seed`` (N, 1) int64 and ``expert_phase`` (N, 1) int64 (see ``PHASE_NAMES``: approach,
+        push, hesitate, accidental touch). The episode stops at success (coverage > 0.95) or
         ``max_steps``.
 
         Example:
@@ -285,8 +291,10 @@ class PushTExpert:
         td = env.reset().exclude("done", "terminated", "truncated")
         steps: list[TensorDictBase] = []
         actions = self._actions(env, rng)
+        phases: list[int] = []
         while True:
-            a = next(actions)
+            phase, a = next(actions)
+            phases.append(phase)
             td.set("action", torch.tensor(a, dtype=torch.float32))
             td = env.step(td)
             steps.append(td.clone(False))
@@ -296,10 +304,11 @@ class PushTExpert:
         ep = torch.stack(steps, 0)
         ep.set("reward", ep["next", "reward"].clone())
         ep.set("seed", torch.full((ep.shape[0], 1), int(seed), dtype=torch.int64))
+        ep.set("expert_phase", torch.tensor(phases, dtype=torch.int64).unsqueeze(-1))
         return ep
 
     def _actions(self, env: PushTEnv, rng: np.random.Generator):
-        """Generator of actions: plan, approach, push, release, repeat (reads ``env.sim``)."""
+        """Generator of ``(phase, action)``: plan, approach, push, repeat (reads ``env.sim``)."""
         sim = env.sim
         imperfect = self.imperfect
         jitter = 1.0 if imperfect else 0.0
@@ -315,12 +324,13 @@ class PushTExpert:
             if imperfect and rng.random() < 0.08:  # hesitation
                 hold = agent()
                 for _ in range(int(rng.integers(2, 7))):
-                    yield tuple(hold + rng.normal(0, 0.5, 2))
+                    yield PHASE_HESITATE, tuple(hold + rng.normal(0, 0.5, 2))
             if imperfect and rng.random() < 0.10:
-                yield from self._accidental_touch(sim, rng, agent)
+                for a in self._accidental_touch(sim, rng, agent):
+                    yield PHASE_TOUCH, a
             push = self.plan(sim, rng)
             if push is None:  # nothing reachable: drift to the middle and try again
-                yield (256.0 + rng.normal(0, 20), 256.0 + rng.normal(0, 20))
+                yield PHASE_APPROACH, (256.0 + rng.normal(0, 20), 256.0 + rng.normal(0, 20))
                 continue
             # Approach the pre-push point, re-deriving it from the block pose (static meanwhile).
             for _ in range(0 if push.cont else 60):
@@ -328,14 +338,14 @@ class PushTExpert:
                 if np.linalg.norm(a - push.p0) < 3.0 and speed() < 50.0:
                     break
                 tgt = self._nav_target(a, push.p0, sim.block_pose)
-                yield tuple(np.clip(tgt + rng.normal(0, jitter, 2), 0, 512))
+                yield PHASE_APPROACH, tuple(np.clip(tgt + rng.normal(0, jitter, 2), 0, 512))
             targets = list(push.targets)
             if imperfect and rng.random() < 0.15:  # overshoot: push farther than planned
                 f = rng.uniform(1.4, 2.0)
                 p0 = push.p0
                 targets = [tuple(p0 + (np.array(t) - p0) * f) for t in targets]
             for t in targets:
-                yield tuple(np.clip(np.array(t) + rng.normal(0, jitter, 2), 0, 512))
+                yield PHASE_PUSH, tuple(np.clip(np.array(t) + rng.normal(0, jitter, 2), 0, 512))
 
     def _accidental_touch(self, sim: PushTSim, rng: np.random.Generator, agent):
         """Brush the T lightly (the agent's rim reaches ~1 px past an edge), then back off."""
