@@ -168,6 +168,9 @@ class Trainer:
         eval_fn: Callable[[Trainer, int], dict[str, float]] | None = None,
         logger: Logger | None = None,
     ) -> None:
+        if loss.guider_loss is None and loss.critic_loss is None and config.pretrain_steps:
+            # nothing to pretrain (e.g. Diffusion Policy: no Guider, no Critic)
+            config = dataclasses.replace(config, pretrain_steps=0)
         self.loss = loss
         self.rb = replay_buffer
         self.cfg = config
@@ -182,7 +185,7 @@ class Trainer:
         random.seed(config.seed)
 
         c = config
-        opt = dict(weight_decay=c.weight_decay, betas=c.betas)
+        opt = {"weight_decay": c.weight_decay, "betas": c.betas}
         self.optimizers: dict[str, torch.optim.Optimizer] = {}
         self.schedulers: dict[str, torch.optim.lr_scheduler.LambdaLR] = {}
         self.emas: dict[str, PowerEMA] = {}
