@@ -12,7 +12,28 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
-__all__ = ["check_finite", "check_last_dim", "module_key", "uses_point_cloud", "get_entry"]
+__all__ = ["LazyInKeys", "check_finite", "check_last_dim", "get_entry", "module_key",
+           "uses_point_cloud"]
+
+
+class LazyInKeys:
+    """``in_keys`` built on first use by ``_set_in_keys`` (and rebuilt after ``set_keys``).
+
+    TorchRL's losses reset ``_in_keys`` to ``None`` when keys change; mixed in
+    before ``LossModule``.
+    """
+
+    _in_keys: list[NestedKey] | None
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        if self._in_keys is None:
+            self._set_in_keys()
+        return self._in_keys
+
+    @in_keys.setter
+    def in_keys(self, values: list[NestedKey]) -> None:
+        self._in_keys = values
 
 
 def _key_str(key: NestedKey) -> str:

@@ -15,7 +15,7 @@ from torchrl.objectives.common import LossModule
 
 from torchrl_hdp.diffusion import SamplerConfig, sample
 
-from ._utils import check_finite, check_last_dim, get_entry, uses_point_cloud
+from ._utils import LazyInKeys, check_finite, check_last_dim, get_entry, uses_point_cloud
 
 if TYPE_CHECKING:  # pragma: no cover
     from .critic import HDPCriticLoss
@@ -25,7 +25,7 @@ __all__ = ["HDPActorLoss"]
 _DENOISING = ("oneshot", "iterative")
 
 
-class HDPActorLoss(LossModule):
+class HDPActorLoss(LazyInKeys, LossModule):
     r"""Actor loss of HDP: ε-MSE (eq. 44) − η·Q(O, C, Â⁰) (eq. 45), with a frozen critic.
 
     One diffusion step k ~ U{0, …, K−1} and noise z per sample give
@@ -220,16 +220,6 @@ class HDPActorLoss(LossModule):
             keys.append(k.objective_contact)
         keys.append(k.action)
         self._in_keys = keys
-
-    @property
-    def in_keys(self) -> list[NestedKey]:
-        if self._in_keys is None:
-            self._set_in_keys()
-        return self._in_keys
-
-    @in_keys.setter
-    def in_keys(self, values: list[NestedKey]) -> None:
-        self._in_keys = values
 
     @property
     def schedule(self):

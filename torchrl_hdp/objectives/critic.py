@@ -13,7 +13,14 @@ from torch import Tensor
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import _vmap_func, distance_loss
 
-from ._utils import check_finite, check_last_dim, get_entry, module_key, uses_point_cloud
+from ._utils import (
+    LazyInKeys,
+    check_finite,
+    check_last_dim,
+    get_entry,
+    module_key,
+    uses_point_cloud,
+)
 
 __all__ = ["HDPCriticLoss", "MAJOR_NOISE"]
 
@@ -27,7 +34,7 @@ def _reset_parameters(module: torch.nn.Module) -> None:
             m.reset_parameters()
 
 
-class HDPCriticLoss(LossModule):
+class HDPCriticLoss(LazyInKeys, LossModule):
     r"""TD loss of HDP's twin critics on demonstrated macro-transitions, eqs. 49 and 433.
 
     For each of the ``num_qvalue_nets`` heads Q_i (twin critics, each with its
@@ -229,16 +236,6 @@ class HDPCriticLoss(LossModule):
         # no-tensordict call style can pass it
         keys += [("next", k.reward), ("next", k.done), k.noise_level]
         self._in_keys = keys
-
-    @property
-    def in_keys(self) -> list[NestedKey]:
-        if self._in_keys is None:
-            self._set_in_keys()
-        return self._in_keys
-
-    @in_keys.setter
-    def in_keys(self, values: list[NestedKey]) -> None:
-        self._in_keys = values
 
     # --------------------------------------------------------------- helpers
     @staticmethod

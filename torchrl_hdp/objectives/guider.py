@@ -10,12 +10,12 @@ from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
 
-from ._utils import check_finite, check_last_dim, get_entry, uses_point_cloud
+from ._utils import LazyInKeys, check_finite, check_last_dim, get_entry, uses_point_cloud
 
 __all__ = ["GuiderLoss"]
 
 
-class GuiderLoss(LossModule):
+class GuiderLoss(LazyInKeys, LossModule):
     r"""ε-MSE of the Guider's denoiser on the objective contact, eq. 42.
 
     For each sample a diffusion step k ~ U{0, …, K−1} and a noise z ~ N(0, I) are
@@ -114,16 +114,6 @@ class GuiderLoss(LossModule):
         if self._use_pc:
             keys.insert(1, self.tensor_keys.point_cloud)
         self._in_keys = keys
-
-    @property
-    def in_keys(self) -> list[NestedKey]:
-        if self._in_keys is None:
-            self._set_in_keys()
-        return self._in_keys
-
-    @in_keys.setter
-    def in_keys(self, values: list[NestedKey]) -> None:
-        self._in_keys = values
 
     @property
     def schedule(self):
