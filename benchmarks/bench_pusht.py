@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pymunk
 import torch
-from torchrl.envs import ParallelEnv
+from torchrl.envs import ParallelEnv, SerialEnv
 
 from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.envs.pusht_sim import BAR_VERTS, STEM_VERTS
@@ -91,6 +91,24 @@ def env_steps_per_s(env, n: int) -> float:
         td.set("action", acts[k])
         _, td = env.step_and_maybe_reset(td)
     return n * b / (time.perf_counter() - t0)
+
+
+def env_inner_steps_per_s(env: PushTEnv, n: int) -> float:
+    """Steps/s of ``PushTEnv._step`` alone (physics + coverage + output TensorDict).
+
+    Example:
+        >>> env_inner_steps_per_s(PushTEnv(seed=0), 10) > 0
+        True
+    """
+    acts = torch.from_numpy(_actions(n))
+    td = env.reset()
+    t0 = time.perf_counter()
+    for k in range(n):
+        if k % 300 == 0:
+            env.reset()
+        td.set("action", acts[k])
+        env._step(td)
+    return n / (time.perf_counter() - t0)
 
 
 def _stats(xs: list[float]) -> str:
@@ -185,13 +203,18 @@ def main() -> None:
     env = PushTEnv(seed=0)
     env_steps_per_s(env, 200)  # warm-up
     raw_pymunk_steps_per_s(200)
-    env_r, raw_r, ratio = [], [], []
-    for _ in range(args.repeats):  # interleaved, so machine load hits both alike
+    env_r, raw_r, inner_r, ratio = [], [], [], []
+    for _ in range(args.repeats):  # interleaved, so machine load hits all alike
         e = env_steps_per_s(env, args.steps)
         r = raw_pymunk_steps_per_s(args.steps)
+        inner_r.append(env_inner_steps_per_s(env, args.steps))
         env_r.append(e)
         raw_r.append(r)
         ratio.append(e / r)
+    ser = SerialEnv(2, functools.partial(PushTEnv, seed=0))
+    env_steps_per_s(ser, 50)
+    ser_r = [env_steps_per_s(ser, args.parallel_steps) for _ in range(max(1, args.repeats // 2))]
+    ser.close()
     par = ParallelEnv(2, functools.partial(PushTEnv, seed=0))
     par.set_seed(0)
     env_steps_per_s(par, 50)
@@ -214,11 +237,16 @@ def main() -> None:
         "| loop | steps/s median | min | max |",
         "|---|---|---|---|",
         f"| raw pymunk (10 PD substeps, nothing else) | {_stats(raw_r)} |",
+        f"| `PushTEnv._step` only (physics + coverage + output TensorDict) | {_stats(inner_r)} |",
         f"| `PushTEnv` single (TorchRL `step_and_maybe_reset`) | {_stats(env_r)} |",
+        f"| `SerialEnv(2, PushTEnv)` (total env steps) | {_stats(ser_r)} |",
         f"| `ParallelEnv(2, PushTEnv)` (total env steps) | {_stats(par_r)} |",
         "",
         f"Env / raw ratio (per repeat): median {statistics.median(ratio):.2f}, "
-        f"min {min(ratio):.2f}, max {max(ratio):.2f}.",
+        f"min {min(ratio):.2f}, max {max(ratio):.2f}. The gap between the `_step` row and the "
+        "single-env row is TorchRL's own step machinery (`step_mdp`, done checks) on ~15 keys; "
+        "on 2 shared cores `ParallelEnv`'s inter-process hand-off costs more than a step, so "
+        "batch data generation over processes (as `recipes/pusht_dataset.py` does) instead.",
         "",
     ]
     text = "\n".join(lines)
