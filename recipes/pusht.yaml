@@ -69,7 +69,7 @@ presets:
     task: {max_steps: 16}
   cpu:                 # this 2-core CPU: a real but small run (see README for the time)
     data: {n_demos: 100}
-    model: {down_dims: [64, 128, 256]}
-    train: {pretrain_steps: 3000, actor_steps: 8000, batch_size: 64, log_every: 50,
-            ckpt_every: 500, eval_every: 2000, out_dir: outputs/pusht_cpu}
+    model: {down_dims: [32, 64, 128]}
+    train: {pretrain_steps: 2000, actor_steps: 10000, batch_size: 64, log_every: 50,
+            ckpt_every: 500, eval_every: 2500, out_dir: outputs/pusht_cpu}
   paper: {}            # the paper's sizes and steps (a GPU job)

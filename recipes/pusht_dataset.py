@@ -35,7 +35,7 @@ def _work(job: tuple[str, int, int, bool, int]) -> tuple[int, int, float]:
     ep = expert.run_episode(seed=1000 * data_seed + i, max_steps=max_steps)
     ep = ep.select(*KEEP)
     write_episode(root, i, ep)
-    return i, ep.shape[0], float(ep["coverage"].max())
+    return i, ep.shape[0], float(ep["reward"].max())
 
 
 def generate(
@@ -88,8 +88,8 @@ def main() -> None:
     args = parser.parse_args()
     eps = generate(args.root, args.n, seed=args.seed, imperfect=args.imperfect,
                    workers=args.workers, max_steps=args.max_steps)
-    best = [float(e["coverage"].max()) for e in eps]
-    ok = sum(b > 0.95 for b in best)
+    # reward is clip(coverage / 0.95, 0, 1) after each action: 1 means success
+    ok = sum(float(e["reward"].max()) >= 1.0 for e in eps)
     print(f"{len(eps)} episodes in {args.root}: {ok} reach coverage > 0.95; "
           f"mean length {sum(e.shape[0] for e in eps) / len(eps):.0f} steps")
 
