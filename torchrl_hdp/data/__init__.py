@@ -5,6 +5,7 @@
 
 from .contacts import ContactLabels, phased_objective_contacts, pose_distance, pose_similarity
 from .episodes import load_dataset, load_meta, pad_episode, write_episode, write_meta
+from .exporters import PUSHT_ZARR_KEYS, export_diffusion_policy_zarr
 from .importers import (
     from_lerobot,
     import_diffusion_policy_zarr,
@@ -16,6 +17,8 @@ from .replay_buffer import HDPWindows, HDPWindowSampler, make_replay_buffer
 from .transforms import ActionNoise, PhasedContacts, label_episode
 
 __all__ = [
+    "PUSHT_ZARR_KEYS",
+    "export_diffusion_policy_zarr",
     "ActionNoise",
     "ContactLabels",
     "HDPWindowSampler",
