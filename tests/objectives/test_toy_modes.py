@@ -9,7 +9,6 @@ the rewarded mode.
 
 from __future__ import annotations
 
-import pytest
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -60,7 +59,7 @@ def _train(eta: float, steps: int = 150, batch: int = 64, seed: int = 0) -> floa
     return float((samples.mean((-2, -1)) > 0).float().mean())
 
 
-@pytest.mark.slow  # ~12 s on 2 shared cores (< 60 s budget)
+# ~12 s on 2 shared cores (< 60 s budget): in CI, it is the loss's correctness check
 def test_q_term_moves_samples_to_the_rewarded_mode():
     frac_bc = _train(eta=0.0)
     frac_q = _train(eta=1.0)
