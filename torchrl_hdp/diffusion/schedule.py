@@ -118,7 +118,11 @@ class NoiseSchedule(nn.Module):
         if not isinstance(k, Tensor):
             k = torch.as_tensor(k, device=values.device)
         k = k.to(device=values.device, dtype=torch.long)
-        if k.numel() and (int(k.min()) < 0 or int(k.max()) >= self.num_steps):
+        # checked on CPU only: on an accelerator the check would sync every call, and an
+        # out-of-range index raises there anyway
+        if k.device.type == "cpu" and k.numel() and (
+            int(k.min()) < 0 or int(k.max()) >= self.num_steps
+        ):
             raise ValueError(
                 f"timestep k must lie in [0, {self.num_steps - 1}], got "
                 f"min {int(k.min())}, max {int(k.max())}"
