@@ -102,3 +102,21 @@ def test_dataset_of_another_task_is_refused(tmp_path):
     out = run("preset=smoke", f"data.root={root}", "data.n_demos=1", cwd=tmp_path, check=False)
     expected = "episode 0 'observation' has per-step shape (13,), the config expects (20,)"
     assert expected in out.stderr
+
+
+def test_seeds_report_follows_the_protocol(tmp_path):
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "pusht_seeds.py"), "--seeds", "0", "1",
+         "--last", "2", "preset=smoke", "eval.n_seeds=4", "eval.n_rendered=1"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    summary = json.loads((tmp_path / "outputs" / "pusht_smoke_summary.json").read_text())
+    h = summary["histories"]
+    assert len(h) == 2 and all(len(x) == 2 for x in h)  # periodic at step 20 + the final eval
+    # by hand: max over checkpoints, mean of the last 2, each averaged over seeds
+    assert summary["max"] == pytest.approx((max(h[0]) + max(h[1])) / 2, abs=1e-6)
+    last = (sum(h[0][-2:]) / 2 + sum(h[1][-2:]) / 2) / 2
+    assert summary["last"] == pytest.approx(last, abs=1e-6)
+    for seed in (0, 1):
+        assert (tmp_path / "outputs" / f"pusht_smoke_seed{seed}" / "last.pt").exists()
