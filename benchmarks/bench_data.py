@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -22,6 +21,11 @@ from pathlib import Path
 import numpy as np
 import torch
 from tensordict import TensorDict
+
+try:
+    from benchmarks.common import machine_line
+except ImportError:  # run as a script
+    from common import machine_line
 
 from torchrl_hdp.data import (
     ActionNoise,
@@ -113,19 +117,6 @@ def bench_sampling(samples: int, storage: str):
     return storage, build, statistics.median(times), min(times), max(times)
 
 
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=5)
@@ -140,7 +131,7 @@ def main() -> None:
         "# Data pipeline benchmarks",
         "",
         f"- command: `{cmd}`",
-        f"- machine: {machine()} (shared with other jobs)",
+        f"- machine: {machine_line()} (shared with other jobs)",
         f"- torch threads: {torch.get_num_threads()}, torch {torch.__version__}, "
         f"numpy {np.__version__}",
         f"- date: {datetime.datetime.now().isoformat(timespec='seconds')}",
