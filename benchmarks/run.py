@@ -21,8 +21,9 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["modules", "objectives", "data", "pusht_env", "pusht_expert", "train_pusht"]
-SCRIPTS = {"modules": "bench_modules.py", "objectives": "bench_objectives.py",
+ORDER = ["modules", "peers", "objectives", "data", "pusht_env", "pusht_expert", "train_pusht"]
+SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
+           "objectives": "bench_objectives.py",
            "data": "bench_data.py", "pusht_env": "bench_pusht.py"}
 
 
