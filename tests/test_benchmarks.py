@@ -1,0 +1,22 @@
+"""The benchmark scripts still run (tiny sizes; they write nothing in quick mode)."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_bench_modules_quick():
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_modules.py"),
+                          "--quick"], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    rows = [line for line in out.stdout.splitlines() if line.startswith("| Push-T |")
+            or line.startswith("| 3-D")]
+    # 5 timed calls + 1 parameter line per task, each latency a positive number
+    assert len(rows) == 12
+    for row in rows:
+        if "params" not in row:
+            assert float(row.split("|")[3].split()[0]) > 0
