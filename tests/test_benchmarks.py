@@ -16,7 +16,7 @@ def test_bench_modules_quick():
     rows = [line for line in out.stdout.splitlines() if line.startswith("| Push-T |")
             or line.startswith("| 3-D")]
     # 5 timed calls + 1 parameter line per task, each latency a positive number
-    assert len(rows) == 12
+    assert len(set(rows)) == 12  # (printed as they come, then as one table)
     for row in rows:
         if "params" not in row:
             assert float(row.split("|")[3].split()[0]) > 0
