@@ -70,6 +70,6 @@ presets:
   cpu:                 # this 2-core CPU: a real but small run (see README for the time)
     data: {n_demos: 100}
     model: {down_dims: [32, 64, 128]}
-    train: {pretrain_steps: 2000, actor_steps: 10000, batch_size: 64, log_every: 50,
-            ckpt_every: 500, eval_every: 2500, out_dir: outputs/pusht_cpu}
+    train: {pretrain_steps: 2000, actor_steps: 13000, batch_size: 64, lr_actor: 0.0003,
+            log_every: 50, ckpt_every: 500, eval_every: 2500, out_dir: outputs/pusht_cpu}
   paper: {}            # the paper's sizes and steps (a GPU job)
