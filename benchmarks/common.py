@@ -31,15 +31,11 @@ def time_call(fn: Callable[[], object], repeats: int = 20, warmup: int = 3) -> t
 
 def machine_line() -> str:
     """One line naming the machine, torch version and thread count."""
-    cpu = "unknown CPU"
-    try:
+    cpu = platform.processor() or "unknown CPU"
+    if os.path.exists("/proc/cpuinfo"):
         with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
+            names = [ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")]
+        cpu = names[0] if names else cpu
     return (
         f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} cores, "
         f"torch {torch.__version__}, torch threads {torch.get_num_threads()}, "

@@ -97,7 +97,7 @@ class HDPWindowSampler(Sampler):
         return self.windows(anchors), {}
 
     def _empty(self) -> None:
-        pass
+        """Nothing to clear: the sampler keeps no per-sample state besides its generator."""
 
     def dumps(self, path) -> None:
         torch.save(self.state_dict(), f"{path}/hdp_window_sampler.pt")

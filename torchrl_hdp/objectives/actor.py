@@ -205,8 +205,8 @@ class HDPActorLoss(LazyInKeys, LossModule):
 
     # ------------------------------------------------------------------ keys
     def _make_vmap(self) -> None:
-        # the shared critic's heads run through HDPCriticLoss's own vmapped call
-        pass
+        """No vmapped function of its own: the shared critic's heads run through
+        HDPCriticLoss's vmapped call."""
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         self._set_in_keys()

@@ -79,8 +79,8 @@ def _umask() -> int:
         for line in Path("/proc/self/status").read_text().splitlines():
             if line.startswith("Umask:"):
                 return int(line.split()[1], 8)
-    except OSError:
-        pass
+    except OSError:  # no /proc (not Linux): the usual default
+        return 0o022
     return 0o022
 
 
