@@ -14,6 +14,14 @@ from .contacts import phased_objective_contacts
 __all__ = ["PhasedContacts", "ActionNoise", "label_episode"]
 
 
+#: Where the contact labels go: C_t, C'_{t+T_r}, reward and done (DESIGN.md's contract).
+LABEL_KEYS: tuple[NestedKey, ...] = (
+    "objective_contact",
+    ("next", "objective_contact"),
+    ("next", "reward"),
+    ("next", "done"),
+)
+
 def _episode_slices(td: TensorDictBase, episode_key: NestedKey | None) -> list[slice]:
     """Consecutive runs of equal ``episode_key`` values (the whole td if absent)."""
     n = td.shape[0]
@@ -32,12 +40,7 @@ def label_episode(
     in_contact_key: NestedKey = "in_contact",
     object_pose_key: NestedKey = "object_pose",
     contact_points_key: NestedKey | None = None,
-    out_keys: Sequence[NestedKey] = (
-        "objective_contact",
-        ("next", "objective_contact"),
-        ("next", "reward"),
-        ("next", "done"),
-    ),
+    out_keys: Sequence[NestedKey] = LABEL_KEYS,
     episode_name: str = "episode",
     **kwargs,
 ) -> TensorDictBase:
@@ -137,12 +140,7 @@ class PhasedContacts(Transform):
         in_contact_key: NestedKey = "in_contact",
         object_pose_key: NestedKey = "object_pose",
         contact_points_key: NestedKey | None = None,
-        out_keys: Sequence[NestedKey] = (
-            "objective_contact",
-            ("next", "objective_contact"),
-            ("next", "reward"),
-            ("next", "done"),
-        ),
+        out_keys: Sequence[NestedKey] = LABEL_KEYS,
         episode_key: NestedKey | None = "episode",
     ) -> None:
         in_keys = [fingers_key, in_contact_key, object_pose_key]
