@@ -1,0 +1,461 @@
+"""Raw robosuite 1.5.1 access for HDP: construction, finger/contact reading, object point clouds.
+
+Everything here works on a plain robosuite environment (no TorchRL): :class:`RobosuiteEnv
+<torchrl_hdp.envs.robosuite.RobosuiteEnv>` and the scripted demonstrators build on it.
+
+Frames and units: MuJoCo's world frame, metres, quaternions **xyzw** (robosuite's observation
+convention; MuJoCo itself stores wxyz). "Object" is the task's manipulated object: the cube for
+Lift, the can for PickPlaceCan, the square nut for NutAssemblySquare; its frame is its root body's
+frame (``data.xpos`` / ``data.xquat`` of that body, the pose robosuite reports as
+``<Object>_pos`` / ``<Object>_quat``).
+
+Example:
+    >>> env = make_robosuite("lift", seed=0)  # doctest: +SKIP
+    >>> finger_positions(env).shape  # doctest: +SKIP
+    (2, 3)
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "TASKS",
+    "SUPPORTED_ROBOTS",
+    "SUPPORTED_CONTROLLERS",
+    "make_robosuite",
+    "seeded_reset",
+    "task_object",
+    "object_body_name",
+    "object_body_id",
+    "object_geom_ids",
+    "object_pose",
+    "eef_pose",
+    "finger_geom_ids",
+    "finger_positions",
+    "finger_contacts",
+    "sample_object_points",
+    "transform_points",
+]
+
+#: our task names -> robosuite environment names
+TASKS = {"lift": "Lift", "can": "PickPlaceCan", "square": "NutAssemblySquare"}
+SUPPORTED_ROBOTS = ("Panda",)
+SUPPORTED_CONTROLLERS = ("OSC_POSE",)
+_MJ_GEOM = {"plane": 0, "sphere": 2, "capsule": 3, "ellipsoid": 4, "cylinder": 5, "box": 6,
+            "mesh": 7}  # fmt: skip
+
+
+def _task_env_name(task: str) -> str:
+    if task in TASKS:
+        return TASKS[task]
+    if task in TASKS.values():
+        return task
+    raise ValueError(
+        f"unsupported robosuite task {task!r}; supported: {sorted(TASKS)} "
+        f"(or the robosuite names {sorted(TASKS.values())})"
+    )
+
+
+def make_robosuite(
+    task: str,
+    *,
+    seed: int | None = None,
+    absolute: bool = True,
+    horizon: int = 500,
+    camera: bool = False,
+    camera_names: str | list[str] = "agentview",
+    camera_size: int = 84,
+    robot: str = "Panda",
+    controller: str = "OSC_POSE",
+    control_freq: int = 20,
+    hard_reset: bool = False,
+    **kwargs: Any,
+):
+    """Build a robosuite environment for one of :data:`TASKS` and reset it.
+
+    The robot is a Panda with robosuite's BASIC composite controller whose right arm is OSC_POSE.
+    robosuite's raw action is 7-D: ``[x, y, z, ax, ay, az, gripper]``.
+
+    * ``absolute=True``: ``input_type="absolute"``, ``input_ref_frame="world"``: the first 3 are
+      the target position of the grip site (``gripper0_right_grip_site``) in world coordinates,
+      metres; the next 3 the site's target orientation as a world-frame rotation vector (radians);
+      this is what Diffusion Policy's ``*_abs`` robomimic datasets use.
+    * ``absolute=False``: robosuite's default delta actions in [-1, 1] (scaled to +-5 cm and
+      +-0.5 rad per step, base frame).
+
+    The gripper entry is -1 open, +1 closed. State only by default: no on-screen or off-screen
+    renderer. ``camera=True`` adds off-screen camera observations ``<camera>_image`` of
+    ``camera_size`` pixels (set ``MUJOCO_GL=egl`` before importing robosuite on a headless machine;
+    images come out vertically flipped, as robosuite renders them).
+
+    ``seed`` seeds the first reset's object placement and robot initial noise (robosuite 1.5.1
+    draws both from numpy's global generator; :func:`seeded_reset` seeds it and restores the
+    global state afterwards). ``hard_reset=False`` (default) keeps one MuJoCo model across resets
+    (robosuite's default, ``True``, rebuilds it every reset and costs ~1 s).
+
+    Raises ``ValueError`` for an unsupported task, robot or controller.
+
+    Example:
+        >>> env = make_robosuite("can", seed=0)  # doctest: +SKIP
+        >>> env.action_spec[0].shape  # doctest: +SKIP
+        (7,)
+    """
+    env_name = _task_env_name(task)
+    if robot not in SUPPORTED_ROBOTS:
+        raise ValueError(
+            f"unsupported robot {robot!r}: the HDP robosuite tasks support "
+            f"{list(SUPPORTED_ROBOTS)} (the finger and contact readers know the Panda's gripper)"
+        )
+    if controller not in SUPPORTED_CONTROLLERS:
+        raise ValueError(
+            f"unsupported controller {controller!r}: supported arm controllers are "
+            f"{list(SUPPORTED_CONTROLLERS)} (end-effector pose actions, as the paper uses)"
+        )
+    import robosuite
+    from robosuite.controllers import load_composite_controller_config
+
+    cfg = load_composite_controller_config(robot=robot)
+    arm = cfg["body_parts"]["right"]
+    if arm.get("type") != controller:  # robosuite's default Panda config is OSC_POSE already
+        raise ValueError(f"robosuite's {robot} config has arm controller {arm.get('type')!r}")
+    if absolute:
+        arm["input_type"] = "absolute"
+        arm["input_ref_frame"] = "world"
+    cams = [camera_names] if isinstance(camera_names, str) else list(camera_names)
+    env = robosuite.make(
+        env_name,
+        robots=robot,
+        controller_configs=cfg,
+        has_renderer=False,
+        has_offscreen_renderer=bool(camera),
+        use_camera_obs=bool(camera),
+        use_object_obs=True,
+        camera_names=cams,
+        camera_heights=camera_size,
+        camera_widths=camera_size,
+        reward_shaping=False,
+        control_freq=control_freq,
+        horizon=horizon,
+        ignore_done=True,
+        hard_reset=hard_reset,
+        **kwargs,
+    )
+    env._hdp_last_obs = seeded_reset(env, seed)
+    return env
+
+
+@contextlib.contextmanager
+def _numpy_global_seed(seed: int | None) -> Iterator[None]:
+    if seed is None:
+        yield
+        return
+    state = np.random.get_state()
+    np.random.seed(int(seed) % (2**32))
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
+
+
+def seeded_reset(env, seed: int | None) -> dict[str, np.ndarray]:
+    """``env.reset()`` with numpy's global generator seeded by ``seed`` (restored afterwards).
+
+    robosuite 1.5.1's placement samplers and robot initialisation noise call ``np.random``
+    directly, so this is what makes a seed reproduce the initial object placement. ``None``:
+    an unseeded reset. Returns robosuite's observation dict.
+
+    Example:
+        >>> obs = seeded_reset(env, 3)  # doctest: +SKIP
+    """
+    with _numpy_global_seed(seed):
+        return env.reset()
+
+
+def task_object(env):
+    """The task's manipulated robosuite ``MujocoObject`` (cube / can / square nut).
+
+    Example:
+        >>> task_object(make_robosuite("lift")).name  # doctest: +SKIP
+        'cube'
+    """
+    name = type(env).__name__
+    if name == "Lift":
+        return env.cube
+    if name == "PickPlaceCan":
+        return env.objects[env.object_id]
+    if name == "NutAssemblySquare":
+        return env.nuts[env.nut_id]
+    raise ValueError(
+        f"unsupported robosuite environment {name}; supported: {sorted(TASKS.values())}"
+    )
+
+
+def object_body_name(env) -> str:
+    """MuJoCo name of the task object's root body (its pose is the object pose).
+
+    Example:
+        >>> object_body_name(make_robosuite("can"))  # doctest: +SKIP
+        'Can_main'
+    """
+    return task_object(env).root_body
+
+
+def object_body_id(env) -> int:
+    """MuJoCo body id of :func:`object_body_name`.
+
+    Example:
+        >>> object_body_id(make_robosuite("can")) > 0  # doctest: +SKIP
+        True
+    """
+    return int(env.sim.model._model.body(object_body_name(env)).id)
+
+
+def object_geom_ids(env) -> np.ndarray:
+    """Ids of the task object's collision geoms (``obj.contact_geoms``), int array.
+
+    Example:
+        >>> len(object_geom_ids(make_robosuite("lift")))  # doctest: +SKIP
+        1
+    """
+    m = env.sim.model._model
+    return np.array([m.geom(n).id for n in task_object(env).contact_geoms], dtype=np.int64)
+
+
+def object_pose(env) -> np.ndarray:
+    """Object pose ``(7,)`` = position (m, world) + quaternion xyzw (root body to world).
+
+    Example:
+        >>> object_pose(make_robosuite("lift")).shape  # doctest: +SKIP
+        (7,)
+    """
+    d = env.sim.data._data
+    b = object_body_id(env)
+    w, x, y, z = d.xquat[b]
+    return np.array([*d.xpos[b], x, y, z, w], dtype=np.float64)
+
+
+def eef_pose(env) -> np.ndarray:
+    """Grip-site pose ``(7,)`` = position (m, world) + quaternion xyzw.
+
+    This is the frame the OSC_POSE controller tracks (``robot0_eef_pos`` and
+    ``robot0_eef_quat_site`` in robosuite 1.5.1; robosuite's ``robot0_eef_quat`` is the hand
+    *body*'s orientation, a fixed rotation away).
+
+    Example:
+        >>> eef_pose(make_robosuite("lift")).shape  # doctest: +SKIP
+        (7,)
+    """
+    from torchrl_hdp.envs.rotation import matrix_to_quat
+
+    d = env.sim.data._data
+    sid = env.robots[0].eef_site_id["right"]
+    return np.concatenate([d.site_xpos[sid], matrix_to_quat(d.site_xmat[sid].reshape(3, 3))])
+
+
+def finger_geom_ids(env, *, pads_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Geom ids of the (left, right) Panda fingers: the fingertip pads, or the whole fingers.
+
+    Example:
+        >>> left, right = finger_geom_ids(make_robosuite("lift"))  # doctest: +SKIP
+    """
+    m = env.sim.model._model
+    geoms = env.robots[0].gripper["right"].important_geoms
+    suffix = "fingerpad" if pads_only else "finger"
+    out = []
+    for side in ("left", "right"):
+        out.append(np.array([m.geom(n).id for n in geoms[f"{side}_{suffix}"]], dtype=np.int64))
+    return out[0], out[1]
+
+
+def finger_positions(env) -> np.ndarray:
+    """Fingertip pad centres ``(2, 3)``, (left, right), world frame, metres.
+
+    The centre of each finger's pad collision geom (``gripper0_right_finger{1,2}_pad_collision``).
+
+    Example:
+        >>> finger_positions(make_robosuite("lift")).shape  # doctest: +SKIP
+        (2, 3)
+    """
+    d = env.sim.data._data
+    left, right = finger_geom_ids(env)
+    return np.stack([d.geom_xpos[left].mean(0), d.geom_xpos[right].mean(0)])
+
+
+def finger_contacts(env, *, pads_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Per-finger contact with the task object, from MuJoCo's contact list.
+
+    A finger is in contact when MuJoCo's current contact list (``data.contact[:ncon]``) holds a
+    pair of one of its geoms (the pad, or the whole finger with ``pads_only=False``) and one of
+    the object's collision geoms. Returns ``flags`` (2,) bool (left, right) and ``points`` (2, 3):
+    the mean contact position of that finger's pairs, world frame, metres; 0 when not in contact.
+
+    Example:
+        >>> flags, points = finger_contacts(make_robosuite("lift"))  # doctest: +SKIP
+        >>> flags.tolist()  # doctest: +SKIP
+        [False, False]
+    """
+    d = env.sim.data._data
+    ncon = int(d.ncon)
+    flags = np.zeros(2, dtype=bool)
+    points = np.zeros((2, 3), dtype=np.float64)
+    if ncon == 0:
+        return flags, points
+    obj = object_geom_ids(env)
+    fingers = finger_geom_ids(env, pads_only=pads_only)
+    g1, g2 = d.contact.geom1[:ncon], d.contact.geom2[:ncon]
+    pos = d.contact.pos[:ncon]
+    for i, fg in enumerate(fingers):
+        hit = (np.isin(g1, fg) & np.isin(g2, obj)) | (np.isin(g2, fg) & np.isin(g1, obj))
+        if hit.any():
+            flags[i] = True
+            points[i] = pos[hit].mean(0)
+    return flags, points
+
+
+def _box_surface(size: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    sx, sy, sz = size
+    areas = np.array([sy * sz, sy * sz, sx * sz, sx * sz, sx * sy, sx * sy])
+    face = rng.choice(6, size=n, p=areas / areas.sum())
+    p = rng.uniform(-1.0, 1.0, size=(n, 3)) * size
+    axis, sign = face // 2, np.where(face % 2 == 0, 1.0, -1.0)
+    p[np.arange(n), axis] = sign * size[axis]
+    return p
+
+
+def _cylinder_surface(r: float, h: float, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Closed cylinder of radius r, half-height h along z."""
+    side, cap = 2 * np.pi * r * 2 * h, np.pi * r * r
+    part = rng.choice(3, size=n, p=np.array([side, cap, cap]) / (side + 2 * cap))
+    th = rng.uniform(0, 2 * np.pi, n)
+    rad = np.where(part == 0, r, r * np.sqrt(rng.uniform(0, 1, n)))
+    z = np.where(part == 0, rng.uniform(-h, h, n), np.where(part == 1, h, -h))
+    return np.stack([rad * np.cos(th), rad * np.sin(th), z], -1)
+
+
+def _sphere_surface(r: float, n: int, rng: np.random.Generator) -> np.ndarray:
+    v = rng.normal(size=(n, 3))
+    return r * v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def _capsule_surface(r: float, h: float, n: int, rng: np.random.Generator) -> np.ndarray:
+    side, caps = 2 * np.pi * r * 2 * h, 4 * np.pi * r * r
+    on_side = rng.uniform(0, side + caps, n) < side
+    th = rng.uniform(0, 2 * np.pi, n)
+    p = np.stack([r * np.cos(th), r * np.sin(th), rng.uniform(-h, h, n)], -1)
+    s = _sphere_surface(r, n, rng)
+    s[:, 2] += np.where(s[:, 2] >= 0, h, -h)
+    return np.where(on_side[:, None], p, s)
+
+
+def _mesh_triangles(m, mesh_id: int) -> tuple[np.ndarray, np.ndarray]:
+    """A mesh's triangles ``(nf, 3, 3)`` in its geom's frame and their areas ``(nf,)``."""
+    v0, nv = int(m.mesh_vertadr[mesh_id]), int(m.mesh_vertnum[mesh_id])
+    f0, nf = int(m.mesh_faceadr[mesh_id]), int(m.mesh_facenum[mesh_id])
+    verts = np.asarray(m.mesh_vert[v0 : v0 + nv], dtype=np.float64)
+    tri = verts[np.asarray(m.mesh_face[f0 : f0 + nf])]  # face indices are local to the mesh
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return tri, area
+
+
+def _mesh_surface(m, mesh_id: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    tri, area = _mesh_triangles(m, mesh_id)
+    idx = rng.choice(len(tri), size=n, p=area / area.sum())
+    u, w = rng.uniform(size=n), rng.uniform(size=n)
+    flip = u + w > 1
+    u, w = np.where(flip, 1 - u, u), np.where(flip, 1 - w, w)
+    t = tri[idx]
+    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + w[:, None] * (t[:, 2] - t[:, 0])
+
+
+def _geom_area(m, g: int) -> float:
+    t, s = int(m.geom_type[g]), m.geom_size[g]
+    if t == _MJ_GEOM["box"]:
+        return float(8 * (s[0] * s[1] + s[1] * s[2] + s[0] * s[2]))
+    if t == _MJ_GEOM["cylinder"]:
+        return float(2 * np.pi * s[0] * 2 * s[1] + 2 * np.pi * s[0] ** 2)
+    if t == _MJ_GEOM["sphere"]:
+        return float(4 * np.pi * s[0] ** 2)
+    if t == _MJ_GEOM["capsule"]:
+        return float(2 * np.pi * s[0] * 2 * s[1] + 4 * np.pi * s[0] ** 2)
+    if t == _MJ_GEOM["mesh"]:
+        return float(_mesh_triangles(m, int(m.geom_dataid[g]))[1].sum())
+    raise ValueError(f"cannot sample points on geom {m.geom(g).name!r} of MuJoCo type {t}")
+
+
+def sample_geom_points(m, g: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` points uniform on the surface of geom ``g``, in the geom's own frame, metres.
+
+    Supports boxes, cylinders, spheres, capsules and meshes (area-weighted triangles).
+
+    Example:
+        >>> m = env.sim.model._model  # doctest: +SKIP
+        >>> pts = sample_geom_points(m, 0, 8, np.random.default_rng(0))  # doctest: +SKIP
+    """
+    t, s = int(m.geom_type[g]), np.asarray(m.geom_size[g], dtype=np.float64)
+    if t == _MJ_GEOM["box"]:
+        return _box_surface(s, n, rng)
+    if t == _MJ_GEOM["cylinder"]:
+        return _cylinder_surface(s[0], s[1], n, rng)
+    if t == _MJ_GEOM["sphere"]:
+        return _sphere_surface(s[0], n, rng)
+    if t == _MJ_GEOM["capsule"]:
+        return _capsule_surface(s[0], s[1], n, rng)
+    if t == _MJ_GEOM["mesh"]:
+        return _mesh_surface(m, int(m.geom_dataid[g]), n, rng)
+    raise ValueError(f"cannot sample points on geom {m.geom(g).name!r} of MuJoCo type {t}")
+
+
+def sample_object_points(
+    env, n: int = 1024, seed: int | None = None, *, return_geoms: bool = False
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """``n`` points on the task object's collision-geom surfaces, in the **object (root body)
+    frame**, metres, ``(n, 3)`` float64.
+
+    Points are spread over the geoms in proportion to their surface areas (overlapping geoms are
+    sampled whole, inner faces included). They are rigidly attached to the object: world points are
+    ``transform_points(points, object_pose(env))``. With ``return_geoms=True`` also returns the
+    geom id of each point ``(n,)``.
+
+    Example:
+        >>> pts = sample_object_points(make_robosuite("lift"), 1024, seed=0)  # doctest: +SKIP
+        >>> pts.shape  # doctest: +SKIP
+        (1024, 3)
+    """
+    m, d = env.sim.model._model, env.sim.data._data
+    rng = np.random.default_rng(seed)
+    geoms = object_geom_ids(env)
+    areas = np.array([_geom_area(m, int(g)) for g in geoms])
+    counts = rng.multinomial(n, areas / areas.sum())
+    b = object_body_id(env)
+    rb, xb = d.xmat[b].reshape(3, 3), d.xpos[b]
+    pts, ids = [], []
+    for g, k in zip(geoms, counts):
+        if k == 0:
+            continue
+        local = sample_geom_points(m, int(g), int(k), rng)
+        rg, xg = d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g]
+        world = local @ rg.T + xg
+        pts.append((world - xb) @ rb)  # world -> body: R_b^T (p - x_b)
+        ids.append(np.full(int(k), int(g)))
+    out = np.concatenate(pts)
+    gid = np.concatenate(ids)
+    perm = rng.permutation(n)
+    return (out[perm], gid[perm]) if return_geoms else out[perm]
+
+
+def transform_points(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Object-frame points ``(N, 3)`` -> world frame with ``pose`` = pos (3) + quat xyzw (4).
+
+    Example:
+        >>> transform_points(np.zeros((1, 3)), np.array([1.0, 2, 3, 0, 0, 0, 1])).tolist()
+        [[1.0, 2.0, 3.0]]
+    """
+    from torchrl_hdp.envs.rotation import quat_to_matrix
+
+    r = quat_to_matrix(np.asarray(pose[3:7], dtype=np.float64))
+    return np.asarray(points) @ r.T + np.asarray(pose[:3])

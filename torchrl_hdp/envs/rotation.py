@@ -1,0 +1,285 @@
+"""Rotation conversions: quaternion (xyzw) <-> matrix <-> 6-D rotation <-> axis-angle.
+
+Conventions (robosuite's):
+
+* quaternions are **xyzw** (scalar last), unit norm; :func:`matrix_to_quat` returns the one with
+  ``w >= 0``;
+* rotation matrices act on column vectors, ``v_world = R @ v_local``;
+* the 6-D rotation (Zhou et al., "On the Continuity of Rotation Representations", CVPR 2019) is
+  the first two *columns* of the matrix, column 0 then column 1: ``[R00, R10, R20, R01, R11, R21]``;
+  going back, Gram-Schmidt orthonormalises them and the third column is their cross product;
+* axis-angle is a rotation vector ``angle * axis`` with ``angle`` in ``[0, pi]`` (robosuite's OSC
+  absolute orientation input, scipy's ``as_rotvec``).
+
+The paper's action (Tab. "Hyperparameters for Tasks", RepPred ``Pos+6DRot+Close``) is 10-D:
+``[x, y, z, r6d (6), gripper]``; robosuite's OSC_POSE action is 7-D: ``[x, y, z, axis-angle (3),
+gripper]`` (gripper -1 open, +1 closed). :func:`action10_to_robosuite` and
+:func:`robosuite_to_action10` convert between them.
+
+Every function takes a ``torch.Tensor`` or a ``numpy.ndarray`` with any leading batch shape and
+returns the same kind (numpy inputs are computed in float64 and returned in the input's float
+dtype).
+
+Example:
+    >>> import numpy as np
+    >>> q = np.array([0.0, 0.0, np.sin(0.25), np.cos(0.25)])  # 0.5 rad about z
+    >>> bool(np.allclose(rot6d_to_quat(quat_to_rot6d(q)), q))
+    True
+    >>> a7 = np.array([0.1, 0.0, 1.0, 0.0, 0.0, 0.5, -1.0])
+    >>> bool(np.allclose(action10_to_robosuite(robosuite_to_action10(a7)), a7))
+    True
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import TypeVar
+
+import numpy as np
+import torch
+
+__all__ = [
+    "quat_to_matrix",
+    "matrix_to_quat",
+    "matrix_to_rot6d",
+    "rot6d_to_matrix",
+    "quat_to_rot6d",
+    "rot6d_to_quat",
+    "axis_angle_to_matrix",
+    "matrix_to_axis_angle",
+    "quat_to_axis_angle",
+    "axis_angle_to_quat",
+    "action10_to_robosuite",
+    "robosuite_to_action10",
+]
+
+Array = TypeVar("Array", torch.Tensor, np.ndarray)
+
+
+def _array_api(fn: Callable[..., torch.Tensor]) -> Callable[..., Array]:
+    """Let a torch implementation accept and return numpy arrays too."""
+
+    @functools.wraps(fn)
+    def wrapper(x, *args, **kwargs):
+        if isinstance(x, torch.Tensor):
+            return fn(x, *args, **kwargs)
+        arr = np.asarray(x)
+        dtype = arr.dtype if np.issubdtype(arr.dtype, np.floating) else np.float64
+        out = fn(torch.from_numpy(arr.astype(np.float64)), *args, **kwargs)
+        return out.numpy().astype(dtype, copy=False)
+
+    return wrapper
+
+
+def _check_last(x: torch.Tensor, n: int, what: str) -> None:
+    if x.shape[-1] != n:
+        raise ValueError(f"{what} must have last dimension {n}, got shape {tuple(x.shape)}")
+
+
+@_array_api
+def quat_to_matrix(quat: Array) -> Array:
+    """Rotation matrix ``(..., 3, 3)`` of a quaternion ``(..., 4)`` **xyzw** (normalised first).
+
+    Example:
+        >>> quat_to_matrix(torch.tensor([0.0, 0.0, 0.0, 1.0]))
+        tensor([[1., 0., 0.],
+                [0., 1., 0.],
+                [0., 0., 1.]])
+    """
+    _check_last(quat, 4, "quaternion")
+    q = quat / quat.norm(dim=-1, keepdim=True)
+    x, y, z, w = q.unbind(-1)
+    rows = (
+        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+    )  # fmt: skip
+    return torch.stack(rows, dim=-1).reshape(*q.shape[:-1], 3, 3)
+
+
+@_array_api
+def matrix_to_quat(matrix: Array) -> Array:
+    """Quaternion ``(..., 4)`` **xyzw** with ``w >= 0`` of a rotation matrix ``(..., 3, 3)``.
+
+    Shepperd's method: the largest of ``w, x, y, z`` is computed from the trace, the others from
+    off-diagonal sums, so it is accurate for every rotation (including 180 degrees).
+
+    Example:
+        >>> matrix_to_quat(torch.eye(3))
+        tensor([0., 0., 0., 1.])
+    """
+    if matrix.shape[-2:] != (3, 3):
+        raise ValueError(f"rotation matrix must be (..., 3, 3), got shape {tuple(matrix.shape)}")
+    m = matrix
+    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
+    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
+    m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
+    # four candidates, each exact where its own component is the largest (rows: x, y, z, w)
+    cands = torch.stack(
+        [
+            torch.stack([1 + m00 - m11 - m22, m01 + m10, m02 + m20, m21 - m12], -1),
+            torch.stack([m01 + m10, 1 - m00 + m11 - m22, m12 + m21, m02 - m20], -1),
+            torch.stack([m02 + m20, m12 + m21, 1 - m00 - m11 + m22, m10 - m01], -1),
+            torch.stack([m21 - m12, m02 - m20, m10 - m01, 1 + m00 + m11 + m22], -1),
+        ],
+        dim=-2,
+    )  # (..., 4, 4); candidate i has 4 q_i * q
+    diag = torch.stack([cands[..., i, i] for i in range(4)], -1)
+    best = diag.argmax(-1, keepdim=True)
+    q = torch.gather(cands, -2, best[..., None].expand(*best.shape, 4)).squeeze(-2)
+    q = q / q.norm(dim=-1, keepdim=True)
+    return torch.where(q[..., 3:4] < 0, -q, q)
+
+
+@_array_api
+def matrix_to_rot6d(matrix: Array) -> Array:
+    """6-D rotation ``(..., 6)``: the matrix's first two columns, column 0 then column 1.
+
+    Example:
+        >>> matrix_to_rot6d(torch.eye(3))
+        tensor([1., 0., 0., 0., 1., 0.])
+    """
+    if matrix.shape[-2:] != (3, 3):
+        raise ValueError(f"rotation matrix must be (..., 3, 3), got shape {tuple(matrix.shape)}")
+    return torch.cat([matrix[..., :, 0], matrix[..., :, 1]], dim=-1)
+
+
+@_array_api
+def rot6d_to_matrix(rot6d: Array) -> Array:
+    """Rotation matrix ``(..., 3, 3)`` from a 6-D rotation by Gram-Schmidt (Zhou et al., eq. 16).
+
+    ``b1 = a1 / |a1|``, ``b2 = normalise(a2 - (b1 . a2) b1)``, ``b3 = b1 x b2``; the columns of
+    the result are ``b1, b2, b3``. Any 6 numbers with non-parallel halves give a rotation.
+
+    Example:
+        >>> rot6d_to_matrix(torch.tensor([2.0, 0.0, 0.0, 1.0, 3.0, 0.0]))
+        tensor([[1., 0., 0.],
+                [0., 1., 0.],
+                [0., 0., 1.]])
+    """
+    _check_last(rot6d, 6, "6-D rotation")
+    a1, a2 = rot6d[..., :3], rot6d[..., 3:]
+    b1 = a1 / a1.norm(dim=-1, keepdim=True)
+    b2 = a2 - (b1 * a2).sum(-1, keepdim=True) * b1
+    b2 = b2 / b2.norm(dim=-1, keepdim=True)
+    b3 = torch.linalg.cross(b1, b2, dim=-1)
+    return torch.stack([b1, b2, b3], dim=-1)
+
+
+@_array_api
+def quat_to_axis_angle(quat: Array) -> Array:
+    """Rotation vector ``(..., 3)`` (angle in ``[0, pi]`` times unit axis) of a quaternion xyzw.
+
+    Example:
+        >>> quat_to_axis_angle(torch.tensor([0.0, 0.0, 1.0, 0.0]))  # 180 degrees about z
+        tensor([0.0000, 0.0000, 3.1416])
+    """
+    _check_last(quat, 4, "quaternion")
+    q = quat / quat.norm(dim=-1, keepdim=True)
+    q = torch.where(q[..., 3:4] < 0, -q, q)
+    v, w = q[..., :3], q[..., 3:4]
+    s = v.norm(dim=-1, keepdim=True)
+    angle = 2 * torch.atan2(s, w)
+    # angle / s -> 2 / w as s -> 0 (second-order series keeps float64 precision near identity)
+    small = s < 1e-8
+    scale = torch.where(small, 2 / w * (1 - s * s / (3 * w * w)), angle / torch.where(small, 1, s))
+    return v * scale
+
+
+@_array_api
+def axis_angle_to_quat(axis_angle: Array) -> Array:
+    """Quaternion ``(..., 4)`` xyzw with ``w >= 0`` of a rotation vector ``(..., 3)``.
+
+    Example:
+        >>> axis_angle_to_quat(torch.tensor([0.0, 0.0, 0.0]))
+        tensor([0., 0., 0., 1.])
+    """
+    _check_last(axis_angle, 3, "axis-angle")
+    angle = axis_angle.norm(dim=-1, keepdim=True)
+    half = angle / 2
+    small = angle < 1e-8
+    # sin(angle / 2) / angle -> 1/2 - angle^2 / 48 as angle -> 0
+    k = torch.where(small, 0.5 - angle * angle / 48, torch.sin(half) / torch.where(small, 1, angle))
+    q = torch.cat([axis_angle * k, torch.cos(half)], dim=-1)
+    return torch.where(q[..., 3:4] < 0, -q, q)
+
+
+def axis_angle_to_matrix(axis_angle: Array) -> Array:
+    """Rotation matrix ``(..., 3, 3)`` of a rotation vector ``(..., 3)`` (Rodrigues, via quat).
+
+    Example:
+        >>> import math
+        >>> m = axis_angle_to_matrix(torch.tensor([0.0, 0.0, math.pi / 2]))
+        >>> m[:, 0].round(decimals=6).abs().tolist()  # x axis -> y axis
+        [0.0, 1.0, 0.0]
+    """
+    return quat_to_matrix(axis_angle_to_quat(axis_angle))
+
+
+def matrix_to_axis_angle(matrix: Array) -> Array:
+    """Rotation vector ``(..., 3)`` with angle in ``[0, pi]`` of a rotation matrix ``(..., 3, 3)``.
+
+    Example:
+        >>> matrix_to_axis_angle(torch.eye(3))
+        tensor([0., 0., 0.])
+    """
+    return quat_to_axis_angle(matrix_to_quat(matrix))
+
+
+def quat_to_rot6d(quat: Array) -> Array:
+    """6-D rotation ``(..., 6)`` of a quaternion ``(..., 4)`` xyzw.
+
+    Example:
+        >>> quat_to_rot6d(torch.tensor([0.0, 0.0, 0.0, 1.0]))
+        tensor([1., 0., 0., 0., 1., 0.])
+    """
+    return matrix_to_rot6d(quat_to_matrix(quat))
+
+
+def rot6d_to_quat(rot6d: Array) -> Array:
+    """Quaternion ``(..., 4)`` xyzw, ``w >= 0``, of a 6-D rotation ``(..., 6)``.
+
+    Example:
+        >>> rot6d_to_quat(torch.tensor([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]))
+        tensor([0., 0., 0., 1.])
+    """
+    return matrix_to_quat(rot6d_to_matrix(rot6d))
+
+
+def _split_action(a: Array, n: int, what: str) -> tuple[Array, Array, Array]:
+    if a.shape[-1] != n:
+        raise ValueError(f"{what} action must have last dimension {n}, got shape {tuple(a.shape)}")
+    return a[..., :3], a[..., 3 : n - 1], a[..., n - 1 :]
+
+
+def _cat(parts: list, like: Array) -> Array:
+    if isinstance(like, torch.Tensor):
+        return torch.cat(parts, dim=-1)
+    return np.concatenate(parts, axis=-1)
+
+
+def action10_to_robosuite(action10: Array) -> Array:
+    """Paper action ``(..., 10)`` = ``[pos 3, rot6d 6, gripper 1]`` -> robosuite ``(..., 7)``.
+
+    The output is robosuite's OSC_POSE action ``[pos 3, axis-angle 3, gripper 1]`` (positions in
+    metres, in the controller's reference frame; gripper copied through).
+
+    Example:
+        >>> a10 = torch.tensor([0.1, 0.2, 0.9, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0])
+        >>> action10_to_robosuite(a10)
+        tensor([ 0.1000,  0.2000,  0.9000,  0.0000,  0.0000,  0.0000, -1.0000])
+    """
+    pos, r6, grip = _split_action(action10, 10, "10-D")
+    return _cat([pos, matrix_to_axis_angle(rot6d_to_matrix(r6)), grip], action10)
+
+
+def robosuite_to_action10(action7: Array) -> Array:
+    """robosuite action ``(..., 7)`` = ``[pos 3, axis-angle 3, gripper 1]`` -> paper ``(..., 10)``.
+
+    Example:
+        >>> robosuite_to_action10(torch.tensor([0.1, 0.2, 0.9, 0.0, 0.0, 0.0, 1.0])).shape
+        torch.Size([10])
+    """
+    pos, aa, grip = _split_action(action7, 7, "7-D")
+    return _cat([pos, matrix_to_rot6d(axis_angle_to_matrix(aa)), grip], action7)
