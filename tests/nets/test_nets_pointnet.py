@@ -273,3 +273,49 @@ def test_pointnet_hdp_vmap_over_parameters():
     x[0, 0, 0] = float("nan")
     with pytest.raises(ValueError, match="point_cloud contains NaN/inf"):
         torch.vmap(call, in_dims=(0, 0, None))(params, buffers, x)
+
+
+def _dense_reference(enc, x):
+    """The obvious max-pool: the per-point MLP on every point, then amax (autograd through all)."""
+    return enc.proj(enc.point_mlp(x).amax(dim=1))
+
+
+@pytest.mark.parametrize("channels", [(8, 16, 32), (32,)])
+def test_pointnet_hdp_gradients_equal_dense_autograd(channels):
+    """The winners-only graph gives the dense max-pool's values and gradients (no ties in float64)."""
+    torch.manual_seed(0)
+    enc = PointNetEncoder(6, channels=channels).double()
+    x = cloud(B=3, N=50).double().requires_grad_(True)
+    g = torch.randn(3, channels[-1], dtype=torch.float64)
+    ref_out = _dense_reference(enc, x)
+    ref = torch.autograd.grad((ref_out * g).sum(), [x, *enc.parameters()])
+    out = enc(x)
+    got = torch.autograd.grad((out * g).sum(), [x, *enc.parameters()])
+    torch.testing.assert_close(out, ref_out)
+    for a, b in zip(got, ref):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_pointnet_hdp_gradients_under_vmap_over_parameters():
+    """Twin encoders vmapped over stacked parameters get each one's own dense gradient."""
+    import copy
+
+    from torch.func import functional_call, stack_module_state
+
+    torch.manual_seed(1)
+    encs = [PointNetEncoder(6, channels=(8, 16)).double() for _ in range(2)]
+    params, buffers = stack_module_state(encs)
+    base = copy.deepcopy(encs[0]).to("meta")
+    x = cloud(B=4, N=40).double()
+    out = torch.vmap(lambda p, b: functional_call(base, (p, b), (x,)))(params, buffers)
+    out.square().sum().backward()
+    for i, enc in enumerate(encs):
+        _dense_reference(enc, x).square().sum().backward()
+        for name, p in enc.named_parameters():
+            torch.testing.assert_close(params[name].grad[i], p.grad, rtol=1e-10, atol=1e-12)
+
+
+def test_pointnet_hdp_no_graph_path_when_nothing_needs_grad():
+    """Frozen encoder, plain points: the output carries no graph (targets, inference)."""
+    enc = PointNetEncoder(6, channels=(8, 16)).requires_grad_(False)
+    assert not enc(cloud()).requires_grad

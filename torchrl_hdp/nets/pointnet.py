@@ -45,6 +45,17 @@ def _check_points(points: Tensor, in_channels: int, check_finite: bool = True) -
         raise ValueError("point_cloud contains NaN/inf")
 
 
+def _needs_grad(t: Tensor) -> bool:
+    """``t.requires_grad``, seen through torch.vmap's wrappers (which always report False)."""
+    try:
+        from torch._C._functorch import get_unwrapped, is_batchedtensor
+    except ImportError:  # pragma: no cover - private API moved: assume a graph is wanted
+        return True
+    while is_batchedtensor(t):
+        t = get_unwrapped(t)
+    return t.requires_grad
+
+
 class PointNetEncoder(nn.Module):
     """The HDP 3-D encoder: PointNet without input/feature transforms and without normalisation.
 
@@ -95,8 +106,29 @@ class PointNetEncoder(nn.Module):
 
     def forward(self, points: Tensor) -> Tensor:
         _check_points(points, self.in_channels, self.check_finite)
-        feats = self.point_mlp(points)  # (B, N, c_L): the same MLP on every point
-        return self.proj(feats.amax(dim=1))  # symmetric max-pool: order of points is irrelevant
+        last = self.point_mlp[-1]
+        if not (torch.is_grad_enabled() and (_needs_grad(points) or _needs_grad(last.weight))):
+            feats = self.point_mlp(points)  # (B, N, c_L): the same MLP on every point
+            return self.proj(feats.amax(dim=1))  # symmetric max-pool: point order is irrelevant
+        return self.proj(self._max_pool_through_argmax(points))
+
+    def _max_pool_through_argmax(self, points: Tensor) -> Tensor:
+        """The same max-pooled feature, with a graph through the winning points only.
+
+        The max-pool's gradient reaches only the point that wins each channel, so
+        autograd through all N points spends most of the backward on zeros (the
+        last, widest layer is ~80 % of the FLOPs). Instead: find the winners
+        without a graph, re-run the lower layers on the c_L winning rows with a
+        graph, and take channel d of winner d (an einsum with the last weight).
+        Values equal the dense max; gradients equal autograd's except at exact
+        ties (amax splits those evenly, this gives them to one point).
+        """
+        last, lower = self.point_mlp[-1], self.point_mlp[:-1]
+        with torch.no_grad():
+            winner = self.point_mlp(points).argmax(dim=1)  # (B, c_L): a point per channel
+        rows = points.gather(-2, winner.unsqueeze(-1).expand(*winner.shape, points.shape[-1]))
+        hidden = lower(rows)  # (B, c_L, c_{L-1}): row d is channel d's winning point
+        return torch.einsum("...dc,dc->...d", hidden, last.weight) + last.bias
 
 
 def _shared_mlp(
