@@ -282,7 +282,7 @@ def _dense_reference(enc, x):
 
 @pytest.mark.parametrize("channels", [(8, 16, 32), (32,)])
 def test_pointnet_hdp_gradients_equal_dense_autograd(channels):
-    """The winners-only graph gives the dense max-pool's values and gradients (no ties in float64)."""
+    """Winners-only graph: the dense max-pool's values and gradients (no ties in float64)."""
     torch.manual_seed(0)
     enc = PointNetEncoder(6, channels=channels).double()
     x = cloud(B=3, N=50).double().requires_grad_(True)
