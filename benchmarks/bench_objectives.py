@@ -46,37 +46,55 @@ from tensordict import TensorDict
 from torchrl_hdp.modules import Actor, Critic, Guider
 from torchrl_hdp.objectives import HDPActorLoss, HDPCriticLoss, HDPLoss
 
-OBS, T_O, ACT, T_P, T_R, CON, K = 13, 2, 10, 16, 8, 8, 10
+T_O, T_P, T_R, K = 2, 16, 8, 10
+# the paper's two observation settings: 3-D tasks (13-D proprio + object point cloud,
+# 10-D actions, 2 fingers) and Push-T (20-D keypoint state, 2-D actions, 1 finger)
+TASKS = {"3d": {"obs": 13, "act": 10, "con": 8, "pc": True},
+         "pusht": {"obs": 20, "act": 2, "con": 3, "pc": False}}
+TASK = dict(TASKS["3d"])
 
 
 def make_batch(batch: int, n_points: int) -> TensorDict:
     g = torch.Generator().manual_seed(0)
+    obs, act, con, pc = TASK["obs"], TASK["act"], TASK["con"], TASK["pc"]
 
     def r(*s):
         return torch.rand(*s, generator=g) * 2 - 1
 
-    return TensorDict({
-        "observation": r(batch, T_O, OBS), "point_cloud": r(batch, T_O, n_points, 3),
-        "objective_contact": r(batch, CON), "action": r(batch, T_P, ACT),
+    def frame(prefix: dict) -> dict:
+        if pc:
+            prefix["point_cloud"] = r(batch, T_O, n_points, 3)
+        return prefix
+
+    return TensorDict(frame({
+        "observation": r(batch, T_O, obs),
+        "objective_contact": r(batch, con), "action": r(batch, T_P, act),
         "noise_level": torch.randint(0, 3, (batch,), generator=g),
-        "next": {"observation": r(batch, T_O, OBS), "point_cloud": r(batch, T_O, n_points, 3),
-                 "objective_contact": r(batch, CON), "action": r(batch, T_P, ACT),
-                 "reward": torch.zeros(batch, 1), "done": torch.zeros(batch, 1, dtype=torch.bool)},
-    }, [batch])
+        "next": frame({"observation": r(batch, T_O, obs),
+                       "objective_contact": r(batch, con), "action": r(batch, T_P, act),
+                       "reward": torch.zeros(batch, 1),
+                       "done": torch.zeros(batch, 1, dtype=torch.bool)}),
+    }), [batch])
 
 
 def make_actor() -> Actor:
-    return Actor(OBS, ACT, CON, T_O, T_P, point_cloud=True, down_dims=(128, 256, 512),
-                 n_res_blocks=1, num_diffusion_steps=K)
+    return Actor(TASK["obs"], TASK["act"], TASK["con"], T_O, T_P, point_cloud=TASK["pc"],
+                 down_dims=(128, 256, 512), n_res_blocks=1, num_diffusion_steps=K)
 
 
 def make_critic() -> Critic:
-    return Critic(OBS, ACT, CON, T_O, T_R, point_cloud=True, hidden_dims=(512, 256, 128))
+    return Critic(TASK["obs"], TASK["act"], TASK["con"], T_O, T_R, point_cloud=TASK["pc"],
+                  hidden_dims=(512, 256, 128))
 
 
 def make_guider() -> Guider:
-    return Guider(OBS, CON, T_O, point_cloud=True, hidden_dims=(1024, 512, 256),
-                  num_diffusion_steps=100)
+    return Guider(TASK["obs"], TASK["con"], T_O, point_cloud=TASK["pc"],
+                  hidden_dims=(1024, 512, 256), num_diffusion_steps=100)
+
+
+def _adamw(params, lr: float = 1e-4) -> torch.optim.Optimizer:
+    # the Trainer's optimiser: fused AdamW, the official betas and weight decay
+    return torch.optim.AdamW(params, lr=lr, betas=(0.95, 0.999), weight_decay=1e-6, fused=True)
 
 
 class ActorStep:
@@ -91,8 +109,7 @@ class ActorStep:
             critic_loss = HDPCriticLoss(make_critic())
             critic_loss._has_update_associated["qvalue_network"] = True
             self.loss = HDPActorLoss(self.actor, critic_loss, eta=1e-3, denoising=denoising)
-        self.optim = torch.optim.AdamW(self.loss.parameters(), lr=1e-4, betas=(0.95, 0.999),
-                                       weight_decay=1e-6)
+        self.optim = _adamw(self.loss.parameters())
 
     def __call__(self, batch: TensorDict) -> None:
         out = self.loss(batch)
@@ -108,9 +125,9 @@ class HDPStep:
         torch.manual_seed(0)
         self.loss = HDPLoss(make_guider(), make_actor(), make_critic(), eta=1e-3)
         lr = {"guider_loss": 1e-3, "critic_loss": 1e-3, "actor_loss": 1e-4}
-        self.optim = torch.optim.AdamW(
+        self.optim = _adamw(
             [{"params": list(getattr(self.loss, name).parameters()), "lr": v}
-             for name, v in lr.items()], betas=(0.95, 0.999), weight_decay=1e-6)
+             for name, v in lr.items()])
 
     def __call__(self, batch: TensorDict) -> None:
         out = self.loss(batch)
@@ -174,6 +191,37 @@ def _stats(num: list[float], den: list[float]) -> tuple[float, float, float]:
     return statistics.median(ratios), min(ratios), max(ratios)
 
 
+def _floor(batch: int, n_points: int, repeats: int) -> dict[str, float]:
+    """Time the pieces the HDP step adds, as fractions of one diffusion-BC step (no optimiser)."""
+    torch.manual_seed(0)
+    td = make_batch(batch, n_points)
+    guider_loss = HDPLoss(make_guider(), make_actor(), make_critic()).guider_loss
+    critic_loss = HDPCriticLoss(make_critic())
+    bc = HDPActorLoss(make_actor(), None, eta=0.0)
+
+    def step(loss):
+        out = loss(td)
+        sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+        loss.zero_grad(set_to_none=True)
+
+    def encoder_forward():
+        with torch.no_grad():
+            bc.actor_network.encoder(td["observation"], td.get("point_cloud", None))
+
+    fns = {"bc": lambda: step(bc), "guider": lambda: step(guider_loss),
+           "critic": lambda: step(critic_loss), "encoder_fwd": encoder_forward}
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for f in fns.values():
+        f()
+    for _ in range(repeats):
+        for name, f in fns.items():
+            t0 = time.perf_counter()
+            f()
+            times[name].append(time.perf_counter() - t0)
+    ref = statistics.median(times["bc"])
+    return {k: statistics.median(v) / ref for k, v in times.items() if k != "bc"}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--batch", type=int, default=256)
@@ -187,14 +235,22 @@ def main() -> None:
         return
 
     threads = torch.get_num_threads()
+    TASK.update(TASKS["3d"])
     td = make_batch(args.batch, args.points)
     one, it = _make("oneshot"), _make("iterative")
     n_actor = sum(p.numel() for p in one.actor.parameters())
     t_one, t_it = time_pair(one, it, td, args.repeats)
     del one, it
-    bc, hdp = _make("bc"), _make("hdp")
-    t_bc, t_hdp = time_pair(bc, hdp, td, args.repeats)
-    del bc, hdp
+    hdp_rows: dict[str, dict] = {}
+    for task in ("3d", "pusht"):
+        TASK.update(TASKS[task])
+        td = make_batch(args.batch, args.points)
+        bc, hdp = _make("bc"), _make("hdp")
+        t_bc, t_hdp = time_pair(bc, hdp, td, args.repeats)
+        del bc, hdp
+        hdp_rows[task] = {"t_bc": t_bc, "t_hdp": t_hdp,
+                          "floor": _floor(args.batch, args.points, args.repeats)}
+    TASK.update(TASKS["3d"])
 
     mem = {}
     for mode in ("oneshot", "iterative"):
@@ -207,35 +263,52 @@ def main() -> None:
         mem[mode] = json.loads(res.stdout.strip().splitlines()[-1])
 
     speed = _stats(t_it, t_one)
-    hdp_ratio = _stats(t_hdp, t_bc)
     m1, mi = mem["oneshot"]["delta_mib"], mem["iterative"]["delta_mib"]
     saving = 1 - m1 / mi
     med = statistics.median
     cmd = "python " + " ".join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]])
+    names = {"3d": f"3-D (point cloud {args.points} pts, 2 fingers)",
+             "pusht": "Push-T (low-dim state, 1 finger)"}
     lines = [
         "# HDP objectives benchmark", "",
         f"- command: `OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', '')} {cmd}`",
         f"- machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores "
         f"(shared with other jobs), torch {torch.__version__}, {threads} threads, CPU",
         f"- date: {_dt.datetime.now().isoformat(timespec='minutes')}",
-        f"- Actor: paper's 3-D Actor (obs {OBS}×{T_O} + point cloud {args.points} pts, "
-        f"action {ACT}, T_p {T_P}, down dims (128, 256, 512), 1 res block, K = {K}), "
-        f"{n_actor / 1e6:.1f} M params; batch {args.batch}; {args.repeats} repeats",
+        f"- Actor: paper's 3-D Actor (obs {TASK['obs']}×{T_O} + point cloud {args.points} pts, "
+        f"action {TASK['act']}, T_p {T_P}, down dims (128, 256, 512), 1 res block, K = {K}), "
+        f"{n_actor / 1e6:.1f} M params; batch {args.batch}; {args.repeats} repeats; "
+        "fused AdamW (the Trainer's)",
         "- memory: peak RSS increase (sampled every 0.5 ms) of one step in a fresh process "
         "after two warm-up steps (see the script's docstring)", "",
-        "| measurement | oneshot | iterative | ratio (median / min / max) | paper | target |",
-        "|---|---|---|---|---|---|",
+        "| measurement | oneshot | iterative | ratio (median / min / max) | paper | target | met |",
+        "|---|---|---|---|---|---|---|",
         f"| actor step time (s, median) | {med(t_one):.3f} | {med(t_it):.3f} | "
-        f"iterative/oneshot {speed[0]:.2f} / {speed[1]:.2f} / {speed[2]:.2f} | 4× | ≥ 5× |",
+        f"iterative/oneshot {speed[0]:.2f} / {speed[1]:.2f} / {speed[2]:.2f} | 4× | ≥ 5× "
+        f"| {'yes' if speed[0] >= 5 else 'no'} |",
         f"| actor step peak memory (MiB) | {m1:.0f} | {mi:.0f} | saving {100 * saving:.0f} % "
-        f"| 24 % | ≥ 30 % |", "",
-        "| measurement | plain diffusion BC | full HDP step | ratio (median / min / max) "
-        "| target |", "|---|---|---|---|---|",
-        f"| step time (s, median) | {med(t_bc):.3f} | {med(t_hdp):.3f} | HDP/BC "
-        f"{hdp_ratio[0]:.2f} / {hdp_ratio[1]:.2f} / {hdp_ratio[2]:.2f} | ≤ 1.3× |", "",
-        "Raw: " + json.dumps({"t_oneshot": t_one, "t_iterative": t_it, "t_bc": t_bc,
-                               "t_hdp": t_hdp, "mem": mem}),
+        f"| 24 % | ≥ 30 % | {'yes' if saving >= 0.3 else 'no'} |", "",
+        "Full HDP step (Guider + twin Critic + Actor with the Q term, one optimiser step, "
+        "SoftUpdate) over a plain diffusion-BC step of the same Actor (η = 0, no Guider, no "
+        "critic), each network at the paper's size:", "",
+        "| task | plain diffusion BC s | full HDP step s | HDP/BC (median / min / max) | target "
+        "| met |", "|---|---|---|---|---|---|",
     ]
+    for task, row in hdp_rows.items():
+        r = _stats(row["t_hdp"], row["t_bc"])
+        lines.append(f"| {names[task]} | {med(row['t_bc']):.3f} | {med(row['t_hdp']):.3f} | "
+                     f"{r[0]:.2f} / {r[1]:.2f} / {r[2]:.2f} | ≤ 1.3× | "
+                     f"{'yes' if r[0] <= 1.3 else 'no'} |")
+    lines += ["", "Where the extra time goes (forward + backward, no optimiser, as a fraction "
+              "of one diffusion-BC forward + backward; medians):", "",
+              "| task | Guider loss | Critic loss (twins + twin targets) | one observation "
+              "encoder forward |", "|---|---|---|---|"]
+    for task, row in hdp_rows.items():
+        f = row["floor"]
+        lines.append(f"| {names[task]} | {f['guider']:.2f} | {f['critic']:.2f} | "
+                     f"{f['encoder_fwd']:.3f} |")
+    lines += ["", "Raw: " + json.dumps({"t_oneshot": t_one, "t_iterative": t_it,
+                                         "hdp": hdp_rows, "mem": mem})]
     text = "\n".join(lines) + "\n"
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(text)

@@ -20,3 +20,17 @@ def test_bench_modules_quick():
     for row in rows:
         if "params" not in row:
             assert float(row.split("|")[3].split()[0]) > 0
+
+
+def test_bench_objectives_quick(tmp_path):
+    """Tiny sizes: every table row is written and each ratio is a positive number."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", RL_WARNINGS="0")
+    out_md = tmp_path / "objectives.md"
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_objectives.py"),
+                          "--batch", "2", "--points", "8", "--repeats", "1", "--out", str(out_md)],
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    text = out_md.read_text()
+    rows = [r for r in text.splitlines() if r.startswith("| 3-D") or r.startswith("| Push-T")]
+    assert len(rows) == 4  # HDP/BC and the cost breakdown, for both tasks
+    assert float(text.split("iterative/oneshot ")[1].split()[0]) > 0
