@@ -38,6 +38,7 @@ __all__ = [
     "finger_geom_ids",
     "finger_positions",
     "finger_contacts",
+    "contacts_from_data",
     "sample_object_points",
     "transform_points",
 ]
@@ -145,7 +146,7 @@ def make_robosuite(
         hard_reset=hard_reset,
         **kwargs,
     )
-    env._hdp_last_obs = seeded_reset(env, seed)
+    seeded_reset(env, seed)
     return env
 
 
@@ -299,18 +300,35 @@ def finger_contacts(env, *, pads_only: bool = True) -> tuple[np.ndarray, np.ndar
         >>> flags.tolist()  # doctest: +SKIP
         [False, False]
     """
-    d = env.sim.data._data
-    ncon = int(d.ncon)
-    flags = np.zeros(2, dtype=bool)
-    points = np.zeros((2, 3), dtype=np.float64)
+    fingers = finger_geom_ids(env, pads_only=pads_only)
+    return contacts_from_data(env.sim.data._data, fingers, object_geom_ids(env))
+
+
+def contacts_from_data(
+    data, finger_geoms: tuple[np.ndarray, ...], object_geoms: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`finger_contacts` on a raw ``mujoco.MjData`` with the geom ids already looked up.
+
+    ``finger_geoms`` holds one id array per finger; returns ``flags (F,)`` and ``points (F, 3)``.
+
+    Example:
+        >>> fingers = finger_geom_ids(env)  # doctest: +SKIP
+        >>> d, obj = env.sim.data._data, object_geom_ids(env)  # doctest: +SKIP
+        >>> flags, points = contacts_from_data(d, fingers, obj)  # doctest: +SKIP
+    """
+    nf = len(finger_geoms)
+    flags = np.zeros(nf, dtype=bool)
+    points = np.zeros((nf, 3), dtype=np.float64)
+    ncon = int(data.ncon)
     if ncon == 0:
         return flags, points
-    obj = object_geom_ids(env)
-    fingers = finger_geom_ids(env, pads_only=pads_only)
-    g1, g2 = d.contact.geom1[:ncon], d.contact.geom2[:ncon]
-    pos = d.contact.pos[:ncon]
-    for i, fg in enumerate(fingers):
-        hit = (np.isin(g1, fg) & np.isin(g2, obj)) | (np.isin(g2, fg) & np.isin(g1, obj))
+    g1, g2 = data.contact.geom1[:ncon], data.contact.geom2[:ncon]
+    obj1, obj2 = np.isin(g1, object_geoms), np.isin(g2, object_geoms)
+    if not (obj1.any() or obj2.any()):
+        return flags, points
+    pos = data.contact.pos[:ncon]
+    for i, fg in enumerate(finger_geoms):
+        hit = (np.isin(g1, fg) & obj2) | (np.isin(g2, fg) & obj1)
         if hit.any():
             flags[i] = True
             points[i] = pos[hit].mean(0)

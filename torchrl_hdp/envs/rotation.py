@@ -57,17 +57,48 @@ __all__ = [
 Array = TypeVar("Array", torch.Tensor, np.ndarray)
 
 
-def _array_api(fn: Callable[..., torch.Tensor]) -> Callable[..., Array]:
-    """Let a torch implementation accept and return numpy arrays too."""
+class _Torch:
+    """The few array operations the conversions need, for torch tensors."""
+
+    stack = staticmethod(lambda xs, axis: torch.stack(xs, dim=axis))
+    cat = staticmethod(lambda xs, axis: torch.cat(xs, dim=axis))
+    norm = staticmethod(lambda x: torch.linalg.vector_norm(x, dim=-1, keepdim=True))
+    where, atan2, sin, cos = torch.where, torch.atan2, torch.sin, torch.cos
+    cross = staticmethod(lambda a, b: torch.linalg.cross(a, b, dim=-1))
+    take_row = staticmethod(
+        lambda m, i: torch.gather(m, -2, i[..., None].expand(*i.shape, m.shape[-1])).squeeze(-2)
+    )
+    argmax = staticmethod(lambda x: x.argmax(-1, keepdim=True))
+    dot = staticmethod(lambda a, b: (a * b).sum(-1, keepdim=True))
+
+
+class _Numpy:
+    """The same operations for numpy arrays (a torch call per op costs more than the math)."""
+
+    stack = staticmethod(lambda xs, axis: np.stack(xs, axis=axis))
+    cat = staticmethod(lambda xs, axis: np.concatenate(xs, axis=axis))
+    norm = staticmethod(lambda x: np.linalg.norm(x, axis=-1, keepdims=True))
+    where, atan2, sin, cos = np.where, np.arctan2, np.sin, np.cos
+    cross = staticmethod(lambda a, b: np.cross(a, b))
+    take_row = staticmethod(lambda m, i: np.take_along_axis(m, i[..., None], axis=-2)[..., 0, :])
+    argmax = staticmethod(lambda x: x.argmax(-1)[..., None])
+    dot = staticmethod(lambda a, b: (a * b).sum(-1, keepdims=True))
+
+
+def _array_api(fn: Callable[..., Array]) -> Callable[..., Array]:
+    """Run ``fn(x, xp)`` with ``xp`` the torch or numpy operations matching ``x``.
+
+    numpy inputs are computed in float64 and returned in their own float dtype (float64 for
+    integer inputs).
+    """
 
     @functools.wraps(fn)
-    def wrapper(x, *args, **kwargs):
+    def wrapper(x):
         if isinstance(x, torch.Tensor):
-            return fn(x, *args, **kwargs)
+            return fn(x, _Torch)
         arr = np.asarray(x)
         dtype = arr.dtype if np.issubdtype(arr.dtype, np.floating) else np.float64
-        out = fn(torch.from_numpy(arr.astype(np.float64)), *args, **kwargs)
-        return out.numpy().astype(dtype, copy=False)
+        return fn(arr.astype(np.float64, copy=False), _Numpy).astype(dtype, copy=False)
 
     return wrapper
 
@@ -78,7 +109,7 @@ def _check_last(x: torch.Tensor, n: int, what: str) -> None:
 
 
 @_array_api
-def quat_to_matrix(quat: Array) -> Array:
+def quat_to_matrix(quat: Array, xp=_Torch) -> Array:
     """Rotation matrix ``(..., 3, 3)`` of a quaternion ``(..., 4)`` **xyzw** (normalised first).
 
     Example:
@@ -88,18 +119,18 @@ def quat_to_matrix(quat: Array) -> Array:
                 [0., 0., 1.]])
     """
     _check_last(quat, 4, "quaternion")
-    q = quat / quat.norm(dim=-1, keepdim=True)
-    x, y, z, w = q.unbind(-1)
+    q = quat / xp.norm(quat)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     rows = (
         1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
         2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
         2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
     )  # fmt: skip
-    return torch.stack(rows, dim=-1).reshape(*q.shape[:-1], 3, 3)
+    return xp.stack(rows, -1).reshape(*q.shape[:-1], 3, 3)
 
 
 @_array_api
-def matrix_to_quat(matrix: Array) -> Array:
+def matrix_to_quat(matrix: Array, xp=_Torch) -> Array:
     """Quaternion ``(..., 4)`` **xyzw** with ``w >= 0`` of a rotation matrix ``(..., 3, 3)``.
 
     Shepperd's method: the largest of ``w, x, y, z`` is computed from the trace, the others from
@@ -116,24 +147,23 @@ def matrix_to_quat(matrix: Array) -> Array:
     m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
     m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
     # four candidates, each exact where its own component is the largest (rows: x, y, z, w)
-    cands = torch.stack(
+    cands = xp.stack(
         [
-            torch.stack([1 + m00 - m11 - m22, m01 + m10, m02 + m20, m21 - m12], -1),
-            torch.stack([m01 + m10, 1 - m00 + m11 - m22, m12 + m21, m02 - m20], -1),
-            torch.stack([m02 + m20, m12 + m21, 1 - m00 - m11 + m22, m10 - m01], -1),
-            torch.stack([m21 - m12, m02 - m20, m10 - m01, 1 + m00 + m11 + m22], -1),
+            xp.stack([1 + m00 - m11 - m22, m01 + m10, m02 + m20, m21 - m12], -1),
+            xp.stack([m01 + m10, 1 - m00 + m11 - m22, m12 + m21, m02 - m20], -1),
+            xp.stack([m02 + m20, m12 + m21, 1 - m00 - m11 + m22, m10 - m01], -1),
+            xp.stack([m21 - m12, m02 - m20, m10 - m01, 1 + m00 + m11 + m22], -1),
         ],
-        dim=-2,
+        -2,
     )  # (..., 4, 4); candidate i has 4 q_i * q
-    diag = torch.stack([cands[..., i, i] for i in range(4)], -1)
-    best = diag.argmax(-1, keepdim=True)
-    q = torch.gather(cands, -2, best[..., None].expand(*best.shape, 4)).squeeze(-2)
-    q = q / q.norm(dim=-1, keepdim=True)
-    return torch.where(q[..., 3:4] < 0, -q, q)
+    diag = xp.stack([cands[..., i, i] for i in range(4)], -1)
+    q = xp.take_row(cands, xp.argmax(diag))
+    q = q / xp.norm(q)
+    return xp.where(q[..., 3:4] < 0, -q, q)
 
 
 @_array_api
-def matrix_to_rot6d(matrix: Array) -> Array:
+def matrix_to_rot6d(matrix: Array, xp=_Torch) -> Array:
     """6-D rotation ``(..., 6)``: the matrix's first two columns, column 0 then column 1.
 
     Example:
@@ -142,11 +172,11 @@ def matrix_to_rot6d(matrix: Array) -> Array:
     """
     if matrix.shape[-2:] != (3, 3):
         raise ValueError(f"rotation matrix must be (..., 3, 3), got shape {tuple(matrix.shape)}")
-    return torch.cat([matrix[..., :, 0], matrix[..., :, 1]], dim=-1)
+    return xp.cat([matrix[..., :, 0], matrix[..., :, 1]], -1)
 
 
 @_array_api
-def rot6d_to_matrix(rot6d: Array) -> Array:
+def rot6d_to_matrix(rot6d: Array, xp=_Torch) -> Array:
     """Rotation matrix ``(..., 3, 3)`` from a 6-D rotation by Gram-Schmidt (Zhou et al., eq. 16).
 
     ``b1 = a1 / |a1|``, ``b2 = normalise(a2 - (b1 . a2) b1)``, ``b3 = b1 x b2``; the columns of
@@ -160,15 +190,14 @@ def rot6d_to_matrix(rot6d: Array) -> Array:
     """
     _check_last(rot6d, 6, "6-D rotation")
     a1, a2 = rot6d[..., :3], rot6d[..., 3:]
-    b1 = a1 / a1.norm(dim=-1, keepdim=True)
-    b2 = a2 - (b1 * a2).sum(-1, keepdim=True) * b1
-    b2 = b2 / b2.norm(dim=-1, keepdim=True)
-    b3 = torch.linalg.cross(b1, b2, dim=-1)
-    return torch.stack([b1, b2, b3], dim=-1)
+    b1 = a1 / xp.norm(a1)
+    b2 = a2 - xp.dot(b1, a2) * b1
+    b2 = b2 / xp.norm(b2)
+    return xp.stack([b1, b2, xp.cross(b1, b2)], -1)
 
 
 @_array_api
-def quat_to_axis_angle(quat: Array) -> Array:
+def quat_to_axis_angle(quat: Array, xp=_Torch) -> Array:
     """Rotation vector ``(..., 3)`` (angle in ``[0, pi]`` times unit axis) of a quaternion xyzw.
 
     Example:
@@ -176,19 +205,19 @@ def quat_to_axis_angle(quat: Array) -> Array:
         tensor([0.0000, 0.0000, 3.1416])
     """
     _check_last(quat, 4, "quaternion")
-    q = quat / quat.norm(dim=-1, keepdim=True)
-    q = torch.where(q[..., 3:4] < 0, -q, q)
+    q = quat / xp.norm(quat)
+    q = xp.where(q[..., 3:4] < 0, -q, q)
     v, w = q[..., :3], q[..., 3:4]
-    s = v.norm(dim=-1, keepdim=True)
-    angle = 2 * torch.atan2(s, w)
+    s = xp.norm(v)
+    angle = 2 * xp.atan2(s, w)
     # angle / s -> 2 / w as s -> 0 (second-order series keeps float64 precision near identity)
     small = s < 1e-8
-    scale = torch.where(small, 2 / w * (1 - s * s / (3 * w * w)), angle / torch.where(small, 1, s))
+    scale = xp.where(small, 2 / w * (1 - s * s / (3 * w * w)), angle / xp.where(small, 1.0, s))
     return v * scale
 
 
 @_array_api
-def axis_angle_to_quat(axis_angle: Array) -> Array:
+def axis_angle_to_quat(axis_angle: Array, xp=_Torch) -> Array:
     """Quaternion ``(..., 4)`` xyzw with ``w >= 0`` of a rotation vector ``(..., 3)``.
 
     Example:
@@ -196,13 +225,13 @@ def axis_angle_to_quat(axis_angle: Array) -> Array:
         tensor([0., 0., 0., 1.])
     """
     _check_last(axis_angle, 3, "axis-angle")
-    angle = axis_angle.norm(dim=-1, keepdim=True)
+    angle = xp.norm(axis_angle)
     half = angle / 2
     small = angle < 1e-8
     # sin(angle / 2) / angle -> 1/2 - angle^2 / 48 as angle -> 0
-    k = torch.where(small, 0.5 - angle * angle / 48, torch.sin(half) / torch.where(small, 1, angle))
-    q = torch.cat([axis_angle * k, torch.cos(half)], dim=-1)
-    return torch.where(q[..., 3:4] < 0, -q, q)
+    k = xp.where(small, 0.5 - angle * angle / 48, xp.sin(half) / xp.where(small, 1.0, angle))
+    q = xp.cat([axis_angle * k, xp.cos(half)], -1)
+    return xp.where(q[..., 3:4] < 0, -q, q)
 
 
 def axis_angle_to_matrix(axis_angle: Array) -> Array:
@@ -254,9 +283,7 @@ def _split_action(a: Array, n: int, what: str) -> tuple[Array, Array, Array]:
 
 
 def _cat(parts: list, like: Array) -> Array:
-    if isinstance(like, torch.Tensor):
-        return torch.cat(parts, dim=-1)
-    return np.concatenate(parts, axis=-1)
+    return (_Torch if isinstance(like, torch.Tensor) else _Numpy).cat(parts, -1)
 
 
 def action10_to_robosuite(action10: Array) -> Array:
