@@ -21,10 +21,12 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["modules", "peers", "objectives", "data", "pusht_env", "pusht_expert", "train_pusht"]
+ORDER = ["modules", "peers", "objectives", "data", "pusht_env", "pusht_expert", "train_pusht",
+         "robosuite_env"]
 SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
            "objectives": "bench_objectives.py",
-           "data": "bench_data.py", "pusht_env": "bench_pusht.py"}
+           "data": "bench_data.py", "pusht_env": "bench_pusht.py",
+           "robosuite_env": "bench_robosuite.py"}
 
 
 def collect() -> Path:

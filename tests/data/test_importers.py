@@ -90,6 +90,10 @@ def test_robomimic_hdf5(tmp_path):
         np.testing.assert_allclose(eps[0]["observation"][:, 14:].numpy(),
                                    f["data/demo_0/obs/robot0_eef_pos"][:], rtol=1e-6)
     assert eps[0]["states"].shape == (4, 32)
+    eps = import_robomimic_hdf5(path, object_pose_key="object")
+    with h5py.File(path) as f:
+        expected = f["data/demo_1/obs/object"][:, :7]
+        np.testing.assert_allclose(eps[1]["object_pose"].numpy(), expected, rtol=1e-6)
 
 
 def test_robomimic_errors(tmp_path):
@@ -99,6 +103,10 @@ def test_robomimic_errors(tmp_path):
     write_robomimic(tmp_path / "b.hdf5")
     with pytest.raises(KeyError, match="obs has no 'cube'"):
         import_robomimic_hdf5(tmp_path / "b.hdf5", observation_keys=["cube"])
+    with pytest.raises(KeyError, match=r"demo_0/obs has no object key 'cube_pose'.*'object'"):
+        import_robomimic_hdf5(tmp_path / "b.hdf5", object_pose_key="cube_pose")
+    with pytest.raises(ValueError, match=r"obs/robot0_eef_pos has shape \(4, 3\).*>=7"):
+        import_robomimic_hdf5(tmp_path / "b.hdf5", object_pose_key="robot0_eef_pos")
     with h5py.File(tmp_path / "c.hdf5", "w") as f:
         f.create_group("mask")
     with pytest.raises(KeyError, match="'data'"):

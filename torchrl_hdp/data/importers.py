@@ -120,13 +120,18 @@ def import_robomimic_hdf5(
     obs_keys: Sequence[str] | None = None,
     observation_keys: Sequence[str] | None = None,
     require_states: bool = True,
+    object_pose_key: str | None = None,
 ) -> list[TensorDict]:
     """Read a robomimic HDF5 file (``data/demo_i/{obs/*, actions, states}``).
 
     Each demo (in numeric order) becomes an episode with ``("obs", k)`` for the
     observation keys (all, or ``obs_keys``), ``action`` (float32), ``states``
     and, if present, ``rewards``/``dones``. ``observation_keys`` are
-    concatenated (flattened) into ``observation``.
+    concatenated (flattened) into ``observation``. ``object_pose_key`` (robomimic's
+    low-dim ``"object"``, whose first 7 columns are the object's position and xyzw
+    quaternion for Lift, Can and Square) is required in every demo and its first 7
+    columns become ``object_pose`` (float32); a file without it, or with fewer
+    columns, raises naming the file, the demo and the keys it has.
 
     Example:
         >>> import tempfile, h5py, numpy as np
@@ -157,6 +162,20 @@ def import_robomimic_hdf5(
                 if key not in g:
                     raise KeyError(f"{source}: data/{demo} has no {key!r}")
             names = list(g["obs"].keys()) if obs_keys is None else list(obs_keys)
+            if object_pose_key is not None and object_pose_key not in g["obs"]:
+                raise KeyError(
+                    f"{source}: data/{demo}/obs has no object key {object_pose_key!r} "
+                    f"(found {sorted(g['obs'].keys())}); a robomimic low-dim file stores the "
+                    "object state (position, xyzw quaternion, ...) under 'object'"
+                )
+            if object_pose_key is not None and (
+                g["obs"][object_pose_key].ndim != 2 or g["obs"][object_pose_key].shape[1] < 7
+            ):
+                raise ValueError(
+                    f"{source}: data/{demo}/obs/{object_pose_key} has shape "
+                    f"{g['obs'][object_pose_key].shape}; an object pose needs (T, >=7): "
+                    "position 3 + quaternion xyzw 4"
+                )
             for key in set(names) | set(observation_keys or ()):
                 if key not in g["obs"]:
                     raise KeyError(f"{source}: data/{demo}/obs has no {key!r} "
@@ -177,6 +196,9 @@ def import_robomimic_hdf5(
                 parts = [torch.as_tensor(g["obs"][k][:]).reshape(n, -1).float()
                          for k in observation_keys]
                 td.set("observation", torch.cat(parts, -1))
+            if object_pose_key is not None:
+                pose = torch.as_tensor(g["obs"][object_pose_key][:, :7]).float()
+                td.set("object_pose", pose)
             episodes.append(td)
     return episodes
 
