@@ -13,6 +13,7 @@ import argparse
 
 import torch
 from tensordict import TensorDict
+from torch.utils.flop_counter import FlopCounterMode
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_hdp import Actor, Guider, HDPPolicy, SamplerConfig
@@ -68,6 +69,13 @@ def main() -> None:
             ddim10.load_state_dict(actor.state_dict())
             ddim5.load_state_dict(actor.state_dict())
             policy = HDPPolicy(guider, actor, T_a=8)
+            fast = {}
+            for label, (g_steps, a_steps) in {"10 + 5": (10, 5), "5 + 3": (5, 3)}.items():
+                g2, a2 = build(task, SamplerConfig("ddim", a_steps), args.quick)
+                g2.sampler = SamplerConfig("ddim", g_steps)
+                g2.load_state_dict(guider.state_dict())
+                a2.load_state_dict(actor.state_dict())
+                fast[label] = HDPPolicy(g2, a2, T_a=8)
             cases = [
                 ("Guider, DDPM 100 steps", lambda g=guider, td=td: g(td.clone())),
                 ("Actor, DDPM 10 steps", lambda a=actor, td=td: a(td.clone())),
@@ -75,17 +83,30 @@ def main() -> None:
                 ("Actor, DDIM 5 steps", lambda a=ddim5, td=td: a(td.clone())),
                 ("HDPPolicy (Guider 100 + Actor 10)",
                  lambda p=policy, td=td: p(td.clone().exclude("objective_contact"))),
+                ("HDPPolicy (Guider DDIM 10 + Actor DDIM 5)",
+                 lambda p=fast["10 + 5"], td=td: p(td.clone().exclude("objective_contact"))),
+                ("HDPPolicy (Guider DDIM 5 + Actor DDIM 3)",
+                 lambda p=fast["5 + 3"], td=td: p(td.clone().exclude("objective_contact"))),
             ]
+            flops = FlopCounterMode(display=False)
+            with flops:
+                policy(td.clone().exclude("objective_contact"))
             n_params = sum(p.numel() for p in actor.parameters()) / 1e6
             for label, fn in cases:
                 t = time_call(fn, repeats=repeats)
                 rows.append(f"| {name} | {label} | {fmt(t)} |")
                 print(rows[-1], flush=True)
             rows.append(f"| {name} | (Actor params: {n_params:.2f} M) | |")
+            rows.append(f"| {name} | (FLOPs of one default HDPPolicy call: "
+                        f"{flops.get_total_flops() / 1e9:.2f} GFLOP) | |")
     md = header("Batch-1 inference latency (bench_modules)")
     md += (f"Median (min–max) of {repeats} calls after 3 warm-up calls, batch 1, CPU, "
            "`torch.inference_mode`, RANDOM exploration.\n\n"
-           "| task | call | latency ms |\n|---|---|---|\n" + "\n".join(rows) + "\n")
+           "| task | call | latency ms |\n|---|---|---|\n" + "\n".join(rows) + "\n\n"
+           "Target (performance issue): the default HDPPolicy call (Guider DDPM 100 + Actor "
+           "DDPM 10) in ≤ 40 ms. At the FLOP count above that needs a sustained ~25 GFLOP/s "
+           "from batch-1 convolutions over 16 steps on 2 cores; the DDIM rows are the "
+           "distribution-preserving options (their Push-T score cost: `bench_eval`).\n")
     if not args.quick:
         write_result("modules", md)
     print(md)

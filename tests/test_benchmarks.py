@@ -15,10 +15,10 @@ def test_bench_modules_quick():
     assert out.returncode == 0, out.stderr[-3000:]
     rows = [line for line in out.stdout.splitlines() if line.startswith("| Push-T |")
             or line.startswith("| 3-D")]
-    # 5 timed calls + 1 parameter line per task, each latency a positive number
-    assert len(set(rows)) == 12  # (printed as they come, then as one table)
+    # 7 timed calls + a parameter and a FLOP line per task, each latency a positive number
+    assert len(set(rows)) == 18  # (printed as they come, then as one table)
     for row in rows:
-        if "params" not in row:
+        if "| (" not in row:
             assert float(row.split("|")[3].split()[0]) > 0
 
 
@@ -34,3 +34,4 @@ def test_bench_objectives_quick(tmp_path):
     rows = [r for r in text.splitlines() if r.startswith("| 3-D") or r.startswith("| Push-T")]
     assert len(rows) == 4  # HDP/BC and the cost breakdown, for both tasks
     assert float(text.split("iterative/oneshot ")[1].split()[0]) > 0
+
