@@ -79,7 +79,8 @@ def make_batch(batch: int, n_points: int) -> TensorDict:
 
 def make_actor() -> Actor:
     return Actor(TASK["obs"], TASK["act"], TASK["con"], T_O, T_P, point_cloud=TASK["pc"],
-                 down_dims=(128, 256, 512), n_res_blocks=1, num_diffusion_steps=K)
+                 down_dims=TASK.get("down_dims", (128, 256, 512)), n_res_blocks=1,
+                 num_diffusion_steps=K)
 
 
 def make_critic() -> Critic:

@@ -35,3 +35,13 @@ def test_bench_objectives_quick(tmp_path):
     assert len(rows) == 4  # HDP/BC and the cost breakdown, for both tasks
     assert float(text.split("iterative/oneshot ")[1].split()[0]) > 0
 
+
+def test_bench_scaling_quick():
+    """The scaling benchmark runs at tiny sizes and prints the three tables."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", RL_WARNINGS="0")
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_scaling.py"),
+                          "--quick"], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert sum(r.startswith("| Actor (") or r.startswith("| Guider (")
+               for r in out.stdout.splitlines()) == 4
+    assert "| 4 |" in out.stdout and "| (16, 32) |" in out.stdout
