@@ -42,6 +42,7 @@ from torchrl_hdp.envs.robosuite_sim import eef_pose, make_robosuite, seeded_rese
 from torchrl_hdp.envs.rotation import quat_to_axis_angle, robosuite_to_action10  # noqa: E402
 
 TASKS = ("lift", "can", "square")
+TARGET_STEPS_PER_S = 100  # issue 7: >= 100 steps/s state-only
 
 
 def _targets(start_pose: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
@@ -163,6 +164,15 @@ def main() -> None:
                 f"{statistics.median(a[0] / b[0] for a, b in zip(r[key], r['raw'])):.2f}"
             )
             lines.append(f"| {names[task]} | {label} | {_stats(r[key])} | {ratio} |")
+    lines += [
+        "",
+        "| target check | median wall steps/s | target | met |",
+        "|---|---|---|---|",
+    ]
+    for task in args.tasks:
+        med = statistics.median(x[0] for x in res[task]["pc"])
+        lines.append(f"| {names[task]}, `RobosuiteEnv` + point cloud, state only | {med:.0f} | "
+                     f"≥ {TARGET_STEPS_PER_S} | {'yes' if med >= TARGET_STEPS_PER_S else 'no'} |")
     lines += [
         "",
         "robosuite's own step dominates: each 20 Hz step runs the Python OSC controller and "

@@ -35,7 +35,7 @@ def _lift() -> RobosuiteEnv:
 
 
 def _mj(env: RobosuiteEnv):
-    return env.sim.sim.model._model, env.sim.sim.data._data
+    return env.robosuite_env.sim.model._model, env.robosuite_env.sim.data._data
 
 
 def _contacts_by_name(env: RobosuiteEnv, obj_prefix: str) -> list[bool]:
@@ -161,7 +161,7 @@ def test_point_cloud_moves_rigidly_with_the_cube():
 def _teleport(env: RobosuiteEnv, pos, quat_xyzw) -> None:
     """Put the object's free joint at a pose (velocities zero) and recompute positions."""
     m, d = _mj(env)
-    body = m.body(env.sim.sim.model.body_id2name(env._ep.obj_body))
+    body = m.body(env._ep.obj_body)
     jnt = m.body_jntadr[body.id]
     adr = m.jnt_qposadr[jnt]
     x, y, z, w = quat_xyzw

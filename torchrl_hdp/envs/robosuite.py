@@ -141,18 +141,19 @@ class RobosuiteEnv(EnvBase):
         self.camera_names = [camera_names] if isinstance(camera_names, str) else list(camera_names)
         self.use_camera = bool(camera)
         self._next_seed = int(np.random.SeedSequence().entropy % (2**31)) if seed is None else seed
-        self.sim = rs.make_robosuite(
-            task, seed=None, absolute=absolute, horizon=self.max_steps, camera=camera,
+        #: the wrapped robosuite environment (``robosuite_sim`` helpers take it)
+        self.robosuite_env = sim = rs.make_robosuite(
+            task, seed=0, absolute=absolute, horizon=self.max_steps, camera=camera,
             camera_names=self.camera_names, camera_size=camera_size, robot=robot,
             controller=controller, **robosuite_kwargs,
         )  # fmt: skip
         # Per-step state lives in a plain object (nn.Module.__setattr__ is slow, see PushTEnv).
         ep = self._ep = _EpisodeState()
-        ep.fingers = rs.finger_geom_ids(self.sim)
-        ep.obj_geoms = rs.object_geom_ids(self.sim)
-        ep.obj_body = rs.object_body_id(self.sim)
-        ep.eef_site = self.sim.robots[0].eef_site_id["right"]
-        self._object_state_dim = int(self.sim._get_observations()["object-state"].shape[0])
+        ep.fingers = rs.finger_geom_ids(sim)
+        ep.obj_geoms = rs.object_geom_ids(sim)
+        ep.obj_body = rs.object_body_id(sim)
+        ep.eef_site = sim.robots[0].eef_site_id["right"]
+        self._object_state_dim = int(sim._get_observations()["object-state"].shape[0])
         self._make_specs(camera_size)
         ep.device = self.device
 
@@ -223,7 +224,7 @@ class RobosuiteEnv(EnvBase):
 
     def _observe(self, obs: dict[str, np.ndarray], extra: tuple | None = None) -> TensorDictBase:
         """Output TensorDict; ``extra = (reward, truncated)`` after a step."""
-        ep, env = self._ep, self.sim
+        ep, env = self._ep, self.robosuite_env
         d = env.sim.data._data
         b = ep.obj_body
         flags, points = rs.contacts_from_data(d, ep.fingers, ep.obj_geoms)
@@ -284,11 +285,13 @@ class RobosuiteEnv(EnvBase):
             seed = self._next_seed
             self._next_seed += 1
         seed = int(torch.as_tensor(seed).reshape(-1)[0])
-        obs = rs.seeded_reset(self.sim, seed)
+        obs = rs.seeded_reset(self.robosuite_env, seed)
         ep = self._ep
         ep.step_count = 0
         if self.use_point_cloud:
-            ep.points_local = rs.sample_object_points(self.sim, self.n_points, seed=seed)
+            ep.points_local = rs.sample_object_points(
+                self.robosuite_env, self.n_points, seed=seed
+            )
         return self._observe(obs)
 
     # ------------------------------------------------------------------ step
@@ -304,7 +307,7 @@ class RobosuiteEnv(EnvBase):
         if not np.isfinite(a).all():
             raise ValueError(f"RobosuiteEnv action must be finite, got {a.tolist()}")
         a7 = a if self.raw_action else action10_to_robosuite(a)
-        obs, reward, _, _ = self.sim.step(a7)
+        obs, reward, _, _ = self.robosuite_env.step(a7)
         ep = self._ep
         ep.step_count += 1
         return self._observe(obs, (float(reward), ep.step_count >= self.max_steps))
@@ -321,7 +324,7 @@ class RobosuiteEnv(EnvBase):
         if not self.use_camera:
             raise ValueError("RobosuiteEnv.render needs camera=True (an off-screen renderer)")
         cam = camera or self.camera_names[0]
-        obs = self.sim._get_observations(force_update=True)
+        obs = self.robosuite_env._get_observations(force_update=True)
         return np.ascontiguousarray(obs[f"{cam}_image"][::-1])
 
     def close(self, *, raise_if_closed: bool = True) -> None:
@@ -333,5 +336,5 @@ class RobosuiteEnv(EnvBase):
         ep = self.__dict__.get("_ep")
         if ep is not None and not ep.closed:
             ep.closed = True
-            self.sim.close()
+            self.robosuite_env.close()
         super().close(raise_if_closed=raise_if_closed)
