@@ -378,3 +378,24 @@ def test_camera_images_in_a_subprocess():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and "ok" in out.stdout, out.stderr[-2000:]
+
+
+@pytest.mark.slow
+def test_bench_robosuite_runs_tiny(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    out_md = tmp_path / "robosuite_env.md"
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    out = subprocess.run(
+        [sys.executable, str(root / "benchmarks" / "bench_robosuite.py"), "--steps", "3",
+         "--repeats", "1", "--tasks", "lift", "--out", str(out_md)],
+        env=env, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    rows = [r for r in out_md.read_text().splitlines() if r.startswith("| Lift")]
+    assert len(rows) == 4  # raw, env, env + cloud, target check
+    assert all(float(r.split("|")[3]) > 0 for r in rows[:3])

@@ -28,6 +28,11 @@ key                 shape         meaning
 ``<cam>_image``     (H, W, 3) u8  ``camera=True``: robosuite's off-screen image, flipped upright
 ==================  ============  ==================================================================
 
+All poses are MuJoCo's kinematics as robosuite leaves them after a step (robosuite 1.5's
+``lite_physics`` ends on ``mj_step2``, so positions and the contact list are those of the last
+physics substep's ``mj_step1``, 2 ms before the integrated state), the same numbers robosuite's own
+observations report.
+
 ``reward`` is robosuite's sparse reward (1 on success, else 0); ``terminated`` = success;
 ``truncated`` after ``max_steps``; ``done`` = terminated or truncated.
 
