@@ -348,6 +348,29 @@ def test_truncation_after_max_steps():
     assert not td["next", "terminated"].any()
 
 
+def test_set_state_restores_a_recorded_state_and_replays():
+    env = _lift()
+    td = env.reset(reset_seed=4)
+    for _ in range(5):
+        td = env.step(td.set("action", _hold(td)))["next"]
+    s = env.get_state()
+    first = []
+    for _ in range(5):
+        td = env.step(td.set("action", _hold(td)))["next"]
+        first.append(td["observation"].clone())
+    out = env.set_state(s)
+    np.testing.assert_array_equal(env.get_state(), s)
+    m, _ = _mj(env)
+    adr = m.jnt_qposadr[m.body_jntadr[env._ep.obj_body]]
+    np.testing.assert_allclose(out["object_pose"][:3].numpy(), s[1 + adr : 4 + adr], atol=1e-6)
+    td = out
+    for k in range(5):  # the same actions from the restored state replay the same motion
+        td = env.step(td.set("action", _hold(td)))["next"]
+        torch.testing.assert_close(td["observation"], first[k], atol=1e-4, rtol=0)
+    with pytest.raises(ValueError, match="finite numbers"):
+        env.set_state(s[:-1])
+
+
 def test_make_robosuite_seeded_reset_is_reproducible():
     env = make_robosuite("square", seed=4)
     first = env.sim.data.qpos.copy()

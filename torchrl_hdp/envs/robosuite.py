@@ -299,6 +299,41 @@ class RobosuiteEnv(EnvBase):
             )
         return self._observe(obs)
 
+    def get_state(self) -> np.ndarray:
+        """The flattened MuJoCo state ``[time, qpos, qvel]`` (robomimic's ``states`` layout).
+
+        Example:
+            >>> env = RobosuiteEnv("lift", seed=0, point_cloud=False); _ = env.reset()
+            >>> env.get_state().ndim
+            1
+        """
+        return self.robosuite_env.sim.get_state().flatten()
+
+    def set_state(self, state: np.ndarray | torch.Tensor) -> TensorDictBase:
+        """Set the flattened MuJoCo state (e.g. one row of a robomimic ``states`` array).
+
+        Kinematics and the contact list are recomputed (``mj_forward``); the step counter and the
+        episode's point cloud (object frame) are kept. Returns the observation TensorDict of the
+        new state. A state of the wrong size raises ``ValueError``.
+
+        Example:
+            >>> env = RobosuiteEnv("lift", seed=0, point_cloud=False); _ = env.reset()
+            >>> s = env.get_state()
+            >>> env.set_state(s)["observation"].shape
+            torch.Size([13])
+        """
+        sim = self.robosuite_env.sim
+        flat = np.asarray(torch.as_tensor(state).detach().cpu(), dtype=np.float64).reshape(-1)
+        n = 1 + sim.model.nq + sim.model.nv
+        if flat.shape[0] != n or not np.isfinite(flat).all():
+            raise ValueError(
+                f"RobosuiteEnv.set_state needs {n} finite numbers [time, qpos ({sim.model.nq}), "
+                f"qvel ({sim.model.nv})] for task {self.task!r}, got {flat.shape[0]}"
+            )
+        sim.set_state_from_flattened(flat)
+        sim.forward()
+        return self._observe(self.robosuite_env._get_observations(force_update=True))
+
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")

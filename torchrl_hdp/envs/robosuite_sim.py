@@ -91,8 +91,8 @@ def make_robosuite(
 
     The gripper entry is -1 open, +1 closed. State only by default: no on-screen or off-screen
     renderer. ``camera=True`` adds off-screen camera observations ``<camera>_image`` of
-    ``camera_size`` pixels (set ``MUJOCO_GL=egl`` before importing robosuite on a headless machine;
-    images come out vertically flipped, as robosuite renders them).
+    ``camera_size`` pixels (robosuite picks ``MUJOCO_GL=egl`` on Linux unless it is set before
+    robosuite is imported; images come out vertically flipped, as robosuite renders them).
 
     ``seed`` seeds the first reset's object placement and robot initial noise (robosuite 1.5.1
     draws both from numpy's global generator; :func:`seeded_reset` seeds it and restores the
