@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import InteractionType, TensorDictModuleBase
@@ -10,6 +12,7 @@ from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
 from ..diffusion import NoiseSchedule, SamplerConfig, sample
+from ..diffusion.samplers import ddim_timesteps
 from ._checks import check_trailing, fetch
 from .encoder import ObservationEncoder
 
@@ -64,6 +67,22 @@ class ConditionalDiffusionModule(TensorDictModuleBase):
         """ε̂(x^k, k | cond) for a flat batch (the network call of eq. 42/44/47)."""
         return self.denoiser(x_k, k, cond)
 
+    def denoiser_for(self, cond: Tensor) -> Callable[[Tensor, Tensor], Tensor]:
+        """The sampler's ``(x_k, k) -> ε̂`` for a fixed condition.
+
+        A denoiser with a ``prepare(cond, steps, num_steps)`` method (the Guider's
+        :class:`~torchrl_hdp.nets.DenoisingMLP`) precomputes what does not change
+        between steps; otherwise every step calls :meth:`predict_noise`.
+        """
+        prepare = getattr(self.denoiser, "prepare", None)
+        if prepare is None:
+            return lambda x, k: self.predict_noise(x, k, cond)
+        K = self.schedule.num_steps
+        cfg = self.sampler
+        steps = (ddim_timesteps(K, cfg.num_inference_steps or K) if cfg.kind == "ddim"
+                 else range(K))
+        return prepare(cond, steps, K)
+
     # -- shared ----------------------------------------------------------------------
     def encode(self, observation: Tensor, point_cloud: Tensor | None) -> Tensor:
         self.encoder_calls += 1
@@ -102,7 +121,7 @@ class ConditionalDiffusionModule(TensorDictModuleBase):
         batch, cond = self.condition_from(td)
         B = cond.shape[0]
         x0 = sample(
-            lambda x, k: self.predict_noise(x, k, cond),
+            self.denoiser_for(cond),
             (B, *self.sample_shape),
             self.schedule,
             self.sampler,

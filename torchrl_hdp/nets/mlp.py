@@ -135,3 +135,49 @@ class DenoisingMLP(nn.Module):
         k = as_timestep_batch(timestep, B, x.device)
         emb = self.step_encoder(k).to(x.dtype)
         return self.mlp(torch.cat((emb, cond, x), dim=-1))
+
+    def prepare(
+        self, cond: Tensor, steps: Sequence[int], num_steps: int
+    ) -> Callable[[Tensor, Tensor], Tensor]:
+        """``(x, k) -> ε̂`` for a fixed ``cond``, for sampling loops that visit ``steps``.
+
+        The first layer is linear in ``cat(step_emb(k), cond, x)``, so it splits into
+        three matrix products: the ``cond`` part is computed once here, the step part
+        once per visited step (one batched call of the step encoder), and only the
+        ``x`` part runs at every step. Equal to :meth:`forward` up to float rounding;
+        a sampler then pays a handful of ops per step instead of the step encoder,
+        a concatenation and the full first layer.
+
+        Args:
+            cond: (B, cond_dim) conditioning.
+            steps: the diffusion steps the sampler will query.
+            num_steps: K, the size of the step table.
+
+        Example:
+            >>> net = DenoisingMLP(x_dim=3, cond_dim=5, hidden_dims=(16,))
+            >>> x, c, k = torch.randn(2, 3), torch.randn(2, 5), torch.full((2,), 7)
+            >>> fn = net.prepare(c, [7, 3], num_steps=10)
+            >>> torch.allclose(fn(x, k), net(x, k, c), atol=1e-6)
+            True
+        """
+        if cond.ndim != 2 or cond.shape[-1] != self.cond_dim:
+            raise ValueError(
+                f"cond must have shape (B, cond_dim={self.cond_dim}), got {tuple(cond.shape)}"
+            )
+        first, *rest = list(self.mlp)
+        e = self.step_encoder.dim
+        w_step, w_cond, w_x = first.weight.split([e, self.cond_dim, self.x_dim], dim=1)
+        cond_part = torch.addmm(first.bias, cond, w_cond.t())  # (B, H)
+        visited = torch.as_tensor(sorted(set(int(k) for k in steps)), device=cond.device)
+        emb = self.step_encoder(visited).to(cond.dtype)
+        table = cond_part.new_zeros(num_steps, first.out_features)
+        table = table.index_copy(0, visited, emb @ w_step.t())  # (K, H): rows of visited steps
+        w_xt = w_x.t()
+
+        def denoise(x: Tensor, k: Tensor) -> Tensor:
+            hidden = torch.addmm(cond_part + table.index_select(0, k.reshape(-1)), x, w_xt)
+            for layer in rest:
+                hidden = layer(hidden)
+            return hidden
+
+        return denoise
