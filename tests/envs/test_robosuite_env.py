@@ -221,6 +221,11 @@ def test_point_cloud_on_object_geoms_after_a_teleport_and_a_step(task):
             errs.append(_mesh_surface_error(local, m, g))
     err = np.min(errs, axis=0)
     assert err.max() < 1e-6, err.max()
+    # only the outer surface: no point hides strictly inside another of the object's boxes
+    for g in geoms:
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+            local = (pc - d.geom_xpos[g]) @ d.geom_xmat[g].reshape(3, 3)
+            assert not (np.abs(local) < m.geom_size[g] - 1e-5).all(1).any()
     # the pose the env reports is the root body's, as MuJoCo has it
     b = env._ep.obj_body
     np.testing.assert_allclose(td["object_pose"][:3].numpy(), d.xpos[b], atol=1e-6)

@@ -428,16 +428,37 @@ def sample_geom_points(m, g: int, n: int, rng: np.random.Generator) -> np.ndarra
     raise ValueError(f"cannot sample points on geom {m.geom(g).name!r} of MuJoCo type {t}")
 
 
+def _strictly_inside(m, g: int, local: np.ndarray, eps: float = 1e-9) -> np.ndarray:
+    """Which points (in geom ``g``'s frame) lie strictly inside the primitive geom ``g``.
+
+    Meshes and other types report ``False`` (they are not used to hide other geoms' faces).
+    """
+    t, s = int(m.geom_type[g]), m.geom_size[g]
+    if t == _MJ_GEOM["box"]:
+        return (np.abs(local) < s - eps).all(1)
+    if t == _MJ_GEOM["sphere"]:
+        return np.linalg.norm(local, axis=1) < s[0] - eps
+    if t == _MJ_GEOM["cylinder"]:
+        radial = np.linalg.norm(local[:, :2], axis=1) < s[0] - eps
+        return radial & (np.abs(local[:, 2]) < s[1] - eps)
+    if t == _MJ_GEOM["capsule"]:
+        z = np.clip(local[:, 2], -s[1], s[1])
+        return np.linalg.norm(local - np.stack([0 * z, 0 * z, z], 1), axis=1) < s[0] - eps
+    return np.zeros(len(local), dtype=bool)
+
+
 def sample_object_points(
     env, n: int = 1024, seed: int | None = None, *, return_geoms: bool = False
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
-    """``n`` points on the task object's collision-geom surfaces, in the **object (root body)
-    frame**, metres, ``(n, 3)`` float64.
+    """``n`` points on the task object's outer surface, in the **object (root body) frame**,
+    metres, ``(n, 3)`` float64.
 
-    Points are spread over the geoms in proportion to their surface areas (overlapping geoms are
-    sampled whole, inner faces included). They are rigidly attached to the object: world points are
-    ``transform_points(points, object_pose(env))``. With ``return_geoms=True`` also returns the
-    geom id of each point ``(n,)``.
+    Points are drawn uniformly over the surfaces of the object's collision geoms (boxes,
+    cylinders, spheres, capsules, meshes; area-weighted), and a point that lies strictly inside
+    another primitive geom of the object (the overlapping corners of the square nut's bars) is
+    drawn again, so the cloud is uniform over the union's outer surface. The points are rigidly
+    attached to the object: world points are ``transform_points(points, object_pose(env))``.
+    With ``return_geoms=True`` also returns the geom id of each point ``(n,)``.
 
     Example:
         >>> pts = sample_object_points(make_robosuite("lift"), 1024, seed=0)  # doctest: +SKIP
@@ -446,24 +467,34 @@ def sample_object_points(
     """
     m, d = env.sim.model._model, env.sim.data._data
     rng = np.random.default_rng(seed)
-    geoms = object_geom_ids(env)
-    areas = np.array([_geom_area(m, int(g)) for g in geoms])
-    counts = rng.multinomial(n, areas / areas.sum())
+    geoms = [int(g) for g in object_geom_ids(env)]
+    areas = np.array([_geom_area(m, g) for g in geoms])
     b = object_body_id(env)
     rb, xb = d.xmat[b].reshape(3, 3), d.xpos[b]
-    pts, ids = [], []
-    for g, k in zip(geoms, counts):
-        if k == 0:
-            continue
-        local = sample_geom_points(m, int(g), int(k), rng)
-        rg, xg = d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g]
-        world = local @ rg.T + xg
-        pts.append((world - xb) @ rb)  # world -> body: R_b^T (p - x_b)
-        ids.append(np.full(int(k), int(g)))
-    out = np.concatenate(pts)
-    gid = np.concatenate(ids)
-    perm = rng.permutation(n)
-    return (out[perm], gid[perm]) if return_geoms else out[perm]
+    frames = {g: (d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g]) for g in geoms}
+    pts, ids, have = [], [], 0
+    for _ in range(100):  # rejection rounds; one or two suffice for the robosuite objects
+        counts = rng.multinomial(2 * (n - have), areas / areas.sum())
+        for g, k in zip(geoms, counts):
+            if k == 0:
+                continue
+            rg, xg = frames[g]
+            world = sample_geom_points(m, g, int(k), rng) @ rg.T + xg
+            keep = np.ones(len(world), dtype=bool)
+            for h in geoms:
+                if h != g:
+                    rh, xh = frames[h]
+                    keep &= ~_strictly_inside(m, h, (world - xh) @ rh)
+            pts.append((world[keep] - xb) @ rb)  # world -> body: R_b^T (p - x_b)
+            ids.append(np.full(int(keep.sum()), g))
+            have += int(keep.sum())
+        if have >= n:
+            break
+    else:
+        raise RuntimeError(f"could not place {n} surface points on {object_body_name(env)!r}")
+    out, gid = np.concatenate(pts), np.concatenate(ids)
+    pick = rng.permutation(len(out))[:n]
+    return (out[pick], gid[pick]) if return_geoms else out[pick]
 
 
 def transform_points(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
