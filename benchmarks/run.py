@@ -21,12 +21,31 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["modules", "peers", "objectives", "data", "pusht_env", "pusht_expert", "train_pusht",
-         "robosuite_env"]
+ORDER = ["modules", "peers", "objectives", "eval", "scaling", "data", "pusht_env",
+         "pusht_expert", "train_pusht", "robosuite_env"]
 SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
            "objectives": "bench_objectives.py",
            "data": "bench_data.py", "pusht_env": "bench_pusht.py",
-           "robosuite_env": "bench_robosuite.py"}
+           "robosuite_env": "bench_robosuite.py", "scaling": "bench_scaling.py",
+           "eval": "bench_eval.py"}
+
+
+def targets_table(texts: dict[str, str]) -> str:
+    """Every table row that states a target (a cell starting with ≤/≥) and a yes/no verdict."""
+    rows = []
+    for name, text in texts.items():
+        for line in text.splitlines():
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            for i, cell in enumerate(cells[:-1]):
+                if cell[:1] in "≤≥" and cells[i + 1] in ("yes", "no"):
+                    rows.append(f"| {name} | {cells[0]} | {cell} | {cells[i + 1]} |")
+                    break
+    if not rows:
+        return ""
+    return ("## Targets at a glance\n\nCollected from the tables below (each row names its "
+            "benchmark; the numbers are in that section).\n\n"
+            "| benchmark | measurement | target | met |\n|---|---|---|---|\n"
+            + "\n".join(rows) + "\n")
 
 
 def collect() -> Path:
@@ -37,8 +56,10 @@ def collect() -> Path:
     parts = ["# Benchmark results\n\n"
              "Written by `python -m benchmarks.run` from `benchmarks/results/*.md`; each "
              "section names the command, machine, thread count and date that produced it.\n"]
+    texts = {name: (results / f"{name}.md").read_text().strip() for name in names}
+    parts.append(targets_table(texts))
     for name in names:
-        text = (results / f"{name}.md").read_text().strip()
+        text = texts[name]
         # one top-level section per table, whatever heading level the script used
         lines = text.splitlines()
         top = min((len(x) - len(x.lstrip("#")) for x in lines if x.startswith("#")), default=2)

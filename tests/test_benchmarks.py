@@ -36,6 +36,18 @@ def test_bench_objectives_quick(tmp_path):
     assert float(text.split("iterative/oneshot ")[1].split()[0]) > 0
 
 
+def test_bench_eval_quick():
+    """The evaluation benchmark runs end to end (smoke nets, 2 seeds) and prints every row."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", RL_WARNINGS="0")
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_eval.py"), "--quick"],
+                         env=env, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-3000:]
+    rows = [r for r in out.stdout.splitlines() if r.startswith("| Guider")]
+    assert len(rows) == 4
+    for r in rows:  # the latency column is a positive number of ms
+        assert float(r.split("|")[5].split()[0]) > 0
+
+
 def test_bench_scaling_quick():
     """The scaling benchmark runs at tiny sizes and prints the three tables."""
     env = dict(os.environ, OMP_NUM_THREADS="1", RL_WARNINGS="0")
@@ -45,3 +57,17 @@ def test_bench_scaling_quick():
     assert sum(r.startswith("| Actor (") or r.startswith("| Guider (")
                for r in out.stdout.splitlines()) == 4
     assert "| 4 |" in out.stdout and "| (16, 32) |" in out.stdout
+
+
+def test_targets_table_collects_rows_with_a_target_and_verdict():
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.run import targets_table
+
+    text = ("| measurement | value | target | met |\n|---|---|---|---|\n"
+            "| oneshot speed-up | 7.2 | ≥ 5× | yes |\n| HDP/BC | 2.2 | ≤ 1.3× | no |\n"
+            "| plain row | 3 | 4 | 5 |\n")
+    table = targets_table({"objectives": text})
+    assert "| objectives | oneshot speed-up | ≥ 5× | yes |" in table
+    assert "| objectives | HDP/BC | ≤ 1.3× | no |" in table
+    assert "plain row" not in table
+    assert targets_table({"x": "no tables here"}) == ""
