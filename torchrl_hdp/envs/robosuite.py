@@ -100,7 +100,7 @@ class RobosuiteEnv(EnvBase):
         raw_action: robosuite's 7-D axis-angle action instead of the paper's 10-D one.
         point_cloud: report ``point_cloud``.
         n_points: points in the cloud (paper: 1024).
-        camera: add off-screen camera images (needs ``MUJOCO_GL=egl`` on a headless machine).
+        camera: add off-screen camera images (robosuite renders with EGL on headless Linux).
         camera_names / camera_size: robosuite cameras and their square image size.
         max_steps: steps before ``truncated`` (the paper's Can/Square: 400).
         robot / controller: only ``"Panda"`` / ``"OSC_POSE"``; anything else raises ``ValueError``.
