@@ -1,0 +1,425 @@
+"""Generate robomimic-style demonstration datasets (Lift, Can, Square; ph / mh) with the scripted
+demonstrators of :mod:`torchrl_hdp.experts.robosuite`, in torchrl_hdp's native episode format.
+
+    python recipes/robomimic_dataset.py --task can --mode proficient --n 200 [--workers 2]
+    python recipes/robomimic_dataset.py --task square --mode multi_human --n 300
+    python recipes/robomimic_dataset.py --task lift --mode proficient --attempts 100
+
+Attempt ``k`` runs the demonstrator from the initial state of env seed ``base + k`` (``base =
+1000 * data_seed``, plus 20000 for multi-human, so ph and mh never share initial states and both
+stay far below the test seeds 100000+). Failed attempts (no success within ``max_steps``) are
+dropped, as robomimic's curators dropped failed demos; every attempt, failed or not, is logged to
+``root/attempts.jsonl`` (seed, success, length, wall seconds, injected misoperations), which is
+where the demonstrator success rates come from. Attempts run in order until ``n`` demos succeeded
+(and at least ``attempts`` were made); an interrupted run resumes where it stopped: a logged
+attempt is never rerun, and every episode is written atomically.
+
+Per step (the observation *before* the step's action, robosuite's raw 7-D absolute action, keys
+named as :class:`~torchrl_hdp.envs.robosuite.RobosuiteEnv`'s):
+
+``observation`` (13) eef position + quaternion xyzw + the two fingertip-pad centres;
+``eef_pose`` (7); ``gripper_qpos`` (2); ``object_pose`` (7, xyzw); ``object_state`` (robosuite's
+``object-state``); ``fingers`` (2, 3); ``in_contact`` (2, bool); ``contact_point`` (2, 3);
+``action`` (7: position, axis-angle, gripper, absolute, world frame); ``action10`` (10: position,
+6-D rotation, gripper, the paper's layout); ``success`` (after the action); ``expert_phase``
+(:data:`~torchrl_hdp.experts.robosuite.PHASE_NAMES`); ``seed``.
+
+The object's point cloud is stored once, ``root/object_points.npy`` (1024 points on its collision
+geoms, object frame; the Can and Square objects never change shape): the world cloud at step ``t``
+is ``transform_points(object_points, object_pose[t])`` (:mod:`torchrl_hdp.envs.robosuite_sim`).
+
+``--rerun EPISODE`` writes ``root/episode_<EPISODE>.rrd``: the fingers, contact flags, object
+point cloud, the phased objective contacts before and after Merge and the injected misoperations.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from torchrl_hdp.data import load_dataset, load_meta, write_episode, write_meta
+
+TASK_MAX_STEPS = {"lift": 400, "can": 400, "square": 400}  # the paper's tasks table: 400 steps
+N_POINTS = 1024
+# phased-contact thresholds for the 3-D tasks (REFERENCE.md): similarity 2 cm / 10 deg,
+# reach = finger radius 8 mm; T_r = 8, R = 10
+CONTACT = {"T_r": 8, "R": 10.0, "tau_l": 0.02, "tau_r": math.radians(10.0), "tau_f": 0.008}
+KEYS = ("observation", "eef_pose", "gripper_qpos", "object_pose", "object_state", "fingers",
+        "in_contact", "contact_point", "action", "action10", "success", "expert_phase", "seed")
+
+_WORKER: dict = {}
+
+
+def base_seed(data_seed: int, mode: str) -> int:
+    """First env seed of a dataset: ``1000 * data_seed`` (+ 20000 for multi-human).
+
+    Example:
+        >>> base_seed(0, "multi_human")
+        20000
+    """
+    return 1000 * int(data_seed) + (20000 if mode == "multi_human" else 0)
+
+
+def _env(task: str, max_steps: int):
+    from torchrl_hdp.envs.robosuite_sim import make_robosuite
+
+    key = (task, max_steps)
+    if _WORKER.get("key") != key:
+        _WORKER["env"] = make_robosuite(task, seed=0, horizon=max_steps + 10)
+        _WORKER["key"] = key
+    return _WORKER["env"]
+
+
+def run_demo(env, expert, seed: int, max_steps: int) -> tuple[dict, bool]:
+    """One demonstrator episode from env seed ``seed``: (per-step arrays, success).
+
+    The episode stops at the first step whose action makes the task succeed (robomimic's demos
+    end there too), or after ``max_steps``.
+
+    Example:
+        >>> run_demo.__name__
+        'run_demo'
+    """
+    from torchrl_hdp.envs.robosuite_sim import (
+        contacts_from_data,
+        finger_geom_ids,
+        object_body_id,
+        object_geom_ids,
+        seeded_reset,
+    )
+    from torchrl_hdp.envs.rotation import matrix_to_quat, robosuite_to_action10
+
+    obs = seeded_reset(env, seed)
+    expert.reset(env, seed)
+    d = env.sim.data._data
+    fingers_g, obj_g = finger_geom_ids(env), object_geom_ids(env)
+    body, site = object_body_id(env), env.robots[0].eef_site_id["right"]
+    rows: dict[str, list] = {k: [] for k in KEYS}
+    success = False
+    for _ in range(max_steps):
+        flags, points = contacts_from_data(d, fingers_g, obj_g)
+        fingers = np.stack([d.geom_xpos[g].mean(0) for g in fingers_g])
+        eef = np.concatenate([d.site_xpos[site], matrix_to_quat(d.site_xmat[site].reshape(3, 3))])
+        w, x, y, z = d.xquat[body]
+        rows["observation"].append(np.concatenate([eef, fingers.reshape(-1)]))
+        rows["eef_pose"].append(eef)
+        rows["gripper_qpos"].append(np.array(obs["robot0_gripper_qpos"]))
+        rows["object_pose"].append(np.array([*d.xpos[body], x, y, z, w]))
+        rows["object_state"].append(np.array(obs["object-state"]))
+        rows["fingers"].append(fingers)
+        rows["in_contact"].append(flags.copy())
+        rows["contact_point"].append(points.copy())
+        action = expert.act(env)
+        rows["action"].append(action)
+        rows["action10"].append(robosuite_to_action10(action))
+        obs, _, _, _ = env.step(action)
+        success = bool(env._check_success())
+        rows["success"].append(success)
+        rows["expert_phase"].append(expert.phase[-1])
+        rows["seed"].append(seed)
+        if success:
+            break
+    out = {}
+    for k, v in rows.items():
+        arr = np.asarray(v)
+        if arr.dtype == np.float64:
+            arr = arr.astype(np.float32)
+        out[k] = arr
+    return out, success
+
+
+def _work(job: tuple) -> dict:
+    from torchrl_hdp.experts.robosuite import RobosuiteExpert
+
+    root, task, mode, k, seed, data_seed, max_steps = job
+    env = _env(task, max_steps)
+    expert = RobosuiteExpert(task, mode=mode, seed=data_seed)
+    t0 = time.perf_counter()
+    ep, ok = run_demo(env, expert, seed, max_steps)
+    seconds = time.perf_counter() - t0
+    if ok:
+        write_episode(root, k, ep, overwrite=True)
+    return {"attempt": k, "seed": seed, "success": ok, "length": int(len(ep["action"])),
+            "seconds": round(seconds, 3), "retries": expert.retries,
+            "misoperations": [list(m) for m in expert.misoperations]}
+
+
+def read_attempts(root: str | Path) -> dict[int, dict]:
+    """``attempt -> record`` from ``root/attempts.jsonl`` (a torn last line is ignored).
+
+    Example:
+        >>> import tempfile
+        >>> read_attempts(tempfile.mkdtemp())
+        {}
+    """
+    path = Path(root) / "attempts.jsonl"
+    out: dict[int, dict] = {}
+    if not path.exists():
+        return out
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        out[int(rec["attempt"])] = rec
+    return out
+
+
+def _object_points(task: str, max_steps: int) -> np.ndarray:
+    from torchrl_hdp.envs.robosuite_sim import sample_object_points
+
+    return sample_object_points(_env(task, max_steps), N_POINTS, seed=0).astype(np.float32)
+
+
+def generate(
+    root: str | Path,
+    task: str,
+    mode: str = "proficient",
+    n: int = 200,
+    *,
+    attempts: int = 0,
+    data_seed: int = 0,
+    workers: int = 2,
+    max_steps: int | None = None,
+    log=print,
+) -> dict[int, dict]:
+    """Make sure ``root`` holds the first ``n`` successful demos (and ``attempts`` attempts).
+
+    ``n = 0``: just make ``attempts`` attempts and keep every successful one.
+
+    Returns every attempt record (see :func:`read_attempts`). Raises ``SystemExit`` when
+    ``root/meta.json`` names another task / mode / seed / step limit.
+
+    Example:
+        >>> import tempfile
+        >>> recs = generate(tempfile.mkdtemp(), "lift", n=1, workers=1, log=None)  # doctest: +SKIP
+        >>> sum(r["success"] for r in recs.values())  # doctest: +SKIP
+        1
+    """
+    from torchrl_hdp.experts.robosuite import canonical_task
+
+    task = task.lower()
+    canonical_task(task)
+    if mode not in ("proficient", "multi_human"):
+        raise ValueError(f"mode must be 'proficient' or 'multi_human', got {mode!r}")
+    max_steps = int(max_steps or TASK_MAX_STEPS[task])
+    root = Path(root)
+    base = base_seed(data_seed, mode)
+    meta = {
+        "task": task, "mode": mode, "n_demos": n, "data_seed": data_seed, "max_steps": max_steps,
+        "base_seed": base, "expert": "torchrl_hdp.experts.robosuite.RobosuiteExpert",
+        "keys": list(KEYS), "action": "robosuite OSC_POSE absolute, world frame: pos, "
+        "axis-angle, gripper (-1 open, +1 closed)", "quat_order": "xyzw",
+        "object_points": "object_points.npy", "contact": dict(CONTACT, n_fingers=2,
+        layout="[finger_1 xyz, finger_2 xyz, flag_1, flag_2]"),
+    }  # fmt: skip
+    if (root / "meta.json").exists():
+        old = load_meta(root)
+        for key in ("task", "mode", "data_seed", "max_steps"):
+            if old.get(key) != meta[key]:
+                raise SystemExit(f"{root}: meta.json names {key}={old.get(key)!r}, this run "
+                                 f"wants {meta[key]!r}; use another --root")
+        meta["n_demos"] = max(n, int(old.get("n_demos", 0)))
+    write_meta(root, meta)
+    if not (root / "object_points.npy").exists():
+        tmp = root / f".tmp-object_points-{os.getpid()}.npy"
+        np.save(tmp, _object_points(task, max_steps))
+        os.replace(tmp, root / "object_points.npy")
+    done = read_attempts(root)
+    t_start = time.perf_counter()
+    ctx = mp.get_context("spawn")
+    pool = ctx.Pool(workers) if workers > 1 else None
+    try:
+        with open(root / "attempts.jsonl", "a") as log_file:
+            while True:
+                # attempts run in order: the contiguous prefix of logged attempts is what counts
+                prefix = 0
+                while prefix in done:
+                    prefix += 1
+                ok_prefix = sum(done[k]["success"] for k in range(prefix))
+                if ok_prefix >= n and prefix >= attempts:
+                    break
+                rate = max(0.5, ok_prefix / prefix) if prefix else 1.0
+                want = max(attempts - prefix, math.ceil((n - ok_prefix) / rate), 1)
+                stop = prefix + min(want, 4 * max(1, workers))
+                wave = [k for k in range(prefix, stop) if k not in done]
+                jobs = [(str(root), task, mode, k, base + k, data_seed, max_steps) for k in wave]
+                results = pool.imap_unordered(_work, jobs) if pool else map(_work, jobs)
+                for rec in results:
+                    done[rec["attempt"]] = rec
+                    log_file.write(json.dumps(rec) + "\n")
+                    log_file.flush()
+                    if log is not None:
+                        ok = sum(r["success"] for r in done.values())
+                        log(f"{task}-{mode} attempt {rec['attempt']} seed {rec['seed']}: "
+                            f"{'ok' if rec['success'] else 'FAILED'} {rec['length']} steps "
+                            f"{rec['seconds']:.1f}s  [{ok} ok / {len(done)}]")
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+    _trim(root, done, n)
+    if log is not None:
+        log(f"{root}: {n} demos kept; this run {time.perf_counter() - t_start:.0f}s")
+    return done
+
+
+def _trim(root: Path, done: dict[int, dict], n: int) -> None:
+    """Keep the episodes of the first ``n`` successful attempts (all for ``n = 0``)."""
+    if n <= 0:
+        return
+    kept = 0
+    for k in sorted(done):
+        if not done[k]["success"]:
+            continue
+        kept += 1
+        if kept > n:
+            path = root / "episodes" / f"episode_{k:06d}"
+            if path.exists():
+                shutil.rmtree(path)
+
+
+# ------------------------------------------------------------------------- phased contacts
+
+
+def merge_counts(ep, **contact) -> dict:
+    """Subgoal counts of one episode before Merge (Algorithm 2's contact changes) and after.
+
+    ``ep`` holds ``fingers``, ``in_contact`` and ``object_pose``. Returns ``recorded``,
+    ``merged`` (subgoals kept) and ``removed``.
+
+    Example:
+        >>> import numpy as np
+        >>> ep = {"fingers": np.zeros((4, 2, 3)), "in_contact": np.zeros((4, 2), bool),
+        ...       "object_pose": np.tile([0, 0, 0, 0, 0, 0, 1.0], (4, 1))}
+        >>> merge_counts(ep)
+        {'recorded': 0, 'merged': 0, 'removed': 0}
+    """
+    from torchrl_hdp.data.contacts import phased_objective_contacts
+
+    flags = np.asarray(ep["in_contact"]).astype(bool)
+    prev = np.vstack([np.zeros((1, flags.shape[1]), bool), flags[:-1]])
+    recorded = int((flags != prev).any(axis=1).sum())
+    args = dict(CONTACT, **contact)
+    lab = phased_objective_contacts(np.asarray(ep["fingers"]), flags, np.asarray(ep["object_pose"]),
+                                    **args)
+    merged = int(len(lab.subgoal_steps))
+    return {"recorded": recorded, "merged": merged, "removed": recorded - merged}
+
+
+def log_episode_rerun(root: str | Path, episode: int, path: str | Path | None = None) -> Path:
+    """Write one generated episode as a rerun 0.41 ``.rrd`` (atomic) and return its path.
+
+    Entities (``step`` timeline): ``world/object`` (point cloud, moved with the object pose),
+    ``world/fingers`` (red when touching), ``world/eef`` trail, ``world/contact/recorded``
+    (every contact-change subgoal's contact, Algorithm 2), ``world/contact/merged`` (those that
+    survive Merge), ``world/contact/objective`` (the objective contact ``C_t``),
+    ``metrics/in_contact``, ``metrics/misoperation`` and the text log ``events``.
+
+    Example:
+        >>> log_episode_rerun.__name__
+        'log_episode_rerun'
+    """
+    import rerun as rr
+    from tensordict import TensorDict
+
+    from torchrl_hdp.data.contacts import phased_objective_contacts
+    from torchrl_hdp.envs.robosuite_sim import transform_points
+    from torchrl_hdp.experts.robosuite import PHASE_NAMES
+
+    root = Path(root)
+    saved = TensorDict.load_memmap(str(root / "episodes" / f"episode_{episode:06d}"))
+    td = {k: v.numpy() for k, v in saved.items()}
+    rec_info = read_attempts(root).get(episode, {})
+    pts = np.load(root / "object_points.npy")
+    flags = td["in_contact"].astype(bool)
+    lab = phased_objective_contacts(td["fingers"], flags, td["object_pose"], **CONTACT)
+    prev = np.vstack([np.zeros((1, 2), bool), flags[:-1]])
+    recorded = np.flatnonzero((flags != prev).any(axis=1))
+    kept = set(int(s) for s in lab.subgoal_steps)
+    out = Path(path) if path is not None else root / f"episode_{episode:06d}.rrd"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".tmp-{out.name}")
+    stream = rr.RecordingStream("torchrl_hdp_robomimic_dataset")
+    stream.save(str(tmp))
+    misop = np.zeros(len(flags))
+    events = []
+    for kind, a, b in rec_info.get("misoperations", []):
+        b = len(flags) - 1 if b < 0 else b
+        if kind != "overshoot":
+            misop[a : b + 1] = 1.0
+        events.append((a, f"misoperation {kind}: steps {a}-{b}"))
+    for s in recorded:
+        state = "kept by Merge" if int(s) in kept else "REMOVED by Merge"
+        events.append((int(s), f"contact change at step {s}: {flags[s].tolist()} ({state})"))
+    events = dict(sorted(events))
+    eef = td["eef_pose"][:, :3]
+    for t in range(len(flags)):
+        stream.set_time("step", sequence=t)
+        world = transform_points(pts, td["object_pose"][t].astype(np.float64))
+        stream.log("world/object", rr.Points3D(world, radii=0.002, colors=[180, 180, 200]))
+        col = [[220, 40, 40] if f else [40, 120, 220] for f in flags[t]]
+        stream.log("world/fingers", rr.Points3D(td["fingers"][t], radii=0.008, colors=col))
+        stream.log("world/eef", rr.LineStrips3D([eef[: t + 1]], radii=0.001))
+        c = lab.objective_contact[t]
+        on = c[6:8] > 0.5
+        stream.log("world/contact/objective",
+                   rr.Points3D(c[:6].reshape(2, 3)[on], radii=0.006, colors=[40, 200, 60]))
+        past = recorded[recorded <= t]
+        for name, sel in (("recorded", past), ("merged", [s for s in past if int(s) in kept])):
+            p = [td["fingers"][s][flags[s]] for s in sel]
+            p = np.concatenate(p) if p and any(len(x) for x in p) else np.zeros((0, 3))
+            stream.log(f"world/contact/{name}", rr.Points3D(p, radii=0.004,
+                       colors=[250, 150, 0] if name == "recorded" else [0, 200, 200]))
+        stream.log("metrics/in_contact", rr.Scalars(float(flags[t].sum())))
+        stream.log("metrics/misoperation", rr.Scalars(misop[t]))
+        stream.log("metrics/phase", rr.Scalars(float(td["expert_phase"][t])))
+        if t in events:
+            stream.log("events", rr.TextLog(events[t]))
+        if t == 0 or td["expert_phase"][t] != td["expert_phase"][t - 1]:
+            stream.log("events", rr.TextLog(f"phase: {PHASE_NAMES[int(td['expert_phase'][t])]}"))
+    stream.flush()
+    del stream
+    os.replace(tmp, out)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", choices=sorted(TASK_MAX_STEPS), required=True)
+    parser.add_argument("--mode", choices=["proficient", "multi_human"], default="proficient")
+    parser.add_argument("--root", default=None,
+                        help="default outputs/data/<task>_<ph|mh>")
+    parser.add_argument("--n", type=int, default=None, help="demos to keep (ph 200, mh 300)")
+    parser.add_argument("--attempts", type=int, default=100,
+                        help="make at least this many attempts (the success-rate seeds)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--max-steps", type=int, default=None)
+    parser.add_argument("--rerun", type=int, default=None, help="write this episode's .rrd")
+    args = parser.parse_args()
+    short = "ph" if args.mode == "proficient" else "mh"
+    root = Path(args.root or f"outputs/data/{args.task}_{short}")
+    if args.rerun is not None:
+        print(log_episode_rerun(root, args.rerun))
+        return
+    n = args.n if args.n is not None else (200 if short == "ph" else 300)
+    recs = generate(root, args.task, args.mode, n, attempts=args.attempts, data_seed=args.seed,
+                    workers=min(2, args.workers), max_steps=args.max_steps)
+    first = [recs[k] for k in range(min(args.attempts, len(recs))) if k in recs]
+    rate = sum(r["success"] for r in first) / max(1, len(first))
+    eps = load_dataset(root)
+    print(f"{len(eps)} demos in {root}; success over the first {len(first)} seeds {rate:.2%}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,149 @@
+"""Scripted robosuite demonstrators (Lift, Can, Square): success, misoperations, determinism."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("robosuite")
+
+from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset  # noqa: E402
+from torchrl_hdp.experts.robosuite import (  # noqa: E402
+    MISOPERATIONS,
+    PHASE_NAMES,
+    RobosuiteExpert,
+    canonical_task,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _recipe():
+    spec = importlib.util.spec_from_file_location("robomimic_dataset",
+                                                  ROOT / "recipes" / "robomimic_dataset.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["robomimic_dataset"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def lift_env():
+    return make_robosuite("lift", seed=0, horizon=500)
+
+
+def _rollout(env, expert: RobosuiteExpert, seed: int, max_steps: int):
+    seeded_reset(env, seed)
+    expert.reset(env, seed)
+    actions = []
+    for t in range(max_steps):
+        a = expert.act(env)
+        actions.append(a)
+        env.step(a)
+        if env._check_success():
+            return True, t + 1, np.array(actions)
+    return False, max_steps, np.array(actions)
+
+
+def test_task_names() -> None:
+    assert canonical_task("can") == "PickPlaceCan"
+    assert canonical_task("NutAssemblySquare") == "NutAssemblySquare"
+    with pytest.raises(ValueError, match="unknown task"):
+        canonical_task("door")
+    with pytest.raises(ValueError, match="mode"):
+        RobosuiteExpert("lift", mode="expert")
+
+
+def test_lift_proficient_succeeds(lift_env) -> None:
+    expert = RobosuiteExpert("lift", seed=0)
+    for seed in (0, 1):
+        ok, steps, actions = _rollout(lift_env, expert, seed, 150)
+        assert ok, f"seed {seed}"
+        assert actions.shape[1] == 7 and np.isfinite(actions).all()
+        assert expert.misoperations == [] and expert.retries == 0
+        assert steps < 80
+
+
+def test_multi_human_injects_a_misoperation(lift_env) -> None:
+    expert = RobosuiteExpert("lift", mode="multi_human", seed=0)
+    ok, steps, _ = _rollout(lift_env, expert, 3, 400)
+    assert ok
+    kinds = [m[0] for m in expert.misoperations]
+    assert set(kinds) <= set(MISOPERATIONS)
+    assert {"touch", "failed_grasp"} & set(kinds)
+    names = {PHASE_NAMES[p] for p in expert.phase}
+    assert {"touch", "failed_grasp"} & names
+    assert len(expert.phase) == steps
+
+
+def test_seeded_reproducible(lift_env) -> None:
+    a = _rollout(lift_env, RobosuiteExpert("lift", mode="multi_human", seed=4), 7, 60)[2]
+    b = _rollout(lift_env, RobosuiteExpert("lift", mode="multi_human", seed=4), 7, 60)[2]
+    np.testing.assert_array_equal(a, b)
+    expert = RobosuiteExpert("lift", mode="multi_human", seed=4)
+    styles = set()
+    for s in range(4):
+        seeded_reset(lift_env, s)
+        expert.reset(lift_env, s)
+        styles.add(round(expert.style.speed, 6))
+    assert len(styles) > 1  # the operator changes between episodes
+
+
+def test_rejects_wrong_env(lift_env) -> None:
+    with pytest.raises(ValueError, match="Lift env"):
+        RobosuiteExpert("can").reset(lift_env)
+    delta = make_robosuite("lift", seed=0, absolute=False)
+    with pytest.raises(ValueError, match="absolute"):
+        RobosuiteExpert("lift").reset(delta)
+
+
+def test_dataset_recipe_writes_and_resumes(tmp_path) -> None:
+    rd = _recipe()
+    root = tmp_path / "lift_mh"
+    recs = rd.generate(root, "lift", "multi_human", n=1, attempts=1, workers=1, log=None)
+    assert len(recs) == 1 and recs[0]["success"] and recs[0]["misoperations"]
+    ep = rd.load_dataset(root)[0]
+    for key in rd.KEYS:
+        assert key in ep.keys(), key
+    n = ep.shape[0]
+    assert ep["fingers"].shape == (n, 2, 3) and ep["action10"].shape == (n, 10)
+    assert bool(ep["success"][-1]) and not bool(ep["success"][:-1].any())
+    assert np.load(root / "object_points.npy").shape == (rd.N_POINTS, 3)
+    counts = rd.merge_counts({k: ep[k].numpy() for k in ("fingers", "in_contact", "object_pose")})
+    assert counts["recorded"] >= counts["merged"] >= 1
+    assert counts["removed"] >= 1  # the injected touch / failed grasp is merged away
+    # resume: nothing is rerun
+    again = rd.generate(root, "lift", "multi_human", n=1, attempts=1, workers=1, log=None)
+    assert again == recs
+    assert len((root / "attempts.jsonl").read_text().splitlines()) == 1
+    with pytest.raises(SystemExit, match="task"):
+        rd.generate(root, "can", "multi_human", n=1, workers=1, log=None)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["can", "square"])
+@pytest.mark.parametrize("mode", ["proficient", "multi_human"])
+def test_can_square_succeed(task: str, mode: str) -> None:
+    env = make_robosuite(task, seed=0, horizon=500)
+    expert = RobosuiteExpert(task, mode=mode, seed=0)
+    wins = 0
+    for seed in range(3):
+        ok, _, _ = _rollout(env, expert, seed, 400)
+        wins += ok
+        if mode == "multi_human":
+            assert expert.misoperations
+    assert wins >= (3 if mode == "proficient" else 2)
+
+
+@pytest.mark.slow
+def test_rerun_episode(tmp_path) -> None:
+    pytest.importorskip("rerun")
+    rd = _recipe()
+    root = tmp_path / "lift_mh"
+    rd.generate(root, "lift", "multi_human", n=1, attempts=1, workers=1, log=None)
+    path = rd.log_episode_rerun(root, 0)
+    assert path.exists() and path.stat().st_size > 1000
