@@ -185,10 +185,15 @@ class PromptQueue(TensorDictModuleBase):
         self._queues: list[list[torch.Tensor]] = []
         self._last: list[torch.Tensor | None] = []
         if num_envs is not None:
-            self._resize(int(num_envs))
+            self.resize(int(num_envs))
 
     # ------------------------------------------------------------------ the queue
-    def _resize(self, n: int) -> None:
+    def resize(self, n: int) -> None:
+        """Serve ``n`` envs from now on (every queue emptied).
+
+        >>> q = PromptQueue(num_envs=None); q.resize(4); q.pending()
+        [0, 0, 0, 0]
+        """
         if n < 1:
             raise ValueError(f"num_envs must be >= 1, got {n}")
         self._queues = [[] for _ in range(n)]
@@ -292,7 +297,7 @@ class PromptQueue(TensorDictModuleBase):
         batch = tensordict.batch_size
         n = batch.numel()
         if self.num_envs == 0:
-            self._resize(n)
+            self.resize(n)
         if n != self.num_envs:
             raise ValueError(f"PromptQueue serves {self.num_envs} envs but the TensorDict has "
                              f"batch {tuple(batch)} ({n} envs); build it with num_envs={n}")
