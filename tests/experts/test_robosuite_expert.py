@@ -49,6 +49,15 @@ def _rollout(env, expert: RobosuiteExpert, seed: int, max_steps: int):
     return False, max_steps, np.array(actions)
 
 
+def test_docstring_examples() -> None:
+    import doctest
+
+    import torchrl_hdp.experts.robosuite as module
+
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0
+
+
 def test_task_names() -> None:
     assert canonical_task("can") == "PickPlaceCan"
     assert canonical_task("NutAssemblySquare") == "NutAssemblySquare"
@@ -122,6 +131,13 @@ def test_dataset_recipe_writes_and_resumes(tmp_path) -> None:
     assert len((root / "attempts.jsonl").read_text().splitlines()) == 1
     with pytest.raises(SystemExit, match="task"):
         rd.generate(root, "can", "multi_human", n=1, workers=1, log=None)
+    # the benchmark's summary of this folder
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.bench_robosuite_experts import summarise
+
+    res = summarise(root, 1, rd)
+    assert res["success_first"] == 1 and res["kept"] == 1
+    assert res["recorded"] == counts["recorded"] and res["misop_touched"] >= 1
 
 
 @pytest.mark.slow

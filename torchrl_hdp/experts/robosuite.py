@@ -158,6 +158,13 @@ class RobosuiteExpert:
         >>> expert = RobosuiteExpert("can", mode="proficient", seed=1)
         >>> expert.style.speed
         0.02
+        >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset
+        >>> env = make_robosuite("can", seed=0)  # doctest: +SKIP
+        >>> _ = seeded_reset(env, 5); expert.reset(env, 5)  # doctest: +SKIP
+        >>> for _ in range(400):  # doctest: +SKIP
+        ...     _ = env.step(expert.act(env))
+        ...     if env._check_success():
+        ...         break
     """
 
     def __init__(self, task: str, mode: str = "proficient", seed: int = 0) -> None:
