@@ -31,6 +31,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_hdp import HDPPolicy, SamplerConfig
 from torchrl_hdp.envs.pusht import PushTEnv
+from torchrl_hdp.envs.pusht_batched import BatchedPushTEnv
 from torchrl_hdp.eval import EnvPolicy, evaluate, test_seeds
 
 try:
@@ -70,11 +71,13 @@ def with_samplers(policy: EnvPolicy, g: SamplerConfig | None, a: SamplerConfig |
     return p
 
 
-def run_eval(policy: EnvPolicy, seeds: list[int], num_envs: int, max_steps: int) -> dict:
+def run_eval(policy: EnvPolicy, seeds: list[int], num_envs: int, max_steps: int,
+             batched: bool = True) -> dict:
     torch.manual_seed(0)
     t0 = time.perf_counter()
+    make_batched = (lambda ss: BatchedPushTEnv(ss, max_steps=max_steps)) if batched else None
     res = evaluate(policy.multistep(), lambda s: PushTEnv(seed=s, max_steps=max_steps), seeds,
-                   max_steps=max_steps, num_envs=num_envs)
+                   max_steps=max_steps, num_envs=num_envs, make_batched_env=make_batched)
     res["seconds"] = time.perf_counter() - t0
     return res
 
@@ -101,13 +104,16 @@ def main() -> None:
     lines = [header("Push-T evaluation speed and sampler settings (bench_eval)"),
              f"Policy: the `{'smoke' if args.quick else 'cpu'}` preset's networks ({src}); "
              f"{len(seeds)} test seeds from "
-             f"100000, max {max_steps} steps, T_a = 8; envs in lock-step in one `SerialEnv` "
-             "of `num_envs`, one batched policy call per replanning step.", "",
-             "| num_envs | evaluation wall s | score | target | met |", "|---|---|---|---|---|"]
+             f"100000, max {max_steps} steps, T_a = 8; `num_envs` envs in lock-step (one "
+             "`BatchedPushTEnv`, or a `SerialEnv` of `PushTEnv`s), one batched policy call per "
+             "replanning step.", "",
+             "| envs | evaluation wall s | score | target | met |", "|---|---|---|---|---|"]
     print("\n".join(lines), flush=True)
-    for width in widths:
-        res = run_eval(policy, seeds, width, max_steps)
-        row = (f"| {width} | {res['seconds']:.1f} | "
+    runs = [(w, True) for w in widths] + [(max(widths), False)]
+    for width, batched in runs:
+        res = run_eval(policy, seeds, width, max_steps, batched)
+        kind = f"`BatchedPushTEnv({width})`" if batched else f"`SerialEnv({width})`"
+        row = (f"| {kind} | {res['seconds']:.1f} | "
                f"{res['score']:.3f} | ≤ 120 s | {'yes' if res['seconds'] <= 120 else 'no'} |")
         lines.append(row)
         print(row, flush=True)

@@ -28,6 +28,7 @@ import torch
 from torchrl.envs import ParallelEnv, SerialEnv
 
 from torchrl_hdp.envs.pusht import PushTEnv
+from torchrl_hdp.envs.pusht_batched import BatchedPushTEnv
 from torchrl_hdp.envs.pusht_sim import BAR_VERTS, STEM_VERTS
 
 
@@ -203,7 +204,12 @@ def main() -> None:
     env = PushTEnv(seed=0)
     env_steps_per_s(env, 200)  # warm-up
     raw_pymunk_steps_per_s(200)
+    batched = {n: BatchedPushTEnv(range(n)) for n in (10, 50)}
+    for b in batched.values():
+        env_steps_per_s(b, 10)
     env_r, raw_r, inner_r, ratio = [], [], [], []
+    b_rate: dict[int, list[float]] = {n: [] for n in batched}
+    b_ratio: dict[int, list[float]] = {n: [] for n in batched}
     for _ in range(args.repeats):  # interleaved, so machine load hits all alike
         e = env_steps_per_s(env, args.steps)
         r = raw_pymunk_steps_per_s(args.steps)
@@ -211,6 +217,10 @@ def main() -> None:
         env_r.append(e)
         raw_r.append(r)
         ratio.append(e / r)
+        for n, b in batched.items():  # the same number of env steps in calls of n
+            rate = env_steps_per_s(b, max(1, args.steps // n))
+            b_rate[n].append(rate)
+            b_ratio[n].append(rate / r)
     ser = SerialEnv(2, functools.partial(PushTEnv, seed=0))
     env_steps_per_s(ser, 50)
     ser_r = [env_steps_per_s(ser, args.parallel_steps) for _ in range(max(1, args.repeats // 2))]
@@ -241,11 +251,21 @@ def main() -> None:
         f"| `PushTEnv` single (TorchRL `step_and_maybe_reset`) | {_stats(env_r)} |",
         f"| `SerialEnv(2, PushTEnv)` (total env steps) | {_stats(ser_r)} |",
         f"| `ParallelEnv(2, PushTEnv)` (total env steps) | {_stats(par_r)} |",
+        *(f"| `BatchedPushTEnv({n})` (one TorchRL step for {n} sims; total env steps) | "
+          f"{_stats(b_rate[n])} |" for n in batched),
         "",
-        f"Env / raw ratio (per repeat): median {statistics.median(ratio):.2f}, "
-        f"min {min(ratio):.2f}, max {max(ratio):.2f}. The gap between the `_step` row and the "
-        "single-env row is TorchRL's own step machinery (`step_mdp`, done checks) on ~15 keys; "
-        "on 2 shared cores `ParallelEnv`'s inter-process hand-off costs more than a step, so "
+        "| env / raw pymunk (per repeat) | median | min | max | target | met |",
+        "|---|---|---|---|---|---|",
+        f"| `PushTEnv` single | {statistics.median(ratio):.2f} | {min(ratio):.2f} | "
+        f"{max(ratio):.2f} | ≥ 0.9× | {'yes' if statistics.median(ratio) >= 0.9 else 'no'} |",
+        *(f"| `BatchedPushTEnv({n})` per env step | {statistics.median(v):.2f} | {min(v):.2f} | "
+          f"{max(v):.2f} | ≥ 0.9× | {'yes' if statistics.median(v) >= 0.9 else 'no'} |"
+          for n, v in b_ratio.items()),
+        "",
+        "The gap between the `_step` row and the single-env row is TorchRL's own step "
+        "machinery (`step_mdp`, done checks) on ~15 keys, paid once per call: "
+        "`BatchedPushTEnv` pays it once for all its sims (what `evaluate` uses for Push-T). "
+        "On 2 shared cores `ParallelEnv`'s inter-process hand-off costs more than a step, so "
         "batch data generation over processes (as `recipes/pusht_dataset.py` does) instead.",
         "",
     ]

@@ -35,6 +35,7 @@ from torchrl_hdp.data import (
     make_replay_buffer,
 )
 from torchrl_hdp.envs.pusht import PushTEnv
+from torchrl_hdp.envs.pusht_batched import BatchedPushTEnv
 from torchrl_hdp.eval import EnvPolicy, evaluate, test_seeds, write_json
 from torchrl_hdp.objectives import HDPLoss
 from torchrl_hdp.train import TrainConfig, Trainer
@@ -153,8 +154,12 @@ def make_eval(cfg: DictConfig, normaliser: Normaliser):
         def make_env(seed: int) -> PushTEnv:
             return PushTEnv(seed=seed, max_steps=t.max_steps)
 
+        batched = None
+        if e.get("batched", True) and not e.parallel:  # one TorchRL step for all envs
+            batched = lambda ss: BatchedPushTEnv(ss, max_steps=t.max_steps)  # noqa: E731
         return evaluate(planner(trainer).multistep(), make_env, seeds, T_o=t.T_o,
-                        max_steps=t.max_steps, num_envs=e.num_envs, parallel=e.parallel)
+                        max_steps=t.max_steps, num_envs=e.num_envs, parallel=e.parallel,
+                        make_batched_env=batched)
 
     def periodic(trainer: Trainer, step: int) -> dict[str, float]:
         res = run(trainer, test_seeds(e.periodic_seeds))

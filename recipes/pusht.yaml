@@ -56,7 +56,8 @@ eval:
   n_seeds: 50          # test seeds 100000 … 100049
   periodic_seeds: 10
   num_envs: 10
-  parallel: false
+  batched: true        # BatchedPushTEnv: one TorchRL step for num_envs sims (false: SerialEnv)
+  parallel: false      # ParallelEnv of single envs instead (worker processes)
   n_rendered: 4        # test episodes drawn to rollouts.png and rerun/*.rrd
 
 presets:

@@ -106,6 +106,63 @@ def validate_pusht_state(agent_pos: Sequence[float], block_pose: Sequence[float]
         )
 
 
+def observation_arrays(
+    sim: PushTSim, cov: float, extra: tuple[float, bool, bool] | None = None
+) -> tuple[np.ndarray, np.ndarray, tuple[float, float] | None]:
+    """One float32 row (52,) and one bool row (5,) holding every output key of a step.
+
+    Layout: observation 0:20 | keypoints 20:38 | agent_pos | fingers | block_pose |
+    object_pose | contact_point 48:50 | coverage 50 | reward 51; bools: in_contact,
+    success, terminated, truncated, done. Also returns the contact point (or None).
+    ``extra = (reward, terminated, truncated)`` after a step, None after a reset.
+    """
+    ax, ay = sim.agent_pos
+    bx, by, th = sim.block_pose
+    th_w = th % _TWO_PI
+    c, s = math.cos(th), math.sin(th)
+    touched = sim.touched
+    cp = sim.contact_point if touched else None
+    success = cov > SUCCESS_THRESHOLD
+    # One float and one bool buffer, cut into views later: building a dozen small
+    # tensors separately costs more than the physics step itself.
+    kp: list[float] = []
+    for u, v in _KP_LIST:
+        kp += (c * u - s * v + bx, s * u + c * v + by)
+    vals = kp + [ax, ay] + kp + [ax, ay, ax, ay, bx, by, th_w, bx, by, th_w]
+    vals += [cp[0], cp[1]] if cp is not None else [0.0, 0.0]
+    vals += [cov, 0.0 if extra is None else extra[0]]
+    terminated = success if extra is not None else False
+    truncated = extra[2] if extra is not None else False
+    bools = np.array([touched, success, terminated, truncated, terminated or truncated])
+    return np.array(vals, dtype=np.float32), bools, cp
+
+
+def split_observation(
+    f: np.ndarray, bools: np.ndarray, with_reward: bool
+) -> dict[str, torch.Tensor]:
+    """The output keys as tensor views of :func:`observation_arrays`' rows (any leading dims)."""
+    lead = f.shape[:-1]
+    fn = torch.from_numpy  # views cut in numpy: torch slicing costs ~5 us a view
+    out = {
+        "observation": fn(f[..., 0:20]),
+        "keypoints": fn(f[..., 20:38].reshape(*lead, 9, 2)),
+        "agent_pos": fn(f[..., 38:40]),
+        "fingers": fn(f[..., 40:42].reshape(*lead, 1, 2)),
+        "block_pose": fn(f[..., 42:45]),
+        "object_pose": fn(f[..., 45:48]),
+        "contact_point": fn(f[..., 48:50].reshape(*lead, 1, 2)),
+        "coverage": fn(f[..., 50:51]),
+        "in_contact": fn(bools[..., 0:1]),
+        "success": fn(bools[..., 1:2]),
+        "terminated": fn(bools[..., 2:3]),
+        "truncated": fn(bools[..., 3:4]),
+        "done": fn(bools[..., 4:5]),
+    }
+    if with_reward:
+        out["reward"] = fn(f[..., 51:52])
+    return out
+
+
 def _rgb(name: str) -> tuple[int, int, int]:
     return {
         "white": (255, 255, 255),
@@ -293,48 +350,8 @@ class PushTEnv(EnvBase):
 
     def _observe(self, cov: float, extra: tuple[float, bool, bool] | None = None) -> TensorDictBase:
         """Build the output TensorDict; ``extra = (reward, terminated, truncated)`` after a step."""
-        sim = self.sim
-        ax, ay = sim.agent_pos
-        bx, by, th = sim.block_pose
-        th_w = th % _TWO_PI
-        c, s = math.cos(th), math.sin(th)
-        touched = sim.touched
-        cp = sim.contact_point if touched else None
-        self._ep.last_contact = cp
-        success = cov > SUCCESS_THRESHOLD
-        # One float and one bool buffer, cut into non-overlapping views: building a dozen
-        # small tensors separately costs more than the physics step itself.
-        kp: list[float] = []
-        for u, v in _KP_LIST:
-            kp += (c * u - s * v + bx, s * u + c * v + by)
-        # Layout: observation 0:20 | keypoints 20:38 | agent_pos | fingers | block_pose |
-        # object_pose | contact_point 48:50 | coverage 50 | reward 51.
-        vals = kp + [ax, ay] + kp + [ax, ay, ax, ay, bx, by, th_w, bx, by, th_w]
-        vals += [cp[0], cp[1]] if cp is not None else [0.0, 0.0]
-        vals += [cov, 0.0 if extra is None else extra[0]]
-        f = np.array(vals, dtype=np.float32)
-        terminated = success if extra is not None else False
-        truncated = extra[2] if extra is not None else False
-        bools = np.array([touched, success, terminated, truncated, terminated or truncated])
-        # Views are cut in numpy and wrapped with from_numpy: torch slicing costs ~5 us a view.
-        fn = torch.from_numpy
-        out = {
-            "observation": fn(f[0:20]),
-            "keypoints": fn(f[20:38].reshape(9, 2)),
-            "agent_pos": fn(f[38:40]),
-            "fingers": fn(f[40:42].reshape(1, 2)),
-            "block_pose": fn(f[42:45]),
-            "object_pose": fn(f[45:48]),
-            "contact_point": fn(f[48:50].reshape(1, 2)),
-            "coverage": fn(f[50:51]),
-            "in_contact": fn(bools[0:1]),
-            "success": fn(bools[1:2]),
-            "terminated": fn(bools[2:3]),
-            "truncated": fn(bools[3:4]),
-            "done": fn(bools[4:5]),
-        }
-        if extra is not None:
-            out["reward"] = fn(f[51:52])
+        f, bools, self._ep.last_contact = observation_arrays(self.sim, cov, extra)
+        out = split_observation(f, bools, with_reward=extra is not None)
         dev = self._ep.device
         if dev is not None and dev.type != "cpu":
             out = {k: v.to(dev) for k, v in out.items()}

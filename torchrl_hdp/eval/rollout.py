@@ -47,6 +47,7 @@ def evaluate(
     observation_keys: Sequence[str] = ("observation",),
     success_key: str = "success",
     exploration: ExplorationType = ExplorationType.RANDOM,
+    make_batched_env: Callable[[list[int]], EnvBase] | None = None,
 ) -> dict[str, Any]:
     """Roll ``policy`` out once per seed and score each episode.
 
@@ -56,7 +57,10 @@ def evaluate(
     (the success rate of the other tasks). Envs run ``num_envs`` at a time in
     a ``SerialEnv`` (or ``ParallelEnv``) so the policy plans for all of them in
     one batched call. ``policy`` is a receding-horizon executor (e.g.
-    ``EnvPolicy.multistep()``).
+    ``EnvPolicy.multistep()``). ``make_batched_env(seeds)``, when given, builds
+    one env with ``batch_size=[len(seeds)]`` instead (e.g.
+    :class:`~torchrl_hdp.envs.pusht_batched.BatchedPushTEnv`, which pays
+    TorchRL's step machinery once for all of them).
 
     Returns a dict with ``per_seed`` (seed, score, success, length), ``score``
     (mean), ``success_rate``.
@@ -75,8 +79,11 @@ def evaluate(
     per_seed: list[dict[str, Any]] = []
     for start in range(0, len(seeds), num_envs):
         chunk = seeds[start:start + num_envs]
-        fns = [(lambda s=s: make_env(s)) for s in chunk]
-        batched = (ParallelEnv if parallel and len(chunk) > 1 else SerialEnv)(len(chunk), fns)
+        if make_batched_env is not None:
+            batched = make_batched_env(chunk)
+        else:
+            fns = [(lambda s=s: make_env(s)) for s in chunk]
+            batched = (ParallelEnv if parallel and len(chunk) > 1 else SerialEnv)(len(chunk), fns)
         env = TransformedEnv(batched, observation_history(T_o, observation_keys))
         try:
             with torch.no_grad(), set_exploration_type(exploration):
