@@ -80,6 +80,7 @@ class PushTPromptWindow:
         max_steps: int = 300,
         window_size: int = 512,
     ) -> None:
+        os.environ.setdefault("SDL_AUDIODRIVER", "dummy")  # no sound: keep ALSA quiet
         import pygame
 
         from torchrl_hdp.eval.prompts import PromptedPolicy, PromptQueue
@@ -174,6 +175,7 @@ class PushTPromptWindow:
             for a, b in (((x - 6, y - 6), (x + 6, y + 6)), ((x - 6, y + 6), (x + 6, y - 6))):
                 pg.draw.line(self.screen, (255, 0, 255), a, b, 2)
             self._text(str(k), (x + 7, y - 7))
+        self._text("x prompt   o Guider's contact   - predicted chunk", (8, 8))
         status = (f"prompts queued: {len(queued)}   step {self.base.step_count}"
                   + ("   PAUSED" if self.paused else "") + (f"   {self.message}"
                                                            if self.message else ""))
