@@ -56,7 +56,9 @@ def check_finite(tensordict: TensorDictBase, keys: Iterable[NestedKey]) -> None:
     for key in keys:
         value = tensordict.get(key, None)
         if isinstance(value, Tensor) and value.is_floating_point():
-            if not bool(torch.isfinite(value).all()):
+            # a NaN/inf anywhere makes the sum non-finite: one reduction, no bool mask;
+            # only a non-finite sum (or a finite one that overflowed) pays the exact check
+            if not bool(torch.isfinite(value.sum())) and not bool(torch.isfinite(value).all()):
                 n_bad = int((~torch.isfinite(value)).sum())
                 raise ValueError(
                     f"entry {_key_str(key)} holds {n_bad} non-finite value(s) (NaN or inf); "
