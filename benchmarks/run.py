@@ -21,13 +21,13 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["modules", "peers", "objectives", "eval", "scaling", "data", "pusht_env",
+ORDER = ["modules", "peers", "objectives", "eval", "scaling", "profiles", "data", "pusht_env",
          "pusht_expert", "train_pusht", "robosuite_env"]
 SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
            "objectives": "bench_objectives.py",
            "data": "bench_data.py", "pusht_env": "bench_pusht.py",
            "robosuite_env": "bench_robosuite.py", "scaling": "bench_scaling.py",
-           "eval": "bench_eval.py"}
+           "eval": "bench_eval.py", "profiles": "bench_profiles.py"}
 
 
 def targets_table(texts: dict[str, str]) -> str:

@@ -71,3 +71,14 @@ def test_targets_table_collects_rows_with_a_target_and_verdict():
     assert "| objectives | HDP/BC | ≤ 1.3× | no |" in table
     assert "plain row" not in table
     assert targets_table({"x": "no tables here"}) == ""
+
+
+def test_bench_profiles_quick():
+    """The profile script prints one top-ops table per missed target, with positive times."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", RL_WARNINGS="0")
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_profiles.py"),
+                          "--quick"], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.count("### ") == 3
+    rows = [r for r in out.stdout.splitlines() if r.startswith("| `")]
+    assert len(rows) == 24 and all(float(r.split("|")[3]) >= 0 for r in rows)
