@@ -229,8 +229,14 @@ def main() -> None:
     p.add_argument("--points", type=int, default=256, help="points per object cloud")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--out", default=str(Path(__file__).parent / "results" / "objectives.md"))
+    p.add_argument("--actor-dims", type=int, nargs="+", default=None,
+                   help="UNet down dims (default: the paper's 128 256 512)")
     p.add_argument("--mem-worker", default=None, help=argparse.SUPPRESS)
     args = p.parse_args()
+    if args.actor_dims:
+        for setting in TASKS.values():
+            setting["down_dims"] = tuple(args.actor_dims)
+        TASK.update(down_dims=tuple(args.actor_dims))
     if args.mem_worker:
         print(json.dumps(mem_worker(args.mem_worker, args.batch, args.points)))
         return
@@ -257,7 +263,9 @@ def main() -> None:
     for mode in ("oneshot", "iterative"):
         res = subprocess.run(
             [sys.executable, __file__, "--mem-worker", mode, "--batch", str(args.batch),
-             "--points", str(args.points)], capture_output=True, text=True, check=True,
+             "--points", str(args.points)]
+            + (["--actor-dims", *map(str, args.actor_dims)] if args.actor_dims else []),
+            capture_output=True, text=True, check=True,
             # a fixed mmap threshold makes glibc map/unmap every large tensor, so the
             # process RSS follows the live tensor memory instead of the heap's high mark
             env={**os.environ, "MALLOC_MMAP_THRESHOLD_": "131072", "RL_WARNINGS": "0"})
@@ -277,7 +285,8 @@ def main() -> None:
         f"(shared with other jobs), torch {torch.__version__}, {threads} threads, CPU",
         f"- date: {_dt.datetime.now().isoformat(timespec='minutes')}",
         f"- Actor: paper's 3-D Actor (obs {TASK['obs']}×{T_O} + point cloud {args.points} pts, "
-        f"action {TASK['act']}, T_p {T_P}, down dims (128, 256, 512), 1 res block, K = {K}), "
+        f"action {TASK['act']}, T_p {T_P}, down dims {TASK.get('down_dims', (128, 256, 512))}, "
+        f"1 res block, K = {K}), "
         f"{n_actor / 1e6:.1f} M params; batch {args.batch}; {args.repeats} repeats; "
         "fused AdamW (the Trainer's)",
         "- memory: peak RSS increase (sampled every 0.5 ms) of one step in a fresh process "

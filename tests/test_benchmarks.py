@@ -27,7 +27,8 @@ def test_bench_objectives_quick(tmp_path):
     env = dict(os.environ, OMP_NUM_THREADS="1", RL_WARNINGS="0")
     out_md = tmp_path / "objectives.md"
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_objectives.py"),
-                          "--batch", "2", "--points", "8", "--repeats", "1", "--out", str(out_md)],
+                          "--batch", "2", "--points", "8", "--repeats", "1", "--out", str(out_md),
+                          "--actor-dims", "16", "32"],
                          env=env, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     text = out_md.read_text()
