@@ -1,4 +1,4 @@
-"""robosuite tasks (Lift, PickPlaceCan, NutAssemblySquare) as a TorchRL environment, for HDP.
+"""robosuite tasks (Lift, PickPlaceCan, NutAssemblySquare, Tilt) as a TorchRL environment, for HDP.
 
 A Panda with robosuite's OSC_POSE controller; raw robosuite access (construction, fingers,
 contacts, point clouds) lives in :mod:`torchrl_hdp.envs.robosuite_sim`. World frame, metres,
@@ -93,8 +93,9 @@ class RobosuiteEnv(EnvBase):
     ``batch_size`` is ``[]``; batch with ``SerialEnv``/``ParallelEnv``.
 
     Args:
-        task: ``"lift"``, ``"can"`` or ``"square"`` (or robosuite's names ``"Lift"``,
-            ``"PickPlaceCan"``, ``"NutAssemblySquare"``).
+        task: ``"lift"``, ``"can"``, ``"square"`` or ``"tilt"`` (or robosuite's names ``"Lift"``,
+            ``"PickPlaceCan"``, ``"NutAssemblySquare"``, ``"Tilt"``; Tilt is
+            :mod:`torchrl_hdp.envs.tilt`, its point cloud follows the box size of each reset).
         seed: seed of the first reset (``None``: a random one). ``set_seed`` overrides it.
         absolute: absolute (world-frame) pose actions, else robosuite's delta actions.
         raw_action: robosuite's 7-D axis-angle action instead of the paper's 10-D one.

@@ -5,7 +5,8 @@ Everything here works on a plain robosuite environment (no TorchRL): :class:`Rob
 
 Frames and units: MuJoCo's world frame, metres, quaternions **xyzw** (robosuite's observation
 convention; MuJoCo itself stores wxyz). "Object" is the task's manipulated object: the cube for
-Lift, the can for PickPlaceCan, the square nut for NutAssemblySquare; its frame is its root body's
+Lift, the can for PickPlaceCan, the square nut for NutAssemblySquare, the box for Tilt
+(:mod:`torchrl_hdp.envs.tilt`); its frame is its root body's
 frame (``data.xpos`` / ``data.xquat`` of that body, the pose robosuite reports as
 ``<Object>_pos`` / ``<Object>_quat``).
 
@@ -44,7 +45,9 @@ __all__ = [
 ]
 
 #: our task names -> robosuite environment names
-TASKS = {"lift": "Lift", "can": "PickPlaceCan", "square": "NutAssemblySquare"}
+TASKS = {"lift": "Lift", "can": "PickPlaceCan", "square": "NutAssemblySquare", "tilt": "Tilt"}
+#: tasks defined in this package (registered with robosuite when first built)
+_OWN_TASKS = ("Tilt",)
 SUPPORTED_ROBOTS = ("Panda",)
 SUPPORTED_CONTROLLERS = ("OSC_POSE",)
 _MJ_GEOM = {"plane": 0, "sphere": 2, "capsule": 3, "ellipsoid": 4, "cylinder": 5, "box": 6,
@@ -56,9 +59,11 @@ def _task_env_name(task: str) -> str:
         return TASKS[task]
     if task in TASKS.values():
         return task
+    builtin = sorted(k for k, v in TASKS.items() if v not in _OWN_TASKS)
+    own = sorted(k for k, v in TASKS.items() if v in _OWN_TASKS)
     raise ValueError(
-        f"unsupported robosuite task {task!r}; supported: {sorted(TASKS)} "
-        f"(or the robosuite names {sorted(TASKS.values())})"
+        f"unsupported robosuite task {task!r}; supported: {builtin} (robosuite's own) and {own} "
+        f"(torchrl_hdp.envs.tilt) (or the robosuite names {sorted(TASKS.values())})"
     )
 
 
@@ -120,6 +125,9 @@ def make_robosuite(
     import robosuite
     from robosuite.controllers import load_composite_controller_config
 
+    if env_name == "Tilt":  # our own task: importing it registers it with robosuite
+        import torchrl_hdp.envs.tilt  # noqa: F401
+
     cfg = load_composite_controller_config(robot=robot)
     arm = cfg["body_parts"]["right"]
     if arm.get("type") != controller:  # robosuite's default Panda config is OSC_POSE already
@@ -178,7 +186,7 @@ def seeded_reset(env, seed: int | None) -> dict[str, np.ndarray]:
 
 
 def task_object(env):
-    """The task's manipulated robosuite ``MujocoObject`` (cube / can / square nut).
+    """The task's manipulated robosuite ``MujocoObject`` (cube / can / square nut / box).
 
     Example:
         >>> task_object(make_robosuite("lift")).name  # doctest: +SKIP
@@ -191,6 +199,8 @@ def task_object(env):
         return env.objects[env.object_id]
     if name == "NutAssemblySquare":
         return env.nuts[env.nut_id]
+    if name == "Tilt":
+        return env.box
     raise ValueError(
         f"unsupported robosuite environment {name}; supported: {sorted(TASKS.values())}"
     )
