@@ -315,14 +315,17 @@ def merge_counts(ep, **contact) -> dict:
     return {"recorded": recorded, "merged": merged, "removed": recorded - merged}
 
 
-def log_episode_rerun(root: str | Path, episode: int, path: str | Path | None = None) -> Path:
+def log_episode_rerun(
+    root: str | Path, episode: int, path: str | Path | None = None, *, points: int | None = None
+) -> Path:
     """Write one generated episode as a rerun 0.41 ``.rrd`` (atomic) and return its path.
 
     Entities (``step`` timeline): ``world/object`` (point cloud, moved with the object pose),
     ``world/fingers`` (red when touching), ``world/eef`` trail, ``world/contact/recorded``
     (every contact-change subgoal's contact, Algorithm 2), ``world/contact/merged`` (those that
     survive Merge), ``world/contact/objective`` (the objective contact ``C_t``),
-    ``metrics/in_contact``, ``metrics/misoperation`` and the text log ``events``.
+    ``metrics/in_contact``, ``metrics/misoperation`` and the text log ``events``. ``points``:
+    draw only the first ``points`` of the object's cloud (a smaller file).
 
     Example:
         >>> log_episode_rerun.__name__
@@ -339,7 +342,7 @@ def log_episode_rerun(root: str | Path, episode: int, path: str | Path | None = 
     saved = TensorDict.load_memmap(str(root / "episodes" / f"episode_{episode:06d}"))
     td = {k: v.numpy() for k, v in saved.items()}
     rec_info = read_attempts(root).get(episode, {})
-    pts = np.load(root / "object_points.npy")
+    pts = np.load(root / "object_points.npy")[:points]
     flags = td["in_contact"].astype(bool)
     lab = phased_objective_contacts(td["fingers"], flags, td["object_pose"], **CONTACT)
     prev = np.vstack([np.zeros((1, 2), bool), flags[:-1]])
@@ -351,16 +354,20 @@ def log_episode_rerun(root: str | Path, episode: int, path: str | Path | None = 
     stream = rr.RecordingStream("torchrl_hdp_robomimic_dataset")
     stream.save(str(tmp))
     misop = np.zeros(len(flags))
-    events = []
+    events: dict[int, list[str]] = {}
+    phases = td["expert_phase"]
+    for t in range(len(flags)):
+        if t == 0 or phases[t] != phases[t - 1]:
+            events.setdefault(t, []).append(f"phase: {PHASE_NAMES[int(phases[t])]}")
     for kind, a, b in rec_info.get("misoperations", []):
         b = len(flags) - 1 if b < 0 else b
         if kind != "overshoot":
             misop[a : b + 1] = 1.0
-        events.append((a, f"misoperation {kind}: steps {a}-{b}"))
+        events.setdefault(a, []).append(f"misoperation {kind}: steps {a}-{b}")
     for s in recorded:
         state = "kept by Merge" if int(s) in kept else "REMOVED by Merge"
-        events.append((int(s), f"contact change at step {s}: {flags[s].tolist()} ({state})"))
-    events = dict(sorted(events))
+        events.setdefault(int(s), []).append(
+            f"contact change at step {s}: {flags[s].tolist()} ({state})")
     eef = td["eef_pose"][:, :3]
     for t in range(len(flags)):
         stream.set_time("step", sequence=t)
@@ -383,9 +390,7 @@ def log_episode_rerun(root: str | Path, episode: int, path: str | Path | None = 
         stream.log("metrics/misoperation", rr.Scalars(misop[t]))
         stream.log("metrics/phase", rr.Scalars(float(td["expert_phase"][t])))
         if t in events:
-            stream.log("events", rr.TextLog(events[t]))
-        if t == 0 or td["expert_phase"][t] != td["expert_phase"][t - 1]:
-            stream.log("events", rr.TextLog(f"phase: {PHASE_NAMES[int(td['expert_phase'][t])]}"))
+            stream.log("events", rr.TextLog("; ".join(events[t])))
     stream.flush()
     del stream
     os.replace(tmp, out)
@@ -406,11 +411,13 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--max-steps", type=int, default=None)
     parser.add_argument("--rerun", type=int, default=None, help="write this episode's .rrd")
+    parser.add_argument("--rerun-out", default=None, help="where (default root/episode_N.rrd)")
+    parser.add_argument("--rerun-points", type=int, default=None, help="object points drawn")
     args = parser.parse_args()
     short = "ph" if args.mode == "proficient" else "mh"
     root = Path(args.root or f"outputs/data/{args.task}_{short}")
     if args.rerun is not None:
-        print(log_episode_rerun(root, args.rerun))
+        print(log_episode_rerun(root, args.rerun, args.rerun_out, points=args.rerun_points))
         return
     n = args.n if args.n is not None else (200 if short == "ph" else 300)
     recs = generate(root, args.task, args.mode, n, attempts=args.attempts, data_seed=args.seed,

@@ -138,6 +138,15 @@ def test_dataset_recipe_writes_and_resumes(tmp_path) -> None:
     res = summarise(root, 1, rd)
     assert res["success_first"] == 1 and res["kept"] == 1
     assert res["recorded"] == counts["recorded"] and res["misop_touched"] >= 1
+    # the rerun file names the contact changes Merge removed
+    pytest.importorskip("rerun")
+    sys.path.insert(0, str(ROOT / "tests" / "viz"))
+    from viz_helpers import read_rrd
+
+    path = rd.log_episode_rerun(root, 0, tmp_path / "ep.rrd", points=64)
+    events = read_rrd(path)["events"]["values"]
+    text = " ".join(str(v) for col in events.values() for v in col.values())
+    assert "REMOVED by Merge" in text and "misoperation" in text
 
 
 @pytest.mark.slow
@@ -153,13 +162,3 @@ def test_can_square_succeed(task: str, mode: str) -> None:
         if mode == "multi_human":
             assert expert.misoperations
     assert wins >= (3 if mode == "proficient" else 2)
-
-
-@pytest.mark.slow
-def test_rerun_episode(tmp_path) -> None:
-    pytest.importorskip("rerun")
-    rd = _recipe()
-    root = tmp_path / "lift_mh"
-    rd.generate(root, "lift", "multi_human", n=1, attempts=1, workers=1, log=None)
-    path = rd.log_episode_rerun(root, 0)
-    assert path.exists() and path.stat().st_size > 1000
