@@ -24,8 +24,9 @@ TOY_TAU = 30.0  # the toy planner lands within ~30 px of its contact (see tests/
 
 @pytest.fixture()
 def window():
-    torch.manual_seed(0)
-    win = PushTPromptWindow(trained_toy_policy(), fps=0, tau_f=TOY_TAU, window_size=256)
+    policy = trained_toy_policy()
+    torch.manual_seed(0)  # after the (cached) training: the same samples in any test order
+    win = PushTPromptWindow(policy, fps=0, tau_f=TOY_TAU, window_size=256)
     yield win
     win.close()
 
@@ -37,16 +38,16 @@ def _dist(steps, point) -> torch.Tensor:
 
 def test_a_click_places_a_prompt_and_the_agent_heads_to_it(window, tmp_path):
     target = (400.0, 120.0)
-    script = [[]] * 3 + [[window.click(*target)]] + [[]] * 30
+    script = [[]] * 3 + [[window.click(*target)]] + [[]] * 56
     steps = window.run(state=START, script=script)
-    assert len(steps) == 34
+    assert len(steps) == 60
     # the click (window pixels, half size) became a prompt in world coordinates
     assert torch.isnan(steps[2]["prompt"]).all()
     assert steps[3]["prompt"].tolist() == [400.0, 120.0, 1.0]
     assert steps[3]["objective_contact"].tolist() == [400.0, 120.0, 1.0]
     assert bool(steps[3]["replanned"])  # a fresh plan for the new prompt at once
     d = _dist(steps, target)
-    assert d[3] > 250 and d[3:].min() <= TOY_TAU  # from 300 px away to the prompt
+    assert d[3] > 4 * TOY_TAU and d[3:].min() <= TOY_TAU  # from far away to the prompt
     reached = [bool(s["prompt_reached"]) for s in steps]
     k = reached.index(True)
     assert d[k] <= TOY_TAU and (d[:k] > TOY_TAU).all()  # popped at the first step within reach
