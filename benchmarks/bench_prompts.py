@@ -226,6 +226,11 @@ def supervisor(args: argparse.Namespace) -> None:
 
 def report() -> None:
     md = header("Prompt guidance (Push-T)")
+    md += ("The tables come from `python benchmarks/bench_prompts.py supervisor`, "
+           "`python benchmarks/bench_prompts.py supervisor --no-stall --only 'HDP η=0.001'` and "
+           "`python benchmarks/bench_prompts.py control` (each run rewrites this file from all "
+           "the raw results in `outputs/bench_prompts/`), with `OMP_NUM_THREADS=1` on the "
+           "machine above, shared with other jobs (the seconds are not comparable timings).\n\n")
     sup = [json.loads(p.read_text()) for p in sorted(RAW.glob("supervisor_*.json"))]
     if sup:
         n = len(sup[0]["per_seed"])
@@ -233,9 +238,15 @@ def report() -> None:
                "Push-T score = mean over seeds of the episode's max reward; the supervisor "
                "(`torchrl_hdp/eval/supervisor.py`) prompts at most 3 times per episode, choosing "
                "the prompt with the scripted demonstrator's planner. Diffusion Policy cannot "
-               "take prompts.\n\n| policy | checkpoint | supervisor | score | success | "
+               "take prompts. `Δ` = the paired per-seed difference to the same policy "
+               "unsupervised (mean ± standard error; seeds better / worse by more than 0.05). "
+               "`prompts by reason`: what triggered them (wall, oscillation, stall) and how "
+               "they ended (reached, agreed = the Guider's contact came within 20 px, touched = "
+               "the push began, timeout), over all episodes including those after a `done`.\n\n"
+               "| policy | checkpoint | supervisor | score | success | Δ | "
                "prompts / episode (mean, max) | prompts by reason |\n"
-               "|---|---|---|---|---|---|---|\n")
+               "|---|---|---|---|---|---|---|---|\n")
+        plain = {r["policy"]: r for r in sup if not r["supervised"]}
         order = {"Diffusion Policy": 0, "HDP η=0.001": 1, "HDP η=0": 2}
         for r in sorted(sup, key=lambda r: (order.get(r["policy"], 9), r["supervised"],
                                             r.get("rules") or "")):
@@ -244,8 +255,16 @@ def report() -> None:
             counts = f"{np.mean(per[:n]) if per else 0:.2f}, {max(per, default=0)}" if s else "–"
             reasons = ", ".join(f"{k} {v}" for k, v in sorted(s["reasons"].items())) if s else "–"
             rules = r.get("rules") or "wall + oscillation + stall"
+            delta = "–"
+            base = plain.get(r["policy"])
+            if s and base is not None and len(base["per_seed"]) == len(r["per_seed"]):
+                d = np.array([a["score"] - b["score"] for a, b in zip(r["per_seed"],
+                                                                    base["per_seed"])])
+                delta = (f"{d.mean():+.3f} ± {d.std(ddof=1) / np.sqrt(len(d)):.3f} "
+                         f"({(d > 0.05).sum()} / {(d < -0.05).sum()})")
             md += (f"| {r['policy']} | `{r['ckpt']}` | {('yes: ' + rules) if s else 'no'} | "
-                   f"{r['score']:.3f} | {r['success_rate']:.2f} | {counts} | {reasons} |\n")
+                   f"{r['score']:.3f} | {r['success_rate']:.2f} | {delta} | {counts} | "
+                   f"{reasons} |\n")
         md += "\n"
     ctl = [json.loads(p.read_text()) for p in sorted(RAW.glob("control_*.json"))]
     if ctl:

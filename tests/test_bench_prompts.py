@@ -55,4 +55,4 @@ def test_report_reads_the_raw_results(tmp_path, monkeypatch):
     bench.report()
     md = written["prompts"]
     assert "| HDP η=0.001 | 7 | A | left (181.0, 295.0) | 0.50 | 8.0 | 0.50 | 8.0 |" in md
-    assert "| 0.500 | 0.00 | 2.00, 3 | wall 4 |" in md
+    assert "| 0.500 | 0.00 | – | 2.00, 3 | wall 4 |" in md
