@@ -15,8 +15,6 @@ Running the same command again resumes from ``<out_dir>/last.pt``.
 
 from __future__ import annotations
 
-import argparse
-import copy
 import math
 import shutil
 import sys
@@ -26,7 +24,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_hdp import Actor, Critic, Guider, HDPPolicy
+from torchrl_hdp import Actor, Critic, Guider
 from torchrl_hdp.data import (
     ActionNoise,
     Normaliser,
@@ -38,7 +36,7 @@ from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.envs.pusht_batched import BatchedPushTEnv
 from torchrl_hdp.eval import EnvPolicy, evaluate, test_seeds, write_json
 from torchrl_hdp.objectives import HDPLoss
-from torchrl_hdp.train import TrainConfig, Trainer
+from torchrl_hdp.train import Trainer
 from torchrl_hdp.viz import (
     collect_rollouts,
     log_pusht_rollout,
@@ -48,6 +46,8 @@ from torchrl_hdp.viz import (
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common  # noqa: E402
+from _common import make_planner, make_trainer, parse_cli  # noqa: E402
 from pusht_dataset import generate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -58,33 +58,7 @@ def load_config(preset: str, overrides: list[str]) -> DictConfig:
 
     Unknown presets and unknown keys are errors that list the valid ones.
     """
-    base = OmegaConf.load(HERE / "pusht.yaml")
-    presets = base.pop("presets")
-    if preset not in presets:
-        raise SystemExit(f"unknown preset {preset!r}; valid presets: {sorted(presets)}")
-    OmegaConf.set_struct(base, True)
-    for layer, name in ((presets[preset], f"preset {preset!r}"),
-                        (OmegaConf.from_dotlist(overrides), "the command line")):
-        for key in _leaf_keys(layer):
-            section, _, leaf = key.rpartition(".")
-            parent = OmegaConf.select(base, section) if section else base
-            if parent is None:
-                raise SystemExit(f"unknown config section {section!r} in {key!r} (from {name}); "
-                                 f"valid sections: {sorted(base)}")
-            if not isinstance(parent, DictConfig) or leaf not in parent:
-                valid = sorted(parent.keys()) if isinstance(parent, DictConfig) else sorted(base)
-                raise SystemExit(f"unknown config key {key!r} (from {name}); valid keys "
-                                 f"{'in ' + repr(section) if section else 'at the top'}: {valid}")
-        base = OmegaConf.merge(base, layer)
-    return base
-
-
-def _leaf_keys(cfg: DictConfig, prefix: str = "") -> list[str]:
-    keys = []
-    for k, v in cfg.items():
-        path = f"{prefix}{k}"
-        keys += _leaf_keys(v, path + ".") if isinstance(v, DictConfig) else [path]
-    return keys
+    return _common.load_config(HERE / "pusht.yaml", preset, overrides)
 
 
 def make_modules(cfg: DictConfig) -> tuple[Guider | None, Actor, Critic | None]:
@@ -145,10 +119,7 @@ def make_eval(cfg: DictConfig, normaliser: Normaliser):
     t, e = cfg.task, cfg.eval
 
     def planner(trainer: Trainer) -> EnvPolicy:
-        guider = trainer.ema_guider
-        actor = trainer.ema_actor
-        return EnvPolicy(HDPPolicy(copy.deepcopy(guider) if guider is not None else None,
-                                   copy.deepcopy(actor), T_a=t.T_a), normaliser)
+        return make_planner(trainer, normaliser, t.T_a)
 
     def run(trainer: Trainer, seeds: list[int]) -> dict:
         def make_env(seed: int) -> PushTEnv:
@@ -187,19 +158,8 @@ def visualise(cfg: DictConfig, trainer: Trainer, planner, out: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--preset", default=None, help="smoke | cpu (default) | paper")
-    parser.add_argument("overrides", nargs="*", help="preset=NAME and section.key=value")
-    args = parser.parse_args(argv)
-    # Hydra-style `preset=smoke` works as well as `--preset smoke`
-    presets = [o.split("=", 1)[1] for o in args.overrides if o.startswith("preset=")]
-    overrides = [o for o in args.overrides if not o.startswith("preset=")]
-    for o in overrides:
-        if "=" not in o:
-            raise SystemExit(f"override {o!r} must look like section.key=value")
-    args.preset = args.preset or (presets[-1] if presets else "cpu")
-    cfg = load_config(args.preset, overrides)
+    preset, overrides = parse_cli(argv, __doc__)
+    cfg = load_config(preset, overrides)
     out = Path(cfg.train.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(cfg, out / "config.yaml")
@@ -211,20 +171,13 @@ def main(argv: list[str] | None = None) -> dict:
     loss = HDPLoss(guider, actor, critic, eta=cfg.loss.eta, denoising=cfg.loss.denoising,
                    gamma=cfg.loss.gamma, tau=cfg.loss.tau)
     run_eval, periodic, planner = make_eval(cfg, normaliser)
-    # what a checkpoint must agree with to be resumed (see Trainer.load_state_dict)
-    signature = OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["task", "model", "loss"]),
-                                       resolve=True)
-    train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train, resolve=True), extra=signature)
-    trainer = Trainer(loss, rb, train_cfg, normaliser=normaliser, action_noise=noise,
-                      eval_fn=periodic)
-    if trainer.maybe_resume():
-        print(f"resumed from {out / Trainer.checkpoint_name} at step {trainer.step}")
+    trainer = make_trainer(cfg, loss, rb, normaliser, noise, periodic)
     trainer.fit()
     train_time = time.perf_counter() - t0
 
     final = run_eval(trainer, test_seeds(cfg.eval.n_seeds))
     result = {
-        "preset": args.preset, "steps": trainer.step, "train_seconds": round(train_time, 1),
+        "preset": preset, "steps": trainer.step, "train_seconds": round(train_time, 1),
         "score": final["score"], "success_rate": final["success_rate"],
         "periodic": trainer.eval_history, "per_seed": final["per_seed"],
     }
@@ -232,7 +185,7 @@ def main(argv: list[str] | None = None) -> dict:
     visualise(cfg, trainer, planner, out)
     print(f"\n| preset | steps | demos | test seeds | score (mean max reward) | success |"
           f"\n|---|---|---|---|---|---|"
-          f"\n| {args.preset} | {trainer.step} | {len(episodes)} | {cfg.eval.n_seeds} | "
+          f"\n| {preset} | {trainer.step} | {len(episodes)} | {cfg.eval.n_seeds} | "
           f"{final['score']:.3f} | {final['success_rate']:.2f} |")
     print(f"results: {out / 'eval.json'}; logs: {out / 'logs'}")
     return result

@@ -1,7 +1,8 @@
 """Visualisation: rerun recordings (``.rrd``) of rollouts and training curves, and PNG plots.
 
 * :func:`log_pusht_rollout` / :func:`log_training_curves` (:mod:`.rerun_log`): rerun files
-  (rerun-sdk, imported on first use);
+  (rerun-sdk, imported on first use); :func:`log_robosuite_rollout` (:mod:`.rerun_3d`): the
+  robosuite tasks in 3-D;
 * :func:`plot_training_curves` / :func:`plot_rollout_grid` (:mod:`.plots`): PNGs
   (matplotlib, imported on first use);
 * :class:`PlanRecorder` / :func:`collect_rollouts` (:mod:`.plan_recorder`): rollouts that keep
@@ -19,6 +20,7 @@ __all__ = [
     "PlanRecorder",
     "collect_rollouts",
     "log_pusht_rollout",
+    "log_robosuite_rollout",
     "log_training_curves",
     "plot_rollout_grid",
     "plot_training_curves",
@@ -28,6 +30,7 @@ __all__ = [
 _LAZY = {
     "ENTITY_PATHS": "rerun_log",
     "log_pusht_rollout": "rerun_log",
+    "log_robosuite_rollout": "rerun_3d",
     "log_training_curves": "rerun_log",
     "plot_rollout_grid": "plots",
     "plot_training_curves": "plots",

@@ -1,0 +1,258 @@
+"""Rerun (rerun-sdk 0.41) recordings of robosuite rollouts in 3-D (Lift / Can / Square).
+
+The house style of :mod:`torchrl_hdp.viz.rerun_log`: one :class:`rerun.RecordingStream` per file
+(never the global one), written atomically (a temporary file renamed onto the target). Open a
+file with ``rerun FILE.rrd``; check one with ``rerun rrd verify FILE.rrd``.
+
+Entity paths of :func:`log_robosuite_rollout` (world frame, metres):
+
+==========================  ================  ==================================================
+entity                      archetype         what
+==========================  ================  ==================================================
+``world/object``            Points3D          the object's point cloud at this step (last frame
+                                              of the observation window)
+``world/object/frame``      Arrows3D          the object pose's x / y / z axes (5 cm)
+``world/fingers``           Points3D          the two fingertip pads, red while touching
+``world/eef``               Points3D          the end-effector (grip site)
+``world/trail``             LineStrips3D      the end-effector's path so far
+``world/action``            Points3D          the target position sent at this step
+``world/contact/guider``    Points3D          the Guider's objective contact (per plan)
+``world/contact/objective`` Points3D          the contact the Actor used (per plan)
+``world/plan/predicted``    LineStrips3D +    the Actor's predicted end-effector trajectory,
+                            Points3D          T_p target positions (per plan)
+``world/plan/executed``     Points3D          the T_a of them that are executed
+``metrics/success``         Scalars           robosuite's success flag after this step
+``metrics/reward``          Scalars           reward for this step's action
+``metrics/in_contact``      Scalars           fingers touching the object (0, 1, 2)
+``metrics/gripper``         Scalars           the gripper command sent (-1 open, +1 closed)
+``metrics/replanned``       Scalars           1 on the steps where a fresh plan was made
+==========================  ================  ==================================================
+
+Everything is on the ``step`` sequence timeline, one row per env step ``0 … T-1``, up to the
+first ``done`` by default (the episode the success rate scores). Contacts are the 8-D layout
+``[finger_1 xyz, finger_2 xyz, flag_1, flag_2]``: only flagged fingers are drawn.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from tensordict import TensorDictBase
+
+from ._io import atomic_path
+from .rerun_log import _COLOURS as _COLOURS_2D
+from .rerun_log import (
+    ENTITY_PATHS,
+    _episode,
+    _episode_length,
+    _finish,
+    _np,
+    _plan_steps,
+    _recording,
+)
+
+__all__ = ["ENTITY_PATHS_3D", "contact_points_3d", "log_robosuite_rollout"]
+
+ENTITY_PATHS_3D: dict[str, str] = {
+    # the same names as the 2-D Push-T recordings where the thing is the same
+    **{k: ENTITY_PATHS[k] for k in ("trail", "action", "guider_contact", "objective_contact",
+                                    "plan_predicted", "plan_executed", "reward", "replanned")},
+    "object": "world/object",
+    "object_frame": "world/object/frame",
+    "fingers": "world/fingers",
+    "eef": "world/eef",
+    "success": "metrics/success",
+    "in_contact": "metrics/in_contact",
+    "gripper": "metrics/gripper",
+}
+
+#: the 2-D logger's colours for the shared entities (plans, contacts, trail, action) + 3-D ones
+_COLOURS: dict[str, tuple[int, int, int]] = {
+    **_COLOURS_2D,
+    "object": (170, 175, 200),
+    "finger": (40, 120, 220),
+    "finger_touching": (220, 40, 40),
+    "eef": _COLOURS_2D["agent"],
+}
+
+
+def contact_points_3d(contact: np.ndarray, n_fingers: int = 2) -> np.ndarray:
+    """Flagged finger positions ``(K, 3)`` of a 3-D contact ``[F x xyz, F flags]``.
+
+    Example:
+        >>> c = np.array([0.5, 0.25, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0])
+        >>> contact_points_3d(c).tolist()
+        [[0.5, 0.25, 1.0]]
+    """
+    c = np.asarray(contact, dtype=np.float32).reshape(-1)
+    if c.size != 4 * n_fingers:
+        raise ValueError(f"a 3-D contact of {n_fingers} fingers has {4 * n_fingers} entries, "
+                         f"got {c.size}")
+    pts, flags = c[: 3 * n_fingers].reshape(n_fingers, 3), c[3 * n_fingers:]
+    return pts[np.isfinite(pts).all(-1) & (flags > 0.5)]
+
+
+def _quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q / max(np.linalg.norm(q), 1e-12)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def log_robosuite_rollout(
+    rollout_td: TensorDictBase,
+    path: str | os.PathLike,
+    *,
+    episode: int = 0,
+    T_o: int = 2,
+    T_a: int = 8,
+    max_points: int | None = 256,
+    stop_at_done: bool = True,
+    application_id: str = "torchrl_hdp",
+    recording_id: str | None = None,
+) -> Path:
+    """Write one robosuite episode of a rollout to a ``.rrd`` file (entities: module docstring).
+
+    Args:
+        rollout_td: an ``env.rollout(...)`` TensorDict of
+            :class:`~torchrl_hdp.envs.robosuite.RobosuiteEnv` (shape ``[n_envs, T]`` or
+            ``[T]``) with ``fingers`` and ``eef_pose`` (or ``observation``, whose first 3 entries
+            of the last frame are the end-effector position); optionally ``point_cloud``
+            (``(N, 3)`` or a window ``(T_o, N, 3)``), ``object_pose``, ``in_contact``,
+            ``action``, ``action_plan``, ``action_chunk``, ``guider_contact``,
+            ``objective_contact``, ``replanned``/``counter`` and ``("next", "reward" |
+            "success")`` (use :func:`~torchrl_hdp.viz.plan_recorder.collect_rollouts` so the
+            planner's outputs are kept). Missing optional entries are skipped. Actions are
+            absolute: their first 3 entries are target positions in the world frame.
+        path: the ``.rrd`` file to write (folders are created; written atomically).
+        episode: which env of a batched rollout.
+        T_o, T_a: horizons, used when ``action_chunk`` is missing (executed =
+            ``action_plan[T_o-1 : T_o-1+T_a]``) and to place plans without a ``replanned`` flag.
+        max_points: draw at most this many points of the cloud per step (``None``: all).
+        stop_at_done: log only up to the first ``done``; ``False`` logs all ``T`` steps.
+        application_id, recording_id: rerun's ids (recording id: random by default).
+
+    Returns the path written.
+
+    Example:
+        >>> import tempfile, pathlib, torch
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict(fingers=torch.rand(5, 2, 3), eef_pose=torch.rand(5, 7),
+        ...                 point_cloud=torch.rand(5, 64, 3), batch_size=[5])
+        >>> out = log_robosuite_rollout(td, pathlib.Path(tempfile.mkdtemp()) / "ep.rrd")
+        >>> out.suffix, out.stat().st_size > 0
+        ('.rrd', True)
+    """
+    ep = _episode(rollout_td, episode)
+    T = _episode_length(ep, stop_at_done)
+    keys = set(ep.keys(True))
+    if "fingers" not in keys or not ({"eef_pose", "observation"} & keys):
+        raise KeyError("log_robosuite_rollout: the rollout needs 'fingers' and 'eef_pose' (or "
+                       f"'observation'); it has {sorted(map(str, keys))}")
+
+    def opt(key: Any) -> np.ndarray | None:
+        return _np(ep.get(key)[:T]) if key in keys else None
+
+    fingers = _np(ep.get("fingers")[:T]).reshape(T, -1, 3)
+    if "eef_pose" in keys:
+        eef = _np(ep.get("eef_pose")[:T])[..., :3].reshape(T, 3)
+    else:
+        obs = _np(ep.get("observation")[:T])
+        eef = (obs[:, -1] if obs.ndim == 3 else obs)[:, :3]
+    cloud = opt("point_cloud")
+    if cloud is not None:
+        cloud = cloud[:, -1] if cloud.ndim == 4 else cloud  # the window's latest frame
+        if max_points is not None:
+            cloud = cloud[:, :max_points]
+    pose = opt("object_pose")
+    if pose is not None and pose.ndim == 3:
+        pose = pose[:, -1]
+    flags = opt("in_contact")
+    action, plan, chunk = opt("action"), opt("action_plan"), opt("action_chunk")
+    g_contact, o_contact = opt("guider_contact"), opt("objective_contact")
+    reward, success = opt(("next", "reward")), opt(("next", "success"))
+    if chunk is None and plan is not None:
+        chunk = plan[:, T_o - 1:T_o - 1 + T_a]
+    plan_steps = _plan_steps(ep, T, T_a)
+
+    E, C = ENTITY_PATHS_3D, _COLOURS
+    with atomic_path(path, suffix=".rrd") as tmp:
+        rec = _recording(application_id, recording_id)
+        blueprint = rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Spatial3DView(origin="world", name="robosuite"),
+                rrb.TimeSeriesView(origin="metrics", name="success / contacts"),
+                column_shares=[3, 2],
+            ),
+            collapse_panels=True,
+        )
+        rec.save(tmp, default_blueprint=blueprint)
+        try:
+            for name in ("success", "reward", "in_contact", "gripper", "replanned"):
+                rec.log(E[name], rr.SeriesLines(names=[name]), static=True)
+            for t in range(T):
+                rec.set_time("step", sequence=t)
+                if cloud is not None:
+                    rec.log(E["object"], rr.Points3D(cloud[t], radii=0.002,
+                                                     colors=[C["object"]]))
+                if pose is not None:
+                    rot = _quat_xyzw_to_matrix(pose[t, 3:7].astype(np.float64))
+                    rec.log(E["object_frame"], rr.Arrows3D(
+                        origins=np.repeat(pose[t:t + 1, :3], 3, 0), vectors=0.05 * rot.T,
+                        colors=[(230, 50, 50), (50, 200, 50), (50, 90, 230)]))
+                touching = (flags[t].reshape(-1) > 0.5 if flags is not None
+                            else np.zeros(len(fingers[t]), bool))
+                rec.log(E["fingers"], rr.Points3D(
+                    fingers[t], radii=0.008,
+                    colors=[C["finger_touching"] if f else C["finger"] for f in touching]))
+                rec.log(E["eef"], rr.Points3D(eef[t:t + 1], radii=0.01, colors=[C["eef"]]))
+                rec.log(E["trail"], rr.LineStrips3D([eef[:t + 1]], radii=0.002,
+                                                    colors=[C["trail"]]))
+                if action is not None and np.isfinite(action[t]).all():
+                    rec.log(E["action"], rr.Points3D(action[t, :3].reshape(1, 3), radii=0.006,
+                                                     colors=[C["action"]]))
+                    rec.log(E["gripper"], rr.Scalars(float(action[t, -1])))
+                if plan_steps[t]:
+                    _log_plan(rec, t, plan, chunk, g_contact, o_contact, fingers.shape[1])
+                if reward is not None:
+                    rec.log(E["reward"], rr.Scalars(float(reward[t].reshape(-1)[0])))
+                if success is not None:
+                    rec.log(E["success"], rr.Scalars(float(success[t].reshape(-1)[0])))
+                rec.log(E["in_contact"], rr.Scalars(float(touching.sum())))
+                rec.log(E["replanned"], rr.Scalars(float(plan_steps[t])))
+        finally:
+            _finish(rec)
+    return Path(path)
+
+
+def _log_plan(
+    rec: rr.RecordingStream, t: int, plan: np.ndarray | None, chunk: np.ndarray | None,
+    g_contact: np.ndarray | None, o_contact: np.ndarray | None, n_fingers: int,
+) -> None:
+    E, C = ENTITY_PATHS_3D, _COLOURS
+    for name, contact, radius in (("guider_contact", g_contact, 0.012),
+                                  ("objective_contact", o_contact, 0.008)):
+        if contact is None:
+            continue
+        pts = contact_points_3d(contact[t], n_fingers)
+        if len(pts):
+            rec.log(E[name], rr.Points3D(pts, radii=radius, colors=[C[name]],
+                                         labels=[name.split("_")[0]] * len(pts)))
+        else:
+            rec.log(E[name], rr.Clear(recursive=False))
+    if plan is not None and np.isfinite(plan[t]).all():
+        pts = plan[t][:, :3]
+        rec.log(E["plan_predicted"], rr.LineStrips3D([pts], radii=0.002,
+                                                     colors=[C["plan_predicted"]]))
+        rec.log(E["plan_predicted"] + "/points", rr.Points3D(pts, radii=0.004,
+                                                             colors=[C["plan_predicted"]]))
+    if chunk is not None and np.isfinite(chunk[t]).all():
+        rec.log(E["plan_executed"], rr.Points3D(chunk[t][:, :3], radii=0.006,
+                                                colors=[C["plan_executed"]]))
