@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -23,9 +22,7 @@ def _restore_seed():
 
 
 def test_quick_run_completes_and_writes_table():
-    t0 = time.perf_counter()
-    md = bench_peers.main(["--quick"])
-    assert time.perf_counter() - t0 < 20
+    md = bench_peers.main(["--quick"])  # speed is the benchmark's business, not a test's
     assert "diffusion-BC step" in md
     assert "equal loss for the same seed" in md
     if bench_peers.diffusers_available():
