@@ -320,8 +320,10 @@ def log_episode_rerun(
 ) -> Path:
     """Write one generated episode as a rerun 0.41 ``.rrd`` (atomic) and return its path.
 
-    Entities (``step`` timeline): ``world/object`` (point cloud, moved with the object pose),
-    ``world/fingers`` (red when touching), ``world/eef`` trail, ``world/contact/recorded``
+    Entities (``step`` timeline): ``world/object`` (the object pose, a ``Transform3D``) with its
+    point cloud ``world/object/points`` (static, object frame),
+    ``world/fingers`` (red when touching), ``world/eef`` (grip site; its whole path is the static
+    ``world/eef_path``), ``world/contact/recorded``
     (every contact-change subgoal's contact, Algorithm 2), ``world/contact/merged`` (those that
     survive Merge), ``world/contact/objective`` (the objective contact ``C_t``),
     ``metrics/in_contact``, ``metrics/misoperation`` and the text log ``events``. ``points``:
@@ -335,7 +337,6 @@ def log_episode_rerun(
     from tensordict import TensorDict
 
     from torchrl_hdp.data.contacts import phased_objective_contacts
-    from torchrl_hdp.envs.robosuite_sim import transform_points
     from torchrl_hdp.experts.robosuite import PHASE_NAMES
 
     root = Path(root)
@@ -369,13 +370,18 @@ def log_episode_rerun(
         events.setdefault(int(s), []).append(
             f"contact change at step {s}: {flags[s].tolist()} ({state})")
     eef = td["eef_pose"][:, :3]
+    stream.log("world/eef_path", rr.LineStrips3D([eef], radii=0.001), static=True)
+    # the cloud is logged once in the object frame; the object's pose moves it every step
+    stream.log("world/object/points", rr.Points3D(pts, radii=0.002, colors=[180, 180, 200]),
+               static=True)
     for t in range(len(flags)):
         stream.set_time("step", sequence=t)
-        world = transform_points(pts, td["object_pose"][t].astype(np.float64))
-        stream.log("world/object", rr.Points3D(world, radii=0.002, colors=[180, 180, 200]))
+        pose = td["object_pose"][t]
+        stream.log("world/object", rr.Transform3D(translation=pose[:3],
+                                                  quaternion=rr.Quaternion(xyzw=pose[3:7])))
         col = [[220, 40, 40] if f else [40, 120, 220] for f in flags[t]]
         stream.log("world/fingers", rr.Points3D(td["fingers"][t], radii=0.008, colors=col))
-        stream.log("world/eef", rr.LineStrips3D([eef[: t + 1]], radii=0.001))
+        stream.log("world/eef", rr.Points3D(eef[t : t + 1], radii=0.004, colors=[250, 250, 250]))
         c = lab.objective_contact[t]
         on = c[6:8] > 0.5
         stream.log("world/contact/objective",
