@@ -6,6 +6,7 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
@@ -27,6 +28,8 @@ def test_as_prompts_forms():
     assert as_prompts([10, 20]).tolist() == [[10.0, 20.0, 1.0]]
     assert as_prompts([[10, 20], [30, 40, 1]]).tolist() == [[10, 20, 1], [30, 40, 1]]
     assert as_prompts(torch.tensor([[1.0, 2.0, 1.0]])).dtype == torch.float32
+    assert as_prompts([np.int64(3), np.float32(4)]).tolist() == [[3.0, 4.0, 1.0]]
+    assert as_prompts([np.array([1, 2]), (3, 4, 1)]).tolist() == [[1, 2, 1], [3, 4, 1]]
     two = as_prompts([1, 2, 3, 4, 0, 1], n_fingers=2, workspace=None)
     assert two.tolist() == [[0.0, 0.0, 3.0, 4.0, 0.0, 1.0]]  # unflagged finger zeroed
 

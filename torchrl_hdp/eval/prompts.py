@@ -32,6 +32,7 @@ key                    shape           meaning
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from typing import Any
 
@@ -77,10 +78,10 @@ def as_prompts(
     pos_dim, full_dim = F * D, F * D + F
     form = ("[x, y] or [x, y, flag]" if (F, D) == (1, 2) else
             f"{pos_dim} finger coordinates, optionally followed by {F} flags")
-    if isinstance(prompts, (list, tuple)) and any(not isinstance(r, (int, float))
+    if isinstance(prompts, (list, tuple)) and any(not isinstance(r, numbers.Number)
                                                   for r in prompts):
         # a list of rows, possibly mixed: [x, y] rows and [x, y, flag] rows
-        if not prompts or any(isinstance(r, (int, float)) for r in prompts):
+        if not prompts or any(isinstance(r, numbers.Number) for r in prompts):
             raise ValueError(f"a prompt must be {form}, or a list of such rows; got {prompts!r}")
         return torch.cat([as_prompts(r, n_fingers=F, dim=D, workspace=workspace,
                                      default_flag=default_flag) for r in prompts])
