@@ -403,6 +403,54 @@ def log_episode_rerun(
     return out
 
 
+def plot_episode_contacts(root: str | Path, episode: int, path: str | Path) -> Path:
+    """PNG timeline of one episode: finger contact flags, the injected misoperations (shaded),
+    the recorded contact changes (red x: removed by Merge, green o: kept) and how far the object
+    has moved from its initial pose.
+
+    Example:
+        >>> plot_episode_contacts.__name__
+        'plot_episode_contacts'
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from tensordict import TensorDict
+
+    from torchrl_hdp.data.contacts import phased_objective_contacts
+
+    root = Path(root)
+    td = TensorDict.load_memmap(str(root / "episodes" / f"episode_{episode:06d}"))
+    flags = td["in_contact"].numpy().astype(bool)
+    pose = td["object_pose"].numpy()
+    lab = phased_objective_contacts(td["fingers"].numpy(), flags, pose, **CONTACT)
+    prev = np.vstack([np.zeros((1, 2), bool), flags[:-1]])
+    recorded = np.flatnonzero((flags != prev).any(axis=1))
+    kept = np.isin(recorded, lab.subgoal_steps)
+    fig = Figure(figsize=(9, 3.2))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(111)
+    colours = {"touch": "tab:orange", "failed_grasp": "tab:purple", "overshoot": "tab:gray"}
+    for kind, a, b in read_attempts(root).get(episode, {}).get("misoperations", []):
+        b = len(flags) - 1 if b < 0 else b
+        ax.axvspan(a, b, color=colours.get(kind, "tab:gray"), alpha=0.15, label=kind)
+    steps = np.arange(len(flags))
+    ax.step(steps, flags[:, 0] + 0.02, where="post", label="left pad in contact")
+    ax.step(steps, flags[:, 1] * 0.96, where="post", label="right pad in contact")
+    moved = np.linalg.norm(pose[:, :3] - pose[0, :3], axis=1)
+    ax.plot(steps, np.clip(moved / 0.1, 0, 1.2), "k:", label="object moved (/10 cm)")
+    ax.plot(recorded[~kept], np.full((~kept).sum(), 1.1), "rx", ms=8, label="removed by Merge")
+    ax.plot(recorded[kept], np.full(kept.sum(), 1.1), "go", ms=7, label="kept by Merge")
+    ax.set_xlabel("step")
+    ax.set_ylim(-0.05, 1.25)
+    ax.set_title(f"{root.name} episode {episode}: phased-contact Merge")
+    ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7)
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -419,11 +467,14 @@ def main() -> None:
     parser.add_argument("--rerun", type=int, default=None, help="write this episode's .rrd")
     parser.add_argument("--rerun-out", default=None, help="where (default root/episode_N.rrd)")
     parser.add_argument("--rerun-points", type=int, default=None, help="object points drawn")
+    parser.add_argument("--plot", default=None, help="with --rerun: also a PNG timeline here")
     args = parser.parse_args()
     short = "ph" if args.mode == "proficient" else "mh"
     root = Path(args.root or f"outputs/data/{args.task}_{short}")
     if args.rerun is not None:
         print(log_episode_rerun(root, args.rerun, args.rerun_out, points=args.rerun_points))
+        if args.plot:
+            print(plot_episode_contacts(root, args.rerun, args.plot))
         return
     n = args.n if args.n is not None else (200 if short == "ph" else 300)
     recs = generate(root, args.task, args.mode, n, attempts=args.attempts, data_seed=args.seed,
