@@ -55,7 +55,7 @@ train:
 eval:
   n_seeds: 50          # test seeds 100000 … 100049
   periodic_seeds: 10
-  num_envs: 10
+  num_envs: 50         # all 50 test seeds in one BatchedPushTEnv: one policy call per replan
   batched: true        # BatchedPushTEnv: one TorchRL step for num_envs sims (false: SerialEnv)
   parallel: false      # ParallelEnv of single envs instead (worker processes)
   n_rendered: 4        # test episodes drawn to rollouts.png and rerun/*.rrd
