@@ -82,7 +82,7 @@ presets:
     train: {pretrain_steps: 10, actor_steps: 10, actor_epochs: null, batch_size: 8,
             warmup_steps: 2, log_every: 5, ckpt_every: 10, eval_every: 20,
             out_dir: "outputs/robomimic_smoke_${task.name}_${data.dataset}", progress: false}
-    eval: {n_seeds: 10, periodic_seeds: 2, num_envs: 10, n_rendered: 1, rendered_points: 32}
+    eval: {n_seeds: 5, periodic_seeds: 2, num_envs: 5, n_rendered: 1, rendered_points: 32}
   cpu:                 # this 2-core CPU: a real but small run (see README for the time)
     task: {max_steps: 250}     # the demonstrator needs 99-154 steps on Can
     data: {n_demos: 100}

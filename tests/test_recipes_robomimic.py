@@ -53,16 +53,16 @@ def smoke(tmp_path_factory):
 def test_smoke_outputs_are_well_formed(smoke):
     cwd, out = smoke
     run_dir = cwd / "outputs" / "robomimic_smoke_lift_ph"  # relative to the working directory
-    assert "| smoke | lift | ph | pointnet_hdp | 20 | 2 | 10 |" in out.stdout
+    assert "| smoke | lift | ph | pointnet_hdp | 20 | 2 | 5 |" in out.stdout
     state = torch.load(run_dir / "last.pt", weights_only=False)
     assert state["step"] == 20 and "loss" in state and "emas" in state
     # the Guider and the Actor each own a point encoder
     names = [k for k in state["loss"] if "point_net" in k]
     assert any("guider" in k for k in names) and any("actor" in k for k in names)
     result = json.loads((run_dir / "eval.json").read_text())
-    assert [r["seed"] for r in result["per_seed"]] == list(range(100000, 100010))
+    assert [r["seed"] for r in result["per_seed"]] == list(range(100000, 100005))
     assert result["success_rate"] == pytest.approx(
-        sum(r["success"] for r in result["per_seed"]) / 10)
+        sum(r["success"] for r in result["per_seed"]) / 5)
     assert all(1 <= r["length"] <= 12 for r in result["per_seed"])  # smoke: task.max_steps=12
     assert result["task"] == "lift" and result["demos"] == 2 and result["steps"] == 20
     data = cwd / "outputs" / "data" / "smoke_lift_ph"
