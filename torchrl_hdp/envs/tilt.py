@@ -16,7 +16,10 @@ environment and its ``TableWallArenaY`` arena:
   from above"; the thickness (2-5 cm) can be pinched once the box is tilted;
 * box pose: centre x uniform in [-0.05, 0.05], y uniform in [0.05, 0.15] (0.15-0.25 m from the
   wall face), resting flat on the table, yaw uniform in [-pi/6, pi/6] (the official +-0.523 rad);
-  density 100 kg/m^3, friction 1 (table and wall friction 1).
+  density 100 kg/m^3, friction 1 (table and wall friction 1). Box, table and wall contacts are
+  stiffer than robosuite's default (:data:`CONTACT_SOLREF`, :data:`CONTACT_SOLIMP`; the official
+  code also stiffens the box, ``solimp=[1, 1, 0.001]``): with the defaults a box pushed against
+  the wall sinks 5-9 mm into it, with these 0.1-0.2 mm.
 
 The box size changes **every reset without rebuilding the model**: the box is compiled at the
 largest half-size and :meth:`Tilt.set_box_half_size` writes the sampled one into the compiled
@@ -74,6 +77,8 @@ __all__ = [
     "BOX_X_RANGE",
     "BOX_Y_RANGE",
     "BOX_YAW_RANGE",
+    "CONTACT_SOLREF",
+    "CONTACT_SOLIMP",
 ]
 
 TABLE_FULL_SIZE = (0.7, 0.7, 0.05)
@@ -87,6 +92,10 @@ BOX_HALF_SIZE_RANGE = ((0.04, 0.04, 0.01), (0.08, 0.08, 0.025))
 BOX_X_RANGE = (-0.05, 0.05)
 BOX_Y_RANGE = (0.05, 0.15)
 BOX_YAW_RANGE = (-np.pi / 6, np.pi / 6)
+#: MuJoCo contact parameters of the box, table and wall (stiffer than robosuite's default
+#: (0.02, 1) / (0.9, 0.95, 0.001), with which a pushed box sinks 5-9 mm into the wall)
+CONTACT_SOLREF = (0.005, 1.0)
+CONTACT_SOLIMP = (0.99, 0.99, 0.001)
 
 
 class TableWallArena(TableArena):
@@ -94,7 +103,7 @@ class TableWallArena(TableArena):
 
     The wall is two geoms of the table body, ``wall_collision`` and ``wall_visual``, a box of
     half-size ``wall_half_size`` centred at ``(0, wall_center_y)`` (table frame) standing on the
-    table top.
+    table top. The table's and the wall's collision geoms get the contact ``solref`` / ``solimp``.
 
     Example:
         >>> arena = TableWallArena()
@@ -109,6 +118,8 @@ class TableWallArena(TableArena):
         table_offset: tuple[float, float, float] = (0.0, 0.0, TABLE_TOP_Z),
         wall_half_size: tuple[float, float, float] = WALL_HALF_SIZE,
         wall_center_y: float = WALL_CENTER_Y,
+        solref: tuple[float, float] = CONTACT_SOLREF,
+        solimp: tuple[float, float, float] = CONTACT_SOLIMP,
     ) -> None:
         super().__init__(
             table_full_size=table_full_size, table_friction=table_friction,
@@ -120,8 +131,11 @@ class TableWallArena(TableArena):
         size = array_to_string(self.wall_half_size)
         self.wall_collision = new_geom(
             "wall_collision", "box", size, pos=array_to_string(pos), group=0,
-            friction=array_to_string(table_friction),
+            friction=array_to_string(table_friction), solref=array_to_string(solref),
+            solimp=array_to_string(solimp),
         )  # fmt: skip
+        self.table_collision.set("solref", array_to_string(solref))
+        self.table_collision.set("solimp", array_to_string(solimp))
         self.wall_visual = new_geom(
             "wall_visual", "box", size, pos=array_to_string(pos), group=1, conaffinity="0",
             contype="0", rgba="0.6 0.6 0.65 1",
@@ -248,6 +262,7 @@ class Tilt(ManipulationEnv):
         self.box = BoxObject(
             name="box", size=self.box_half_size_high.tolist(), density=self.box_density,
             friction=[self.box_friction, 5e-3, 1e-4], rgba=[1, 0, 0, 1], material=redwood,
+            solref=list(CONTACT_SOLREF), solimp=list(CONTACT_SOLIMP),
         )  # fmt: skip
         self.model = ManipulationTask(
             mujoco_arena=arena,
