@@ -227,7 +227,8 @@ def supervisor(args: argparse.Namespace) -> None:
 def report() -> None:
     md = header("Prompt guidance (Push-T)")
     md += ("The tables come from `python benchmarks/bench_prompts.py supervisor`, "
-           "`python benchmarks/bench_prompts.py supervisor --no-stall --only 'HDP η=0.001'` and "
+           "`python benchmarks/bench_prompts.py supervisor --no-stall --only 'HDP η=0.001'`, "
+           "`python benchmarks/bench_prompts.py supervisor --with-eta0 --only 'HDP η=0'` and "
            "`python benchmarks/bench_prompts.py control` (each run rewrites this file from all "
            "the raw results in `outputs/bench_prompts/`), with `OMP_NUM_THREADS=1` on the "
            "machine above, shared with other jobs (the seconds are not comparable timings).\n\n")
