@@ -59,7 +59,7 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     repeats = 3 if args.quick else args.repeats
     n_points = 64 if args.quick else 1024
-    rows = []
+    rows, targets = [], []
     with torch.inference_mode(), set_exploration_type(ExplorationType.RANDOM):
         for name, task in TASKS.items():
             td = inputs(task, n_points)
@@ -95,6 +95,9 @@ def main() -> None:
             for label, fn in cases:
                 t = time_call(fn, repeats=repeats)
                 rows.append(f"| {name} | {label} | {fmt(t)} |")
+                if label.startswith("HDPPolicy"):
+                    targets.append(f"| {name}: {label} | {t[0]:.1f} ms | ≤ 40 ms | "
+                                   f"{'yes' if t[0] <= 40 else 'no'} |")
                 print(rows[-1], flush=True)
             rows.append(f"| {name} | (Actor params: {n_params:.2f} M) | |")
             rows.append(f"| {name} | (FLOPs of one default HDPPolicy call: "
@@ -106,7 +109,8 @@ def main() -> None:
            "Target (performance issue): the default HDPPolicy call (Guider DDPM 100 + Actor "
            "DDPM 10) in ≤ 40 ms. At the FLOP count above that needs a sustained ~25 GFLOP/s "
            "from batch-1 convolutions over 16 steps on 2 cores; the DDIM rows are the "
-           "distribution-preserving options (their Push-T score cost: `bench_eval`).\n")
+           "distribution-preserving options (their Push-T score cost: `bench_eval`).\n\n"
+           "| call | median | target | met |\n|---|---|---|---|\n" + "\n".join(targets) + "\n")
     if not args.quick:
         write_result("modules", md)
     print(md)

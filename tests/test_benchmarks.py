@@ -14,7 +14,7 @@ def test_bench_modules_quick():
                           "--quick"], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     rows = [line for line in out.stdout.splitlines() if line.startswith("| Push-T |")
-            or line.startswith("| 3-D")]
+            or line.startswith("| 3-D (Can/Square) |")]
     # 7 timed calls + a parameter and a FLOP line per task, each latency a positive number
     assert len(set(rows)) == 18  # (printed as they come, then as one table)
     for row in rows:
