@@ -27,7 +27,7 @@ SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
            "objectives": "bench_objectives.py",
            "data": "bench_data.py", "pusht_env": "bench_pusht.py",
            "robosuite_env": "bench_robosuite.py", "scaling": "bench_scaling.py",
-           "eval": "bench_eval.py", "profiles": "bench_profiles.py"}
+           "eval": "bench_eval.py", "profiles": "bench_profiles.py", "tilt": "bench_tilt.py"}
 
 
 def targets_table(texts: dict[str, str]) -> str:
