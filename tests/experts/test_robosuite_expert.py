@@ -61,8 +61,10 @@ def test_docstring_examples() -> None:
 def test_task_names() -> None:
     assert canonical_task("can") == "PickPlaceCan"
     assert canonical_task("NutAssemblySquare") == "NutAssemblySquare"
-    with pytest.raises(ValueError, match="unknown task"):
+    with pytest.raises(ValueError, match="no demonstrator for task 'door'"):
         canonical_task("door")
+    with pytest.raises(ValueError, match="no demonstrator for task 'tilt'"):
+        canonical_task("tilt")  # a registered env, but its demonstrator is experts/tilt.py
     with pytest.raises(ValueError, match="mode"):
         RobosuiteExpert("lift", mode="expert")
 

@@ -80,12 +80,14 @@ def canonical_task(task: str) -> str:
         >>> canonical_task("square")
         'NutAssemblySquare'
     """
-    if task in TASKS.values():
+    # the tasks these demonstrators script (Tilt has its own, in experts/tilt.py)
+    tasks = {k: TASKS[k] for k in ("lift", "can", "square")}
+    if task in tasks.values():
         return task
-    if str(task).lower() in TASKS:
-        return TASKS[str(task).lower()]
-    raise ValueError(f"unknown task {task!r}; expected one of {sorted(TASKS)} or "
-                     f"{sorted(TASKS.values())}")
+    if str(task).lower() in tasks:
+        return tasks[str(task).lower()]
+    raise ValueError(f"RobosuiteExpert has no demonstrator for task {task!r}; expected one of "
+                     f"{sorted(tasks)} or {sorted(tasks.values())}")
 
 
 def _yaw_of(quat_xyzw: np.ndarray) -> float:
