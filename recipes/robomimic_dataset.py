@@ -234,6 +234,7 @@ def generate(
         np.save(tmp, _object_points(task, max_steps))
         os.replace(tmp, root / "object_points.npy")
     done = read_attempts(root)
+    fresh: set[int] = set()  # attempts finished by this call
     t_start = time.perf_counter()
     ctx = mp.get_context("spawn")
     pool = ctx.Pool(workers) if workers > 1 else None
@@ -255,6 +256,7 @@ def generate(
                 results = pool.imap_unordered(_work, jobs) if pool else map(_work, jobs)
                 for rec in results:
                     done[rec["attempt"]] = rec
+                    fresh.add(rec["attempt"])
                     log_file.write(json.dumps(rec) + "\n")
                     log_file.flush()
                     if log is not None:
@@ -266,14 +268,18 @@ def generate(
         if pool is not None:
             pool.terminate()
             pool.join()
-    _trim(root, done, n)
+    _trim(root, done, n, fresh)
     if log is not None:
         log(f"{root}: {n} demos kept; this run {time.perf_counter() - t_start:.0f}s")
     return done
 
 
-def _trim(root: Path, done: dict[int, dict], n: int) -> None:
-    """Keep the episodes of the first ``n`` successful attempts (all for ``n = 0``)."""
+def _trim(root: Path, done: dict[int, dict], n: int, fresh: set[int]) -> None:
+    """Drop this run's surplus episodes (workers overshoot ``n``); never an older one.
+
+    A call asking for fewer demos than the folder already holds keeps them all:
+    readers take the first ``n``.
+    """
     if n <= 0:
         return
     kept = 0
@@ -281,7 +287,7 @@ def _trim(root: Path, done: dict[int, dict], n: int) -> None:
         if not done[k]["success"]:
             continue
         kept += 1
-        if kept > n:
+        if kept > n and k in fresh:
             path = root / "episodes" / f"episode_{k:06d}"
             if path.exists():
                 shutil.rmtree(path)
