@@ -44,16 +44,16 @@ import rerun as rr
 import rerun.blueprint as rrb
 from tensordict import TensorDictBase
 
-from ._io import atomic_path
+from ..envs.rotation import quat_to_matrix
 from .rerun_log import _COLOURS as _COLOURS_2D
 from .rerun_log import (
     ENTITY_PATHS,
     _episode,
     _episode_length,
-    _finish,
     _np,
     _plan_steps,
-    _recording,
+    _rrd_file,
+    _scene_and_metrics,
 )
 
 __all__ = ["ENTITY_PATHS_3D", "contact_points_3d", "log_robosuite_rollout"]
@@ -95,15 +95,6 @@ def contact_points_3d(contact: np.ndarray, n_fingers: int = 2) -> np.ndarray:
                          f"got {c.size}")
     pts, flags = c[: 3 * n_fingers].reshape(n_fingers, 3), c[3 * n_fingers:]
     return pts[np.isfinite(pts).all(-1) & (flags > 0.5)]
-
-
-def _quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q / max(np.linalg.norm(q), 1e-12)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def log_robosuite_rollout(
@@ -174,6 +165,7 @@ def log_robosuite_rollout(
     pose = opt("object_pose")
     if pose is not None and pose.ndim == 3:
         pose = pose[:, -1]
+    rots = quat_to_matrix(pose[:, 3:7].astype(np.float64)) if pose is not None else None
     flags = opt("in_contact")
     action, plan, chunk = opt("action"), opt("action_plan"), opt("action_chunk")
     g_contact, o_contact = opt("guider_contact"), opt("objective_contact")
@@ -183,52 +175,41 @@ def log_robosuite_rollout(
     plan_steps = _plan_steps(ep, T, T_a)
 
     E, C = ENTITY_PATHS_3D, _COLOURS
-    with atomic_path(path, suffix=".rrd") as tmp:
-        rec = _recording(application_id, recording_id)
-        blueprint = rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Spatial3DView(origin="world", name="robosuite"),
-                rrb.TimeSeriesView(origin="metrics", name="success / contacts"),
-                column_shares=[3, 2],
-            ),
-            collapse_panels=True,
-        )
-        rec.save(tmp, default_blueprint=blueprint)
-        try:
-            for name in ("success", "reward", "in_contact", "gripper", "replanned"):
-                rec.log(E[name], rr.SeriesLines(names=[name]), static=True)
-            for t in range(T):
-                rec.set_time("step", sequence=t)
-                if cloud is not None:
-                    rec.log(E["object"], rr.Points3D(cloud[t], radii=0.002,
-                                                     colors=[C["object"]]))
-                if pose is not None:
-                    rot = _quat_xyzw_to_matrix(pose[t, 3:7].astype(np.float64))
-                    rec.log(E["object_frame"], rr.Arrows3D(
-                        origins=np.repeat(pose[t:t + 1, :3], 3, 0), vectors=0.05 * rot.T,
-                        colors=[(230, 50, 50), (50, 200, 50), (50, 90, 230)]))
-                touching = (flags[t].reshape(-1) > 0.5 if flags is not None
-                            else np.zeros(len(fingers[t]), bool))
-                rec.log(E["fingers"], rr.Points3D(
-                    fingers[t], radii=0.008,
-                    colors=[C["finger_touching"] if f else C["finger"] for f in touching]))
-                rec.log(E["eef"], rr.Points3D(eef[t:t + 1], radii=0.01, colors=[C["eef"]]))
-                rec.log(E["trail"], rr.LineStrips3D([eef[:t + 1]], radii=0.002,
-                                                    colors=[C["trail"]]))
-                if action is not None and np.isfinite(action[t]).all():
-                    rec.log(E["action"], rr.Points3D(action[t, :3].reshape(1, 3), radii=0.006,
-                                                     colors=[C["action"]]))
-                    rec.log(E["gripper"], rr.Scalars(float(action[t, -1])))
-                if plan_steps[t]:
-                    _log_plan(rec, t, plan, chunk, g_contact, o_contact, fingers.shape[1])
-                if reward is not None:
-                    rec.log(E["reward"], rr.Scalars(float(reward[t].reshape(-1)[0])))
-                if success is not None:
-                    rec.log(E["success"], rr.Scalars(float(success[t].reshape(-1)[0])))
-                rec.log(E["in_contact"], rr.Scalars(float(touching.sum())))
-                rec.log(E["replanned"], rr.Scalars(float(plan_steps[t])))
-        finally:
-            _finish(rec)
+    blueprint = _scene_and_metrics(rrb.Spatial3DView(origin="world", name="robosuite"),
+                                   "success / contacts")
+    with _rrd_file(path, application_id, recording_id, blueprint) as rec:
+        for name in ("success", "reward", "in_contact", "gripper", "replanned"):
+            rec.log(E[name], rr.SeriesLines(names=[name]), static=True)
+        for t in range(T):
+            rec.set_time("step", sequence=t)
+            if cloud is not None:
+                rec.log(E["object"], rr.Points3D(cloud[t], radii=0.002,
+                                                 colors=[C["object"]]))
+            if pose is not None:
+                rot = rots[t]
+                rec.log(E["object_frame"], rr.Arrows3D(
+                    origins=np.repeat(pose[t:t + 1, :3], 3, 0), vectors=0.05 * rot.T,
+                    colors=[(230, 50, 50), (50, 200, 50), (50, 90, 230)]))
+            touching = (flags[t].reshape(-1) > 0.5 if flags is not None
+                        else np.zeros(len(fingers[t]), bool))
+            rec.log(E["fingers"], rr.Points3D(
+                fingers[t], radii=0.008,
+                colors=[C["finger_touching"] if f else C["finger"] for f in touching]))
+            rec.log(E["eef"], rr.Points3D(eef[t:t + 1], radii=0.01, colors=[C["eef"]]))
+            rec.log(E["trail"], rr.LineStrips3D([eef[:t + 1]], radii=0.002,
+                                                colors=[C["trail"]]))
+            if action is not None and np.isfinite(action[t]).all():
+                rec.log(E["action"], rr.Points3D(action[t, :3].reshape(1, 3), radii=0.006,
+                                                 colors=[C["action"]]))
+                rec.log(E["gripper"], rr.Scalars(float(action[t, -1])))
+            if plan_steps[t]:
+                _log_plan(rec, t, plan, chunk, g_contact, o_contact, fingers.shape[1])
+            if reward is not None:
+                rec.log(E["reward"], rr.Scalars(float(reward[t].reshape(-1)[0])))
+            if success is not None:
+                rec.log(E["success"], rr.Scalars(float(success[t].reshape(-1)[0])))
+            rec.log(E["in_contact"], rr.Scalars(float(touching.sum())))
+            rec.log(E["replanned"], rr.Scalars(float(plan_steps[t])))
     return Path(path)
 
 

@@ -44,7 +44,8 @@ scalar CSV (``curves/loss_actor``, ``curves/eval/score``, …), on the same ``st
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -151,6 +152,30 @@ def _finish(rec: rr.RecordingStream) -> None:
     rec.disconnect()
 
 
+@contextmanager
+def _rrd_file(
+    path: str | os.PathLike, application_id: str, recording_id: str | None,
+    blueprint: rrb.Blueprint,
+) -> Iterator[rr.RecordingStream]:
+    """A recording saved to ``path`` atomically, flushed and closed even if logging fails."""
+    with atomic_path(path, suffix=".rrd") as tmp:
+        rec = _recording(application_id, recording_id)
+        rec.save(tmp, default_blueprint=blueprint)
+        try:
+            yield rec
+        finally:
+            _finish(rec)
+
+
+def _scene_and_metrics(scene: rrb.View, metrics_name: str) -> rrb.Blueprint:
+    """The rollout layout: the scene (``world``) beside the time series (``metrics``)."""
+    return rrb.Blueprint(
+        rrb.Horizontal(scene, rrb.TimeSeriesView(origin="metrics", name=metrics_name),
+                       column_shares=[3, 2]),
+        collapse_panels=True,
+    )
+
+
 def log_pusht_rollout(
     rollout_td: TensorDictBase,
     path: str | os.PathLike,
@@ -219,52 +244,41 @@ def log_pusht_rollout(
         chunk = plan[:, T_o - 1:T_o - 1 + T_a]
 
     E, C = ENTITY_PATHS, _COLOURS
-    with atomic_path(path, suffix=".rrd") as tmp:
-        rec = _recording(application_id, recording_id)
-        blueprint = rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Spatial2DView(origin="world", name="Push-T"),
-                rrb.TimeSeriesView(origin="metrics", name="reward / coverage"),
-                column_shares=[3, 2],
-            ),
-            collapse_panels=True,
-        )
-        rec.save(tmp, default_blueprint=blueprint)
-        try:
-            ws = WORKSPACE
-            rec.log(E["workspace"], rr.LineStrips2D(
-                [[[0, 0], [ws, 0], [ws, ws], [0, ws], [0, 0]]], colors=[C["workspace"]]),
-                static=True)
-            rec.log(E["goal"], rr.LineStrips2D(
-                [_closed(p) for p in polys(goal_pose)], colors=[C["goal"]], radii=1.5,
-                labels=["goal"]), static=True)
-            for name, colour in (("reward", (230, 160, 20)), ("coverage", (60, 170, 60))):
-                rec.log(E[name], rr.SeriesLines(colors=[colour], names=[name]), static=True)
-            for t in range(T):
-                rec.set_time("step", sequence=t)
-                rec.log(E["block"], rr.LineStrips2D(
-                    [_closed(p) for p in polys(block[t].tolist())], colors=[C["block"]],
-                    radii=1.5))
-                rec.log(E["agent"], rr.Points2D(
-                    agent[t:t + 1], radii=AGENT_RADIUS, colors=[C["agent"]]))
-                rec.log(E["trail"], rr.LineStrips2D(
-                    [agent[:t + 1]], colors=[C["trail"]], radii=1.0))
-                if action is not None and np.isfinite(action[t]).all():
-                    rec.log(E["action"], rr.Points2D(
-                        action[t].reshape(1, 2), radii=3.0, colors=[C["action"]]))
-                if plan_steps[t]:
-                    _log_plan(rec, t, plan, chunk, g_contact, o_contact)
-                if prompt is not None and np.isfinite(prompt[t]).all():
-                    rec.log(E["prompt"], rr.Points2D(
-                        prompt[t].reshape(-1, prompt.shape[-1])[:, :2], radii=8.0,
-                        colors=[C["prompt"]], labels=["prompt"]))
-                if reward is not None:
-                    rec.log(E["reward"], rr.Scalars(float(reward[t].reshape(-1)[0])))
-                if coverage is not None:
-                    rec.log(E["coverage"], rr.Scalars(float(coverage[t].reshape(-1)[0])))
-                rec.log(E["replanned"], rr.Scalars(float(plan_steps[t])))
-        finally:
-            _finish(rec)
+    blueprint = _scene_and_metrics(rrb.Spatial2DView(origin="world", name="Push-T"),
+                                   "reward / coverage")
+    with _rrd_file(path, application_id, recording_id, blueprint) as rec:
+        ws = WORKSPACE
+        rec.log(E["workspace"], rr.LineStrips2D(
+            [[[0, 0], [ws, 0], [ws, ws], [0, ws], [0, 0]]], colors=[C["workspace"]]),
+            static=True)
+        rec.log(E["goal"], rr.LineStrips2D(
+            [_closed(p) for p in polys(goal_pose)], colors=[C["goal"]], radii=1.5,
+            labels=["goal"]), static=True)
+        for name, colour in (("reward", (230, 160, 20)), ("coverage", (60, 170, 60))):
+            rec.log(E[name], rr.SeriesLines(colors=[colour], names=[name]), static=True)
+        for t in range(T):
+            rec.set_time("step", sequence=t)
+            rec.log(E["block"], rr.LineStrips2D(
+                [_closed(p) for p in polys(block[t].tolist())], colors=[C["block"]],
+                radii=1.5))
+            rec.log(E["agent"], rr.Points2D(
+                agent[t:t + 1], radii=AGENT_RADIUS, colors=[C["agent"]]))
+            rec.log(E["trail"], rr.LineStrips2D(
+                [agent[:t + 1]], colors=[C["trail"]], radii=1.0))
+            if action is not None and np.isfinite(action[t]).all():
+                rec.log(E["action"], rr.Points2D(
+                    action[t].reshape(1, 2), radii=3.0, colors=[C["action"]]))
+            if plan_steps[t]:
+                _log_plan(rec, t, plan, chunk, g_contact, o_contact)
+            if prompt is not None and np.isfinite(prompt[t]).all():
+                rec.log(E["prompt"], rr.Points2D(
+                    prompt[t].reshape(-1, prompt.shape[-1])[:, :2], radii=8.0,
+                    colors=[C["prompt"]], labels=["prompt"]))
+            if reward is not None:
+                rec.log(E["reward"], rr.Scalars(float(reward[t].reshape(-1)[0])))
+            if coverage is not None:
+                rec.log(E["coverage"], rr.Scalars(float(coverage[t].reshape(-1)[0])))
+            rec.log(E["replanned"], rr.Scalars(float(plan_steps[t])))
     return Path(path)
 
 
@@ -320,19 +334,15 @@ def log_training_curves(
     curves = read_scalar_csvs(csv_dir)
     if not curves:
         raise FileNotFoundError(f"no scalar CSV under {csv_dir}")
-    with atomic_path(path, suffix=".rrd") as tmp:
-        rec = _recording(application_id, recording_id)
-        rec.save(tmp, default_blueprint=rrb.Blueprint(
-            rrb.TimeSeriesView(origin=prefix, name="training curves"), collapse_panels=True))
-        try:
-            for name, (steps, values) in curves.items():
-                entity = f"{prefix}/{name}"
-                rec.log(entity, rr.SeriesLines(names=[name]), static=True)
-                rec.send_columns(
-                    entity,
-                    indexes=[rr.TimeColumn("step", sequence=steps)],
-                    columns=rr.Scalars.columns(scalars=values),
-                )
-        finally:
-            _finish(rec)
+    blueprint = rrb.Blueprint(rrb.TimeSeriesView(origin=prefix, name="training curves"),
+                              collapse_panels=True)
+    with _rrd_file(path, application_id, recording_id, blueprint) as rec:
+        for name, (steps, values) in curves.items():
+            entity = f"{prefix}/{name}"
+            rec.log(entity, rr.SeriesLines(names=[name]), static=True)
+            rec.send_columns(
+                entity,
+                indexes=[rr.TimeColumn("step", sequence=steps)],
+                columns=rr.Scalars.columns(scalars=values),
+            )
     return Path(path)
