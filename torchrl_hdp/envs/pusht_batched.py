@@ -157,11 +157,16 @@ class BatchedPushTEnv(EnvBase):
         return self._output(with_reward=False)
 
     def _gather(
-        self, rows: list[int], reward: list[float] | None = None,
-        truncated: list[bool] | None = None,
+        self, rows: list[int], cov: list[float] | None = None,
+        reward: list[float] | None = None, truncated: list[bool] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The output rows of sub-envs ``rows`` from their simulations' current state."""
-        agent, block, touched, contact, cov = [], [], [], [], []
+        """The output rows of sub-envs ``rows`` from their simulations' current state.
+
+        ``cov``: the coverages if the caller has them (a step does), else computed here.
+        """
+        agent, block, touched, contact = [], [], [], []
+        if cov is None:
+            cov = [self.envs[i].sim.coverage() for i in rows]
         for i in rows:
             env = self.envs[i]
             sim = env.sim
@@ -171,7 +176,6 @@ class BatchedPushTEnv(EnvBase):
             env._ep.last_contact = cp
             touched.append(sim.touched)
             contact.append(cp if cp is not None else (0.0, 0.0))
-            cov.append(sim.coverage())
         arr = np.asarray
         return observation_rows(
             arr(agent), arr(block), arr(touched), arr(contact), arr(cov),
@@ -190,14 +194,15 @@ class BatchedPushTEnv(EnvBase):
                 raise ValueError(f"BatchedPushTEnv action of sub-env {i} must be finite, "
                                  f"got {[x, y]}")
         ws = float(WINDOW_SIZE)
-        rewards, truncated = [], []
+        covs, rewards, truncated = [], [], []
         for env, (x, y) in zip(self.envs, acts):
             x, y = min(max(x, 0.0), ws), min(max(y, 0.0), ws)
             ep = env._ep
             ep.last_action = (x, y)
             env.sim.step((x, y))
             ep.step_count += 1
-            rewards.append(min(max(env.sim.coverage() / SUCCESS_THRESHOLD, 0.0), 1.0))
+            covs.append(env.sim.coverage())
+            rewards.append(min(max(covs[-1] / SUCCESS_THRESHOLD, 0.0), 1.0))
             truncated.append(ep.step_count >= self.max_steps)
-        self._f[:], self._b[:] = self._gather(list(range(n)), rewards, truncated)
+        self._f[:], self._b[:] = self._gather(list(range(n)), covs, rewards, truncated)
         return self._output(with_reward=True)
