@@ -38,6 +38,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from torchrl_hdp.envs.history import observation_history
 from torchrl_hdp.envs.pusht import PushTEnv
+from torchrl_hdp.envs.pusht_teleop import post_scripted_events
 
 __all__ = ["PushTPromptWindow"]
 
@@ -215,12 +216,8 @@ class PushTPromptWindow:
         done_episodes = 0
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
             while not self.quit:
-                if frames is not None:
-                    batch = next(frames, None)
-                    if batch is None:
-                        break
-                    for event in batch:
-                        self.pygame.event.post(event)
+                if not post_scripted_events(self.pygame, frames):
+                    break
                 command = self._poll()
                 if command == "quit":
                     self.quit = True

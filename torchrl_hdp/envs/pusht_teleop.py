@@ -27,8 +27,9 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -39,6 +40,21 @@ from torchrl_hdp.envs.pusht import PushTEnv
 __all__ = ["PushTTeleop"]
 
 ENGAGE_RADIUS = 30.0  # the reference engages teleoperation within 30 px of the agent
+
+
+def post_scripted_events(pygame: Any, frames: Iterator[Sequence[Any]] | None) -> bool:
+    """Post the next frame's synthetic events (headless tests); False once the script ends.
+
+    ``frames`` is ``None`` for a live window: nothing is posted and the loop goes on.
+    """
+    if frames is None:
+        return True
+    batch = next(frames, None)
+    if batch is None:
+        return False
+    for event in batch:
+        pygame.event.post(event)
+    return True
 
 
 class PushTTeleop:
@@ -117,12 +133,8 @@ class PushTTeleop:
         steps: list[TensorDictBase] = []
         self.mouse = None
         while True:
-            if frames is not None:
-                batch = next(frames, None)
-                if batch is None:
-                    break
-                for event in batch:
-                    self.pygame.event.post(event)
+            if not post_scripted_events(self.pygame, frames):
+                break
             command = self._poll()
             if command == "quit":
                 self.quit = True
