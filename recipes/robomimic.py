@@ -302,6 +302,8 @@ def visualise(cfg: DictConfig, trainer: Trainer, planner, make_env, out: Path) -
     log_training_curves(out / "logs", out / "training_curves.rrd")
     plot_training_curves(out / "logs", out / "training_curves.png")
     seeds = test_seeds(e.n_rendered)
+    if not seeds:  # eval.n_rendered=0: curves only
+        return []
     rollouts = collect_rollouts(planner(trainer).multistep(), make_env, seeds, T_o=t.T_o,
                                 max_steps=t.max_steps)
     return [log_robosuite_rollout(rollouts, out / "rerun" / f"eval_seed{seed}.rrd", episode=i,

@@ -88,7 +88,7 @@ presets:
     data: {n_demos: 100}
     model: {n_points: 64, point_embed_dim: 128, down_dims: [32, 64, 128],
             guider_hidden: [256, 256, 128], critic_hidden: [256, 128, 64]}
-    train: {pretrain_steps: 500, actor_steps: 2000, actor_epochs: null, batch_size: 64,
+    train: {pretrain_steps: 1500, actor_steps: 8000, actor_epochs: null, batch_size: 64,
             lr_actor: 0.0003, log_every: 50, ckpt_every: 250, eval_every: 0,
             out_dir: "outputs/robomimic_cpu_${task.name}_${data.dataset}"}
   paper: {}            # the paper's sizes and steps (a GPU job)
