@@ -4,7 +4,8 @@
         [model.point_encoder=none|pointnet_hdp|pointnet|pointnet2|...] [section.key=value ...]
 
 1. demonstrations: the scripted robosuite demonstrators (``recipes/robomimic_dataset.py``;
-   ``ph`` = proficient, ``mh`` = multi-human style), generated where missing (resumable);
+   ``ph`` = proficient, ``mh`` = multi-human style), generated where missing (resumable), or a
+   real robomimic HDF5 file labelled by ``recipes/robomimic_import.py`` (``data.root=<folder>``);
 2. replay buffer of HDP tuples: phased objective contacts (2 fingers, SE(3) object poses)
    labelled on write; min-max normalisation and the object point cloud of each frame (the stored
    object-frame cloud moved with the object pose) on sample;
@@ -176,9 +177,13 @@ def make_data(cfg: DictConfig):
     check_meta(root, cfg)
     # the generator keeps exactly its ``n`` first demos (it deletes the rest): never ask a
     # folder that already holds more for fewer
-    have = int(load_meta(root).get("n_demos", 0)) if (root / "meta.json").exists() else 0
-    generate(root, t.name, DATASETS[d.dataset], max(n, have), data_seed=d.seed,
-             workers=d.workers, log=print if cfg.train.progress else None)
+    meta = load_meta(root) if (root / "meta.json").exists() else {}
+    have = int(meta.get("n_demos", 0))
+    if meta.get("source") == "robomimic_hdf5":  # recipes/robomimic_import.py: nothing to generate
+        n = min(n, have)
+    else:
+        generate(root, t.name, DATASETS[d.dataset], max(n, have), data_seed=d.seed,
+                 workers=d.workers, log=print if cfg.train.progress else None)
     check_meta(root, cfg)
     raw = load_dataset(root)[:n]
     check_dataset(raw, root, cfg)

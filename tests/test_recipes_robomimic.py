@@ -219,3 +219,48 @@ def test_examples():
     for module in (_common, robomimic):
         result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
         assert result.attempted > 0 and result.failed == 0, module.__name__
+
+
+def test_imported_robomimic_file_trains(tmp_path):
+    """A robomimic-layout HDF5 (from a live Can demo) -> robomimic_import.py -> the recipe.
+
+    (Can, not Lift: robosuite draws Lift's cube size per process, so a Lift state replayed in
+    another process touches a slightly different cube.)
+    """
+    import h5py
+    import numpy as np
+
+    from torchrl_hdp.data import load_dataset
+    from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset
+    from torchrl_hdp.experts.robosuite import RobosuiteExpert
+
+    env = make_robosuite("can", seed=0)
+    seeded_reset(env, 1)
+    expert = RobosuiteExpert("can", seed=0)
+    expert.reset(env, 1)
+    states, actions = [], []
+    while not env._check_success() and len(actions) < 300:
+        states.append(env.sim.get_state().flatten())
+        actions.append(expert.act(env))
+        env.step(actions[-1])
+    path = tmp_path / "can_abs.hdf5"
+    with h5py.File(path, "w") as f:
+        f.create_group("data").attrs["env_args"] = json.dumps(
+            {"env_name": "PickPlaceCan", "env_kwargs": {"robots": ["Panda"],
+                                                "controller_configs": {"control_delta": False}}})
+        for i in range(2):  # two copies of the demo: the smoke preset wants 2
+            f[f"data/demo_{i}/states"] = np.array(states)
+            f[f"data/demo_{i}/actions"] = np.array(actions)
+            f[f"data/demo_{i}/obs/object"] = np.zeros((len(actions), 14))
+    root = tmp_path / "can_robomimic"
+    importer = subprocess.run([sys.executable, str(ROOT / "recipes" / "robomimic_import.py"),
+                               str(path), "--out", str(root), "--points", "64"],
+                              capture_output=True, text=True, timeout=600,
+                              env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert importer.returncode == 0, importer.stderr[-3000:]
+    episodes = load_dataset(root)
+    assert len(episodes) == 2 and episodes[0].shape[0] == len(actions)
+    assert episodes[0]["in_contact"].all(-1).any()  # the grasp is in the labels
+    out = run("preset=smoke", "task=can", f"data.root={root}", "train.out_dir=run", cwd=tmp_path)
+    assert "| smoke | can | ph | pointnet_hdp | 20 | 2 | 5 |" in out.stdout
+    assert (tmp_path / "run" / "eval.json").exists()
