@@ -9,9 +9,11 @@ official HDP / Diffusion Policy code runs: ``scheduler.set_timesteps(K)`` then
 DDIM ``set_alpha_to_one=True``, ``steps_offset=0``, η = 0). Both sides draw
 x^K and every per-step noise from one ``torch.Generator`` seeded alike, in the
 same order, so their samples must agree: checked with
-``torch.testing.assert_close`` before any timing. Our Guider rows use the Guider's
-own sampling path (``Guider.denoiser_for``, the first layer's condition and step
-parts computed once per call). Target: ours ≥ 1.5× faster.
+``torch.testing.assert_close`` before any timing. Our side runs the modules' own
+sampling path (``denoiser_for``: the ε-network's ``prepare`` - the Guider MLP's first
+layer and the UNet's FiLM heads split so their condition and step parts are computed
+once per call, the UNet's convolutions as GEMMs on time-major activations - inside
+every timed call). Target: ours ≥ 1.5× faster.
 
 (b) **Diffusion-BC training step.** TorchRL's ``DiffusionActor`` +
 ``DiffusionBCLoss`` vs our ``HDPActorLoss(actor, None, eta=0)`` on the *same*
@@ -42,7 +44,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor, nn
 
-from torchrl_hdp.diffusion import NoiseSchedule, SamplerConfig, sample
+from torchrl_hdp.diffusion import NoiseSchedule, SamplerConfig, ddim_timesteps, sample
 from torchrl_hdp.modules import Actor, Guider
 from torchrl_hdp.objectives import HDPActorLoss
 
@@ -131,23 +133,29 @@ def sampler_cases(quick: bool) -> list[dict]:
         g_cond = guider.condition(obs)
         a_cond = actor.condition(obs, None, contact)
     g_eps = lambda x, k: guider.predict_noise(x, k, g_cond)  # noqa: E731
-    # how our Guider samples: first layer split, cond and step parts computed once per call
-    with torch.inference_mode():
-        g_ddpm = guider.denoiser_for(g_cond)
-        guider.sampler = SamplerConfig("ddim", 10)
-        g_ddim = guider.denoiser_for(g_cond)
     a_eps = lambda x, k: actor.predict_noise(x, k, a_cond)  # noqa: E731
+    # how our modules sample (their denoiser_for): the ε-network's prepare(cond, steps, K) -
+    # the Guider MLP's first layer split, the Actor UNet's FiLM split and GEMM convolutions -
+    # run inside every timed call, as Guider/Actor.sample_from do
+    def setup(net: nn.Module, steps, K: int) -> Callable[[Tensor], Callable]:
+        return lambda cond: net.prepare(cond, list(steps), K)
+
+    a_setup = setup(actor.denoiser, range(10), 10)
+    g_ddpm = setup(guider.denoiser, range(100), 100)
+    g_ddim = setup(guider.denoiser, ddim_timesteps(100, 10), 100)
     size = "tiny" if quick else "paper-size"
     return [
-        dict(label=f"Actor ({size} UNet), DDPM 10 steps", eps=a_eps, shape=(1, 16, 2),
+        dict(label=f"Actor ({size} UNet), DDPM 10 steps", eps=a_eps, setup=a_setup,
+             cond=a_cond, shape=(1, 16, 2),
              schedule=actor.schedule, config=SamplerConfig("ddpm"), steps=10),
-        dict(label=f"Actor ({size} UNet), DDIM 10 of K=10", eps=a_eps, shape=(1, 16, 2),
+        dict(label=f"Actor ({size} UNet), DDIM 10 of K=10", eps=a_eps, setup=a_setup,
+             cond=a_cond, shape=(1, 16, 2),
              schedule=actor.schedule, config=SamplerConfig("ddim", 10), steps=10),
-        dict(label=f"Guider ({size} MLP), DDPM 100 steps", eps=g_eps, eps_ours=g_ddpm,
-             shape=(1, 3),
+        dict(label=f"Guider ({size} MLP), DDPM 100 steps", eps=g_eps, setup=g_ddpm,
+             cond=g_cond, shape=(1, 3),
              schedule=guider.schedule, config=SamplerConfig("ddpm"), steps=100),
-        dict(label=f"Guider ({size} MLP), DDIM 10 of K=100", eps=g_eps, eps_ours=g_ddim,
-             shape=(1, 3),
+        dict(label=f"Guider ({size} MLP), DDIM 10 of K=100", eps=g_eps, setup=g_ddim,
+             cond=g_cond, shape=(1, 3),
              schedule=guider.schedule, config=SamplerConfig("ddim", 10), steps=10),
     ]
 
@@ -156,7 +164,8 @@ def bench_sampler(case: dict, repeats: int) -> dict:
     sched = diffusers_scheduler(case["config"].kind, case["schedule"].num_steps)
 
     def ours(seed: int = 0) -> Tensor:
-        return sample(case.get("eps_ours", case["eps"]), case["shape"], case["schedule"],
+        eps = case["setup"](case["cond"])  # the per-call preparation is part of our time
+        return sample(eps, case["shape"], case["schedule"],
                       case["config"], generator=torch.Generator().manual_seed(seed))
 
     def peer(seed: int = 0) -> Tensor:
@@ -318,10 +327,12 @@ def main(argv: list[str] | None = None) -> str:
         "`DDIMScheduler(..., set_alpha_to_one=True, steps_offset=0)`, η = 0; x^K and every "
         "per-step noise come from one generator seeded alike on both sides, and the samples are "
         f"asserted equal (`assert_close`, atol = rtol = {SAMPLE_ATOL:g}) for 3 seeds. "
-        "The Guider rows time our Guider's own sampling path (`Guider.denoiser_for`: the MLP's "
-        "first layer split so its condition and step parts are computed once per call, not "
-        "once per step) against the diffusers loop calling the plain MLP; same weights, same "
-        "samples. "
+        "Our side times the modules' own sampling path (`denoiser_for` -> the ε-network's "
+        "`prepare`, run inside every timed call: the Guider MLP's first layer and the UNet's "
+        "FiLM heads split so their condition and step parts are computed once per call, not "
+        "once per step; the UNet's convolutions as one GEMM each on time-major activations, "
+        "`torchrl_hdp/nets/unet1d_inference.py`) against the diffusers loop calling the plain "
+        "module; same weights, same samples. "
         "(b) TorchRL's `DiffusionActor` only takes a score network on flat "
         "[noisy action, observation, t] vectors and a linear β schedule, so it cannot wrap our "
         "Actor's UNet; the closest equal setup is used instead: the same MLP (TorchRL's default "

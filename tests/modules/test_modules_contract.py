@@ -107,7 +107,14 @@ def test_observation_encoder_runs_once_per_policy_call():
 
     guider.encoder.register_forward_hook(counter("guider"))
     actor.encoder.register_forward_hook(counter("actor"))
-    actor.denoiser.register_forward_hook(counter("denoiser"))
+    # the Actor samples through its UNet's prepared form: count the steps it runs
+    prepare = actor.denoiser.prepare
+
+    def counted_prepare(*args):
+        fn, tick = prepare(*args), counter("denoiser")
+        return lambda x, k: (tick(), fn(x, k))[1]
+
+    actor.denoiser.prepare = counted_prepare
     HDPPolicy(guider, actor, T_a=4)(make_td((2,), pc=True).exclude("objective_contact"))
     # one encoder call each, K denoiser calls (10 actor steps by default)
     assert calls == {"guider": 1, "actor": 1, "denoiser": 10}

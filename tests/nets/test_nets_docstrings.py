@@ -4,10 +4,12 @@ import doctest
 
 import pytest
 
-from torchrl_hdp.nets import embeddings, mlp, pointnet, unet1d
+from torchrl_hdp.nets import embeddings, mlp, pointnet, unet1d, unet1d_inference
+
+MODULES = [embeddings, mlp, pointnet, unet1d, unet1d_inference]
 
 
-@pytest.mark.parametrize("module", [embeddings, mlp, pointnet, unet1d], ids=lambda m: m.__name__)
+@pytest.mark.parametrize("module", MODULES, ids=lambda m: m.__name__)
 def test_docstring_examples(module):
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.failed == 0

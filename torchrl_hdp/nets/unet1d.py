@@ -9,12 +9,13 @@ objective contact and the diffusion step enter every residual block through FiLM
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import Tensor, nn
 
 from torchrl_hdp.nets.embeddings import DiffusionStepEncoder, as_timestep_batch
+from torchrl_hdp.nets.unet1d_inference import prepare_unet
 
 __all__ = ["Conv1dBlock", "ConditionalResidualBlock1D", "ConditionalUnet1D"]
 
@@ -246,6 +247,24 @@ class ConditionalUnet1D(nn.Module):
                 f"horizon T={T} must be divisible by {div} "
                 f"({n_down} down-samplings for down_dims={self.down_dims})"
             )
+
+    def prepare(
+        self, global_cond: Tensor | None, steps: Sequence[int], num_steps: int
+    ) -> Callable[[Tensor, Tensor], Tensor]:
+        """``(x, k) -> ε̂`` for a fixed ``global_cond``, for sampling loops that visit ``steps``.
+
+        The FiLM heads' condition part is computed once here and their step part once per
+        visited step; convolutions run as GEMMs on time-major activations
+        (:mod:`torchrl_hdp.nets.unet1d_inference`). Equal to :meth:`forward` up to float
+        rounding; differentiable.
+
+        Example:
+            >>> net = ConditionalUnet1D(input_dim=2, global_cond_dim=8, down_dims=(16, 32))
+            >>> g, x, k = torch.randn(3, 8), torch.randn(3, 16, 2), torch.full((3,), 4)
+            >>> torch.allclose(net.prepare(g, [4], 10)(x, k), net(x, k, g), atol=1e-5)
+            True
+        """
+        return prepare_unet(self, global_cond, steps, num_steps)
 
     def forward(
         self,

@@ -1,0 +1,199 @@
+"""A sampling-loop form of :class:`~torchrl_hdp.nets.unet1d.ConditionalUnet1D` (same function).
+
+Two things make the plain module slow inside a denoising loop at small batch on CPU:
+
+* every step recomputes each residual block's FiLM head ``Linear(Mish(cat(step_emb(k), g)))``
+  although only the step part changes: the head is linear after the elementwise Mish, so it
+  splits into a ``g`` part computed once per call and a step part computed once per visited
+  step (a table lookup per step);
+* at batch 1 PyTorch's ``conv1d`` picks its generic im2col kernel for the short (4-16 step)
+  sequences, which costs several times the matrix product it amounts to (bench_profiles:
+  ``_slow_conv2d_forward``, 65 % of a planning call). Here activations stay time-major
+  ``(B, T, C)``; a convolution of kernel ``K`` is one ``addmm`` of the ``(B*T, C*K)`` windows
+  (an overlapping strided view of the padded input, gathered in the weight's own order) with
+  the stored weight, never copied; the transposed up-sampling convolution is one matrix
+  product and two shifted adds.
+
+Everything is plain differentiable torch, so the result also carries gradients when asked
+(the iterative-denoising ablation). Equal to the module's ``forward`` up to float rounding
+(tests/nets/test_unet1d_inference.py checks float64 agreement to 1e-10).
+
+Example:
+    >>> from torchrl_hdp.nets import ConditionalUnet1D
+    >>> net = ConditionalUnet1D(input_dim=2, global_cond_dim=8, down_dims=(16, 32))
+    >>> g, x, k = torch.randn(3, 8), torch.randn(3, 16, 2), torch.full((3,), 4)
+    >>> fn = net.prepare(g, steps=[4, 2], num_steps=10)
+    >>> torch.allclose(fn(x, k), net(x, k, g), atol=1e-5)
+    True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+if TYPE_CHECKING:
+    from torchrl_hdp.nets.unet1d import ConditionalResidualBlock1D, ConditionalUnet1D
+
+__all__ = ["prepare_unet"]
+
+
+def _conv_weight(conv: nn.Conv1d) -> tuple[Tensor, Tensor | None, int, int, int]:
+    """``(weight (C_out, C_in*K) - a view, no copy -, bias, K, stride, padding)`` of a Conv1d."""
+    w = conv.weight  # (C_out, C_in, K)
+    return w.reshape(w.shape[0], -1), conv.bias, w.shape[-1], conv.stride[0], conv.padding[0]
+
+
+def _conv(x: Tensor, spec: tuple) -> Tensor:
+    """Conv1d on time-major ``x`` (B, T, C): one GEMM of the strided windows.
+
+    Window ``(b, t)`` holds ``x_pad[b, t*stride + j, c]`` at ``(c, j)``, the weight's own
+    ``(C_in, K)`` order, so the weight is used as it is stored.
+    """
+    w, b, K, stride, pad = spec
+    B, T, C = x.shape
+    if K == 1:
+        out = x.reshape(B * T, C) @ w.t()
+        return (out + b if b is not None else out).view(B, T, -1)
+    xp = F.pad(x, (0, 0, pad, pad))
+    T_out = (T + 2 * pad - K) // stride + 1
+    cols = xp.as_strided((B, T_out, C, K), ((T + 2 * pad) * C, stride * C, 1, C))
+    cols = cols.reshape(B * T_out, C * K)
+    out = torch.addmm(b, cols, w.t()) if b is not None else cols @ w.t()
+    return out.view(B, T_out, -1)
+
+
+def _upsample(x: Tensor, spec: tuple) -> Tensor:
+    """ConvTranspose1d(C, C, 4, stride 2, padding 1) on time-major ``x``: length T -> 2T.
+
+    Output position ``o = 2 i - 1 + k`` receives input ``i`` through tap ``k``: even
+    ``o = 2m`` from taps 1 (i = m) and 3 (i = m - 1), odd ``o = 2m + 1`` from taps 2 (i = m) and
+    0 (i = m + 1).
+    """
+    w, b = spec  # w: (C_in, C_out * 4), the stored layout
+    B, T, C = x.shape
+    y = (x.reshape(B * T, C) @ w).view(B, T, -1, 4)
+    zero = y.new_zeros(B, 1, y.shape[2])
+    even = y[..., 1] + torch.cat((zero, y[:, :-1, :, 3]), 1)
+    odd = y[..., 2] + torch.cat((y[:, 1:, :, 0], zero), 1)
+    return torch.stack((even, odd), 2).reshape(B, 2 * T, -1) + b
+
+
+def _group_norm_mish(x: Tensor, gn: nn.GroupNorm) -> Tensor:
+    """Mish(GroupNorm(x)) on time-major ``x`` (statistics over time and each group's channels)."""
+    B, T, C = x.shape
+    xg = x.view(B, T, gn.num_groups, C // gn.num_groups)
+    var, mean = torch.var_mean(xg, dim=(1, 3), unbiased=False, keepdim=True)
+    y = ((xg - mean) * torch.rsqrt(var + gn.eps)).view(B, T, C)
+    return F.mish(torch.addcmul(gn.bias, y, gn.weight))
+
+
+class _Block:
+    """One residual block with its FiLM head split into a per-call and a per-step part."""
+
+    def __init__(self, block: ConditionalResidualBlock1D, g_mish: Tensor | None,
+                 step_mish: Tensor, visited: Tensor, num_steps: int) -> None:
+        self.convs = [(_conv_weight(b.block[0]), b.block[1]) for b in block.blocks]
+        self.residual = (_conv_weight(block.residual_conv)
+                         if isinstance(block.residual_conv, nn.Conv1d) else None)
+        self.scale = block.cond_predict_scale
+        self.C = block.out_channels
+        lin: nn.Linear = block.cond_encoder[1]
+        d = step_mish.shape[-1]
+        w_step, w_g = lin.weight.split([d, lin.in_features - d], dim=1)
+        # Linear(Mish(cat(e, g))) = W_e Mish(e) + W_g Mish(g) + b: Mish is elementwise
+        self.g_part = lin.bias if g_mish is None else torch.addmm(lin.bias, g_mish, w_g.t())
+        table = step_mish.new_zeros(num_steps, lin.out_features)
+        self.table = table.index_copy(0, visited, step_mish @ w_step.t())
+
+    def __call__(self, x: Tensor, k: Tensor) -> Tensor:
+        film = (self.g_part + self.table.index_select(0, k)).unsqueeze(1)  # (B, 1, F)
+        (c0, gn0), (c1, gn1) = self.convs
+        h = _group_norm_mish(_conv(x, c0), gn0)
+        if self.scale:
+            h = torch.addcmul(film[..., self.C:], film[..., : self.C], h)
+        else:
+            h = h + film
+        h = _group_norm_mish(_conv(h, c1), gn1)
+        return h + (x if self.residual is None else _conv(x, self.residual))
+
+
+def prepare_unet(
+    net: ConditionalUnet1D, global_cond: Tensor | None, steps: Sequence[int], num_steps: int
+) -> Callable[[Tensor, Tensor], Tensor]:
+    """``(x (B, T, A), k (B,)) -> ε̂`` equal to ``net(x, k, global_cond)``, for the steps given.
+
+    ``global_cond`` is fixed for the whole loop (``None`` for an unconditional net); ``steps``
+    are the diffusion steps the sampler will query (others are not in the step table);
+    ``num_steps`` is K. See the module docstring for what is precomputed.
+
+    Example:
+        >>> from torchrl_hdp.nets import ConditionalUnet1D
+        >>> net = ConditionalUnet1D(input_dim=2, global_cond_dim=0, down_dims=(16,))
+        >>> fn = prepare_unet(net, None, steps=range(5), num_steps=5)
+        >>> fn(torch.zeros(1, 8, 2), torch.tensor([3])).shape
+        torch.Size([1, 8, 2])
+    """
+    if global_cond is not None and global_cond.ndim != 2:
+        raise ValueError(f"global_cond must have shape (B, {net.global_cond_dim}), "
+                         f"got {tuple(global_cond.shape)}")
+    if net.global_cond_dim and (global_cond is None or global_cond.shape[-1] !=
+                                net.global_cond_dim):
+        shape = None if global_cond is None else tuple(global_cond.shape)
+        raise ValueError(f"global_cond of shape (B, {net.global_cond_dim}) is required, "
+                         f"got {shape}")
+    dtype = net.final_conv[1].weight.dtype
+    device = net.final_conv[1].weight.device
+    visited = torch.as_tensor(sorted({int(k) for k in steps}), device=device)
+    if len(visited) and (visited.min() < 0 or visited.max() >= num_steps):
+        raise ValueError(f"steps must lie in [0, {num_steps}), got {visited.tolist()}")
+    step_mish = F.mish(net.diffusion_step_encoder(visited).to(dtype))
+    g_mish = (F.mish(global_cond.to(dtype))
+              if global_cond is not None and net.global_cond_dim else None)
+
+    def block(b: ConditionalResidualBlock1D) -> _Block:
+        return _Block(b, g_mish, step_mish, visited, num_steps)
+
+    down = [([block(b) for b in level["blocks"]],
+             None if isinstance(level["downsample"], nn.Identity)
+             else _conv_weight(level["downsample"]))
+            for level in net.down_modules]
+    mid = [block(b) for b in net.mid_modules]
+    up = []
+    for level in net.up_modules:
+        t = level["upsample"]  # ConvTranspose1d: weight (C_in, C_out, 4)
+        up.append(([block(b) for b in level["blocks"]],
+                   (t.weight.reshape(t.weight.shape[0], -1), t.bias)))
+    head_block, head_out = net.final_conv
+    head = (_conv_weight(head_block.block[0]), head_block.block[1], _conv_weight(head_out))
+    horizon_ok: set[int] = set()
+
+    def denoise(x: Tensor, k: Tensor) -> Tensor:
+        B, T, _ = x.shape
+        if T not in horizon_ok:
+            net.check_horizon(T)
+            horizon_ok.add(T)
+        k = k.reshape(-1).expand(B) if k.numel() == 1 else k.reshape(-1)
+        h = x.to(dtype)
+        skips = []
+        for blocks, downsample in down:
+            for b in blocks:
+                h = b(h, k)
+            skips.append(h)
+            if downsample is not None:
+                h = _conv(h, downsample)
+        for b in mid:
+            h = b(h, k)
+        for blocks, upsample in up:
+            h = torch.cat((h, skips.pop()), dim=-1)
+            for b in blocks:
+                h = b(h, k)
+            h = _upsample(h, upsample)
+        conv, gn, out = head
+        return _conv(_group_norm_mish(_conv(h, conv), gn), out)
+
+    return denoise
