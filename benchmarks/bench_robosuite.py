@@ -2,17 +2,19 @@
 
 Every loop replays the same pre-drawn absolute pose targets (uniform within +-5 cm of the start
 pose, the start orientation, gripper open/closed at random every 20 steps), 20 Hz control, no
-renderer. Rows per task:
+renderer. Rows per task, each with robosuite's own controller (``fast_control=False``) and with
+:mod:`torchrl_hdp.envs.robosuite_fast` (``fast_control=True``, the default):
 
 * raw robosuite: ``env.step(a7)`` on :func:`~torchrl_hdp.envs.robosuite_sim.make_robosuite`
   (robosuite computes its own observation dict, nothing else);
 * ``RobosuiteEnv`` without / with the 1024-point cloud, through TorchRL's ``step_and_maybe_reset``
   (10-D action conversion, contacts, fingers, output TensorDict).
 
-Repeats are interleaved (raw, env, env + cloud, raw, ...) so machine load hits all alike.
+Repeats are interleaved (raw slow, raw fast, env slow, env fast, cloud slow, cloud fast, raw
+slow, ...) so machine load hits all alike.
 
 Run:
-    OMP_NUM_THREADS=1 python benchmarks/bench_robosuite.py --steps 200 --repeats 5
+    OMP_NUM_THREADS=1 python benchmarks/bench_robosuite.py --steps 200 --repeats 3
 
 Example:
     >>> raw_steps_per_s("lift", 5) > 0  # doctest: +SKIP
@@ -43,6 +45,7 @@ from torchrl_hdp.envs.rotation import quat_to_axis_angle, robosuite_to_action10 
 
 TASKS = ("lift", "can", "square")
 TARGET_STEPS_PER_S = 100  # issue 7: >= 100 steps/s state-only
+KINDS = ("raw", "env", "pc")  # raw robosuite, RobosuiteEnv, RobosuiteEnv + point cloud
 
 
 def _targets(start_pose: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
@@ -93,9 +96,13 @@ def env_steps_per_s(env: RobosuiteEnv, n: int) -> tuple[float, float]:
 
 
 def _stats(xs: list[tuple[float, float]]) -> str:
-    wall, cpu = [x[0] for x in xs], [x[1] for x in xs]
-    return (f"{statistics.median(wall):.0f} | {min(wall):.0f} | {max(wall):.0f} | "
-            f"{statistics.median(cpu):.0f}")
+    """``median | min | max`` of the wall steps/s of one loop's repeats."""
+    wall = [x[0] for x in xs]
+    return f"{statistics.median(wall):.0f} | {min(wall):.0f} | {max(wall):.0f}"
+
+
+def _median_cpu(xs: list[tuple[float, float]]) -> float:
+    return statistics.median(x[1] for x in xs)
 
 
 def main() -> None:
@@ -118,21 +125,25 @@ def main() -> None:
 
     loops = {}
     for task in args.tasks:
-        raw = make_robosuite(task, seed=0, horizon=args.steps + 10)
-        env = RobosuiteEnv(task, seed=0, point_cloud=False, max_steps=args.steps + 10)
-        env_pc = RobosuiteEnv(task, seed=0, n_points=1024, max_steps=args.steps + 10)
-        raw_steps_per_s(task, 20, raw)  # warm-up (numba compiles robosuite's kernels once)
-        env_steps_per_s(env, 20)
-        env_steps_per_s(env_pc, 20)
-        loops[task] = (raw, env, env_pc)
-    res = {t: {"raw": [], "env": [], "pc": []} for t in args.tasks}
+        for fast in (False, True):
+            n = args.steps + 10
+            raw = make_robosuite(task, seed=0, horizon=n, fast_control=fast)
+            env = RobosuiteEnv(task, seed=0, point_cloud=False, max_steps=n, fast_control=fast)
+            env_pc = RobosuiteEnv(task, seed=0, n_points=1024, max_steps=n, fast_control=fast)
+            raw_steps_per_s(task, 20, raw)  # warm-up (numba compiles / loads its kernels once)
+            env_steps_per_s(env, 20)
+            env_steps_per_s(env_pc, 20)
+            loops[task, fast] = {"raw": raw, "env": env, "pc": env_pc}
+    res = {(t, f, k): [] for t in args.tasks for f in (False, True) for k in KINDS}
     t_start = time.perf_counter()
     for _ in range(args.repeats):
         for task in args.tasks:
-            raw, env, env_pc = loops[task]
-            res[task]["raw"].append(raw_steps_per_s(task, args.steps, raw))
-            res[task]["env"].append(env_steps_per_s(env, args.steps))
-            res[task]["pc"].append(env_steps_per_s(env_pc, args.steps))
+            for kind in KINDS:
+                for fast in (False, True):
+                    loop = loops[task, fast][kind]
+                    rate = (raw_steps_per_s(task, args.steps, loop) if kind == "raw"
+                            else env_steps_per_s(loop, args.steps))  # fmt: skip
+                    res[task, fast, kind].append(rate)
     wall = time.perf_counter() - t_start
     load = os.getloadavg() if hasattr(os, "getloadavg") else ("?",) * 3
 
@@ -150,36 +161,48 @@ def main() -> None:
         f"repeats of {args.steps} steps per loop, {wall:.0f} s timed in all",
         "- policy: pre-drawn absolute targets within +-5 cm of the start pose, gripper toggled "
         "at random every 20 steps",
+        "- robosuite control: `fast_control=False`, robosuite's Python controller on all 25 "
+        "substeps; fast control: `fast_control=True` (the default), "
+        "`torchrl_hdp.envs.robosuite_fast`: robosuite's own policy step, the other 24 substeps' "
+        "OSC torques in one jitted call (the same `data.ctrl`, bit for bit)",
         "",
-        "| task | loop | steps/s median | min | max | steps per CPU-s median | env / raw "
-        "(median of per-repeat wall ratios) |",
-        "|---|---|---|---|---|---|---|",
+        "| task | loop | robosuite control: steps/s median | min | max | fast control: steps/s "
+        "median | min | max | fast / robosuite (median of per-repeat wall ratios) | steps per "
+        "CPU-s median, robosuite / fast |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for task in args.tasks:
-        r = res[task]
-        for key, label in (("raw", "raw robosuite `env.step`"),
-                           ("env", "`RobosuiteEnv`, no point cloud"),
-                           ("pc", "`RobosuiteEnv` + 1024-point cloud")):  # fmt: skip
-            ratio = "" if key == "raw" else (
-                f"{statistics.median(a[0] / b[0] for a, b in zip(r[key], r['raw'])):.2f}"
-            )
-            lines.append(f"| {names[task]} | {label} | {_stats(r[key])} | {ratio} |")
+        for kind, label in (("raw", "raw robosuite `env.step`"),
+                            ("env", "`RobosuiteEnv`, no point cloud"),
+                            ("pc", "`RobosuiteEnv` + 1024-point cloud")):  # fmt: skip
+            slow, fast = res[task, False, kind], res[task, True, kind]
+            ratio = statistics.median(b[0] / a[0] for a, b in zip(slow, fast))
+            cpu = f"{_median_cpu(slow):.0f} / {_median_cpu(fast):.0f}"
+            lines.append(f"| {names[task]} | {label} | {_stats(slow)} | {_stats(fast)} | "
+                         f"{ratio:.2f} | {cpu} |")  # fmt: skip
     lines += [
         "",
-        "| target check | median wall steps/s | target | met |",
-        "|---|---|---|---|",
+        "| target check (fast control, state only) | median wall steps/s, no cloud | + point "
+        "cloud | target | met |",
+        "|---|---|---|---|---|",
     ]
     for task in args.tasks:
-        med = statistics.median(x[0] for x in res[task]["pc"])
-        lines.append(f"| {names[task]}, `RobosuiteEnv` + point cloud, state only | {med:.0f} | "
-                     f"≥ {TARGET_STEPS_PER_S} | {'yes' if med >= TARGET_STEPS_PER_S else 'no'} |")
+        env_med = statistics.median(x[0] for x in res[task, True, "env"])
+        pc_med = statistics.median(x[0] for x in res[task, True, "pc"])
+        met = "yes" if min(env_med, pc_med) >= TARGET_STEPS_PER_S else "no"
+        label = f"{names[task]}, `RobosuiteEnv` with fast control, without / with point cloud"
+        lines.append(f"| {label} | {env_med:.0f} | {pc_med:.0f} | ≥ {TARGET_STEPS_PER_S} | {met} |")
     lines += [
         "",
-        "robosuite's own step dominates: each 20 Hz step runs the Python OSC controller and "
-        "MuJoCo 25 times. The wrapper adds the 10-D -> axis-angle conversion, the contact-list "
-        "scan, the finger and object poses, the point-cloud transform and TorchRL's step "
-        "machinery. Steps per CPU-second (this process's CPU time) is what one unshared core "
-        "would give; wall steps/s also carries the other jobs' load on the 2 shared cores.",
+        "With robosuite's own control each 20 Hz step runs the Python OSC controller and MuJoCo "
+        "25 times, and the controller dominates. The fast path keeps robosuite's policy step "
+        "(goal, gripper ramp, proprioceptive buffers) and computes the other 24 substeps' "
+        "torques with the same arithmetic in one numba call; what is left is MuJoCo's physics, "
+        "robosuite's observables and the wrapper's own work (the 10-D -> axis-angle conversion, "
+        "the contact-list scan, the finger and object poses, the point-cloud transform and "
+        "TorchRL's step machinery). Steps per CPU-second (this process's CPU time) is what one "
+        "unshared core would give; wall steps/s also carries the other jobs' load on the 2 "
+        "shared cores.",
         "",
     ]
     text = "\n".join(lines)

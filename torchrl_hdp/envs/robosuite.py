@@ -105,6 +105,9 @@ class RobosuiteEnv(EnvBase):
         camera_names / camera_size: robosuite cameras and their square image size.
         max_steps: steps before ``truncated`` (the paper's Can/Square: 400).
         robot / controller: only ``"Panda"`` / ``"OSC_POSE"``; anything else raises ``ValueError``.
+        fast_control: run the substeps between policy steps through
+            :mod:`~torchrl_hdp.envs.robosuite_fast` (robosuite's OSC arithmetic in one jitted
+            call, the same ``data.ctrl``); ``False``: robosuite's own Python controller.
         device: torch device of the outputs.
         **robosuite_kwargs: passed to ``robosuite.make``.
 
@@ -130,6 +133,7 @@ class RobosuiteEnv(EnvBase):
         max_steps: int = 400,
         robot: str = "Panda",
         controller: str = "OSC_POSE",
+        fast_control: bool = True,
         device: torch.device | str | None = "cpu",
         **robosuite_kwargs: Any,
     ) -> None:
@@ -151,7 +155,7 @@ class RobosuiteEnv(EnvBase):
         self.robosuite_env = sim = rs.make_robosuite(
             task, seed=0, absolute=absolute, horizon=self.max_steps, camera=camera,
             camera_names=self.camera_names, camera_size=camera_size, robot=robot,
-            controller=controller, **robosuite_kwargs,
+            controller=controller, fast_control=fast_control, **robosuite_kwargs,
         )  # fmt: skip
         # Per-step state lives in a plain object (nn.Module.__setattr__ is slow, see PushTEnv).
         ep = self._ep = _EpisodeState()

@@ -80,6 +80,7 @@ def make_robosuite(
     controller: str = "OSC_POSE",
     control_freq: int = 20,
     hard_reset: bool = False,
+    fast_control: bool = True,
     **kwargs: Any,
 ):
     """Build a robosuite environment for one of :data:`TASKS` and reset it.
@@ -103,6 +104,14 @@ def make_robosuite(
     draws both from numpy's global generator; :func:`seeded_reset` seeds it and restores the
     global state afterwards). ``hard_reset=False`` (default) keeps one MuJoCo model across resets
     (robosuite's default, ``True``, rebuilds it every reset and costs ~1 s).
+
+    ``fast_control=True`` (default) installs :mod:`torchrl_hdp.envs.robosuite_fast` on the env:
+    the substeps between policy steps (24 of 25 at 20 Hz) compute robosuite's OSC torques in one
+    jitted call instead of robosuite's Python controller stack (same arithmetic: the same
+    ``data.ctrl``, bit for bit in ``tests/envs/test_robosuite_fast.py``; ~2.5x the raw step
+    rate, see ``benchmarks/results/robosuite_env.md``). ``False`` runs robosuite's own controller
+    on every substep. A configuration the fast path does not cover (e.g.
+    ``lite_physics=False``) raises ``ValueError`` with ``fast_control=True``.
 
     Raises ``ValueError`` for an unsupported task, robot or controller.
 
@@ -155,6 +164,10 @@ def make_robosuite(
         **kwargs,
     )
     seeded_reset(env, seed)
+    if fast_control:
+        from torchrl_hdp.envs.robosuite_fast import install_fast_control
+
+        install_fast_control(env)
     return env
 
 
