@@ -294,7 +294,8 @@ class HDPActorLoss(LazyInKeys, LossModule):
 
         schedule = self.schedule
         use_q = float(self.eta) != 0.0
-        with self.actor_network_params.to_module(self.actor_network):
+        # the params are the module's own Parameters: the plain swap (TorchRL's DiffusionBCLoss too)
+        with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
             net = self.actor_network
             kwargs = {}
             if self._use_pc:

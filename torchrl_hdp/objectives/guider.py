@@ -143,7 +143,8 @@ class GuiderLoss(LazyInKeys, LossModule):
         k = schedule.sample_timesteps((n,), device=contact.device)  # random k per sample
         noise = torch.randn_like(contact)
         c_k = schedule.add_noise(contact, k, noise)  # eq. 32
-        with self.guider_network_params.to_module(self.guider_network):
+        # its own Parameters: the plain swap, as TorchRL's DiffusionBCLoss does
+        with self.guider_network_params.to_module(self.guider_network, preserve_module_state=False):
             cond = self.guider_network.condition(obs, pc) if self._use_pc else (
                 self.guider_network.condition(obs))
             eps = self.guider_network.predict_noise(c_k, k, cond)
