@@ -300,6 +300,19 @@ def test_seeds_reproduce_the_initial_placement():
     assert np.random.rand() == expected
 
 
+@pytest.mark.parametrize("task", ["can", "square"])
+def test_reset_object_state_holds_the_object_position(task):
+    """robosuite's own reset dict has a zero object-state for Can/Square; ours is filled."""
+    td = RobosuiteEnv(task, seed=3, point_cloud=False).reset()
+    state, pos = td["object_state"].numpy(), td["object_pose"][:3].numpy()
+    eef = td["eef_pose"][:3].numpy()
+    # robosuite 1.5.1 orders it [object in the gripper frame: pos, quat | object pos, quat]
+    np.testing.assert_allclose(state[7:10], pos, atol=1e-6)
+    # the relative position is expressed in robosuite's gripper frame: compare its length
+    assert abs(np.linalg.norm(state[:3]) - np.linalg.norm(pos - eef)) < 1e-5
+    assert abs(np.linalg.norm(state[3:7]) - 1.0) < 1e-5  # a unit quaternion, not zeros
+
+
 def _hold(td) -> torch.Tensor:
     pose = td["eef_pose"].double().numpy()
     return _act(pose[:3] + [0.0, 0.0, -0.01], pose[3:], 1.0)

@@ -189,13 +189,17 @@ def seeded_reset(env, seed: int | None) -> dict[str, np.ndarray]:
 
     robosuite 1.5.1's placement samplers and robot initialisation noise call ``np.random``
     directly, so this is what makes a seed reproduce the initial object placement. ``None``:
-    an unseeded reset. Returns robosuite's observation dict.
+    an unseeded reset. Returns robosuite's observation dict, read a second time: on the reset
+    pass, robosuite 1.5.1 computes PickPlace's and NutAssembly's object observables before the
+    gripper pose they depend on is in its cache, so its own reset dict has an all-zero
+    ``object-state`` for Can and Square.
 
     Example:
         >>> obs = seeded_reset(env, 3)  # doctest: +SKIP
     """
     with _numpy_global_seed(seed):
-        return env.reset()
+        env.reset()
+    return env._get_observations(force_update=True)
 
 
 def task_object(env):
