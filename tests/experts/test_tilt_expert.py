@@ -1,8 +1,10 @@
-"""Tilt demonstrator, push phase: the box ends flat against the wall, still lying on the table.
+"""Tilt demonstrator: the push ends flat against the wall; the tilt raises the far end and holds it.
 
 Expectations come from MuJoCo's model and data by *name* (``box_g0`` corners from ``geom_xpos`` /
-``geom_xmat`` / ``geom_size``, the contact list's ``box_g0`` / ``wall_collision`` pairs) and the
-wall plane y = 0.30, not from the demonstrator's own helpers.
+``geom_xmat`` / ``geom_size``, the contact list's ``box_g0`` / ``wall_collision`` /
+``table_collision`` / finger-geom pairs) and the wall plane y = 0.30, not from the
+demonstrator's own helpers. The demonstrator does not pinch or lift yet (see
+``benchmarks/results/tilt.md``), so nothing here checks the env's success flag.
 """
 
 from __future__ import annotations
@@ -17,7 +19,13 @@ mujoco = pytest.importorskip("mujoco")
 
 from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset  # noqa: E402
 from torchrl_hdp.experts import tilt as tilt_expert  # noqa: E402
-from torchrl_hdp.experts.tilt import PUSH_PHASES, PushToWall  # noqa: E402
+from torchrl_hdp.experts.tilt import (  # noqa: E402
+    PHASE_NAMES,
+    PUSH_PHASES,
+    TILT_PHASES,
+    PushToWall,
+    TiltExpert,
+)
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::DeprecationWarning")
 
@@ -101,10 +109,113 @@ def test_push_flush_rate_over_seeds():
     assert flush >= 19
 
 
+def _contact_names(env) -> set[frozenset]:
+    m, d = env.sim.model._model, env.sim.data._data
+    return {
+        frozenset((m.geom(int(d.contact[k].geom1)).name, m.geom(int(d.contact[k].geom2)).name))
+        for k in range(d.ncon)
+    }
+
+
+def _tilt_deg(env) -> float:
+    """Angle of the box's thinnest axis from vertical, from ``box_g0``'s geom frame and size."""
+    m, d = env.sim.model._model, env.sim.data._data
+    g = m.geom("box_g0").id
+    thin = int(np.argmin(m.geom_size[g]))
+    axis = d.geom_xmat[g].reshape(3, 3)[:, thin]
+    return float(np.degrees(np.arccos(min(1.0, abs(axis[2])))))
+
+
+def _run_tilt(env, seed: int, max_steps: int = 300) -> tuple[TiltExpert, int]:
+    seeded_reset(env, seed)
+    expert = TiltExpert()
+    expert.reset(env, seed)
+    steps = 0
+    while not expert.done and steps < max_steps:
+        env.step(expert.act(env))
+        steps += 1
+    return expert, steps
+
+
+def _assert_tilted_and_held(env) -> None:
+    m, d = env.sim.model._model, env.sim.data._data
+    g = m.geom("box_g0").id
+    assert _tilt_deg(env) > 40.0
+    assert _corners(env)[:, 2].max() > TABLE_TOP + 0.05
+    # tilted about the wall's direction (x), far (robot-side) end up: the box axis that is neither
+    # the thin one nor along x, taken pointing up, points toward the robot (-y) or straight up
+    rot = d.geom_xmat[g].reshape(3, 3)
+    thin = int(np.argmin(m.geom_size[g]))
+    k = min((i for i in range(3) if i != thin), key=lambda i: abs(rot[0, i]))
+    up = rot[:, k] * np.sign(rot[2, k])
+    assert up[1] < 0.05 and abs(rot[0, k]) < 0.2
+    pairs = _contact_names(env)
+    # it rests on the table or the wall (not lifted), and a finger of the closed gripper holds it
+    arena = {frozenset(("box_g0", "table_collision")), frozenset(("box_g0", "wall_collision"))}
+    assert pairs & arena
+    parts = ("collision", "pad_collision")
+    fingers = {f"gripper0_right_finger{i}_{part}" for i in (1, 2) for part in parts}
+    assert any(frozenset(("box_g0", f)) in pairs for f in fingers)
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_tilt_raises_the_far_end_and_holds_it(seed):
+    env = make_robosuite("tilt", seed=seed)
+    expert, steps = _run_tilt(env, seed)
+    assert expert.done and expert.tilt.reached and steps < 200
+    _assert_tilted_and_held(env)
+    # phases approach -> descend -> push -> tilt -> hold, in order, each at least once
+    assert sorted(set(expert.phase)) == list(range(len(TILT_PHASES)))
+    assert expert.phase == sorted(expert.phase) and PHASE_NAMES[expert.phase[-1]] == "hold"
+    assert len(expert.phase) == steps
+
+
+def test_tilt_through_the_torchrl_env():
+    """The expert drives RobosuiteEnv('tilt') through its 10-D actions as well."""
+    import torch
+
+    from torchrl_hdp.envs.robosuite import RobosuiteEnv
+    from torchrl_hdp.envs.rotation import robosuite_to_action10
+
+    env = RobosuiteEnv("tilt", seed=0, point_cloud=False, max_steps=300)
+    td = env.reset(reset_seed=3)
+    raw = env.robosuite_env
+    expert = TiltExpert()
+    expert.reset(raw, 3)
+    for _ in range(200):
+        td["action"] = torch.as_tensor(robosuite_to_action10(expert.act(raw)), dtype=torch.float32)
+        td = env.step(td)["next"]
+        if expert.done:
+            break
+    assert expert.done
+    _assert_tilted_and_held(raw)
+
+
+@pytest.mark.slow
+def test_tilt_rate_over_seeds():
+    env = make_robosuite("tilt", seed=0)
+    held = 0
+    for seed in range(20):
+        expert, _ = _run_tilt(env, seed)
+        if expert.tilt is not None and expert.tilt.reached and _tilt_deg(env) > 40.0:
+            _assert_tilted_and_held(env)
+            held += 1
+    assert held >= 15
+
+
+def test_expert_rejects_other_tasks():
+    with pytest.raises(ValueError, match="Tilt"):
+        TiltExpert().reset(make_robosuite("lift", seed=0))
+    with pytest.raises(ValueError, match="proficient"):
+        TiltExpert(mode="multi_human")
+
+
 def test_relative_actions_rejected():
     env = make_robosuite("tilt", seed=0, absolute=False)
     with pytest.raises(ValueError, match="absolute"):
         PushToWall(env)
+    with pytest.raises(ValueError, match="absolute"):
+        TiltExpert().reset(env)
 
 
 def test_docstring_examples():

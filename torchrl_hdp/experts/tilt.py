@@ -1,4 +1,4 @@
-"""Scripted Tilt demonstrator from simulator ground truth - first phase: push to the wall.
+"""Scripted Tilt demonstrator from simulator ground truth: push to the wall, tilt up (no lift yet).
 
 The Tilt task (:mod:`torchrl_hdp.envs.tilt`) is solved in four phases: **push** the box to the
 wall, **tilt** it up against the wall, **pinch** it from the side, **lift** it. This module holds
@@ -23,7 +23,23 @@ spins); the closed point pusher pushing through the centre all the way aligned 3
 needed up to 220 steps for the last degrees; with the trailing-end push at the wall, 20 of 20 in
 40-57 steps.
 
-Not implemented yet: tilt, pinch, lift.
+After the push, :class:`TiltUp` (phases tilt, hold) lifts the box's far (robot-side) end by
+friction: the closed fingers stay pressed ``depth`` into the far face while their height goal rises
+``rise`` per step, re-aimed every step at the face's current position and capped ``cap`` above the
+far top edge (the fingertips, ~1 cm below the grip site, stay on the face). The box pivots on its
+wall-side bottom edge, which slides back from the wall while its top edge leans on it. Once the
+tilt (the angle of the box's thin axis from vertical) reaches ``target``, the goal height is frozen
+and the pressed finger holds the box up; the box comes to rest 5-15 degrees past ``target`` (the
+friction drag overshoots). :class:`TiltExpert` chains the two with :class:`RobosuiteExpert
+<torchrl_hdp.experts.robosuite.RobosuiteExpert>`'s interface (``reset`` / ``act`` / ``phase``).
+
+Not solved: pinch and lift. Measured while trying (scratch scripts, numbers in
+``benchmarks/results/tilt.md``): sweeping on past ~60 degrees flips most boxes to 90 degrees (flat
+on the wall) or lets them fall back; a box released at a stable lean (past ``atan(length /
+thickness)``) leaves a wedge between its top face and the wall that the 1.5 cm fingertip fits only
+for thick boxes; re-orienting the closed fingers end-on to the far face (closing axis along the
+box's normal) keeps the box up, but opening them then moves the lower finger away while the upper
+one stays stuck on the far face by friction, so the fingers never straddle the box.
 
 Example:
     >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -43,10 +59,25 @@ from scipy.spatial.transform import Rotation
 from torchrl_hdp.envs.robosuite_sim import eef_pose
 from torchrl_hdp.envs.tilt import TABLE_TOP_Z, WALL_FACE_Y
 
-__all__ = ["PushToWall", "box_state", "yaw_residual", "PUSH_PHASES"]
+__all__ = [
+    "PushToWall",
+    "TiltUp",
+    "TiltExpert",
+    "box_state",
+    "yaw_residual",
+    "tilt_angle",
+    "far_end",
+    "PUSH_PHASES",
+    "TILT_PHASES",
+    "PHASE_NAMES",
+]
 
 #: phase names of :class:`PushToWall`, in order
 PUSH_PHASES = ("approach", "descend", "push")
+#: phase names of :class:`TiltExpert`, in order (its ``phase`` entries index this)
+TILT_PHASES = (*PUSH_PHASES, "tilt", "hold")
+#: ``expert_phase`` code -> name, as :data:`torchrl_hdp.experts.robosuite.PHASE_NAMES`
+PHASE_NAMES = dict(enumerate(TILT_PHASES))
 _HAND_ABOVE_SITE = 0.02  # site height = box top - this, so the hand (~3 cm up) clears the box
 _MIN_SITE_HEIGHT = 0.015  # the finger meshes reach ~1.1 cm below the grip site
 
@@ -203,3 +234,223 @@ class PushToWall:
             self.done = self.flush or self._push_steps >= self.max_push_steps
         self.phases.append(self.phase)
         return np.concatenate([self.target, self.rotvec, [1.0]])
+
+
+def tilt_angle(rot: np.ndarray) -> float:
+    """Angle (rad) of the box's thin axis (its local z) from vertical: 0 flat, pi/2 on edge.
+
+    Example:
+        >>> round(tilt_angle(np.eye(3)), 6)
+        0.0
+    """
+    return float(np.arccos(min(1.0, abs(float(rot[2, 2])))))
+
+
+def far_end(
+    centre: np.ndarray, rot: np.ndarray, half: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+    """The pushed box's far (robot-side) bottom edge point and its tilt frame.
+
+    Returns ``(edge, u, n, length, thickness)``: ``u`` is the box's horizontal axis across the wall
+    (the one not along world x), pointing from the wall side to the far end (-y while flat, up
+    when tilted); ``n`` its thin axis, the top face's normal (up while flat, toward the wall when
+    tilted); ``edge`` the point of the far bottom edge in the box's x = 0 plane; ``length`` and
+    ``thickness`` the full sizes along ``u`` and ``n``.
+
+    Example:
+        >>> e, u, n, length, thick = far_end(np.zeros(3), np.eye(3), np.array([0.06, 0.05, 0.02]))
+        >>> e.round(3).tolist(), u.tolist(), n.tolist(), round(length, 3), round(thick, 3)
+        ([0.0, -0.05, -0.02], [-0.0, -1.0, -0.0], [0.0, 0.0, 1.0], 0.1, 0.04)
+    """
+    kx = int(np.argmax(np.abs(rot[0, :2])))  # the box axis along the wall (world x)
+    ku = 1 - kx
+    u = rot[:, ku] * (1.0 if rot[2, ku] - rot[1, ku] >= 0 else -1.0)
+    n = rot[:, 2] * (1.0 if rot[1, 2] + rot[2, 2] >= 0 else -1.0)
+    edge = centre + half[ku] * u - half[2] * n
+    return edge, u, n, float(2 * half[ku]), float(2 * half[2])
+
+
+class TiltUp:
+    """Tilt the pushed box up against the wall by dragging its far face up with the fingers.
+
+    Starts from :class:`PushToWall`'s end state (closed fingers pointing down, pressed on the far
+    face) and continues its commanded target. Call :meth:`act` until :attr:`done`: phase ``tilt``
+    while the tilt is below ``target``, then ``hold`` (goal height frozen, the finger still
+    pressed) for ``hold_steps``. :attr:`reached` says whether the tilt got to ``target`` within
+    ``max_steps`` tilt steps; :attr:`phases` holds 3 (tilt) / 4 (hold) per action
+    (:data:`TILT_PHASES`).
+
+    Args:
+        env: the raw robosuite Tilt env (absolute OSC_POSE actions).
+        target: position of the grip site to start from (m, world; PushToWall's last target).
+        rotvec: gripper orientation (axis-angle, world).
+        tilt_target: tilt (rad) at which the height goal stops rising.
+        rise: height-goal increase per step (m).
+        depth: how far beyond the far face the goal is, along world y (m; the pressing force).
+        cap: the height goal stays at most this far above the far top edge (m).
+        hold_steps: steps of ``hold``.
+        max_steps: give up tilting (and hold) after this many ``tilt`` steps.
+
+    Example:
+        >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
+        >>> env = make_robosuite("tilt", seed=3)
+        >>> push = PushToWall(env)
+        >>> while not push.done:
+        ...     _ = env.step(push.act())
+        >>> tilt = TiltUp(env, push.target, push.rotvec)
+        >>> while not tilt.done:
+        ...     _ = env.step(tilt.act())
+        >>> tilt.reached, bool(np.degrees(tilt_angle(box_state(env)[1])) > 40)
+        (True, True)
+    """
+
+    def __init__(
+        self,
+        env,
+        target: np.ndarray,
+        rotvec: np.ndarray,
+        *,
+        tilt_target: float = np.radians(45.0),
+        rise: float = 0.003,
+        depth: float = 0.007,
+        cap: float = 0.008,
+        hold_steps: int = 20,
+        max_steps: int = 120,
+    ) -> None:
+        self.env = env
+        self.target = np.asarray(target, dtype=np.float64).copy()
+        self.rotvec = np.asarray(rotvec, dtype=np.float64).copy()
+        self.tilt_target, self.rise, self.depth = float(tilt_target), float(rise), float(depth)
+        self.cap, self.hold_steps, self.max_steps = float(cap), int(hold_steps), int(max_steps)
+        self.phase = 3
+        self.phases: list[int] = []
+        self.done = False
+        self.reached = False
+        self._steps = 0
+        self._held = 0
+
+    @property
+    def phase_name(self) -> str:
+        """The current phase's name (``"tilt"`` or ``"hold"``).
+
+        Example:
+            >>> TILT_PHASES[3]
+            'tilt'
+        """
+        return TILT_PHASES[self.phase]
+
+    def act(self) -> np.ndarray:
+        """The next 7-D absolute action ``[x, y, z, axis-angle (3), gripper]`` (closed).
+
+        Example:
+            >>> TiltUp.act.__name__
+            'act'
+        """
+        centre, rot, half = box_state(self.env)
+        edge, u, n, _, thick = far_end(centre, rot, half)
+        if self.phase == 3:
+            # the goal keeps rising: OSC's force is proportional to the error, a goal at a fixed
+            # offset from the moving face stalls; capped so the fingertips stay on the face
+            top = edge[2] + thick * n[2]
+            self.target[2] = min(self.target[2] + self.rise, top + self.cap)
+            self._steps += 1
+            if tilt_angle(rot) >= self.tilt_target or self._steps >= self.max_steps:
+                self.reached = tilt_angle(rot) >= self.tilt_target
+                self.phase = 4
+        else:
+            self._held += 1
+            self.done = self._held >= self.hold_steps
+        # the far face's y at the goal height (the face is the segment edge + s n, s in [0, t])
+        s = float(np.clip((self.target[2] - edge[2]) / max(n[2], 1e-3), 0.0, thick))
+        self.target[1] = edge[1] + s * n[1] + self.depth
+        self.target[0] += float(np.clip(centre[0] - self.target[0], -0.002, 0.002))
+        self.phases.append(self.phase)
+        return np.concatenate([self.target, self.rotvec, [1.0]])
+
+
+class TiltExpert:
+    """The Tilt demonstrator so far: :class:`PushToWall`, then :class:`TiltUp` (no pinch, no lift).
+
+    Same interface as :class:`~torchrl_hdp.experts.robosuite.RobosuiteExpert`: :meth:`reset` after
+    each ``env.reset()``, :meth:`act` every step, :attr:`phase` the phase code of every action
+    (:data:`PHASE_NAMES`), :attr:`retries` and :attr:`misoperations` (always 0 and empty: the
+    proficient operator only). After the hold it keeps the last action. The env is the raw
+    robosuite env; through :class:`~torchrl_hdp.envs.robosuite.RobosuiteEnv` pass its
+    ``robosuite_env`` and step with ``robosuite_to_action10(action)``.
+
+    Args:
+        mode: only ``"proficient"``.
+        seed: unused (the script has no randomness); kept for the recipe's signature.
+        **tilt_kwargs: passed to :class:`TiltUp`.
+
+    Example:
+        >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
+        >>> env = make_robosuite("tilt", seed=1)
+        >>> expert = TiltExpert()
+        >>> expert.reset(env, 1)
+        >>> for _ in range(150):
+        ...     _ = env.step(expert.act(env))
+        >>> [PHASE_NAMES[p] for p in sorted(set(expert.phase))]
+        ['approach', 'descend', 'push', 'tilt', 'hold']
+    """
+
+    def __init__(self, mode: str = "proficient", seed: int = 0, **tilt_kwargs) -> None:
+        if mode != "proficient":
+            raise ValueError(f"TiltExpert has only mode='proficient', got {mode!r}")
+        self.mode, self.seed = mode, int(seed)
+        self.tilt_kwargs = tilt_kwargs
+        self.phase: list[int] = []
+        self.retries = 0
+        self.misoperations: list[tuple[str, int, int]] = []
+        self.push: PushToWall | None = None
+        self.tilt: TiltUp | None = None
+        self._env = None
+        self._last: np.ndarray | None = None
+
+    @property
+    def done(self) -> bool:
+        """Whether the script has finished (it then repeats its last action).
+
+        Example:
+            >>> TiltExpert().done
+            False
+        """
+        return self.tilt is not None and self.tilt.done
+
+    def reset(self, env, episode_seed: int | None = None) -> None:
+        """Start a new episode on ``env`` (already reset).
+
+        Example:
+            >>> TiltExpert().reset.__name__
+            'reset'
+        """
+        if type(env).__name__ != "Tilt":
+            raise ValueError(f"TiltExpert needs a Tilt env, got {type(env).__name__}")
+        self.push = PushToWall(env)  # raises on relative actions
+        self.tilt = None
+        self.phase = []
+        self._env = env
+        self._last = None
+
+    def act(self, env) -> np.ndarray:
+        """The next 7-D absolute action for ``env``.
+
+        Example:
+            >>> TiltExpert().act.__name__
+            'act'
+        """
+        if self.push is None or env is not self._env:
+            self.reset(env)
+        if not self.push.done:
+            action = self.push.act()
+            self.phase.append(self.push.phases[-1])
+        elif not self.done:
+            if self.tilt is None:
+                self.tilt = TiltUp(env, self.push.target, self.push.rotvec, **self.tilt_kwargs)
+            action = self.tilt.act()
+            self.phase.append(self.tilt.phases[-1])
+        else:
+            action = self._last
+            self.phase.append(4)
+        self._last = action.copy()
+        return action
