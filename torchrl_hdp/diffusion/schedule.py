@@ -120,13 +120,12 @@ class NoiseSchedule(nn.Module):
         k = k.to(device=values.device, dtype=torch.long)
         # checked on CPU only: on an accelerator the check would sync every call, and an
         # out-of-range index raises there anyway
-        if k.device.type == "cpu" and k.numel() and (
-            int(k.min()) < 0 or int(k.max()) >= self.num_steps
-        ):
-            raise ValueError(
-                f"timestep k must lie in [0, {self.num_steps - 1}], got "
-                f"min {int(k.min())}, max {int(k.max())}"
-            )
+        if k.device.type == "cpu" and k.numel():
+            lo, hi = (int(v) for v in torch.aminmax(k))  # one reduction for both ends
+            if lo < 0 or hi >= self.num_steps:
+                raise ValueError(
+                    f"timestep k must lie in [0, {self.num_steps - 1}], got min {lo}, max {hi}"
+                )
         out = values[k].to(like.dtype)
         # k has the batch shape; append singleton dims for the sample dims
         return out.reshape(out.shape + (1,) * (like.ndim - out.ndim))

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
@@ -307,7 +308,12 @@ class HDPActorLoss(LazyInKeys, LossModule):
             noise = torch.randn_like(a0)
             a_k = schedule.add_noise(a0, k_t, noise)  # eq. 32
             eps = net.predict_noise(a_k, k_t, cond)
-            loss_bc = (eps - noise).pow(2).mean((-2, -1))  # eq. 44
+            weights = self._maybe_get_priority_weight(tensordict)
+            # eq. 44; the plain batch mean is one fused op (forward and backward)
+            fused = (self.reduction == "mean" and weights is None and not any(
+                tensordict.get(m, None) is not None for m in self._loss_mask_keys()))
+            loss_bc = (F.mse_loss(eps, noise) if fused
+                       else (eps - noise).pow(2).mean((-2, -1)))
 
             q_metric = torch.zeros((), device=a0.device)
             if use_q:
@@ -335,13 +341,13 @@ class HDPActorLoss(LazyInKeys, LossModule):
         else:
             loss_q = torch.zeros_like(loss_bc)
 
-        weights = self._maybe_get_priority_weight(tensordict)
         if weights is not None:
             weights = weights.reshape(batch_shape)
-        loss_bc = self._reduce_loss(loss_bc.reshape(batch_shape), tensordict=tensordict,
-                                    weights=weights)
-        loss_q = self._reduce_loss(loss_q.reshape(batch_shape), tensordict=tensordict,
-                                   weights=weights)
+        if not fused:
+            loss_bc = self._reduce_loss(loss_bc.reshape(batch_shape), tensordict=tensordict,
+                                        weights=weights)
+        loss_q = (loss_q.mean() if fused else self._reduce_loss(
+            loss_q.reshape(batch_shape), tensordict=tensordict, weights=weights))
         return TensorDict(
             {
                 "loss_actor_bc": loss_bc,
