@@ -22,7 +22,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ORDER = ["modules", "peers", "objectives", "eval", "scaling", "profiles", "data", "pusht_env",
-         "pusht_expert", "train_pusht", "robosuite_env"]
+         "pusht_expert", "train_pusht", "robosuite_env", "train_robomimic"]
 SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
            "objectives": "bench_objectives.py",
            "data": "bench_data.py", "pusht_env": "bench_pusht.py",
