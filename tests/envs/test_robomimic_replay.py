@@ -72,20 +72,23 @@ def _write(path, demo, *, env_args: str | None, actions=None, states=None) -> No
         d["dones"] = dones
 
 
-def _mujoco_pads(model, state: np.ndarray) -> np.ndarray:
-    """Pad centres straight from MuJoCo's kinematics of ``state`` (independent of the env)."""
+def _mujoco_kinematics(model, state: np.ndarray) -> mujoco.MjData:
+    """MuJoCo's own kinematics of ``state`` (independent of the env and the converter)."""
     data = mujoco.MjData(model)
     data.qpos[:] = state[1:1 + model.nq]
     mujoco.mj_kinematics(model, data)
+    return data
+
+
+def _mujoco_pads(model, state: np.ndarray) -> np.ndarray:
+    data = _mujoco_kinematics(model, state)
     return np.stack([data.geom_xpos[model.geom(n).id] for n in PAD_GEOMS])
 
 
 def _mujoco_body_pose(model, state: np.ndarray, body: str) -> tuple[np.ndarray, np.ndarray]:
-    data = mujoco.MjData(model)
-    data.qpos[:] = state[1:1 + model.nq]
-    mujoco.mj_kinematics(model, data)
-    w, x, y, z = data.xquat[model.body(body).id]
-    return data.xpos[model.body(body).id].copy(), np.array([x, y, z, w])
+    data, b = _mujoco_kinematics(model, state), model.body(body).id
+    w, x, y, z = data.xquat[b]
+    return data.xpos[b].copy(), np.array([x, y, z, w])
 
 
 def test_absolute_file_matches_the_live_demo(live_demo, tmp_path):

@@ -140,6 +140,7 @@ def read_env_args(path: str | os.PathLike) -> dict[str, Any]:
 
 
 def _base_rotation(env) -> np.ndarray:
+    """The arm base frame's world rotation (the Panda's base is welded: the same in every state)."""
     sim = env.robosuite_env.sim
     sid = sim.model.site_name2id("robot0_right_center")  # robosuite's arm base frame site
     return np.array(sim.data.site_xmat[sid]).reshape(3, 3)
@@ -177,7 +178,8 @@ def label_robomimic_demo(
         raise ValueError(f"{demo}: 'actions' has shape {actions.shape}, expected "
                          f"({len(states)}, 7) (robosuite OSC_POSE: position 3, rotation 3, "
                          "gripper 1)")
-    rows: dict[str, list] = {k: [] for k in KEYS}
+    base = None if absolute else _base_rotation(env)
+    rows: dict[str, list] = {k: [] for k in KEYS if k != "action10"}
     for t in range(len(states)):
         td = env.set_state(states[t])
         for key in ("observation", "eef_pose", "gripper_qpos", "object_pose", "object_state",
@@ -187,16 +189,17 @@ def label_robomimic_demo(
             rows["success"].append(bool(td["success"].item()))
         a = actions[t]
         if not absolute:
-            a = delta_to_absolute(a, td["eef_pose"].numpy().astype(np.float64),
-                                  _base_rotation(env))
+            a = delta_to_absolute(a, td["eef_pose"].numpy().astype(np.float64), base)
         rows["action"].append(a)
-        rows["action10"].append(np.asarray(robosuite_to_action10(a)))
     last = bool(env.robosuite_env._check_success()) if final_success is None else final_success
     rows["success"].append(last)
     out = {}
     for k, v in rows.items():
         arr = np.asarray(v)
         out[k] = arr.astype(np.float32) if arr.dtype == np.float64 else arr
+    # one batched conversion for the whole demo
+    out["action10"] = np.asarray(robosuite_to_action10(np.asarray(rows["action"]))).astype(
+        np.float32)
     return out
 
 
