@@ -319,3 +319,26 @@ def test_pointnet_hdp_no_graph_path_when_nothing_needs_grad():
     """Frozen encoder, plain points: the output carries no graph (targets, inference)."""
     enc = PointNetEncoder(6, channels=(8, 16)).requires_grad_(False)
     assert not enc(cloud()).requires_grad
+
+
+def test_pointnet_hdp_no_graph_path_equals_dense_reference():
+    """Inference path (bias added after the max, in-place ReLUs) = the obvious dense max-pool."""
+    torch.manual_seed(2)
+    enc = PointNetEncoder(6, channels=(8, 16, 32), out_dim=12).double()
+    x = cloud(B=3, N=50).double()
+    with torch.no_grad():
+        enc.point_mlp[-1].bias.normal_()  # a large per-channel bias: must not move the max
+        torch.testing.assert_close(enc(x), _dense_reference(enc, x), rtol=1e-12, atol=1e-12)
+
+
+def test_pointnet_hdp_partly_frozen_still_trains_the_rest():
+    """Only a lower layer trainable: its gradient is the dense one (not cut by the fast path)."""
+    torch.manual_seed(3)
+    enc = PointNetEncoder(6, channels=(8, 16)).double()
+    enc.point_mlp[-1].requires_grad_(False)
+    x = cloud(B=2, N=30).double()
+    enc(x).square().sum().backward()
+    got = enc.point_mlp[0].weight.grad.clone()
+    enc.zero_grad()
+    _dense_reference(enc, x).square().sum().backward()
+    torch.testing.assert_close(got, enc.point_mlp[0].weight.grad, rtol=1e-10, atol=1e-12)
