@@ -49,6 +49,27 @@ def inputs(task: dict, n_points: int) -> TensorDict:
     return TensorDict(data, [1])
 
 
+def read_bandwidth(mib: int = 512, repeats: int = 5) -> float:
+    """Single-stream DRAM read rate, GB/s: the best of ``repeats`` sums over ``mib`` MiB."""
+    x = torch.ones(mib * 2**18)  # float32: far larger than the L3 cache
+    best = time_call(x.sum, repeats=repeats, warmup=1)[1]  # ms, the fastest
+    return x.numel() * 4 / (best / 1e3) / 1e9
+
+
+def gemm_weight_rate(m: int = 4, k: int = 2560, n: int = 512, repeats: int = 50) -> float:
+    """GB/s of weights a batch-1 UNet GEMM gets through: ``addmm`` of (m, k) by a (k, n) weight.
+
+    The default is the Actor's widest level (512 channels × kernel 5, T = 4); the weight
+    (5.2 MB) is read once per call, so its bytes over the median time is the rate the UNet's
+    convolutions see.
+    """
+    g = torch.Generator().manual_seed(0)
+    x, w, b = (torch.randn(m, k, generator=g), torch.randn(n, k, generator=g),
+               torch.randn(n, generator=g))  # fmt: skip
+    ms = time_call(lambda: torch.addmm(b, x, w.t()), repeats=repeats)[0]
+    return w.numel() * 4 / (ms / 1e3) / 1e9
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=20)
@@ -59,7 +80,9 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     repeats = 3 if args.quick else args.repeats
     n_points = 64 if args.quick else 1024
-    rows, targets = [], []
+    rows, targets, floors = [], [], []
+    bandwidth = read_bandwidth(64 if args.quick else 512)
+    gemm_rate = gemm_weight_rate(repeats=5 if args.quick else 50)
     with torch.inference_mode(), set_exploration_type(ExplorationType.RANDOM):
         for name, task in TASKS.items():
             td = inputs(task, n_points)
@@ -92,6 +115,7 @@ def main() -> None:
             with flops:
                 policy(td.clone().exclude("objective_contact"))
             n_params = sum(p.numel() for p in actor.parameters()) / 1e6
+            actor_mb = sum(p.numel() * p.element_size() for p in actor.parameters()) / 1e6
             for label, fn in cases:
                 t = time_call(fn, repeats=repeats)
                 rows.append(f"| {name} | {label} | {fmt(t)} |")
@@ -102,14 +126,28 @@ def main() -> None:
             rows.append(f"| {name} | (Actor params: {n_params:.2f} M) | |")
             rows.append(f"| {name} | (FLOPs of one default HDPPolicy call: "
                         f"{flops.get_total_flops() / 1e9:.2f} GFLOP) | |")
+            # batch 1: every Actor step reads all UNet weights; they do not fit in the L3 cache
+            floor, at_gemm = 10 * actor_mb / bandwidth, 10 * actor_mb / gemm_rate  # ms
+            floors.append(f"{name}: 10 × {actor_mb:.1f} MB of Actor weights = {floor:.0f} ms "
+                          f"at the stream rate, {at_gemm:.0f} ms at the GEMM rate")
+            rows.append(f"| {name} | (Actor weight traffic of the 10 steps: {floor:.0f} ms at "
+                        f"{bandwidth:.1f} GB/s, {at_gemm:.0f} ms at {gemm_rate:.1f} GB/s) | |")
     md = header("Batch-1 inference latency (bench_modules)")
     md += (f"Median (min–max) of {repeats} calls after 3 warm-up calls, batch 1, CPU, "
            "`torch.inference_mode`, RANDOM exploration.\n\n"
            "| task | call | latency ms |\n|---|---|---|\n" + "\n".join(rows) + "\n\n"
            "Target (performance issue): the default HDPPolicy call (Guider DDPM 100 + Actor "
            "DDPM 10) in ≤ 40 ms. At the FLOP count above that needs a sustained ~25 GFLOP/s "
-           "from batch-1 convolutions over 16 steps on 2 cores; the DDIM rows are the "
-           "distribution-preserving options (their Push-T score cost: `bench_eval`).\n\n"
+           "of batch-1 GEMMs; the DDIM rows are the "
+           "distribution-preserving options (their Push-T score cost: `bench_eval`). "
+           "At batch 1 the Actor's GEMMs have one row per time step (M ≤ 16), so each "
+           "denoising step reads every UNet weight from memory (they are larger than this "
+           f"machine's 8 MiB L3 cache): a plain read of 512 MiB runs at {bandwidth:.1f} GB/s, "
+           "but MKL's batch-1 `addmm` of the Actor's widest level (a 5.2 MB weight) gets "
+           f"through {gemm_rate:.1f} GB/s of weights. Weight traffic alone: "
+           + "; ".join(floors) + ". The rest of a call is the Guider's 100 steps, the "
+           "GroupNorm/Mish element-wise work and the small GEMMs' overhead (profile: "
+           "`bench_profiles`).\n\n"
            "| call | median | target | met |\n|---|---|---|---|\n" + "\n".join(targets) + "\n")
     if not args.quick:
         write_result("modules", md)

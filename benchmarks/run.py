@@ -2,6 +2,7 @@
 
     python -m benchmarks.run                 # run every benchmark, then rebuild RESULTS.md
     python -m benchmarks.run --only modules  # one benchmark
+    python -m benchmarks.run --skip tilt     # every benchmark but one
     python -m benchmarks.run --collect       # only rebuild RESULTS.md from the saved tables
 
 Each script writes its own table (with date, machine, thread count and the
@@ -77,10 +78,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--only", action="append", choices=sorted(SCRIPTS))
+    parser.add_argument("--skip", action="append", default=[], choices=sorted(SCRIPTS))
     parser.add_argument("--collect", action="store_true")
     args = parser.parse_args()
     if not args.collect:
-        for name in args.only or list(SCRIPTS):
+        for name in [n for n in args.only or list(SCRIPTS) if n not in args.skip]:
             print(f"== {name}", flush=True)
             subprocess.run([sys.executable, str(HERE / SCRIPTS[name])], check=True,
                            cwd=HERE.parent)

@@ -15,8 +15,9 @@ def test_bench_modules_quick():
     assert out.returncode == 0, out.stderr[-3000:]
     rows = [line for line in out.stdout.splitlines() if line.startswith("| Push-T |")
             or line.startswith("| 3-D (Can/Square) |")]
-    # 7 timed calls + a parameter and a FLOP line per task, each latency a positive number
-    assert len(set(rows)) == 18  # (printed as they come, then as one table)
+    # 7 timed calls + a parameter, a FLOP and a weight-traffic line per task, each latency a
+    # positive number
+    assert len(set(rows)) == 20  # (printed as they come, then as one table)
     for row in rows:
         if "| (" not in row:
             assert float(row.split("|")[3].split()[0]) > 0
