@@ -62,18 +62,23 @@ ENCODER_ALIASES = {"pointnet_bn": "pointnet"}
 SHORTCUTS = {"task": "task.name", "dataset": "data.dataset"}
 
 
-def load_config(preset: str, overrides: list[str]) -> DictConfig:
-    """The YAML defaults, merged with a preset and ``key=value`` overrides, then validated.
+def load_config(
+    preset: str, overrides: list[str], config: str | Path = HERE / "robomimic.yaml",
+    tasks: tuple[str, ...] = TASKS,
+) -> DictConfig:
+    """The YAML defaults (``config``: ``robomimic.yaml``, or ``tilt.yaml`` for
+    ``recipes/tilt.py``), merged with a preset and ``key=value`` overrides, then validated
+    (``task.name`` one of ``tasks``).
 
     Example:
         >>> cfg = load_config("smoke", ["task.name=square"])
         >>> cfg.task.name, cfg.data.root
         ('square', 'outputs/data/smoke_square_ph')
     """
-    cfg = _common.load_config(HERE / "robomimic.yaml", preset, overrides)
+    cfg = _common.load_config(config, preset, overrides)
     t, d, m = cfg.task, cfg.data, cfg.model
-    if t.name not in TASKS:
-        raise SystemExit(f"unknown task {t.name!r}; valid tasks: {list(TASKS)}")
+    if t.name not in tasks:
+        raise SystemExit(f"unknown task {t.name!r}; valid tasks: {list(tasks)}")
     if d.dataset not in DATASETS:
         raise SystemExit(f"unknown dataset {d.dataset!r}; valid datasets: {list(DATASETS)} "
                          f"(ph = proficient, mh = multi-human)")
@@ -131,6 +136,9 @@ class ObjectPointCloud(Transform):
     :class:`~torchrl_hdp.envs.robosuite.RobosuiteEnv` applies (point ``i`` is the same material
     point in every frame, as the modified PointNet's per-point stacking assumes). Writes
     ``point_cloud`` (B, T_o, N, 3) from ``object_pose`` (B, T_o, 7), and the ``next`` one.
+    ``points`` of shape (E, N, 3) are one cloud per episode (Tilt's box changes size): sample
+    ``b`` takes cloud ``episode[b]`` (the replay buffer's ``episode`` entry, shared by its
+    ``next`` window).
 
     Example:
         >>> from tensordict import TensorDict
@@ -142,10 +150,14 @@ class ObjectPointCloud(Transform):
     """
 
     def __init__(self, points: torch.Tensor, pose_key: str = "object_pose",
-                 out_key: str = "point_cloud") -> None:
+                 out_key: str = "point_cloud", episode_key: str = "episode") -> None:
         super().__init__(in_keys=[pose_key], out_keys=[out_key])
-        self.register_buffer("points", torch.as_tensor(points, dtype=torch.float32))
-        self.pose_key, self.out_key = pose_key, out_key
+        points = torch.as_tensor(points, dtype=torch.float32)
+        if points.ndim not in (2, 3) or points.shape[-1] != 3:
+            raise ValueError(f"points must be (N, 3) or (episodes, N, 3), got "
+                             f"{tuple(points.shape)}")
+        self.register_buffer("points", points)
+        self.pose_key, self.out_key, self.episode_key = pose_key, out_key, episode_key
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         return self._call(tensordict)
@@ -157,8 +169,14 @@ class ObjectPointCloud(Transform):
                 continue
             pose = tensordict.get(key)
             rot = quat_to_matrix(pose[..., 3:7])
-            cloud = torch.einsum("...ij,nj->...ni", rot, self.points) + pose[..., None, :3]
-            tensordict.set((*prefix, self.out_key), cloud)
+            if self.points.ndim == 2:
+                cloud = torch.einsum("...ij,nj->...ni", rot, self.points)
+            else:  # (B,) episode ids -> (B, 1, N, 3) clouds, broadcast over the T_o frames
+                episode = tensordict.get(self.episode_key)
+                pts = self.points[episode].reshape(*episode.shape, *[1] * (rot.ndim - 2 -
+                                                   episode.ndim), *self.points.shape[1:])
+                cloud = torch.einsum("...ij,...nj->...ni", rot, pts)
+            tensordict.set((*prefix, self.out_key), cloud + pose[..., None, :3])
         return tensordict
 
     def inv(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -201,12 +219,8 @@ def make_data(cfg: DictConfig):
                               tau_f=t.tau_f, scheme=t.contact_scheme, quat_order="xyzw")
     transforms: list[Transform] = [labeller, normaliser]
     if enc is not None:
-        points = np.load(root / "object_points.npy")
-        if len(points) < m.n_points:
-            raise SystemExit(f"{root}/object_points.npy holds {len(points)} points, "
-                             f"model.n_points={m.n_points}")
-        # the stored points are i.i.d. samples over the surface: the first n are a subsample
-        transforms.append(ObjectPointCloud(torch.from_numpy(points[: m.n_points])))
+        points = load_points(root, n, int(m.n_points))
+        transforms.append(ObjectPointCloud(torch.from_numpy(points)))
     # the buffer is derived from the episodes: rebuilt from scratch on every (re)start
     scratch = Path(cfg.train.out_dir) / "buffer"
     shutil.rmtree(scratch, ignore_errors=True)
@@ -220,6 +234,37 @@ def make_data(cfg: DictConfig):
     noise = ActionNoise(tau_n1=-half, tau_n2=half, seed=cfg.train.seed)
     object_dim = int(raw[0][t.object_key].shape[-1])
     return episodes, rb, normaliser, noise, object_dim
+
+
+def load_points(root: Path, n_episodes: int, n_points: int) -> np.ndarray:
+    """The object-frame cloud of the dataset (N, 3), or one per episode (E, N, 3) for a task
+    whose object changes shape (``meta.json``'s ``object_points`` names per-episode files).
+
+    The stored points are i.i.d. samples over the surface: the first ``n_points`` are a
+    subsample. A missing file or too few points is an error naming the file.
+    """
+    from robomimic_dataset import episode_points_path
+
+    per_episode = "<k>" in str(load_meta(root).get("object_points", ""))
+    files = ([episode_points_path(root, k) for k in sorted(_episode_ids(root))[:n_episodes]]
+             if per_episode else [root / "object_points.npy"])
+    clouds = []
+    for f in files:
+        if not f.exists():
+            raise SystemExit(f"{f} is missing: the object cloud of "
+                             f"{'that episode' if per_episode else 'the dataset'}")
+        pts = np.load(f)
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < n_points:
+            raise SystemExit(f"{f} holds points of shape {pts.shape}; model.n_points={n_points} "
+                             "needs at least that many (N, 3) rows")
+        clouds.append(pts[:n_points])
+    return np.stack(clouds) if per_episode else clouds[0]
+
+
+def _episode_ids(root: Path) -> list[int]:
+    """Episode numbers on disk (``episodes/episode_<k>``), the order ``load_dataset`` reads."""
+    return [int(p.name.split("_")[1]) for p in (root / "episodes").glob("episode_*")
+            if p.name.split("_")[1].isdigit()]
 
 
 def check_meta(root: Path, cfg: DictConfig) -> None:
@@ -267,7 +312,8 @@ def make_env_fn(cfg: DictConfig, n_points: int | None = None):
 
     def make_env(seed: int) -> EnvBase:
         env = RobosuiteEnv(t.name, seed=seed, point_cloud=enc is not None,
-                           n_points=n_points or m.n_points, max_steps=t.max_steps)
+                           n_points=n_points or m.n_points, max_steps=t.max_steps,
+                           raw_action=bool(t.raw_action))
         if enc is None:
             # sort=False: proprioception first, as in the training data (CatTensors sorts keys)
             tr = CatTensors(in_keys=["observation", t.object_key], out_key="observation",
@@ -317,9 +363,11 @@ def visualise(cfg: DictConfig, trainer: Trainer, planner, make_env, out: Path) -
             for i, seed in enumerate(seeds)]
 
 
-def main(argv: list[str] | None = None) -> dict:
-    preset, overrides = parse_cli(argv, __doc__, shortcuts=SHORTCUTS)
-    cfg = load_config(preset, overrides)
+def main(argv: list[str] | None = None, config: str | Path = HERE / "robomimic.yaml",
+         doc: str | None = __doc__, tasks: tuple[str, ...] = TASKS) -> dict:
+    """Run the recipe: ``argv`` as on the command line, ``config`` the YAML defaults."""
+    preset, overrides = parse_cli(argv, doc, shortcuts=SHORTCUTS)
+    cfg = load_config(preset, overrides, config, tasks)
     out = Path(cfg.train.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(cfg, out / "config.yaml")

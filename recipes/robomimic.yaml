@@ -19,6 +19,7 @@ task:
   contact_obs_dims: [7, 8, 9, 10, 11, 12]   # contacts are normalised like the finger pads
   action_key: action10 # stored 10-D action: position, 6-D rotation, gripper (RobosuiteEnv's)
   action_dim: 10
+  raw_action: false    # the env takes the 10-D action (true: robosuite's 7-D axis-angle one)
   object_key: object_state   # the object's low-dim state, appended to the observation when
                              # model.point_encoder=none (what Diffusion Policy's low-dim reads)
   max_steps: 400       # rollout limit at evaluation (paper: 400)

@@ -1,9 +1,11 @@
 """Generate robomimic-style demonstration datasets (Lift, Can, Square; ph / mh) with the scripted
-demonstrators of :mod:`torchrl_hdp.experts.robosuite`, in torchrl_hdp's native episode format.
+demonstrators of :mod:`torchrl_hdp.experts.robosuite`, and Tilt ones with
+:mod:`torchrl_hdp.experts.tilt`, in torchrl_hdp's native episode format.
 
     python recipes/robomimic_dataset.py --task can --mode proficient --n 200 [--workers 2]
     python recipes/robomimic_dataset.py --task square --mode multi_human --n 300
     python recipes/robomimic_dataset.py --task lift --mode proficient --attempts 100
+    python recipes/robomimic_dataset.py --task tilt --n 200
 
 Attempt ``k`` runs the demonstrator from the initial state of env seed ``base + k`` (``base =
 1000 * data_seed``, plus 20000 for multi-human, so ph and mh never share initial states and both
@@ -27,6 +29,10 @@ named as :class:`~torchrl_hdp.envs.robosuite.RobosuiteEnv`'s):
 The object's point cloud is stored once, ``root/object_points.npy`` (1024 points on its collision
 geoms, object frame; the Can and Square objects never change shape): the world cloud at step ``t``
 is ``transform_points(object_points, object_pose[t])`` (:mod:`torchrl_hdp.envs.robosuite_sim`).
+Tilt's box has another size every episode: its episodes also hold ``object_size`` (3, the box's
+full size, metres) and each has its own cloud, ``root/object_points/episode_<k>.npy`` (1024 points
+on that episode's box, object frame, drawn as :class:`~torchrl_hdp.envs.robosuite.RobosuiteEnv`
+draws them at a reset), written before the episode itself.
 
 ``--rerun EPISODE`` writes ``root/episode_<EPISODE>.rrd``: the fingers, contact flags, object
 point cloud, the phased objective contacts before and after Merge and the injected misoperations.
@@ -47,13 +53,27 @@ import numpy as np
 
 from torchrl_hdp.data import load_dataset, load_meta, write_episode, write_meta
 
-TASK_MAX_STEPS = {"lift": 400, "can": 400, "square": 400}  # the paper's tasks table: 400 steps
+# the paper's tasks table: 400 steps (Tilt: 200)
+TASK_MAX_STEPS = {"lift": 400, "can": 400, "square": 400, "tilt": 200}
+PER_EPISODE_POINTS = ("tilt",)  # tasks whose object changes shape every episode
 N_POINTS = 1024
 # phased-contact thresholds for the 3-D tasks (REFERENCE.md): similarity 2 cm / 10 deg,
 # reach = finger radius 8 mm; T_r = 8, R = 10
 CONTACT = {"T_r": 8, "R": 10.0, "tau_l": 0.02, "tau_r": math.radians(10.0), "tau_f": 0.008}
+TASK_T_R = {"tilt": 2}  # the paper's Tilt row: T_r = 2
+
+
+def contact_args(task: str) -> dict:
+    """The phased-contact thresholds of ``task`` (:data:`CONTACT`, with Tilt's T_r).
+
+    Example:
+        >>> contact_args("tilt")["T_r"], contact_args("can")["T_r"]
+        (2, 8)
+    """
+    return dict(CONTACT, T_r=TASK_T_R.get(task, CONTACT["T_r"]))
 KEYS = ("observation", "eef_pose", "gripper_qpos", "object_pose", "object_state", "fingers",
         "in_contact", "contact_point", "action", "action10", "success", "expert_phase", "seed")
+TILT_KEYS = (*KEYS, "object_size")
 
 _WORKER: dict = {}
 
@@ -102,7 +122,8 @@ def run_demo(env, expert, seed: int, max_steps: int) -> tuple[dict, bool]:
     d = env.sim.data._data
     fingers_g, obj_g = finger_geom_ids(env), object_geom_ids(env)
     body, site = object_body_id(env), env.robots[0].eef_site_id["right"]
-    rows: dict[str, list] = {k: [] for k in KEYS}
+    sized = hasattr(env, "box_size")  # Tilt: the box's size of this episode, every step
+    rows: dict[str, list] = {k: [] for k in (TILT_KEYS if sized else KEYS)}
     success = False
     for _ in range(max_steps):
         flags, points = contacts_from_data(d, fingers_g, obj_g)
@@ -117,6 +138,8 @@ def run_demo(env, expert, seed: int, max_steps: int) -> tuple[dict, bool]:
         rows["fingers"].append(fingers)
         rows["in_contact"].append(flags.copy())
         rows["contact_point"].append(points.copy())
+        if sized:
+            rows["object_size"].append(np.array(env.box_size))
         action = expert.act(env)
         rows["action"].append(action)
         rows["action10"].append(robosuite_to_action10(action))
@@ -136,16 +159,54 @@ def run_demo(env, expert, seed: int, max_steps: int) -> tuple[dict, bool]:
     return out, success
 
 
-def _work(job: tuple) -> dict:
+def make_expert(task: str, mode: str, seed: int):
+    """The demonstrator of ``task``: :class:`~torchrl_hdp.experts.tilt.TiltExpert` for Tilt,
+    else :class:`~torchrl_hdp.experts.robosuite.RobosuiteExpert`.
+
+    Example:
+        >>> type(make_expert("tilt", "proficient", 0)).__name__
+        'TiltExpert'
+    """
+    if task == "tilt":
+        from torchrl_hdp.experts.tilt import TiltExpert
+
+        return TiltExpert(mode=mode, seed=seed)
     from torchrl_hdp.experts.robosuite import RobosuiteExpert
+
+    return RobosuiteExpert(task, mode=mode, seed=seed)
+
+
+def episode_points_path(root: str | Path, k: int) -> Path:
+    """Where a per-episode object cloud lives (tasks of :data:`PER_EPISODE_POINTS`).
+
+    Example:
+        >>> episode_points_path("data", 3).as_posix()
+        'data/object_points/episode_000003.npy'
+    """
+    return Path(root) / "object_points" / f"episode_{k:06d}.npy"
+
+
+def _save_npy(path: Path, array: np.ndarray) -> None:
+    """``np.save`` through a temp file and a rename: never a half-written file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".tmp-{path.stem}-{os.getpid()}.npy")
+    np.save(tmp, array)
+    os.replace(tmp, path)
+
+
+def _work(job: tuple) -> dict:
+    from torchrl_hdp.envs.robosuite_sim import sample_object_points
 
     root, task, mode, k, seed, data_seed, max_steps = job
     env = _env(task, max_steps)
-    expert = RobosuiteExpert(task, mode=mode, seed=data_seed)
+    expert = make_expert(task, mode, data_seed)
     t0 = time.perf_counter()
     ep, ok = run_demo(env, expert, seed, max_steps)
     seconds = time.perf_counter() - t0
     if ok:
+        if task in PER_EPISODE_POINTS:  # object frame: the size alone fixes it (seeded as a reset)
+            pts = sample_object_points(env, N_POINTS, seed=seed).astype(np.float32)
+            _save_npy(episode_points_path(root, k), pts)
         write_episode(root, k, ep, overwrite=True)
     return {"attempt": k, "seed": seed, "success": ok, "length": int(len(ep["action"])),
             "seconds": round(seconds, 3), "retries": expert.retries,
@@ -207,19 +268,24 @@ def generate(
     from torchrl_hdp.experts.robosuite import canonical_task
 
     task = task.lower()
-    canonical_task(task)
+    if task not in PER_EPISODE_POINTS:
+        canonical_task(task)
     if mode not in ("proficient", "multi_human"):
         raise ValueError(f"mode must be 'proficient' or 'multi_human', got {mode!r}")
     max_steps = int(max_steps or TASK_MAX_STEPS[task])
     root = Path(root)
     base = base_seed(data_seed, mode)
+    per_episode = task in PER_EPISODE_POINTS
+    expert = type(make_expert(task, mode, data_seed))  # an unknown mode raises here
     meta = {
         "task": task, "mode": mode, "n_demos": n, "data_seed": data_seed, "max_steps": max_steps,
-        "base_seed": base, "expert": "torchrl_hdp.experts.robosuite.RobosuiteExpert",
-        "keys": list(KEYS), "action": "robosuite OSC_POSE absolute, world frame: pos, "
-        "axis-angle, gripper (-1 open, +1 closed)", "quat_order": "xyzw",
-        "object_points": "object_points.npy", "contact": dict(CONTACT, n_fingers=2,
-        layout="[finger_1 xyz, finger_2 xyz, flag_1, flag_2]"),
+        "base_seed": base, "expert": f"{expert.__module__}.{expert.__name__}",
+        "keys": list(TILT_KEYS if per_episode else KEYS), "action": "robosuite OSC_POSE "
+        "absolute, world frame: pos, axis-angle, gripper (-1 open, +1 closed)",
+        "quat_order": "xyzw",
+        "object_points": "object_points/episode_<k>.npy" if per_episode else "object_points.npy",
+        "contact": dict(contact_args(task), n_fingers=2,
+                        layout="[finger_1 xyz, finger_2 xyz, flag_1, flag_2]"),
     }  # fmt: skip
     if (root / "meta.json").exists():
         old = load_meta(root)
@@ -229,10 +295,8 @@ def generate(
                                  f"wants {meta[key]!r}; use another --root")
         meta["n_demos"] = max(n, int(old.get("n_demos", 0)))
     write_meta(root, meta)
-    if not (root / "object_points.npy").exists():
-        tmp = root / f".tmp-object_points-{os.getpid()}.npy"
-        np.save(tmp, _object_points(task, max_steps))
-        os.replace(tmp, root / "object_points.npy")
+    if not per_episode and not (root / "object_points.npy").exists():
+        _save_npy(root / "object_points.npy", _object_points(task, max_steps))
     done = read_attempts(root)
     fresh: set[int] = set()  # attempts finished by this call
     t_start = time.perf_counter()
@@ -291,6 +355,7 @@ def _trim(root: Path, done: dict[int, dict], n: int, fresh: set[int]) -> None:
             path = root / "episodes" / f"episode_{k:06d}"
             if path.exists():
                 shutil.rmtree(path)
+            episode_points_path(root, k).unlink(missing_ok=True)
 
 
 # ------------------------------------------------------------------------- phased contacts
@@ -343,15 +408,20 @@ def log_episode_rerun(
     from tensordict import TensorDict
 
     from torchrl_hdp.data.contacts import phased_objective_contacts
-    from torchrl_hdp.experts.robosuite import PHASE_NAMES
+    from torchrl_hdp.experts import robosuite as rs_experts
+    from torchrl_hdp.experts import tilt as tilt_experts
 
     root = Path(root)
     saved = TensorDict.load_memmap(str(root / "episodes" / f"episode_{episode:06d}"))
     td = {k: v.numpy() for k, v in saved.items()}
     rec_info = read_attempts(root).get(episode, {})
-    pts = np.load(root / "object_points.npy")[:points]
+    tilt = load_meta(root).get("task") == "tilt"
+    PHASE_NAMES = (tilt_experts if tilt else rs_experts).PHASE_NAMES
+    pts_file = episode_points_path(root, episode) if tilt else root / "object_points.npy"
+    pts = np.load(pts_file)[:points]
     flags = td["in_contact"].astype(bool)
-    lab = phased_objective_contacts(td["fingers"], flags, td["object_pose"], **CONTACT)
+    lab = phased_objective_contacts(td["fingers"], flags, td["object_pose"],
+                                    **contact_args(load_meta(root).get("task", "")))
     prev = np.vstack([np.zeros((1, 2), bool), flags[:-1]])
     recorded = np.flatnonzero((flags != prev).any(axis=1))
     kept = set(int(s) for s in lab.subgoal_steps)
@@ -428,7 +498,8 @@ def plot_episode_contacts(root: str | Path, episode: int, path: str | Path) -> P
     td = TensorDict.load_memmap(str(root / "episodes" / f"episode_{episode:06d}"))
     flags = td["in_contact"].numpy().astype(bool)
     pose = td["object_pose"].numpy()
-    lab = phased_objective_contacts(td["fingers"].numpy(), flags, pose, **CONTACT)
+    lab = phased_objective_contacts(td["fingers"].numpy(), flags, pose,
+                                    **contact_args(load_meta(root).get("task", "")))
     prev = np.vstack([np.zeros((1, 2), bool), flags[:-1]])
     recorded = np.flatnonzero((flags != prev).any(axis=1))
     kept = np.isin(recorded, lab.subgoal_steps)
