@@ -48,3 +48,56 @@ def test_diffusion_policy_is_a_configuration(batch):
     out = loss(batch.exclude("objective_contact"))
     assert set(out.keys()) == {"loss_actor_bc", "loss_actor_q", "q_actor", "eta"}
     assert out["loss_actor_q"] == 0
+
+
+@pytest.mark.parametrize("point_cloud", [False, True])
+def test_actor_q_term_reuses_critic_embeddings_exactly(batch, point_cloud):
+    """Inside HDPLoss the actor's Q term takes the critic's embeddings of the same entries:
+    the critic's encoder runs twice (O_t, O_{t+T_r}) instead of three times, and every loss and
+    gradient equals the parts called one by one (which embed O_t again)."""
+    td = batch.clone()
+    if point_cloud:
+        g = torch.Generator().manual_seed(5)
+        td["point_cloud"] = torch.randn(*td.shape, 2, 16, 3, generator=g)
+        td["next", "point_cloud"] = torch.randn(*td.shape, 2, 16, 3, generator=g)
+    kw = {"point_cloud": point_cloud}
+    torch.manual_seed(0)
+    loss = HDPLoss(make_guider(**kw), make_actor(**kw), make_critic(**kw), eta=0.5)
+    calls = []
+    loss.critic_loss.qvalue_network.encoder.register_forward_hook(
+        lambda *a: calls.append(1))
+
+    def run(together: bool):
+        loss.zero_grad(set_to_none=True)
+        torch.manual_seed(1)
+        if together:
+            out = loss(td)
+        else:
+            out = {}
+            for part in loss._parts():
+                out.update(part(td).to_dict())
+        sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+        grads = {n: p.grad.clone() for n, p in loss.named_parameters() if p.grad is not None}
+        return {k: v.detach() for k, v in out.items()}, grads
+
+    calls.clear()
+    out_a, grads_a = run(True)
+    n_together = len(calls)
+    calls.clear()
+    out_b, grads_b = run(False)
+    assert (n_together, len(calls)) == (2, 3)
+    assert loss.critic_loss.shared_features is None  # nothing kept past the call
+    for key in out_b:
+        torch.testing.assert_close(out_a[key], out_b[key], rtol=1e-6, atol=1e-7)
+    assert set(grads_a) == set(grads_b)
+    for name in grads_b:
+        torch.testing.assert_close(grads_a[name], grads_b[name], rtol=1e-5, atol=1e-7)
+    # a different observation entry is not the one embedded: no reuse
+    other = td.clone()
+    other["observation"] = other["observation"] + 0
+    loss.critic_loss.share_features = True
+    loss.critic_loss(td)
+    calls.clear()
+    loss.actor_loss(other)
+    loss.critic_loss.share_features, loss.critic_loss.shared_features = False, None
+    assert len(calls) == 1

@@ -111,9 +111,17 @@ class Critic(TensorDictModuleBase):
         action: Tensor,
     ) -> Tensor:
         """Q for a flat batch; ``action`` (B, ≥T_r, A)."""
-        parts = [self.encoder(observation, point_cloud)]
+        return self.q_from_features(self.features(observation, point_cloud), contact, action)
+
+    def features(self, observation: Tensor, point_cloud: Tensor | None) -> Tensor:
+        """The observation embedding Q reads, (B, encoder.out_dim), for a flat batch."""
+        return self.encoder(observation, point_cloud)
+
+    def q_from_features(self, features: Tensor, contact: Tensor | None, action: Tensor) -> Tensor:
+        """Q from :meth:`features`' embedding (reused by the actor loss within one HDP step)."""
+        parts = [features]
         if self.contact_dim:
-            parts.append(contact.to(parts[0].dtype))
+            parts.append(contact.to(features.dtype))
         parts.append(self.scored_actions(action).reshape(action.shape[0], -1))
         return self.q_net(torch.cat(parts, dim=-1))
 

@@ -234,16 +234,27 @@ class HDPActorLoss(LazyInKeys, LossModule):
 
     # --------------------------------------------------------------- helpers
     def _critic_q(
-        self, a0: Tensor, obs: Tensor, pc: Tensor | None, contact: Tensor | None
+        self, a0: Tensor, obs: Tensor, pc: Tensor | None, contact: Tensor | None,
+        raw: tuple[Tensor, Tensor | None] | None = None,
     ) -> Tensor:
-        """Q of Â⁰ under every head, (heads, n), with the critic frozen (detached params)."""
+        """Q of Â⁰ under every head, (heads, n), with the critic frozen (detached params).
+
+        ``raw``: the observation / point-cloud entries as stored; when the shared critic loss
+        has just embedded these very entries (inside :class:`HDPLoss`, same parameters), its
+        embeddings are reused instead of running the heads' encoders again.
+        """
         critic_loss = self.shared_critic
         n = a0.shape[0]
         if critic_loss is not None:
-            inputs = {"observation": obs, "point_cloud": pc if critic_loss._use_pc else None,
-                      "objective_contact": contact if critic_loss._use_contact else None,
-                      "action": a0}
             params = critic_loss.qvalue_network_params.detach()  # frozen: eq. 45 trains θ only
+            shared = critic_loss.shared_features
+            use_contact = contact if critic_loss._use_contact else None
+            if (shared is not None and raw is not None and shared[0] is raw[0]
+                    and shared[1] is (raw[1] if critic_loss._use_pc else None)):
+                out = critic_loss._vmap_head(shared[2], use_contact, a0, params)
+                return out.squeeze(-1)
+            inputs = {"observation": obs, "point_cloud": pc if critic_loss._use_pc else None,
+                      "objective_contact": use_contact, "action": a0}
             return critic_loss.qvalues(inputs, params)
         critic = self._bare_critic
         entries = {getattr(critic, "observation_key", "observation"): obs,
@@ -283,11 +294,11 @@ class HDPActorLoss(LazyInKeys, LossModule):
         n = batch_shape.numel()
         nb = len(batch_shape)
         a0 = action.reshape(n, *action.shape[nb:])
-        obs = get_entry(tensordict, k.observation, "HDPActorLoss")
+        obs_raw = obs = get_entry(tensordict, k.observation, "HDPActorLoss")
         obs = obs.reshape(n, *obs.shape[nb:])
-        pc = contact = None
+        pc = contact = pc_raw = None
         if self._use_pc:
-            pc = get_entry(tensordict, k.point_cloud, "HDPActorLoss")
+            pc_raw = pc = get_entry(tensordict, k.point_cloud, "HDPActorLoss")
             pc = pc.reshape(n, *pc.shape[nb:])
         if self.contact_dim:
             contact = get_entry(tensordict, k.objective_contact, "HDPActorLoss")
@@ -329,7 +340,7 @@ class HDPActorLoss(LazyInKeys, LossModule):
                 if clip:
                     a0_hat = a0_hat.clamp(-schedule.clip_range, schedule.clip_range)
         if use_q:
-            q = self._critic_q(a0_hat, obs, pc, contact)  # (heads, n); critic frozen
+            q = self._critic_q(a0_hat, obs, pc, contact, (obs_raw, pc_raw))  # critic frozen
             heads = q.shape[0]
             if heads > 1:  # Diffusion-QL: score with one head, normalise by the other
                 i = int(torch.randint(heads, ()).item())

@@ -195,6 +195,10 @@ class HDPCriticLoss(LazyInKeys, LossModule):
             critics, "qvalue_network", expand_dim=num_qvalue_nets, create_target_params=True
         )
         self._in_keys = None
+        #: set by :class:`~torchrl_hdp.objectives.HDPLoss` for one forward: keep each head's
+        #: observation embedding in :attr:`shared_features` for the actor loss
+        self.share_features = False
+        self.shared_features: tuple | None = None
         self._make_vmap()
 
     # ------------------------------------------------------------------ keys
@@ -204,6 +208,15 @@ class HDPCriticLoss(LazyInKeys, LossModule):
             # tensor path: the inputs are shared by the heads (in_dims None), params batched
             self._vmap_qvalue = _vmap_func(
                 net, (None, None, None, None, 0), func="q_value",
+                randomness=self.vmap_randomness, pseudo_vmap=self.deactivate_vmap,
+            )
+            # the same head in two parts, so HDPLoss can hand the embedding to the actor loss
+            self._vmap_features = _vmap_func(
+                net, (None, None, 0), func="features", randomness=self.vmap_randomness,
+                pseudo_vmap=self.deactivate_vmap,
+            )
+            self._vmap_head = _vmap_func(
+                net, (0, None, None, 0), func="q_from_features",
                 randomness=self.vmap_randomness, pseudo_vmap=self.deactivate_vmap,
             )
             self._tensor_path = True
@@ -282,6 +295,12 @@ class HDPCriticLoss(LazyInKeys, LossModule):
         ).expand(self.num_qvalue_nets, n)
         return self._vmap_qvalue(td, params).get(self._net_out_key).squeeze(-1)
 
+    def _raw_observation(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor | None]:
+        """The observation and point-cloud entries as stored (identity marks the same input)."""
+        k = self.tensor_keys
+        pc = tensordict.get(k.point_cloud, None) if self._use_pc else None
+        return tensordict.get(k.observation), pc
+
     def _check(self, tensordict: TensorDictBase) -> None:
         k = self.tensor_keys
         for prefix in (None, "next"):
@@ -327,7 +346,18 @@ class HDPCriticLoss(LazyInKeys, LossModule):
                 major = noise_level.reshape(n) == MAJOR_NOISE
                 target = torch.where(major, torch.zeros_like(target), target)  # eq. 433
 
-        q = self.qvalues(self.network_input(tensordict), self.qvalue_network_params)
+        inputs = self.network_input(tensordict)
+        if self.share_features and self._tensor_path:
+            # one embedding per head, kept (detached) for HDPActorLoss's Q term on the same
+            # entries with the same parameters: the critic is frozen there, so the values are
+            # the ones it would compute, without re-running the heads' encoders
+            params = self.qvalue_network_params
+            feats = self._vmap_features(inputs["observation"], inputs["point_cloud"], params)
+            q = self._vmap_head(feats, inputs["objective_contact"], inputs["action"],
+                                params).squeeze(-1)
+            self.shared_features = (*self._raw_observation(tensordict), feats.detach())
+        else:
+            q = self.qvalues(inputs, self.qvalue_network_params)
         loss = distance_loss(q, target.expand_as(q), self.loss_function).sum(0)
         loss = loss.reshape(batch_shape)
         weights = self._maybe_get_priority_weight(tensordict)

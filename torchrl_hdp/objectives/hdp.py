@@ -29,7 +29,10 @@ class HDPLoss(LossModule):
     freezes them, so summing every ``loss_*`` entry and stepping one optimiser
     per part trains each network only on its own objective — equivalent to
     the paper's "critic first, then the actor against the frozen critic" on
-    each batch. ``target_updater`` is TorchRL's ``SoftUpdate`` (τ = 0.005) on
+    each batch. Within one call the actor's Q term reuses the critic loss's
+    embeddings of the same observation entries (same parameters, so the same
+    values; the heads' encoders, a PointNet each on the 3-D tasks, run on O_t
+    once instead of twice). ``target_updater`` is TorchRL's ``SoftUpdate`` (τ = 0.005) on
     the critic targets: call :meth:`update_targets` after each optimiser step.
     Extra updaters (e.g. the EMA of the Actor and Guider) can be appended to
     ``updaters``; :meth:`update_targets` steps them all.
@@ -141,8 +144,15 @@ class HDPLoss(LossModule):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Guider, critic and actor losses (in that order) on the same batch."""
         out = TensorDict({}, batch_size=[])
-        for part in self._parts():
-            out.update(part(tensordict))
+        critic = self.critic_loss
+        if critic is not None:  # the actor's Q term reuses the critic's embeddings (same params)
+            critic.share_features = True
+        try:
+            for part in self._parts():
+                out.update(part(tensordict))
+        finally:
+            if critic is not None:
+                critic.share_features, critic.shared_features = False, None
         return out
 
     def update_targets(self) -> None:
