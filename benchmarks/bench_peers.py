@@ -220,7 +220,8 @@ class MLPEpsActor(TensorDictModuleBase):
         raise NotImplementedError
 
 
-def bench_bc(batch: int, width: int, K: int, repeats: int, inner: int) -> dict:
+def bench_bc(batch: int, width: int, K: int, repeats: int, inner: int,
+             check_inputs: bool = True) -> dict:
     from torchrl.modules import DiffusionActor
     from torchrl.objectives import DiffusionBCLoss
 
@@ -230,7 +231,8 @@ def bench_bc(batch: int, width: int, K: int, repeats: int, inner: int) -> dict:
     theirs_actor = DiffusionActor(action_dim=T_p * A, obs_dim=T_o * obs_dim,
                                   score_network=copy.deepcopy(mlp), num_steps=K)
     theirs = DiffusionBCLoss(theirs_actor)
-    ours = HDPActorLoss(MLPEpsActor(copy.deepcopy(mlp), obs_dim, A, T_o, T_p, K), None, eta=0.0)
+    ours = HDPActorLoss(MLPEpsActor(copy.deepcopy(mlp), obs_dim, A, T_o, T_p, K), None, eta=0.0,
+                        check_inputs=check_inputs)
     g = torch.Generator().manual_seed(2)
     obs = torch.randn(batch, T_o, obs_dim, generator=g)
     act = torch.rand(batch, T_p, A, generator=g) * 2 - 1
@@ -294,17 +296,19 @@ def main(argv: list[str] | None = None) -> str:
                 f"{res['max_err']:.1e} |"
             )
             print(rows[-1], flush=True)
-    res = bench_bc(batch, 256, 100, repeats, inner)
-    ratios = [o / p for o, p in zip(res["t_ours"], res["t_peer"], strict=True)]
-    met = statistics.median(ratios) <= 1.0
-    rows.append(
-        f"| diffusion-BC step, batch {batch}, K=100, MLP 2×256 ({res['n_params'] / 1e3:.0f} k "
-        f"params) | {_mmm(res['t_ours'])} | {_mmm(res['t_peer'])} (TorchRL DiffusionActor + "
-        f"DiffusionBCLoss) | time ratio {_mmm(ratios, '×')} | "
-        f"{', '.join(f'{r:.2f}' for r in ratios)} | ≤ 1.0× | {'yes' if met else 'no'} | "
-        f"equal loss for the same seed ({res['loss']:.4f}) |"
-    )
-    print(rows[-1], flush=True)
+    for check in (True, False):  # our default (input checks on), then without them
+        res = bench_bc(batch, 256, 100, repeats, inner, check_inputs=check)
+        ratios = [o / p for o, p in zip(res["t_ours"], res["t_peer"], strict=True)]
+        met = statistics.median(ratios) <= 1.0
+        rows.append(
+            f"| diffusion-BC step, batch {batch}, K=100, MLP 2×256 ({res['n_params'] / 1e3:.0f} "
+            f"k params){'' if check else ', our input checks off (`check_inputs=False`)'} | "
+            f"{_mmm(res['t_ours'])} | {_mmm(res['t_peer'])} (TorchRL DiffusionActor + "
+            f"DiffusionBCLoss) | time ratio {_mmm(ratios, '×')} | "
+            f"{', '.join(f'{r:.2f}' for r in ratios)} | ≤ 1.0× | {'yes' if met else 'no'} | "
+            f"equal loss for the same seed ({res['loss']:.4f}) |"
+        )
+        print(rows[-1], flush=True)
 
     md = header("Peers side by side (bench_peers)")
     md += (
@@ -341,7 +345,8 @@ def main(argv: list[str] | None = None) -> str:
         "[flat chunk, obs, float(k)]) trained by our `HDPActorLoss(actor, None, eta=0)`; same "
         "linear β (1e-4 … 0.02), same K, same batch of Push-T-shaped chunks (T_o = 2 × 20, "
         "T_p = 16 × 2, flattened for TorchRL), Adam(lr 1e-4) on both. What differs: our loss "
-        "runs its input checks (`check_inputs=True`, the default) and computes ᾱ in float64; "
+        "runs its input checks (`check_inputs=True`, the default: shapes, a NaN/inf sum per input "
+        "and the timestep range; the second row turns them off) and computes ᾱ in float64; "
         "TorchRL's checks nothing. Both losses are asserted equal for the same seed.\n"
     )
     if not args.quick:
