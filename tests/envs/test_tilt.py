@@ -164,16 +164,18 @@ def test_point_cloud_matches_current_box_size():
         assert inside.all() and on_face.any(1).all()
         # extents equal the sampled (full) size
         assert np.allclose(local.max(0) - local.min(0), 2 * half, atol=2e-3)
-        assert np.allclose(local.max(0), half, atol=1e-3) and np.allclose(local.min(0), -half,
-                                                                           atol=1e-3)
+        assert np.allclose(local.max(0), half, atol=1e-3) and np.allclose(
+            local.min(0), -half, atol=1e-3
+        )
         # the world cloud is the local cloud moved by the box pose, read from MuJoCo
         m, d = _mj(env.robosuite_env)
         b = m.body("box_main").id
         world = local @ d.xmat[b].reshape(3, 3).T + d.xpos[b]
         assert np.allclose(td["point_cloud"].numpy(), world, atol=1e-5)
         # and with the reported pose
-        assert np.allclose(transform_points(local, td["object_pose"].numpy().astype(float)),
-                           world, atol=1e-5)
+        assert np.allclose(
+            transform_points(local, td["object_pose"].numpy().astype(float)), world, atol=1e-5
+        )
     assert not np.allclose(sizes[0], sizes[1])
 
 
@@ -223,14 +225,19 @@ def test_torchrl_env_specs_and_rollout():
     assert not td["next", "success"].any()
     # object_state = box pos (3), quat xyzw (4), full size (3), gripper-to-box (3)
     half = _box_state(env.robosuite_env)[0]
-    assert torch.allclose(td["next", "object_state"][-1, 7:10],
-                          torch.tensor(2 * half, dtype=torch.float32))
+    assert torch.allclose(
+        td["next", "object_state"][-1, 7:10], torch.tensor(2 * half, dtype=torch.float32)
+    )
 
 
 def test_bad_arguments_raise():
     with pytest.raises(ValueError, match="box_half_size_range"):
-        tilt_mod.Tilt(robots="Panda", box_half_size_range=((0.05, 0.05, 0.01), (0.04, 0.08, 0.02)),
-                      has_offscreen_renderer=False, use_camera_obs=False)
+        tilt_mod.Tilt(
+            robots="Panda",
+            box_half_size_range=((0.05, 0.05, 0.01), (0.04, 0.08, 0.02)),
+            has_offscreen_renderer=False,
+            use_camera_obs=False,
+        )
     env = _raw()
     with pytest.raises(ValueError, match="compiled size"):
         env.set_box_half_size([0.09, 0.05, 0.02])
@@ -241,3 +248,37 @@ def test_docstring_examples():
 
     result = doctest.testmod(tilt_mod, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0
+
+
+def test_finger_geometry_friction_and_aperture():
+    """The Tilt gripper: Panda finger geoms by name, friction 2 on them, aperture < smallest box."""
+    from torchrl_hdp.envs.robosuite_sim import finger_contacts, finger_geom_ids
+
+    env = _raw()
+    m, d = _mj(env)
+    names = [
+        f"gripper0_right_finger{i}_{p}" for i in (1, 2) for p in ("collision", "pad_collision")
+    ]
+    for name in names:
+        assert m.geom_friction[m.geom(name).id][0] == pytest.approx(2.0), name
+    # the contact readers use exactly these geoms (left = finger1, right = finger2)
+    left, right = finger_geom_ids(env, pads_only=False)
+    assert {m.geom(int(g)).name for g in left} == {names[0], names[1]}
+    assert {m.geom(int(g)).name for g in right} == {names[2], names[3]}
+    assert finger_contacts(env)[0].shape == (2,)
+    # other tasks keep robosuite's finger friction (1 on the meshes)
+    lift = make_robosuite("lift", seed=0)
+    ml = lift.sim.model._model
+    assert ml.geom_friction[ml.geom("gripper0_right_finger1_collision").id][0] == pytest.approx(1.0)
+    # fully open: the gap between the pads' inner faces stays below the smallest box side (8 cm)
+    seeded_reset(env, 0)
+    hold = np.concatenate([eef_pose(env)[:3], _rotvec(eef_pose(env)[3:]), [-1.0]])
+    for _ in range(15):
+        env.step(hold)
+    pads = [m.geom(n).id for n in (names[1], names[3])]
+    centres = d.geom_xpos[pads]
+    axis = (centres[1] - centres[0]) / np.linalg.norm(centres[1] - centres[0])
+    # pad half-thickness along the closing axis, from each pad's frame and size
+    half_t = [float(np.abs(d.geom_xmat[g].reshape(3, 3).T @ axis) @ m.geom_size[g]) for g in pads]
+    gap = float(np.linalg.norm(centres[1] - centres[0])) - sum(half_t)
+    assert 0.07 < gap < 2 * HALF_LOW[0], gap

@@ -1,10 +1,9 @@
-"""Tilt demonstrator: the push ends flat against the wall; the tilt raises the far end and holds it.
+"""Tilt demonstrator: push flat to the wall, tilt the far end up, pinch the upright box and lift it.
 
 Expectations come from MuJoCo's model and data by *name* (``box_g0`` corners from ``geom_xpos`` /
 ``geom_xmat`` / ``geom_size``, the contact list's ``box_g0`` / ``wall_collision`` /
-``table_collision`` / finger-geom pairs) and the wall plane y = 0.30, not from the
-demonstrator's own helpers. The demonstrator does not pinch or lift yet (see
-``benchmarks/results/tilt.md``), so nothing here checks the env's success flag.
+``table_collision`` / finger-geom pairs), the wall plane y = 0.30 and the env's own success flag
+(lifted > 5 cm, free of table and wall, for 5 steps), not from the demonstrator's helpers.
 """
 
 from __future__ import annotations
@@ -25,6 +24,7 @@ from torchrl_hdp.experts.tilt import (  # noqa: E402
     TILT_PHASES,
     PushToWall,
     TiltExpert,
+    TiltUp,
 )
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::DeprecationWarning")
@@ -126,15 +126,14 @@ def _tilt_deg(env) -> float:
     return float(np.degrees(np.arccos(min(1.0, abs(axis[2])))))
 
 
-def _run_tilt(env, seed: int, max_steps: int = 300) -> tuple[TiltExpert, int]:
-    seeded_reset(env, seed)
-    expert = TiltExpert()
-    expert.reset(env, seed)
-    steps = 0
-    while not expert.done and steps < max_steps:
-        env.step(expert.act(env))
+def _run_tilt(env, seed: int) -> tuple[TiltUp, list[int], int]:
+    """Push, then :class:`TiltUp` at its own defaults (45 degrees, then hold)."""
+    push, steps = _run_push(env, seed)
+    tilt = TiltUp(env, push.target, push.rotvec)
+    while not tilt.done:
+        env.step(tilt.act())
         steps += 1
-    return expert, steps
+    return tilt, push.phases + tilt.phases, steps
 
 
 def _assert_tilted_and_held(env) -> None:
@@ -158,37 +157,94 @@ def _assert_tilted_and_held(env) -> None:
     assert any(frozenset(("box_g0", f)) in pairs for f in fingers)
 
 
-@pytest.mark.parametrize("seed", [1, 3])
+@pytest.mark.parametrize("seed", [1, 2])
 def test_tilt_raises_the_far_end_and_holds_it(seed):
     env = make_robosuite("tilt", seed=seed)
-    expert, steps = _run_tilt(env, seed)
-    assert expert.done and expert.tilt.reached and steps < 200
+    tilt, phases, steps = _run_tilt(env, seed)
+    assert tilt.done and tilt.reached and steps < 200
     _assert_tilted_and_held(env)
     # phases approach -> descend -> push -> tilt -> hold, in order, each at least once
-    assert sorted(set(expert.phase)) == list(range(len(TILT_PHASES)))
-    assert expert.phase == sorted(expert.phase) and PHASE_NAMES[expert.phase[-1]] == "hold"
-    assert len(expert.phase) == steps
+    assert sorted(set(phases)) == [0, 1, 2, 3, 4] and phases == sorted(phases)
+    assert PHASE_NAMES[phases[-1]] == "hold" and len(phases) == steps
+
+
+def _finger_box_flags(env) -> tuple[bool, bool]:
+    """(left, right) finger touches ``box_g0``: any pair of it with a finger1 / finger2 geom."""
+    pairs = _contact_names(env)
+    out = []
+    for i in (1, 2):
+        names = {f"gripper0_right_finger{i}_collision", f"gripper0_right_finger{i}_pad_collision"}
+        out.append(any(frozenset(("box_g0", g)) in pairs for g in names))
+    return out[0], out[1]
+
+
+def _run_full(env, seed: int, max_steps: int = 260) -> dict:
+    """One full episode: per-step phase, finger flags, env success flag, box lowest height."""
+    seeded_reset(env, seed)
+    expert = TiltExpert()
+    expert.reset(env, seed)
+    rec = {"code": [], "phase": [], "fingers": [], "success": [], "arena": [], "low": []}
+    arena = {frozenset(("box_g0", "table_collision")), frozenset(("box_g0", "wall_collision"))}
+    for _ in range(max_steps):
+        env.step(expert.act(env))
+        rec["code"].append(expert.phase[-1])
+        rec["phase"].append(PHASE_NAMES[expert.phase[-1]])
+        rec["fingers"].append(_finger_box_flags(env))
+        rec["success"].append(bool(env._check_success()))
+        rec["arena"].append(bool(_contact_names(env) & arena))
+        rec["low"].append(float(_corners(env)[:, 2].min() - TABLE_TOP))
+        if expert.done:
+            break
+    rec["expert"] = expert
+    return rec
+
+
+@pytest.mark.parametrize("seed", [1, 4])
+def test_full_episode_lifts_the_box(seed):
+    env = make_robosuite("tilt", seed=seed)
+    rec = _run_full(env, seed)
+    # the env's own success flag, within the paper's 200-step demo length
+    first = rec["success"].index(True) if any(rec["success"]) else None
+    assert first is not None and first < 200
+    # success means: lowest corner > 5 cm above the table, no table / wall contact, 5 steps
+    k = first
+    assert all(low > 0.05 for low in rec["low"][k - 4 : k + 1])
+    assert not any(rec["arena"][k - 4 : k + 1])
+    # every phase occurs, in TILT_PHASES order
+    names = rec["phase"]
+    assert rec["code"] == sorted(rec["code"]) and set(names) == set(TILT_PHASES)
+    assert len(set(TILT_PHASES)) == len(TILT_PHASES) == 10
+    by_phase = {p: [f for f, q in zip(rec["fingers"], names) if q == p] for p in TILT_PHASES}
+    # no finger touches the box while the hand moves to it or around it
+    for p in ("approach", "descend", "release", "reach", "insert"):
+        assert not any(l or r for l, r in by_phase[p]), p
+    # the push and the tilt use the wall-side (right) finger of the closed pair, not the left
+    assert any(r for _, r in by_phase["push"]) and not any(l for l, _ in by_phase["push"])
+    # the box is held by both fingers when the lift succeeds, and lifted by them
+    assert all(l and r for l, r in rec["fingers"][k - 4 : k + 1])
+    assert all(l and r for l, r in by_phase["lift"][-3:])
 
 
 def test_tilt_through_the_torchrl_env():
-    """The expert drives RobosuiteEnv('tilt') through its 10-D actions as well."""
+    """The expert drives RobosuiteEnv('tilt') through its 10-D actions, to the env's success."""
     import torch
 
     from torchrl_hdp.envs.robosuite import RobosuiteEnv
     from torchrl_hdp.envs.rotation import robosuite_to_action10
 
     env = RobosuiteEnv("tilt", seed=0, point_cloud=False, max_steps=300)
-    td = env.reset(reset_seed=3)
+    td = env.reset(reset_seed=4)
     raw = env.robosuite_env
     expert = TiltExpert()
-    expert.reset(raw, 3)
-    for _ in range(200):
+    expert.reset(raw, 4)
+    success = False
+    for _ in range(220):
         td["action"] = torch.as_tensor(robosuite_to_action10(expert.act(raw)), dtype=torch.float32)
         td = env.step(td)["next"]
+        success |= bool(raw._check_success())
         if expert.done:
             break
-    assert expert.done
-    _assert_tilted_and_held(raw)
+    assert expert.done and success
 
 
 @pytest.mark.slow
@@ -196,11 +252,26 @@ def test_tilt_rate_over_seeds():
     env = make_robosuite("tilt", seed=0)
     held = 0
     for seed in range(20):
-        expert, _ = _run_tilt(env, seed)
-        if expert.tilt is not None and expert.tilt.reached and _tilt_deg(env) > 40.0:
+        tilt, _, _ = _run_tilt(env, seed)
+        if tilt.reached and _tilt_deg(env) > 40.0:
             _assert_tilted_and_held(env)
             held += 1
     assert held >= 15
+
+
+@pytest.mark.slow
+def test_task_success_rate_over_seeds():
+    """Measured 10 of seeds 0..19 (benchmarks/results/tilt.md); the threshold is a regression guard
+    below the measured rate, not the 90 % target, which the demonstrator misses."""
+    env = make_robosuite("tilt", seed=0)
+    ok = 0
+    for seed in range(20):
+        rec = _run_full(env, seed)
+        if any(rec["success"]):
+            k = rec["success"].index(True)
+            assert all(low > 0.05 for low in rec["low"][k - 4 : k + 1])
+            ok += 1
+    assert ok >= 8
 
 
 def test_expert_rejects_other_tasks():

@@ -30,9 +30,16 @@ sample_object_points`, contacts) sees the current size. The size is not part of 
 vector: a replayed ``[time, qpos, qvel]`` state needs :meth:`Tilt.set_box_half_size` with the size
 the episode had (reported as the ``box_size`` observation, full sizes).
 
-Robot: the Panda with its own parallel gripper (robosuite's default). The official implementation
-uses a custom finger gripper; the Panda gripper keeps the HDP finger/contact readers and the 13-D
-proprioception of the other robosuite tasks, and its 8 cm aperture pinches the 2-5 cm thickness.
+Robot: the Panda with its own parallel gripper (robosuite's default), one change: the two finger
+bodies' collision meshes (``gripper0_right_finger{1,2}_collision``) get the sliding friction of the
+fingertip pads, 2 instead of 1 (:data:`FINGER_FRICTION`). The official implementation uses a custom
+finger gripper; the Panda gripper keeps the HDP finger/contact readers and the 13-D proprioception
+of the other robosuite tasks, its full aperture (7.9 cm between the pads) stays below the box's
+smallest side (8 cm), and it pinches the 2-5 cm thickness. Why the friction: the demonstrator
+(:mod:`torchrl_hdp.experts.tilt`) grasps the upright box across its top edge with the closing axis
+at 45 degrees to both faces, and the contacts are on the finger meshes' tips (they reach ~1 cm
+beyond the pads); at friction 1 the 45-degree contacts sit exactly on the friction cone and slip
+(0 of 5 lifts in a scratch run), at 2 (cone half-angle 63 degrees) 8 of 8 held.
 
 Success: the box is *lifted* - its lowest corner more than ``lift_clearance`` (default 0.05 m)
 above the table top and no contact between the box and the table or the wall (so a box resting on
@@ -79,6 +86,7 @@ __all__ = [
     "BOX_YAW_RANGE",
     "CONTACT_SOLREF",
     "CONTACT_SOLIMP",
+    "FINGER_FRICTION",
 ]
 
 TABLE_FULL_SIZE = (0.7, 0.7, 0.05)
@@ -96,6 +104,11 @@ BOX_YAW_RANGE = (-np.pi / 6, np.pi / 6)
 #: (0.02, 1) / (0.9, 0.95, 0.001), with which a pushed box sinks 5-9 mm into the wall)
 CONTACT_SOLREF = (0.005, 1.0)
 CONTACT_SOLIMP = (0.99, 0.99, 0.001)
+#: sliding / torsional / rolling friction of the Panda finger collision meshes in this task (the
+#: pads' own value; robosuite's mesh default is 1): the demonstrator's 45-degree edge pinch needs it
+FINGER_FRICTION = (2.0, 0.005, 0.0001)
+#: the finger geoms (robosuite's names, before the robot prefix) that get :data:`FINGER_FRICTION`
+_FINGER_MESHES = ("finger1_collision", "finger2_collision")
 
 
 class TableWallArena(TableArena):
@@ -253,6 +266,9 @@ class Tilt(ManipulationEnv):
             table_offset=tuple(self.table_offset),
         )  # fmt: skip
         arena.set_origin([0, 0, 0])
+        for geom in self.robots[0].robot_model.worldbody.iter("geom"):
+            if (geom.get("name") or "").endswith(_FINGER_MESHES):
+                geom.set("friction", array_to_string(FINGER_FRICTION))
         redwood = CustomMaterial(
             texture="WoodRed", tex_name="redwood", mat_name="redwood_mat",
             tex_attrib={"type": "cube"},
@@ -346,9 +362,12 @@ class Tilt(ManipulationEnv):
             >>> env.set_box_half_size([0.05, 0.06, 0.02])  # doctest: +SKIP
         """
         h = np.asarray(half_size, dtype=np.float64).reshape(-1)
-        if h.shape != (3,) or not np.isfinite(h).all() or (h <= 0).any() or (
-            h > self.box_half_size_high + 1e-12
-        ).any():
+        if (
+            h.shape != (3,)
+            or not np.isfinite(h).all()
+            or (h <= 0).any()
+            or (h > self.box_half_size_high + 1e-12).any()
+        ):
             raise ValueError(
                 f"box half-size must be 3 positive numbers <= {self.box_half_size_high.tolist()} "
                 f"(the compiled size), got {np.asarray(half_size).tolist()}"

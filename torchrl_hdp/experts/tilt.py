@@ -1,11 +1,11 @@
-"""Scripted Tilt demonstrator from simulator ground truth: push to the wall, tilt up (no lift yet).
+"""Scripted Tilt demonstrator from simulator ground truth: push to the wall, tip up, pinch, lift.
 
-The Tilt task (:mod:`torchrl_hdp.envs.tilt`) is solved in four phases: **push** the box to the
-wall, **tilt** it up against the wall, **pinch** it from the side, **lift** it. This module holds
-the phases that work so far as closed-loop controllers: each recomputes its goal from the box's
-ground-truth pose and size every step and writes an *absolute* OSC_POSE action (world-frame
-grip-site position, axis-angle orientation, gripper ``-1`` open / ``+1`` closed), the 7-D raw
-action of an env built with ``make_robosuite("tilt", absolute=True)``.
+The Tilt task (:mod:`torchrl_hdp.envs.tilt`) is solved in four stages: **push** the box to the
+wall, **tilt** it up against the wall, **pinch** it, **lift** it. Each stage is a closed-loop
+controller that recomputes its goal from the box's ground-truth pose and size every step and
+writes an *absolute* OSC_POSE action (world-frame grip-site position, axis-angle orientation,
+gripper ``-1`` open / ``+1`` closed, ``0`` hold), the 7-D raw action of an env built with
+``make_robosuite("tilt", absolute=True)``.
 
 :class:`PushToWall` (phases approach, descend, push): the gripper points down, **closed**, its
 finger axis along world y, so the two fingers form one compact point pusher. It pushes the box's
@@ -15,31 +15,41 @@ box; once its leading corner touches the wall the push moves half the face's hal
 the trailing end, which turns the box about the corner until its face lies flat on the wall. The
 fingertip height is chosen per box so that the hand clears the box's top (the Panda hand is ~3 cm
 above the grip site) and the finger meshes clear the table (they reach ~1.1 cm below the site).
+Measured while building it: an open gripper as a line pusher aligned 6 of 20 boxes; the closed
+point pusher through the centre 39 of 40 but needed up to 220 steps; with the trailing-end push at
+the wall, 20 of 20 in 40-57 steps.
 
-Measured while building it (scratch scripts; the numbers are in the issue's notes): an open
-gripper with its finger axis along x (a two-point line pusher) aligned only 6 of 20 boxes, and
-turning that pusher flat against the face 2 of 20 (one finger meets the face first and the box
-spins); the closed point pusher pushing through the centre all the way aligned 39 of 40 seeds but
-needed up to 220 steps for the last degrees; with the trailing-end push at the wall, 20 of 20 in
-40-57 steps.
+:class:`TiltUp` (phases tilt, hold) lifts the box's far (robot-side) end by friction: the closed
+fingers stay pressed ``depth`` into the far face while their height goal rises ``rise`` per step,
+re-aimed every step at the face and capped ``cap`` above the far top edge. The demonstrator runs
+it to 80 degrees: past ``atan(length / thickness)`` the box tips over onto the wall by itself and
+comes to rest **upright** (tilt ~90 degrees), standing on its former wall-side end face, its top
+face leaning on the wall, its bottom face toward the robot, which needs no support.
 
-After the push, :class:`TiltUp` (phases tilt, hold) lifts the box's far (robot-side) end by
-friction: the closed fingers stay pressed ``depth`` into the far face while their height goal rises
-``rise`` per step, re-aimed every step at the face's current position and capped ``cap`` above the
-far top edge (the fingertips, ~1 cm below the grip site, stay on the face). The box pivots on its
-wall-side bottom edge, which slides back from the wall while its top edge leans on it. Once the
-tilt (the angle of the box's thin axis from vertical) reaches ``target``, the goal height is frozen
-and the pressed finger holds the box up; the box comes to rest 5-15 degrees past ``target`` (the
-friction drag overshoots). :class:`TiltExpert` chains the two with :class:`RobosuiteExpert
+:class:`PinchLift` (phases release, reach, insert, close, lift) grasps the upright box across
+its exposed top edge (the far bottom edge of the flat box): the hand rises off the box, turns to
+:func:`pinch_frame` (approach along the edge's inward bisector, 45 degrees down toward the wall;
+closing axis 45 degrees up toward the wall), opens half-way, moves in along the bisector until the
+grip site is 1 cm inside the edge, and closes: one finger on the top end face, the other on the
+robot-side face, each at 45 degrees to its face (the Panda hand, 20 cm across the closing axis,
+clears the wall top and the table only in this frame near 90 degrees). It then lifts 6 mm and
+pulls 1 mm away from the wall per step. The 45-degree contacts need friction above 1: the Tilt env
+gives the finger meshes the pads' friction 2 (:data:`~torchrl_hdp.envs.tilt.FINGER_FRICTION`).
+
+:class:`TiltExpert` chains the three with :class:`RobosuiteExpert
 <torchrl_hdp.experts.robosuite.RobosuiteExpert>`'s interface (``reset`` / ``act`` / ``phase``).
 
-Not solved: pinch and lift. Measured while trying (scratch scripts, numbers in
-``benchmarks/results/tilt.md``): sweeping on past ~60 degrees flips most boxes to 90 degrees (flat
-on the wall) or lets them fall back; a box released at a stable lean (past ``atan(length /
-thickness)``) leaves a wedge between its top face and the wall that the 1.5 cm fingertip fits only
-for thick boxes; re-orienting the closed fingers end-on to the far face (closing axis along the
-box's normal) keeps the box up, but opening them then moves the lower finger away while the upper
-one stays stuck on the far face by friction, so the fingers never straddle the box.
+Measured (``benchmarks/results/tilt.md``, seeds 0..99): the push ends flush on nearly every seed
+and the pinch-and-lift succeeds on nearly every box that stands upright, but the tilt brings only
+boxes longer than ~11 cm (the side across the wall) upright; shorter ones jam between the finger
+and the wall at 40-65 degrees (the wall-side end lifts off the table) or fall back, so the task
+success rate is about half, short of the 90 % target. Tried for the short boxes, none better than
+the plain tilt (scratch runs on the 11 short-box seeds of 0..29: 0-2 of 11 upright): smaller /
+larger pressing depth and cap, slower / faster rise, a force-direction command at 50 degrees to the
+far face's normal, a goal leading the box's rotation about its wall contact by 5-10 degrees, a
+quick flick up past the tipping angle, pressing the far top edge, no x tracking. Earlier tries at
+a pinch at 45 degrees of tilt (``benchmarks/results/tilt.md``): the box needs a support while the
+fingers move round its far edge, and a finger on the far face blocks the hand's approach.
 
 Example:
     >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -54,7 +64,7 @@ Example:
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from torchrl_hdp.envs.robosuite_sim import eef_pose
 from torchrl_hdp.envs.tilt import TABLE_TOP_Z, WALL_FACE_Y
@@ -67,15 +77,20 @@ __all__ = [
     "yaw_residual",
     "tilt_angle",
     "far_end",
+    "pinch_frame",
+    "PinchLift",
     "PUSH_PHASES",
+    "PINCH_PHASES",
     "TILT_PHASES",
     "PHASE_NAMES",
 ]
 
 #: phase names of :class:`PushToWall`, in order
 PUSH_PHASES = ("approach", "descend", "push")
+#: phase names of :class:`PinchLift`, in order
+PINCH_PHASES = ("release", "reach", "insert", "close", "lift")
 #: phase names of :class:`TiltExpert`, in order (its ``phase`` entries index this)
-TILT_PHASES = (*PUSH_PHASES, "tilt", "hold")
+TILT_PHASES = (*PUSH_PHASES, "tilt", "hold", *PINCH_PHASES)
 #: ``expert_phase`` code -> name, as :data:`torchrl_hdp.experts.robosuite.PHASE_NAMES`
 PHASE_NAMES = dict(enumerate(TILT_PHASES))
 _HAND_ABOVE_SITE = 0.02  # site height = box top - this, so the hand (~3 cm up) clears the box
@@ -368,42 +383,234 @@ class TiltUp:
         return np.concatenate([self.target, self.rotvec, [1.0]])
 
 
+def pinch_frame(u: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Gripper rotation (columns: closing axis, third axis, approach) for the far-edge pinch.
+
+    ``u`` and ``n`` are :func:`far_end`'s axes. The approach (gripper z) is the inward bisector of
+    the far bottom edge, ``(n - u) / sqrt(2)``, and the closing axis (gripper x, from the left to
+    the right finger) ``(u + n) / sqrt(2)``: the right finger lands on the far end face, the left
+    one on the bottom face, each at 45 degrees to its face. On the upright box (tilt 90 degrees:
+    ``u`` up, ``n`` toward the wall) the fingers point 45 degrees down toward the wall.
+
+    Example:
+        >>> r = pinch_frame(np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]))
+        >>> r[:, 2].round(3).tolist(), r[:, 0].round(3).tolist()
+        ([0.0, 0.707, -0.707], [0.0, 0.707, 0.707])
+    """
+    a = n - u
+    a = a / np.linalg.norm(a)
+    c = u + n
+    c = c / np.linalg.norm(c)
+    return np.stack([c, np.cross(a, c), a], axis=1)
+
+
+class PinchLift:
+    """Grasp the upright box across its exposed top edge and lift it off the table and the wall.
+
+    Starts from :class:`TiltUp`'s end state with the box tipped up against the wall (tilt near 90
+    degrees: it stands on its former wall-side end, its top face leaning on the wall, its bottom
+    face toward the robot, and stays there by itself), the closed fingers on its top. Call
+    :meth:`act` until :attr:`done`; every goal is recomputed from the box pose each step. Phases
+    (:data:`TILT_PHASES` codes 5-9): ``release`` (the closed hand rises ``release_rise`` per step
+    and moves 3 mm/step away from the wall, off the box), ``reach`` (the hand turns to
+    :func:`pinch_frame` over ``turn_steps`` and moves, half open, to ``standoff`` outside the far
+    edge along the bisector), ``insert`` (along the bisector to ``depth`` inside the edge, at
+    ``approach_speed``), ``close`` (``close_steps`` steps of the closing command: one finger on the
+    top face, one on the robot-side face, 45 degrees to each), ``lift`` (``lift_speed`` up and
+    ``pull`` away from the wall per step for ``lift_steps``, then hold). :attr:`done` after
+    ``hold_steps`` more steps.
+
+    Args:
+        env: the raw robosuite Tilt env (absolute OSC_POSE actions).
+        target: the grip-site target to start from (m, world; TiltUp's last target).
+        rotvec: the starting gripper orientation (axis-angle, world).
+        release_steps / release_rise: steps and rise per step (m) of ``release``.
+        standoff: distance (m) outside the far edge, along the bisector, where ``reach`` ends.
+        speed: target speed of ``reach`` (m/step).
+        turn_steps: steps over which ``reach`` turns the hand to the pinch frame.
+        depth: how far (m) inside the far edge the grip site goes, along the bisector.
+        approach_speed: target speed of ``insert`` (m/step).
+        close_steps: steps of ``close`` (the Panda gripper closes in ~8).
+        lift_speed / pull: per-step rise and move away from the wall (m) while lifting.
+        lift_steps / hold_steps: steps of lifting, then of holding still.
+        tol: ``reach`` and ``insert`` end when the measured grip site is this close (m) to
+            their goal...
+        max_phase_steps: ...or after this many steps.
+        open_steps: steps of the opening command at the start of ``reach`` (5: from closed to
+            half open, ~4 cm between the pads; the pads need only clear the edge by ``depth``).
+
+    Example:
+        >>> PINCH_PHASES
+        ('release', 'reach', 'insert', 'close', 'lift')
+    """
+
+    def __init__(
+        self,
+        env,
+        target: np.ndarray,
+        rotvec: np.ndarray,
+        *,
+        release_steps: int = 4,
+        release_rise: float = 0.01,
+        standoff: float = 0.05,
+        speed: float = 0.015,
+        turn_steps: int = 10,
+        depth: float = 0.01,
+        approach_speed: float = 0.01,
+        close_steps: int = 8,
+        lift_speed: float = 0.006,
+        pull: float = 0.001,
+        lift_steps: int = 18,
+        hold_steps: int = 6,
+        tol: float = 0.004,
+        max_phase_steps: int = 25,
+        open_steps: int = 5,
+    ) -> None:
+        self.env = env
+        self.target = np.asarray(target, dtype=np.float64).copy()
+        self.start_rot = Rotation.from_rotvec(np.asarray(rotvec, dtype=np.float64))
+        self.rotvec = self.start_rot.as_rotvec()
+        self.release_steps, self.release_rise = int(release_steps), float(release_rise)
+        self.standoff, self.speed, self.turn_steps = float(standoff), float(speed), int(turn_steps)
+        self.depth, self.approach_speed = float(depth), float(approach_speed)
+        self.close_steps = int(close_steps)
+        self.lift_speed, self.pull = float(lift_speed), float(pull)
+        self.lift_steps, self.hold_steps = int(lift_steps), int(hold_steps)
+        self.tol, self.max_phase_steps = float(tol), int(max_phase_steps)
+        self.open_steps = int(open_steps)
+        self.phase = 5
+        self.phases: list[int] = []
+        self.done = False
+        self._k = 0  # steps in the current phase
+
+    @property
+    def phase_name(self) -> str:
+        """The current phase's name (:data:`PINCH_PHASES`).
+
+        Example:
+            >>> TILT_PHASES[5]
+            'release'
+        """
+        return TILT_PHASES[self.phase]
+
+    def _next(self) -> None:
+        self.phase += 1
+        self._k = 0
+
+    def _toward(self, goal: np.ndarray, speed: float) -> float:
+        step = goal - self.target
+        dist = float(np.linalg.norm(step))
+        self.target = goal.copy() if dist <= speed else self.target + step / dist * speed
+        return dist
+
+    def act(self) -> np.ndarray:
+        """The next 7-D absolute action ``[x, y, z, axis-angle (3), gripper]``.
+
+        Example:
+            >>> PinchLift.act.__name__
+            'act'
+        """
+        self._k += 1
+        gripper = 1.0
+        if self.phase == 5:  # off the box, closed (an opening finger would push it)
+            self.target += [0.0, -0.003, self.release_rise]
+            if self._k >= self.release_steps:
+                self._next()
+        elif self.phase in (6, 7):
+            # open only part-way (the Panda command moves 0.2 per step, 0 holds): a fully open
+            # wall-side finger hits the wall on thick boxes
+            gripper = -1.0 if self.phase == 6 and self._k <= self.open_steps else 0.0
+            edge, u, n, _, _ = far_end(*box_state(self.env))
+            frame = pinch_frame(u, n)
+            if self.phase == 6:
+                alpha = min(1.0, self._k / self.turn_steps)
+                rot = Slerp([0.0, 1.0], Rotation.concatenate(
+                    [self.start_rot, Rotation.from_matrix(frame)]))(alpha)  # fmt: skip
+                self.rotvec = rot.as_rotvec()
+                goal = edge - self.standoff * frame[:, 2]
+                self._toward(goal, self.speed)
+                # done on the *measured* grip site: the arm lags its target by centimetres
+                if alpha >= 1.0 and np.linalg.norm(eef_pose(self.env)[:3] - goal) < self.tol:
+                    self._next()
+            else:
+                self.rotvec = Rotation.from_matrix(frame).as_rotvec()
+                goal = edge + self.depth * frame[:, 2]
+                self._toward(goal, self.approach_speed)
+                if np.linalg.norm(eef_pose(self.env)[:3] - goal) < self.tol:
+                    self._next()
+            if self._k >= self.max_phase_steps:
+                self._next()
+        elif self.phase == 8:
+            if self._k >= self.close_steps:
+                self._next()
+        else:
+            if self._k <= self.lift_steps:
+                self.target += [0.0, -self.pull, self.lift_speed]
+            self.done = self._k >= self.lift_steps + self.hold_steps
+        self.phases.append(self.phase)
+        return np.concatenate([self.target, self.rotvec, [gripper]])
+
+
 class TiltExpert:
-    """The Tilt demonstrator so far: :class:`PushToWall`, then :class:`TiltUp` (no pinch, no lift).
+    """The Tilt demonstrator: :class:`PushToWall`, :class:`TiltUp` to upright, :class:`PinchLift`.
 
     Same interface as :class:`~torchrl_hdp.experts.robosuite.RobosuiteExpert`: :meth:`reset` after
     each ``env.reset()``, :meth:`act` every step, :attr:`phase` the phase code of every action
     (:data:`PHASE_NAMES`), :attr:`retries` and :attr:`misoperations` (always 0 and empty: the
-    proficient operator only). After the hold it keeps the last action. The env is the raw
-    robosuite env; through :class:`~torchrl_hdp.envs.robosuite.RobosuiteEnv` pass its
-    ``robosuite_env`` and step with ``robosuite_to_action10(action)``.
+    proficient operator only). The tilt runs to ``tilt_target`` (default 80 degrees; the box then
+    tips onto the wall by itself) and holds ``hold_steps``; if the box is then below
+    ``min_pinch_tilt`` the pinch is not tried (:attr:`upright` false) and the expert is done. After
+    the lift it keeps the last action. The env is the raw robosuite env; through
+    :class:`~torchrl_hdp.envs.robosuite.RobosuiteEnv` pass its ``robosuite_env`` and step with
+    ``robosuite_to_action10(action)``.
 
     Args:
         mode: only ``"proficient"``.
         seed: unused (the script has no randomness); kept for the recipe's signature.
-        **tilt_kwargs: passed to :class:`TiltUp`.
+        max_push_steps: passed to :class:`PushToWall`.
+        min_pinch_tilt: tilt (rad) below which the pinch is not tried.
+        tilt_kwargs: passed to :class:`TiltUp` (defaults: 80 degrees, hold 6 steps).
+        pinch_kwargs: passed to :class:`PinchLift`.
 
     Example:
         >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
         >>> env = make_robosuite("tilt", seed=1)
         >>> expert = TiltExpert()
         >>> expert.reset(env, 1)
-        >>> for _ in range(150):
+        >>> success = False
+        >>> for _ in range(200):
         ...     _ = env.step(expert.act(env))
-        >>> [PHASE_NAMES[p] for p in sorted(set(expert.phase))]
-        ['approach', 'descend', 'push', 'tilt', 'hold']
+        ...     success |= env._check_success()
+        >>> success, [PHASE_NAMES[p] for p in sorted(set(expert.phase))][-5:]
+        (True, ['release', 'reach', 'insert', 'close', 'lift'])
     """
 
-    def __init__(self, mode: str = "proficient", seed: int = 0, **tilt_kwargs) -> None:
+    def __init__(
+        self,
+        mode: str = "proficient",
+        seed: int = 0,
+        *,
+        max_push_steps: int = 100,
+        min_pinch_tilt: float = np.radians(75.0),
+        tilt_kwargs: dict | None = None,
+        pinch_kwargs: dict | None = None,
+    ) -> None:
         if mode != "proficient":
             raise ValueError(f"TiltExpert has only mode='proficient', got {mode!r}")
         self.mode, self.seed = mode, int(seed)
-        self.tilt_kwargs = tilt_kwargs
+        self.max_push_steps = int(max_push_steps)
+        self.min_pinch_tilt = float(min_pinch_tilt)
+        self.tilt_kwargs = {"tilt_target": np.radians(80.0), "hold_steps": 6,
+                            **(tilt_kwargs or {})}  # fmt: skip
+        self.pinch_kwargs = dict(pinch_kwargs or {})
         self.phase: list[int] = []
         self.retries = 0
         self.misoperations: list[tuple[str, int, int]] = []
         self.push: PushToWall | None = None
         self.tilt: TiltUp | None = None
+        self.pinch: PinchLift | None = None
+        self.upright = False
+        self._gave_up = False
         self._env = None
         self._last: np.ndarray | None = None
 
@@ -415,7 +622,7 @@ class TiltExpert:
             >>> TiltExpert().done
             False
         """
-        return self.tilt is not None and self.tilt.done
+        return self._gave_up or (self.pinch is not None and self.pinch.done)
 
     def reset(self, env, episode_seed: int | None = None) -> None:
         """Start a new episode on ``env`` (already reset).
@@ -426,8 +633,11 @@ class TiltExpert:
         """
         if type(env).__name__ != "Tilt":
             raise ValueError(f"TiltExpert needs a Tilt env, got {type(env).__name__}")
-        self.push = PushToWall(env)  # raises on relative actions
+        self.push = PushToWall(env, max_push_steps=self.max_push_steps)  # raises on relative
         self.tilt = None
+        self.pinch = None
+        self.upright = False
+        self._gave_up = False
         self.phase = []
         self._env = env
         self._last = None
@@ -441,16 +651,28 @@ class TiltExpert:
         """
         if self.push is None or env is not self._env:
             self.reset(env)
-        if not self.push.done:
+        if self.done:
+            action = self._last
+            self.phase.append(self.phase[-1])
+        elif not self.push.done:
             action = self.push.act()
             self.phase.append(self.push.phases[-1])
-        elif not self.done:
+        elif self.tilt is None or not self.tilt.done:
             if self.tilt is None:
                 self.tilt = TiltUp(env, self.push.target, self.push.rotvec, **self.tilt_kwargs)
             action = self.tilt.act()
             self.phase.append(self.tilt.phases[-1])
         else:
-            action = self._last
-            self.phase.append(4)
+            if self.pinch is None:
+                self.upright = tilt_angle(box_state(env)[1]) >= self.min_pinch_tilt
+                if not self.upright:  # fallen back or stalled: nothing to grasp
+                    self._gave_up = True
+                    self.phase.append(self.phase[-1])
+                    self._last = self._last if self._last is not None else self.tilt.act()
+                    return self._last.copy()
+                self.pinch = PinchLift(env, self.tilt.target, self.tilt.rotvec,
+                                       **self.pinch_kwargs)  # fmt: skip
+            action = self.pinch.act()
+            self.phase.append(self.pinch.phases[-1])
         self._last = action.copy()
         return action
