@@ -72,3 +72,31 @@ def test_tilt_config_is_the_papers_tilt_row():
     assert load_config("paper", [], ROOT / "recipes" / "tilt.yaml", ("tilt",)).data.n_demos == 200
     with pytest.raises(SystemExit, match="unknown task 'can'; valid tasks: \\['tilt'\\]"):
         load_config("cpu", ["task.name=can"], ROOT / "recipes" / "tilt.yaml", ("tilt",))
+
+
+def test_smoke_run_trains_on_tilt_demos(tmp_path):
+    """preset=smoke end to end: Tilt demos with their own box clouds, training, evaluation."""
+    import json
+    import os
+    import subprocess
+
+    from torchrl_hdp.data import load_dataset
+
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, str(ROOT / "recipes" / "tilt.py"), "preset=smoke"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-4000:]
+    res = json.loads((tmp_path / "outputs" / "tilt_smoke" / "eval.json").read_text())
+    assert res["task"] == "tilt" and res["demos"] == 2 and len(res["per_seed"]) == 3
+    data = tmp_path / "outputs" / "data" / "smoke_tilt"
+    episodes = load_dataset(data)
+    assert len(episodes) == 2
+    ids = sorted(int(p.name.split("_")[1]) for p in (data / "episodes").iterdir())
+    for k, ep in zip(ids, episodes):
+        assert bool(ep["success"][-1]) and not bool(ep["success"][:-1].any())
+        size = ep["object_size"][0].numpy()
+        assert np.allclose(ep["object_size"].numpy(), size)  # one box per episode
+        pts = np.load(data / "object_points" / f"episode_{k:06d}.npy")
+        extent = pts.max(0) - pts.min(0)  # the box's cloud spans the box's full size
+        np.testing.assert_allclose(np.sort(extent), np.sort(size), atol=3e-3)
+    assert (tmp_path / "outputs" / "tilt_smoke" / "rerun" / "eval_seed100000.rrd").exists()
