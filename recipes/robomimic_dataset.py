@@ -109,6 +109,7 @@ def run_demo(env, expert, seed: int, max_steps: int) -> tuple[dict, bool]:
         'run_demo'
     """
     from torchrl_hdp.envs.robosuite_sim import (
+        contact_geom_ids,
         contacts_from_data,
         finger_geom_ids,
         object_body_id,
@@ -121,12 +122,13 @@ def run_demo(env, expert, seed: int, max_steps: int) -> tuple[dict, bool]:
     expert.reset(env, seed)
     d = env.sim.data._data
     fingers_g, obj_g = finger_geom_ids(env), object_geom_ids(env)
+    touch_g = contact_geom_ids(env)  # the pads; the whole fingers on Tilt
     body, site = object_body_id(env), env.robots[0].eef_site_id["right"]
     sized = hasattr(env, "box_size")  # Tilt: the box's size of this episode, every step
     rows: dict[str, list] = {k: [] for k in (TILT_KEYS if sized else KEYS)}
     success = False
     for _ in range(max_steps):
-        flags, points = contacts_from_data(d, fingers_g, obj_g)
+        flags, points = contacts_from_data(d, touch_g, obj_g)
         fingers = np.stack([d.geom_xpos[g].mean(0) for g in fingers_g])
         eef = np.concatenate([d.site_xpos[site], matrix_to_quat(d.site_xmat[site].reshape(3, 3))])
         w, x, y, z = d.xquat[body]

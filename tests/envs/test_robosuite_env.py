@@ -136,6 +136,39 @@ def test_contact_flags_false_for_a_non_pad_touch():
     assert any("finger" in n for n in names)  # the fingers do touch something: the table
 
 
+def test_tilt_contacts_count_the_whole_fingers():
+    """Tilt is pushed and tilted with the closed fingers' sides: ``in_contact`` counts any
+    finger geom (by name in MuJoCo's contact list), while ``fingers`` stay the pad centres."""
+    from torchrl_hdp.envs.rotation import robosuite_to_action10
+    from torchrl_hdp.experts.tilt import TiltExpert
+
+    env = RobosuiteEnv("tilt", seed=0, point_cloud=False)
+    td = env.reset(reset_seed=3)
+    expert = TiltExpert()
+    expert.reset(env.robosuite_env, 3)
+    m, d = _mj(env)
+    touched = 0
+    for _ in range(90):  # approach, descend, push to the wall
+        td["action"] = torch.as_tensor(robosuite_to_action10(expert.act(env.robosuite_env)),
+                                       dtype=torch.float32)
+        td = env.step(td)["next"]
+        want = []
+        for side in ("finger1", "finger2"):
+            hit = False
+            for c in d.contact[: d.ncon] if d.ncon else []:
+                names = {m.geom(int(c.geom1)).name, m.geom(int(c.geom2)).name}
+                if any(side in n for n in names) and any(n.startswith("box") for n in names):
+                    hit = True
+            want.append(hit)
+        assert td["in_contact"].tolist() == want
+        touched += any(want)
+        for i, pad in enumerate(PADS):
+            np.testing.assert_allclose(td["fingers"][i].numpy(), d.geom_xpos[m.geom(pad).id],
+                                       atol=1e-6)  # fmt: skip
+    assert touched > 10  # the push is a long finger contact
+    env.close()
+
+
 def test_point_cloud_moves_rigidly_with_the_cube():
     env = _lift()
     m, d = _mj(env)

@@ -18,7 +18,8 @@ key                 shape         meaning
 ``object_state``    (K,)          robosuite's ``object-state`` vector (Lift 10, Can 14, Square 14),
                                   what Diffusion Policy's low-dim robomimic policies read
 ``fingers``         (2, 3)        fingertip pad centres (= ``observation[7:13]``)
-``in_contact``      (2,) bool     the finger's pad touches the object, from MuJoCo's contact list
+``in_contact``      (2,) bool     the finger's pad (Tilt: any part of the finger) touches the
+                                  object, from MuJoCo's contact list
 ``contact_point``   (2, 3)        mean contact position of that finger's pairs; 0 when not touching
 ``point_cloud``     (N, 3)        N points on the object's collision geoms, world frame (only with
                                   ``point_cloud=True``); sampled once per reset in the object frame
@@ -76,8 +77,8 @@ ABS_POS_HIGH = (0.5, 0.5, 1.4)
 
 
 class _EpisodeState:
-    __slots__ = ("step_count", "points_local", "device", "fingers", "obj_geoms", "obj_body",
-                 "eef_site", "closed")  # fmt: skip
+    __slots__ = ("step_count", "points_local", "device", "fingers", "contact_fingers",
+                 "obj_geoms", "obj_body", "eef_site", "closed")  # fmt: skip
 
     def __init__(self) -> None:
         self.closed = False
@@ -159,7 +160,8 @@ class RobosuiteEnv(EnvBase):
         )  # fmt: skip
         # Per-step state lives in a plain object (nn.Module.__setattr__ is slow, see PushTEnv).
         ep = self._ep = _EpisodeState()
-        ep.fingers = rs.finger_geom_ids(sim)
+        ep.fingers = rs.finger_geom_ids(sim)  # positions: the pad centres
+        ep.contact_fingers = rs.contact_geom_ids(sim)  # contacts (the whole fingers on Tilt)
         ep.obj_geoms = rs.object_geom_ids(sim)
         ep.obj_body = rs.object_body_id(sim)
         ep.eef_site = sim.robots[0].eef_site_id["right"]
@@ -237,7 +239,7 @@ class RobosuiteEnv(EnvBase):
         ep, env = self._ep, self.robosuite_env
         d = env.sim.data._data
         b = ep.obj_body
-        flags, points = rs.contacts_from_data(d, ep.fingers, ep.obj_geoms)
+        flags, points = rs.contacts_from_data(d, ep.contact_fingers, ep.obj_geoms)
         left, right = ep.fingers
         fingers = np.stack([d.geom_xpos[left].mean(0), d.geom_xpos[right].mean(0)])
         eef_pos = d.site_xpos[ep.eef_site]

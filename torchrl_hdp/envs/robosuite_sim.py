@@ -37,6 +37,7 @@ __all__ = [
     "object_pose",
     "eef_pose",
     "finger_geom_ids",
+    "contact_geom_ids",
     "finger_positions",
     "finger_contacts",
     "contacts_from_data",
@@ -298,6 +299,21 @@ def finger_geom_ids(env, *, pads_only: bool = True) -> tuple[np.ndarray, np.ndar
     for side in ("left", "right"):
         out.append(np.array([m.geom(n).id for n in geoms[f"{side}_{suffix}"]], dtype=np.int64))
     return out[0], out[1]
+
+
+def contact_geom_ids(env) -> tuple[np.ndarray, np.ndarray]:
+    """The (left, right) finger geoms whose touches count as the finger's contact.
+
+    The fingertip pads on Lift / Can / Square (grasps close the pads on the object); on Tilt the
+    whole fingers: its demonstrator pushes, tilts and pinches with the fingers' sides and tips,
+    and its pads touch the box only by chance. Finger *positions* stay the pads' centres.
+
+    Example:
+        >>> left, right = contact_geom_ids(make_robosuite("tilt"))  # doctest: +SKIP
+    """
+    from .tilt import Tilt
+
+    return finger_geom_ids(env, pads_only=not isinstance(env, Tilt))
 
 
 def finger_positions(env) -> np.ndarray:
