@@ -259,12 +259,13 @@ def test_finger_geometry_friction_and_aperture():
     names = [
         f"gripper0_right_finger{i}_{p}" for i in (1, 2) for p in ("collision", "pad_collision")
     ]
-    for name in names:
+    for name in [*names, "gripper0_right_finger2_lip_collision"]:
         assert m.geom_friction[m.geom(name).id][0] == pytest.approx(2.0), name
     # the contact readers use exactly these geoms (left = finger1, right = finger2)
     left, right = finger_geom_ids(env, pads_only=False)
     assert {m.geom(int(g)).name for g in left} == {names[0], names[1]}
-    assert {m.geom(int(g)).name for g in right} == {names[2], names[3]}
+    lip = "gripper0_right_finger2_lip_collision"
+    assert {m.geom(int(g)).name for g in right} == {names[2], names[3], lip}
     assert finger_contacts(env)[0].shape == (2,)
     # other tasks keep robosuite's finger friction (1 on the meshes)
     lift = make_robosuite("lift", seed=0)
@@ -282,3 +283,18 @@ def test_finger_geometry_friction_and_aperture():
     half_t = [float(np.abs(d.geom_xmat[g].reshape(3, 3).T @ axis) @ m.geom_size[g]) for g in pads]
     gap = float(np.linalg.norm(centres[1] - centres[0])) - sum(half_t)
     assert 0.07 < gap < 2 * HALF_LOW[0], gap
+
+
+def test_lip_sticks_out_of_the_right_finger_at_its_tip():
+    """The lip: on the right finger's tip body, outside its outer face, at the fingertip."""
+    env = _raw()
+    m, d = _mj(env)
+    lip = m.geom("gripper0_right_finger2_lip_collision").id
+    assert m.body(m.geom_bodyid[lip]).name == "gripper0_right_finger_joint2_tip"
+    assert m.geom_contype[lip] == 1 and m.geom_conaffinity[lip] == 1
+    site = m.site("gripper0_right_grip_site").id
+    r, p = d.site_xmat[site].reshape(3, 3), d.site_xpos[site]
+    centre = (d.geom_xpos[lip] - p) @ r  # grip-site frame: x from left to right finger, z to tips
+    pad = (d.geom_xpos[m.geom("gripper0_right_finger2_pad_collision").id] - p) @ r
+    assert centre[0] > pad[0] + 0.01  # beyond the right pad, away from the left finger
+    assert 0.0 < centre[2] < 0.02  # near the fingertips, past the grip site

@@ -30,16 +30,28 @@ sample_object_points`, contacts) sees the current size. The size is not part of 
 vector: a replayed ``[time, qpos, qvel]`` state needs :meth:`Tilt.set_box_half_size` with the size
 the episode had (reported as the ``box_size`` observation, full sizes).
 
-Robot: the Panda with its own parallel gripper (robosuite's default), one change: the two finger
-bodies' collision meshes (``gripper0_right_finger{1,2}_collision``) get the sliding friction of the
-fingertip pads, 2 instead of 1 (:data:`FINGER_FRICTION`). The official implementation uses a custom
-finger gripper; the Panda gripper keeps the HDP finger/contact readers and the 13-D proprioception
-of the other robosuite tasks, its full aperture (7.9 cm between the pads) stays below the box's
-smallest side (8 cm), and it pinches the 2-5 cm thickness. Why the friction: the demonstrator
-(:mod:`torchrl_hdp.experts.tilt`) grasps the upright box across its top edge with the closing axis
-at 45 degrees to both faces, and the contacts are on the finger meshes' tips (they reach ~1 cm
-beyond the pads); at friction 1 the 45-degree contacts sit exactly on the friction cone and slip
-(0 of 5 lifts in a scratch run), at 2 (cone half-angle 63 degrees) 8 of 8 held.
+Robot: the Panda with its own parallel gripper (robosuite's default), with two changes made at
+model load (:func:`_tilt_gripper`), both for the scripted demonstrator
+(:mod:`torchrl_hdp.experts.tilt`); the official implementation uses a custom finger gripper:
+
+* the finger bodies' collision meshes (``gripper0_right_finger{1,2}_collision``) get the pads'
+  sliding friction, 2 instead of 1 (:data:`FINGER_FRICTION`). The demonstrator grasps the upright
+  box across its top edge with the closing axis at 45 degrees to both faces, and the contacts are
+  on the meshes' tips (they reach ~1 cm beyond the pads): at friction 1 the 45-degree contacts
+  sit on the friction cone and slipped (0 of 5 lifts in a scratch run), at 2 (cone half-angle 63
+  degrees) 8 of 8 held;
+* a **lip** on the right finger's tip (``gripper0_right_finger2_lip_collision``, a 1.8 x 1.5 x
+  0.6 cm box sticking out 0.5-2.0 cm beyond the finger's outer face, away from the other finger,
+  over the last 4 mm of the fingertip; :data:`LIP_POS`, :data:`LIP_HALF_SIZE`, friction 2). While
+  the closed fingers push and tilt the box, the lip is what touches its far face, at its bottom:
+  in scratch runs of the demonstrator on seeds 0..29 the box came upright on 22 of 30 with the
+  lip, 17 of 30 without (the boxes shorter than ~11 cm across the wall: 5 of 11 and 0 of 11).
+
+The fingers keep robosuite's geom names and the lip is added to the gripper's
+``important_geoms["right_finger"]``, so :func:`~torchrl_hdp.envs.robosuite_sim.finger_contacts`
+and the HDP contact readers see it; the 13-D proprioception is that of the other robosuite tasks.
+The full aperture (7.9 cm between the pads; the lip is outside) stays below the box's smallest
+side (8 cm), so the flat box cannot be grasped from above, and pinches the 2-5 cm thickness.
 
 Success: the box is *lifted* - its lowest corner more than ``lift_clearance`` (default 0.05 m)
 above the table top and no contact between the box and the table or the wall (so a box resting on
@@ -87,6 +99,8 @@ __all__ = [
     "CONTACT_SOLREF",
     "CONTACT_SOLIMP",
     "FINGER_FRICTION",
+    "LIP_POS",
+    "LIP_HALF_SIZE",
 ]
 
 TABLE_FULL_SIZE = (0.7, 0.7, 0.05)
@@ -109,6 +123,34 @@ CONTACT_SOLIMP = (0.99, 0.99, 0.001)
 FINGER_FRICTION = (2.0, 0.005, 0.0001)
 #: the finger geoms (robosuite's names, before the robot prefix) that get :data:`FINGER_FRICTION`
 _FINGER_MESHES = ("finger1_collision", "finger2_collision")
+#: the lip on the right (wall-side while pushing) fingertip: a box in the ``finger_joint2_tip``
+#: body's frame (-y = outward, away from the other finger; +z = toward the tip), metres: it sticks
+#: out 0.5-2.0 cm beyond the finger's outer face over the last 4 mm of the fingertip
+LIP_POS = (0.0, -0.0125, -0.001)
+LIP_HALF_SIZE = (0.009, 0.0075, 0.003)
+
+
+def _tilt_gripper(robot) -> None:
+    """Give the robot's Panda gripper the Tilt fingers: pad friction on the meshes, the lip."""
+    gripper = robot.gripper["right"]
+    prefix = gripper.naming_prefix
+    for geom in robot.robot_model.worldbody.iter("geom"):
+        if (geom.get("name") or "").endswith(_FINGER_MESHES):
+            geom.set("friction", array_to_string(FINGER_FRICTION))
+    for body in robot.robot_model.worldbody.iter("body"):
+        if body.get("name") == f"{prefix}finger_joint2_tip":
+            size, pos = array_to_string(LIP_HALF_SIZE), array_to_string(LIP_POS)
+            body.append(new_geom(f"{prefix}finger2_lip_collision", "box", size, pos=pos, group=0,
+                                 friction=array_to_string(FINGER_FRICTION), contype="1",
+                                 conaffinity="1"))  # fmt: skip
+            body.append(new_geom(f"{prefix}finger2_lip_visual", "box", size, pos=pos, group=1,
+                                 contype="0", conaffinity="0", rgba="0.5 0.5 0.5 1"))  # fmt: skip
+    # the finger readers (finger_contacts, important_geoms["right_finger"]) see the lip
+    base = type(gripper)
+    geoms = {k: list(v) for k, v in base._important_geoms.fget(gripper).items()}
+    geoms["right_finger"].append("finger2_lip_collision")
+    gripper.__class__ = type(f"Tilt{base.__name__}", (base,),
+                             {"_important_geoms": property(lambda self: geoms)})  # fmt: skip
 
 
 class TableWallArena(TableArena):
@@ -266,9 +308,7 @@ class Tilt(ManipulationEnv):
             table_offset=tuple(self.table_offset),
         )  # fmt: skip
         arena.set_origin([0, 0, 0])
-        for geom in self.robots[0].robot_model.worldbody.iter("geom"):
-            if (geom.get("name") or "").endswith(_FINGER_MESHES):
-                geom.set("friction", array_to_string(FINGER_FRICTION))
+        _tilt_gripper(self.robots[0])
         redwood = CustomMaterial(
             texture="WoodRed", tex_name="redwood", mat_name="redwood_mat",
             tex_attrib={"type": "cube"},

@@ -433,8 +433,8 @@ class PinchLift:
         close_steps: steps of ``close`` (the Panda gripper closes in ~8).
         lift_speed / pull: per-step rise and move away from the wall (m) while lifting.
         lift_steps / hold_steps: steps of lifting, then of holding still.
-        tol: ``reach`` and ``insert`` end when the measured grip site is this close (m) to
-            their goal...
+        tol / reach_tol: ``insert`` / ``reach`` end when the measured grip site is this close
+            (m) to their goal...
         max_phase_steps: ...or after this many steps.
         open_steps: steps of the opening command at the start of ``reach`` (5: from closed to
             half open, ~4 cm between the pads; the pads need only clear the edge by ``depth``).
@@ -463,6 +463,7 @@ class PinchLift:
         lift_steps: int = 18,
         hold_steps: int = 6,
         tol: float = 0.004,
+        reach_tol: float = 0.004,
         max_phase_steps: int = 25,
         open_steps: int = 5,
     ) -> None:
@@ -476,7 +477,8 @@ class PinchLift:
         self.close_steps = int(close_steps)
         self.lift_speed, self.pull = float(lift_speed), float(pull)
         self.lift_steps, self.hold_steps = int(lift_steps), int(hold_steps)
-        self.tol, self.max_phase_steps = float(tol), int(max_phase_steps)
+        self.tol, self.reach_tol = float(tol), float(reach_tol)
+        self.max_phase_steps = int(max_phase_steps)
         self.open_steps = int(open_steps)
         self.phase = 5
         self.phases: list[int] = []
@@ -502,6 +504,11 @@ class PinchLift:
         dist = float(np.linalg.norm(step))
         self.target = goal.copy() if dist <= speed else self.target + step / dist * speed
         return dist
+
+    def _across(self, goal: np.ndarray, frame: np.ndarray) -> float:
+        """Distance of the measured grip site from ``goal`` across the edge (edge axis removed)."""
+        err = eef_pose(self.env)[:3] - goal
+        return float(np.linalg.norm(err - (err @ frame[:, 1]) * frame[:, 1]))
 
     def act(self) -> np.ndarray:
         """The next 7-D absolute action ``[x, y, z, axis-angle (3), gripper]``.
@@ -529,14 +536,15 @@ class PinchLift:
                 self.rotvec = rot.as_rotvec()
                 goal = edge - self.standoff * frame[:, 2]
                 self._toward(goal, self.speed)
-                # done on the *measured* grip site: the arm lags its target by centimetres
-                if alpha >= 1.0 and np.linalg.norm(eef_pose(self.env)[:3] - goal) < self.tol:
+                # done on the *measured* grip site (the arm lags its target by centimetres), in
+                # the plane across the edge: along the edge any point of it will do
+                if alpha >= 1.0 and self._across(goal, frame) < self.reach_tol:
                     self._next()
             else:
                 self.rotvec = Rotation.from_matrix(frame).as_rotvec()
                 goal = edge + self.depth * frame[:, 2]
-                self._toward(goal, self.approach_speed)
-                if np.linalg.norm(eef_pose(self.env)[:3] - goal) < self.tol:
+                arrived = self._toward(goal, self.approach_speed) <= self.approach_speed
+                if arrived and self._across(goal, frame) < self.tol:
                     self._next()
             if self._k >= self.max_phase_steps:
                 self._next()
