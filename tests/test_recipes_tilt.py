@@ -100,3 +100,22 @@ def test_smoke_run_trains_on_tilt_demos(tmp_path):
         extent = pts.max(0) - pts.min(0)  # the box's cloud spans the box's full size
         np.testing.assert_allclose(np.sort(extent), np.sort(size), atol=3e-3)
     assert (tmp_path / "outputs" / "tilt_smoke" / "rerun" / "eval_seed100000.rrd").exists()
+
+    # one demo as a rerun recording, read back: the push, tilt and pinch phases and the phased
+    # objective contacts (two fingers on the box once it is pinched)
+    from robomimic_dataset import log_episode_rerun
+    from rerun.chunk import RrdReader
+
+    rrd = log_episode_rerun(data, ids[0], tmp_path / "demo.rrd", points=64)
+    text, objective = [], []
+    for chunk in RrdReader(rrd).stream().collect().stream():
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if chunk.entity_path.lstrip("/") == "events" and name.endswith(":text"):
+                text += [str(t) for t in batch.column(name).to_pylist()]
+            if chunk.entity_path.lstrip("/") == "world/contact/objective" and ":positions" in name:
+                objective += batch.column(name).to_pylist()
+    log = " ".join(text)
+    for phase in ("push", "tilt", "close", "lift"):
+        assert f"phase: {phase}" in log, phase
+    assert max(len(p or []) for p in objective) == 2  # both fingers' objective contacts
