@@ -513,8 +513,20 @@ def plot_episode_contacts(root: str | Path, episode: int, path: str | Path) -> P
         b = len(flags) - 1 if b < 0 else b
         ax.axvspan(a, b, color=colours.get(kind, "tab:gray"), alpha=0.15, label=kind)
     steps = np.arange(len(flags))
-    ax.step(steps, flags[:, 0] + 0.02, where="post", label="left pad in contact")
-    ax.step(steps, flags[:, 1] * 0.96, where="post", label="right pad in contact")
+    tilt = load_meta(root).get("task") == "tilt"
+    part = "finger" if tilt else "pad"  # Tilt counts the whole fingers' contacts
+    ax.step(steps, flags[:, 0] + 0.02, where="post", label=f"left {part} in contact")
+    ax.step(steps, flags[:, 1] * 0.96, where="post", label=f"right {part} in contact")
+    if "expert_phase" in td.keys():  # the demonstrator's phases, named at their first step
+        from torchrl_hdp.experts import robosuite as rs_experts
+        from torchrl_hdp.experts import tilt as tilt_experts
+
+        names = (tilt_experts if tilt else rs_experts).PHASE_NAMES
+        phase = td["expert_phase"].numpy()
+        for t in np.flatnonzero(np.r_[True, phase[1:] != phase[:-1]]):
+            ax.axvline(t, color="0.7", lw=0.6, ls="--")
+            ax.text(t + 0.5, -0.04, names[int(phase[t])], fontsize=6, rotation=90,
+                    va="bottom", color="0.35")
     moved = np.linalg.norm(pose[:, :3] - pose[0, :3], axis=1)
     ax.plot(steps, np.clip(moved / 0.1, 0, 1.2), "k:", label="object moved (/10 cm)")
     ax.plot(recorded[~kept], np.full((~kept).sum(), 1.1), "rx", ms=8, label="removed by Merge")
