@@ -2,13 +2,17 @@
 
     OMP_NUM_THREADS=1 python benchmarks/bench_tilt.py --seeds 100
 
-Runs :class:`~torchrl_hdp.experts.tilt.TiltExpert` (push to the wall, tilt the far end up, hold)
-from seeds ``0 .. seeds-1`` on one ``make_robosuite("tilt")`` env and reports: the env's task
-success (lifted for 5 steps; the demonstrator has no pinch / lift yet, so this is the honest
-zero), how often the push ends flush and the tilt reaches its target and still holds the box above
-40 degrees at the end, per box-thickness bin, the steps and wall time per episode, and the
-per-phase finger contact sequence (which fingers touch the box in each phase, whole finger geoms,
-from MuJoCo's contact list). Writes ``benchmarks/results/tilt.md``.
+Runs :class:`~torchrl_hdp.experts.tilt.TiltExpert` (push to the wall, tilt the far end up until
+the box stands upright against the wall, grasp its exposed top edge, lift) from seeds
+``0 .. seeds-1`` on one ``make_robosuite("tilt")`` env, each episode until the expert is done (at
+most ``MAX_STEPS`` steps), and reports: the env's own task success flag (lifted > 5 cm, free of
+table and wall, for 5 steps) and the step it first holds, within the paper's 200-step demos or
+not; per stage, how many episodes got through it (push flush on the wall, box upright, both
+fingers on the box while closing or lifting, lifted); per box-thickness and per box-length bin
+(the side across the wall, the lever the tilt works on); steps and wall time per episode; and
+the per-phase finger contact sequence (which fingers touch the box in each phase, whole finger
+geoms with the right finger's lip, from MuJoCo's contact list).
+Writes ``benchmarks/results/tilt.md``.
 """
 
 from __future__ import annotations
@@ -20,54 +24,67 @@ from collections import Counter
 import numpy as np
 
 from torchrl_hdp.envs.robosuite_sim import finger_contacts, make_robosuite, seeded_reset
-from torchrl_hdp.experts.tilt import TILT_PHASES, TiltExpert, box_state, far_end, tilt_angle
+from torchrl_hdp.experts.tilt import TILT_PHASES, TiltExpert, box_state, far_end
 
 try:
     from benchmarks.common import header, write_result
 except ImportError:  # run as a script
     from common import header, write_result
 
-HELD_DEG = 40.0  # "held up": the box's thin axis still this far from vertical after the hold
 MAX_STEPS = 300
-BINS = ((0.02, 0.03), (0.03, 0.04), (0.04, 0.05))  # box thickness bins (m, full size)
+DEMO_STEPS = 200  # the paper's Tilt demo length
+T_BINS = ((0.02, 0.03), (0.03, 0.04), (0.04, 0.05))  # box thickness bins (m, full size)
+L_BINS = ((0.08, 0.11), (0.11, 0.13), (0.13, 0.16))  # box length across the wall (m)
 _LABEL = {(False, False): "none", (True, False): "left", (False, True): "right",
           (True, True): "both"}  # fmt: skip
+_CLOSE = TILT_PHASES.index("close")
 
 
 def run_episode(env, seed: int) -> dict:
-    """One demonstrator episode from seed ``seed``: outcome, steps, seconds, contacts per phase.
+    """One demonstrator episode from seed ``seed``: outcome per stage, steps, seconds, contacts.
 
     Example:
         >>> env = make_robosuite("tilt", seed=0)  # doctest: +SKIP
-        >>> run_episode(env, 2)["held"]  # doctest: +SKIP
+        >>> run_episode(env, 1)["success"]  # doctest: +SKIP
         True
     """
     seeded_reset(env, seed)
+    _, _, _, length, thickness = far_end(*box_state(env))  # flat: the side across the wall
     t0 = time.perf_counter()
     expert = TiltExpert()
     expert.reset(env, seed)
     contacts: dict[str, Counter] = {p: Counter() for p in TILT_PHASES}
-    success, steps, peak = False, 0, 0.0
+    first, steps, gripped = None, 0, False
     while not expert.done and steps < MAX_STEPS:
         env.step(expert.act(env))
         steps += 1
-        success |= bool(env._check_success())
-        peak = max(peak, env.box_lowest_height())
+        if first is None and env._check_success():
+            first = steps
         flags, _ = finger_contacts(env, pads_only=False)
-        contacts[TILT_PHASES[expert.phase[-1]]][_LABEL[(bool(flags[0]), bool(flags[1]))]] += 1
-    centre, rot, half = box_state(env)
-    _, _, _, length, thickness = far_end(centre, rot, half)
-    angle = float(np.degrees(tilt_angle(rot)))
-    reached = expert.tilt is not None and expert.tilt.reached
-    return {"seed": seed, "success": success, "flush": expert.push.flush, "reached": reached,
-            "held": reached and angle > HELD_DEG, "angle_deg": angle, "thickness": thickness,
-            "length": length, "lowest_peak_cm": 100 * peak, "steps": steps,
-            "seconds": time.perf_counter() - t0, "contacts": contacts}  # fmt: skip
+        code = expert.phase[-1]
+        contacts[TILT_PHASES[code]][_LABEL[(bool(flags[0]), bool(flags[1]))]] += 1
+        if code >= _CLOSE:
+            gripped |= bool(flags.all())  # both fingers on the box while closing or lifting
+    return {"seed": seed, "success": first is not None, "first": first,
+            "in_demo": first is not None and first <= DEMO_STEPS, "flush": expert.push.flush,
+            "upright": expert.upright, "gripped": gripped, "thickness": thickness,
+            "length": length, "steps": steps, "seconds": time.perf_counter() - t0,
+            "contacts": contacts}  # fmt: skip
 
 
 def _rate(rows: list[dict], key: str) -> str:
     k = sum(bool(r[key]) for r in rows)
     return f"{k}/{len(rows)} ({100 * k / max(len(rows), 1):.0f}%)"
+
+
+def _bins(results: list[dict], key: str, bins, name: str) -> str:
+    md = f"| box {name} | episodes | success | push flush | upright | gripped |\n"
+    md += "|---|---|---|---|---|---|\n"
+    for lo, hi in bins:
+        rows = [r for r in results if lo <= r[key] < hi + 1e-9]
+        rates = " | ".join(_rate(rows, k) for k in ("success", "flush", "upright", "gripped"))
+        md += f"| {100 * lo:.0f}-{100 * hi:.0f} cm | {len(rows)} | {rates} |\n"
+    return md + "\n"
 
 
 def report(results: list[dict]) -> str:
@@ -83,29 +100,32 @@ def report(results: list[dict]) -> str:
         return md + "no episodes run\n"
     steps = np.array([r["steps"] for r in results])
     secs = np.array([r["seconds"] for r in results])
-    held_angles = np.array([r["angle_deg"] for r in results if r["held"]])
-    md += (f"- seeds 0..{n - 1} on one `make_robosuite('tilt')` env (Panda, absolute OSC_POSE, "
-           "20 Hz), `TiltExpert` (push to the wall, tilt the far end up, hold); no pinch / lift "
-           "yet\n"
+    firsts = np.array([r["first"] for r in results if r["success"]])
+    upright = [r for r in results if r["upright"]]
+    gripped = [r for r in upright if r["gripped"]]
+    md += (f"- seeds 0..{n - 1} on one `make_robosuite('tilt')` env (Panda with the Tilt fingers, "
+           "absolute OSC_POSE, 20 Hz), `TiltExpert` (push, tilt upright, edge pinch, lift)\n"
            f"- **task success (env flag: lifted > 5 cm, free of table and wall, 5 steps): "
-           f"{_rate(results, 'success')}**\n"
-           f"- push ends flush on the wall: {_rate(results, 'flush')}; tilt reaches 45 deg: "
-           f"{_rate(results, 'reached')}; box still held above {HELD_DEG:.0f} deg after the "
-           f"hold: {_rate(results, 'held')} (final tilt of those: median "
-           f"{np.median(held_angles) if len(held_angles) else float('nan'):.0f}, range "
-           f"{held_angles.min() if len(held_angles) else float('nan'):.0f}-"
-           f"{held_angles.max() if len(held_angles) else float('nan'):.0f} deg)\n"
-           f"- steps per episode mean / max: {steps.mean():.0f} / {steps.max()}; wall time per "
-           f"episode mean / max: {secs.mean():.2f} / {secs.max():.2f} s\n\n")  # fmt: skip
-    md += "| box thickness | episodes | success | push flush | tilt reached | held > 40 deg |\n"
-    md += "|---|---|---|---|---|---|\n"
-    for lo, hi in BINS:
-        rows = [r for r in results if lo <= r["thickness"] < hi + 1e-9]
-        rates = " | ".join(_rate(rows, k) for k in ("success", "flush", "reached", "held"))
-        md += f"| {100 * lo:.0f}-{100 * hi:.0f} cm | {len(rows)} | {rates} |\n"
-    md += f"\n- not held at the end: {[r['seed'] for r in results if not r['held']]}\n"
-    md += ("- finger contacts with the box per phase (whole finger geoms; right = the wall-side "
-           "finger of the closed pair), steps summed over all episodes:\n\n")  # fmt: skip
+           f"{_rate(results, 'success')}**; within the paper's {DEMO_STEPS}-step demos: "
+           f"{_rate(results, 'in_demo')}; step of first success mean / median / max: "
+           f"{firsts.mean() if len(firsts) else float('nan'):.0f} / "
+           f"{np.median(firsts) if len(firsts) else float('nan'):.0f} / "
+           f"{firsts.max() if len(firsts) else 0}\n"
+           f"- per stage: push ends flush on the wall {_rate(results, 'flush')}; box upright "
+           f"(tilt >= 75 deg) after the tilt {_rate(results, 'upright')}; of those, both fingers "
+           f"on the box while closing / lifting {_rate(upright, 'gripped')}, lifted (success) "
+           f"{_rate(upright, 'success')}; of the gripped, lifted {_rate(gripped, 'success')}\n"
+           f"- steps per episode (until the expert is done) mean / max: {steps.mean():.0f} / "
+           f"{steps.max()}; wall time per episode mean / max: {secs.mean():.2f} / "
+           f"{secs.max():.2f} s\n\n")  # fmt: skip
+    md += _bins(results, "thickness", T_BINS, "thickness")
+    md += _bins(results, "length", L_BINS, "length across the wall")
+    md += f"- not upright after the tilt: {[r['seed'] for r in results if not r['upright']]}\n"
+    md += ("- upright but not lifted: "
+           f"{[r['seed'] for r in upright if not r['success']]}\n")  # fmt: skip
+    md += ("- finger contacts with the box per phase (whole finger geoms, the right finger with "
+           "its lip; right = the wall-side finger while pushing and the upper one in the pinch), "
+           "steps summed over all episodes:\n\n")  # fmt: skip
     md += "| phase | none | left | right | both |\n|---|---|---|---|---|\n"
     for phase in TILT_PHASES:
         total: Counter = Counter()

@@ -39,17 +39,25 @@ gives the finger meshes the pads' friction 2 (:data:`~torchrl_hdp.envs.tilt.FING
 :class:`TiltExpert` chains the three with :class:`RobosuiteExpert
 <torchrl_hdp.experts.robosuite.RobosuiteExpert>`'s interface (``reset`` / ``act`` / ``phase``).
 
-Measured (``benchmarks/results/tilt.md``, seeds 0..99): the push ends flush on nearly every seed
-and the pinch-and-lift succeeds on nearly every box that stands upright, but the tilt brings only
-boxes longer than ~11 cm (the side across the wall) upright; shorter ones jam between the finger
-and the wall at 40-65 degrees (the wall-side end lifts off the table) or fall back, so the task
-success rate is about half, short of the 90 % target. Tried for the short boxes, none better than
-the plain tilt (scratch runs on the 11 short-box seeds of 0..29: 0-2 of 11 upright): smaller /
-larger pressing depth and cap, slower / faster rise, a force-direction command at 50 degrees to the
-far face's normal, a goal leading the box's rotation about its wall contact by 5-10 degrees, a
-quick flick up past the tipping angle, pressing the far top edge, no x tracking. Earlier tries at
-a pinch at 45 degrees of tilt (``benchmarks/results/tilt.md``): the box needs a support while the
-fingers move round its far edge, and a finger on the far face blocks the hand's approach.
+Measured (``benchmarks/results/tilt.md``, seeds 0..99): the task succeeds on 57 of 100 seeds,
+short of the 90 % target; the successes take ~190 steps (42 of 100 succeed within the paper's 200).
+Where it fails: (1) the **tilt** brings the box upright on about three quarters of the seeds;
+boxes thinner than ~3 cm or shorter than ~11 cm across the wall jam between the finger and the
+wall at 40-65 degrees (the wall-side end lifts off the table and the finger's push runs through
+the box's contact with the wall) or fall back. Pushing the far face can only turn the box about
+its wall contact by friction, so the drag stalls once the push presses it into the wall; the lip
+of the Tilt gripper's right finger (:mod:`torchrl_hdp.envs.tilt`) raised the upright count from
+51 to 76 of 100. (2) the **pinch** on thin boxes: the upper finger and its lip reach the wall
+behind a top face only 2-3 cm wide; :data:`THIN_PINCH` (shallower, narrower, moved toward the
+robot-side face) helps some. (3) the lip costs some pushes (flush 86 vs 99 of 100). Tried for
+the tilt, none better than the plain drag (scratch runs on the 11 short-box seeds of 0..29:
+0-2 of 11 upright without the lip): smaller / larger pressing depth and cap, slower / faster rise,
+finger friction 4 and 8, a force-direction command at 50 degrees to the far face's normal, a goal
+leading the box's rotation about its wall contact (or its table edge) by 5-15 degrees, a contact
+force regulated to 5-12 N with a drag along the face, a quick flick past the tipping angle,
+pressing the far top edge, no x tracking, a pitched hand hooking the far bottom edge, a dip of
+the lip under the edge (the box drops with the lip: friction drags it down). A pinch frame turned
+by 180 degrees (the lip on the lower finger) makes the arm swing through the wall and the table.
 
 Example:
     >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -81,6 +89,7 @@ __all__ = [
     "PinchLift",
     "PUSH_PHASES",
     "PINCH_PHASES",
+    "THIN_PINCH",
     "TILT_PHASES",
     "PHASE_NAMES",
 ]
@@ -93,6 +102,10 @@ PINCH_PHASES = ("release", "reach", "insert", "close", "lift")
 TILT_PHASES = (*PUSH_PHASES, "tilt", "hold", *PINCH_PHASES)
 #: ``expert_phase`` code -> name, as :data:`torchrl_hdp.experts.robosuite.PHASE_NAMES`
 PHASE_NAMES = dict(enumerate(TILT_PHASES))
+#: :class:`PinchLift` settings for boxes thinner than ``TiltExpert(thin=...)``: half as deep, a
+#: narrower opening and the grasp moved 6 mm toward the robot-side face, so that the upper finger
+#: (and its lip) stays off the wall behind the box's 2-3.5 cm top face
+THIN_PINCH = {"depth": 0.006, "open_steps": 3, "shift": -0.006}
 _HAND_ABOVE_SITE = 0.02  # site height = box top - this, so the hand (~3 cm up) clears the box
 _MIN_SITE_HEIGHT = 0.015  # the finger meshes reach ~1.1 cm below the grip site
 
@@ -383,8 +396,10 @@ class TiltUp:
         return np.concatenate([self.target, self.rotvec, [1.0]])
 
 
-def pinch_frame(u: np.ndarray, n: np.ndarray) -> np.ndarray:
+def pinch_frame(u: np.ndarray, n: np.ndarray, flip: bool = False) -> np.ndarray:
     """Gripper rotation (columns: closing axis, third axis, approach) for the far-edge pinch.
+
+    ``flip`` turns it 180 degrees about the approach (the closing axis reversed).
 
     ``u`` and ``n`` are :func:`far_end`'s axes. The approach (gripper z) is the inward bisector of
     the far bottom edge, ``(n - u) / sqrt(2)``, and the closing axis (gripper x, from the left to
@@ -401,6 +416,8 @@ def pinch_frame(u: np.ndarray, n: np.ndarray) -> np.ndarray:
     a = a / np.linalg.norm(a)
     c = u + n
     c = c / np.linalg.norm(c)
+    if flip:
+        c = -c
     return np.stack([c, np.cross(a, c), a], axis=1)
 
 
@@ -438,6 +455,10 @@ class PinchLift:
         max_phase_steps: ...or after this many steps.
         open_steps: steps of the opening command at the start of ``reach`` (5: from closed to
             half open, ~4 cm between the pads; the pads need only clear the edge by ``depth``).
+        flip: turn the pinch frame 180 degrees about the approach (the left finger on top; the
+            arm then swings through the wall and the table, so off).
+        shift: move the grasp this far (m) along the closing axis (< 0: toward the robot-side
+            face).
 
     Example:
         >>> PINCH_PHASES
@@ -466,6 +487,8 @@ class PinchLift:
         reach_tol: float = 0.004,
         max_phase_steps: int = 25,
         open_steps: int = 5,
+        flip: bool = False,
+        shift: float = 0.0,
     ) -> None:
         self.env = env
         self.target = np.asarray(target, dtype=np.float64).copy()
@@ -480,6 +503,8 @@ class PinchLift:
         self.tol, self.reach_tol = float(tol), float(reach_tol)
         self.max_phase_steps = int(max_phase_steps)
         self.open_steps = int(open_steps)
+        self.flip = bool(flip)
+        self.shift = float(shift)
         self.phase = 5
         self.phases: list[int] = []
         self.done = False
@@ -528,13 +553,13 @@ class PinchLift:
             # wall-side finger hits the wall on thick boxes
             gripper = -1.0 if self.phase == 6 and self._k <= self.open_steps else 0.0
             edge, u, n, _, _ = far_end(*box_state(self.env))
-            frame = pinch_frame(u, n)
+            frame = pinch_frame(u, n, self.flip)
             if self.phase == 6:
                 alpha = min(1.0, self._k / self.turn_steps)
                 rot = Slerp([0.0, 1.0], Rotation.concatenate(
                     [self.start_rot, Rotation.from_matrix(frame)]))(alpha)  # fmt: skip
                 self.rotvec = rot.as_rotvec()
-                goal = edge - self.standoff * frame[:, 2]
+                goal = edge - self.standoff * frame[:, 2] + self.shift * frame[:, 0]
                 self._toward(goal, self.speed)
                 # done on the *measured* grip site (the arm lags its target by centimetres), in
                 # the plane across the edge: along the edge any point of it will do
@@ -542,7 +567,7 @@ class PinchLift:
                     self._next()
             else:
                 self.rotvec = Rotation.from_matrix(frame).as_rotvec()
-                goal = edge + self.depth * frame[:, 2]
+                goal = edge + self.depth * frame[:, 2] + self.shift * frame[:, 0]
                 arrived = self._toward(goal, self.approach_speed) <= self.approach_speed
                 if arrived and self._across(goal, frame) < self.tol:
                     self._next()
@@ -578,7 +603,8 @@ class TiltExpert:
         max_push_steps: passed to :class:`PushToWall`.
         min_pinch_tilt: tilt (rad) below which the pinch is not tried.
         tilt_kwargs: passed to :class:`TiltUp` (defaults: 80 degrees, hold 6 steps).
-        pinch_kwargs: passed to :class:`PinchLift`.
+        pinch_kwargs: passed to :class:`PinchLift` (over :data:`THIN_PINCH` for thin boxes).
+        thin: boxes thinner than this (m, full size) get :data:`THIN_PINCH`.
 
     Example:
         >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -602,6 +628,7 @@ class TiltExpert:
         min_pinch_tilt: float = np.radians(75.0),
         tilt_kwargs: dict | None = None,
         pinch_kwargs: dict | None = None,
+        thin: float = 0.036,
     ) -> None:
         if mode != "proficient":
             raise ValueError(f"TiltExpert has only mode='proficient', got {mode!r}")
@@ -611,6 +638,7 @@ class TiltExpert:
         self.tilt_kwargs = {"tilt_target": np.radians(80.0), "hold_steps": 6,
                             **(tilt_kwargs or {})}  # fmt: skip
         self.pinch_kwargs = dict(pinch_kwargs or {})
+        self.thin = float(thin)
         self.phase: list[int] = []
         self.retries = 0
         self.misoperations: list[tuple[str, int, int]] = []
@@ -678,8 +706,10 @@ class TiltExpert:
                     self.phase.append(self.phase[-1])
                     self._last = self._last if self._last is not None else self.tilt.act()
                     return self._last.copy()
-                self.pinch = PinchLift(env, self.tilt.target, self.tilt.rotvec,
-                                       **self.pinch_kwargs)  # fmt: skip
+                kwargs = dict(self.pinch_kwargs)
+                if 2 * box_state(env)[2][2] < self.thin:  # keep the upper finger off the wall
+                    kwargs = {**THIN_PINCH, **kwargs}
+                self.pinch = PinchLift(env, self.tilt.target, self.tilt.rotvec, **kwargs)
             action = self.pinch.act()
             self.phase.append(self.pinch.phases[-1])
         self._last = action.copy()
