@@ -177,6 +177,9 @@ class PushToWall:
         max_push_steps: give up pushing after this many steps.
         turn_offset: once the leading corner touches the wall, push this fraction of the face's
             half-length off the centre, toward the trailing end (turns the box flat faster).
+        standoff: how far (m) behind the box's near boundary the fingers come down (0.05 made
+            more pushes flush with the Tilt lip, 92 vs 86 of 100, but fewer tasks succeed, 51 vs
+            57 of 100).
 
     Example:
         >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -196,6 +199,7 @@ class PushToWall:
         yaw_tol: float = np.radians(2.0),
         max_push_steps: int = 200,
         turn_offset: float = 0.5,
+        standoff: float = 0.03,
     ) -> None:
         ctrl = env.robots[0].part_controllers["right"]
         if getattr(ctrl, "input_type", None) != "absolute":
@@ -206,6 +210,7 @@ class PushToWall:
         self.tol, self.yaw_tol = float(tol), float(yaw_tol)
         self.max_push_steps = int(max_push_steps)
         self.turn_offset = float(turn_offset)
+        self.standoff = float(standoff)
         self.rotvec = Rotation.from_matrix(_down(np.pi / 2)).as_rotvec()
         self.target = eef_pose(env)[:3].copy()
         self.phase = 0
@@ -243,7 +248,7 @@ class PushToWall:
         """
         centre, rot, half = box_state(self.env)
         near = centre[1] - _ray_y(rot, half)  # the box's boundary below its centre, in -y
-        behind = np.array([centre[0], near - 0.03, 0.0])
+        behind = np.array([centre[0], near - self.standoff, 0.0])
         if self.phase == 0:  # above the point behind the box
             if self._toward(behind + [0.0, 0.0, TABLE_TOP_Z + 0.10], self.speed) < 1e-3:
                 self.phase = 1
@@ -605,6 +610,7 @@ class TiltExpert:
         tilt_kwargs: passed to :class:`TiltUp` (defaults: 80 degrees, hold 6 steps).
         pinch_kwargs: passed to :class:`PinchLift` (over :data:`THIN_PINCH` for thin boxes).
         thin: boxes thinner than this (m, full size) get :data:`THIN_PINCH`.
+        push_standoff: passed to :class:`PushToWall` as ``standoff``.
 
     Example:
         >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -629,6 +635,7 @@ class TiltExpert:
         tilt_kwargs: dict | None = None,
         pinch_kwargs: dict | None = None,
         thin: float = 0.036,
+        push_standoff: float = 0.03,
     ) -> None:
         if mode != "proficient":
             raise ValueError(f"TiltExpert has only mode='proficient', got {mode!r}")
@@ -639,6 +646,7 @@ class TiltExpert:
                             **(tilt_kwargs or {})}  # fmt: skip
         self.pinch_kwargs = dict(pinch_kwargs or {})
         self.thin = float(thin)
+        self.push_standoff = float(push_standoff)
         self.phase: list[int] = []
         self.retries = 0
         self.misoperations: list[tuple[str, int, int]] = []
@@ -669,7 +677,9 @@ class TiltExpert:
         """
         if type(env).__name__ != "Tilt":
             raise ValueError(f"TiltExpert needs a Tilt env, got {type(env).__name__}")
-        self.push = PushToWall(env, max_push_steps=self.max_push_steps)  # raises on relative
+        self.push = PushToWall(
+            env, max_push_steps=self.max_push_steps, standoff=self.push_standoff
+        )  # raises on relative actions
         self.tilt = None
         self.pinch = None
         self.upright = False
