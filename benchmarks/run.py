@@ -23,7 +23,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ORDER = ["modules", "peers", "objectives", "eval", "scaling", "profiles", "data", "pusht_env",
-         "pusht_expert", "train_pusht", "robosuite_env", "train_robomimic"]
+         "pusht_expert", "train_pusht", "robosuite_env", "train_robomimic", "tilt", "train_tilt"]
 SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
            "objectives": "bench_objectives.py",
            "data": "bench_data.py", "pusht_env": "bench_pusht.py",

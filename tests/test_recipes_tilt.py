@@ -103,8 +103,8 @@ def test_smoke_run_trains_on_tilt_demos(tmp_path):
 
     # one demo as a rerun recording, read back: the push, tilt and pinch phases and the phased
     # objective contacts (two fingers on the box once it is pinched)
-    from robomimic_dataset import log_episode_rerun
     from rerun.chunk import RrdReader
+    from robomimic_dataset import log_episode_rerun
 
     rrd = log_episode_rerun(data, ids[0], tmp_path / "demo.rrd", points=64)
     text, objective = [], []
