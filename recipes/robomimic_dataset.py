@@ -71,6 +71,15 @@ def contact_args(task: str) -> dict:
         (2, 8)
     """
     return dict(CONTACT, T_r=TASK_T_R.get(task, CONTACT["T_r"]))
+
+
+def _dataset_task(root: Path) -> tuple[str, dict[int, str]]:
+    """A generated folder's task (``meta.json``, read once) and its demonstrator's phase names."""
+    from torchrl_hdp.experts import robosuite as rs_experts
+    from torchrl_hdp.experts import tilt as tilt_experts
+
+    task = str(load_meta(root).get("task", ""))
+    return task, (tilt_experts if task == "tilt" else rs_experts).PHASE_NAMES
 KEYS = ("observation", "eef_pose", "gripper_qpos", "object_pose", "object_state", "fingers",
         "in_contact", "contact_point", "action", "action10", "success", "expert_phase", "seed")
 TILT_KEYS = (*KEYS, "object_size")
@@ -410,20 +419,18 @@ def log_episode_rerun(
     from tensordict import TensorDict
 
     from torchrl_hdp.data.contacts import phased_objective_contacts
-    from torchrl_hdp.experts import robosuite as rs_experts
-    from torchrl_hdp.experts import tilt as tilt_experts
 
     root = Path(root)
     saved = TensorDict.load_memmap(str(root / "episodes" / f"episode_{episode:06d}"))
     td = {k: v.numpy() for k, v in saved.items()}
     rec_info = read_attempts(root).get(episode, {})
-    tilt = load_meta(root).get("task") == "tilt"
-    PHASE_NAMES = (tilt_experts if tilt else rs_experts).PHASE_NAMES
-    pts_file = episode_points_path(root, episode) if tilt else root / "object_points.npy"
+    task, phase_names = _dataset_task(root)
+    per_episode = task in PER_EPISODE_POINTS
+    pts_file = episode_points_path(root, episode) if per_episode else root / "object_points.npy"
     pts = np.load(pts_file)[:points]
     flags = td["in_contact"].astype(bool)
     lab = phased_objective_contacts(td["fingers"], flags, td["object_pose"],
-                                    **contact_args(load_meta(root).get("task", "")))
+                                    **contact_args(task))
     prev = np.vstack([np.zeros((1, 2), bool), flags[:-1]])
     recorded = np.flatnonzero((flags != prev).any(axis=1))
     kept = set(int(s) for s in lab.subgoal_steps)
@@ -437,7 +444,7 @@ def log_episode_rerun(
     phases = td["expert_phase"]
     for t in range(len(flags)):
         if t == 0 or phases[t] != phases[t - 1]:
-            events.setdefault(t, []).append(f"phase: {PHASE_NAMES[int(phases[t])]}")
+            events.setdefault(t, []).append(f"phase: {phase_names[int(phases[t])]}")
     for kind, a, b in rec_info.get("misoperations", []):
         b = len(flags) - 1 if b < 0 else b
         if kind != "overshoot":
@@ -500,8 +507,8 @@ def plot_episode_contacts(root: str | Path, episode: int, path: str | Path) -> P
     td = TensorDict.load_memmap(str(root / "episodes" / f"episode_{episode:06d}"))
     flags = td["in_contact"].numpy().astype(bool)
     pose = td["object_pose"].numpy()
-    lab = phased_objective_contacts(td["fingers"].numpy(), flags, pose,
-                                    **contact_args(load_meta(root).get("task", "")))
+    task, phase_names = _dataset_task(root)
+    lab = phased_objective_contacts(td["fingers"].numpy(), flags, pose, **contact_args(task))
     prev = np.vstack([np.zeros((1, 2), bool), flags[:-1]])
     recorded = np.flatnonzero((flags != prev).any(axis=1))
     kept = np.isin(recorded, lab.subgoal_steps)
@@ -513,19 +520,14 @@ def plot_episode_contacts(root: str | Path, episode: int, path: str | Path) -> P
         b = len(flags) - 1 if b < 0 else b
         ax.axvspan(a, b, color=colours.get(kind, "tab:gray"), alpha=0.15, label=kind)
     steps = np.arange(len(flags))
-    tilt = load_meta(root).get("task") == "tilt"
-    part = "finger" if tilt else "pad"  # Tilt counts the whole fingers' contacts
+    part = "finger" if task == "tilt" else "pad"  # Tilt counts the whole fingers' contacts
     ax.step(steps, flags[:, 0] + 0.02, where="post", label=f"left {part} in contact")
     ax.step(steps, flags[:, 1] * 0.96, where="post", label=f"right {part} in contact")
     if "expert_phase" in td.keys():  # the demonstrator's phases, named at their first step
-        from torchrl_hdp.experts import robosuite as rs_experts
-        from torchrl_hdp.experts import tilt as tilt_experts
-
-        names = (tilt_experts if tilt else rs_experts).PHASE_NAMES
         phase = td["expert_phase"].numpy()
         for t in np.flatnonzero(np.r_[True, phase[1:] != phase[:-1]]):
             ax.axvline(t, color="0.7", lw=0.6, ls="--")
-            ax.text(t + 0.5, -0.04, names[int(phase[t])], fontsize=6, rotation=90,
+            ax.text(t + 0.5, -0.04, phase_names[int(phase[t])], fontsize=6, rotation=90,
                     va="bottom", color="0.35")
     moved = np.linalg.norm(pose[:, :3] - pose[0, :3], axis=1)
     ax.plot(steps, np.clip(moved / 0.1, 0, 1.2), "k:", label="object moved (/10 cm)")
