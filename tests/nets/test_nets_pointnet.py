@@ -342,3 +342,21 @@ def test_pointnet_hdp_partly_frozen_still_trains_the_rest():
     enc.zero_grad()
     _dense_reference(enc, x).square().sum().backward()
     torch.testing.assert_close(got, enc.point_mlp[0].weight.grad, rtol=1e-10, atol=1e-12)
+
+
+def test_pointnet_hdp_chunked_pass_spans_chunks():
+    """Clouds split over several chunks (and a short last one) pool like the dense reference."""
+    from torchrl_hdp.nets import pointnet
+
+    torch.manual_seed(3)
+    enc = PointNetEncoder(6, channels=(8, 16, 32)).double()
+    n = 50
+    per_chunk = pointnet.POOL_CHUNK_ROWS // n
+    x = cloud(B=2 * per_chunk + 3, N=n).double()  # chunks of per_chunk, per_chunk, 3 clouds
+    with torch.no_grad():
+        torch.testing.assert_close(enc(x), _dense_reference(enc, x), rtol=1e-12, atol=1e-12)
+    g = torch.randn(x.shape[0], 32, dtype=torch.float64)
+    ref = torch.autograd.grad((_dense_reference(enc, x) * g).sum(), list(enc.parameters()))
+    got = torch.autograd.grad((enc(x) * g).sum(), list(enc.parameters()))
+    for a, b in zip(got, ref):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)

@@ -85,7 +85,9 @@ def test_actor_q_term_reuses_critic_embeddings_exactly(batch, point_cloud):
     n_together = len(calls)
     calls.clear()
     out_b, grads_b = run(False)
-    assert (n_together, len(calls)) == (2, 3)
+    # vmapped heads call the encoder once per input; point-cloud encoders loop over the 2 heads
+    per_input = 2 if point_cloud else 1
+    assert (n_together, len(calls)) == (2 * per_input, 3 * per_input)
     assert loss.critic_loss.shared_features is None  # nothing kept past the call
     for key in out_b:
         torch.testing.assert_close(out_a[key], out_b[key], rtol=1e-6, atol=1e-7)
@@ -100,4 +102,4 @@ def test_actor_q_term_reuses_critic_embeddings_exactly(batch, point_cloud):
     calls.clear()
     loss.actor_loss(other)
     loss.critic_loss.share_features, loss.critic_loss.shared_features = False, None
-    assert len(calls) == 1
+    assert len(calls) == per_input

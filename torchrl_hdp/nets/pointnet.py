@@ -27,6 +27,10 @@ __all__ = [
 ]
 
 
+#: points per chunk of the graph-free dense pass (:meth:`PointNetEncoder._pool_without_bias`)
+POOL_CHUNK_ROWS = 1024
+
+
 def _check_points(points: Tensor, in_channels: int, check_finite: bool = True) -> None:
     """Raise a ValueError unless ``points`` is a finite (B, N, in_channels) tensor."""
     if points.ndim != 3 or points.shape[-1] != in_channels or points.shape[1] == 0:
@@ -114,21 +118,29 @@ class PointNetEncoder(nn.Module):
             with torch.no_grad():
                 # symmetric max-pool: point order is irrelevant; the last bias is per channel,
                 # so max(x + b) = max(x) + b (rounding is monotonic: equal in float too)
-                pooled = self._last_without_bias(points).amax(dim=1) + self.point_mlp[-1].bias
+                pooled = self._pool_without_bias(points, indices=False) + self.point_mlp[-1].bias
             return self.proj(pooled)
         return self.proj(self._max_pool_through_argmax(points))
 
-    def _last_without_bias(self, points: Tensor) -> Tensor:
-        """(B, N, c_L) per-point features before the last bias, without a graph.
+    def _pool_without_bias(self, points: Tensor, indices: bool) -> Tensor:
+        """(B, c_L) channel maxima (or their point indices) of the last layer before its bias.
 
-        The same MLP on every point; ReLUs in place and the last bias left out
-        (it cannot change a channel's max or argmax): ~10 % of the dense pass.
+        No graph. The same MLP on every point; ReLUs in place and the last bias left out
+        (it cannot change a channel's max or argmax): ~10 % of the dense pass. Runs on
+        chunks of ~``POOL_CHUNK_ROWS`` points (whole clouds) so each chunk's hidden
+        features stay in cache instead of going through memory at (B, N, c_L): 196 vs
+        230 ms at B = N = 256 on the 2-core dev machine.
         """
         linears = self.point_mlp[::2]
-        h = points
-        for layer in linears[:-1]:
-            h = F.linear(h, layer.weight, layer.bias).relu_()
-        return F.linear(h, linears[-1].weight)
+        n = points.shape[-2]
+        outs = []
+        for chunk in points.split(max(1, POOL_CHUNK_ROWS // n), dim=-3):
+            h = chunk
+            for layer in linears[:-1]:
+                h = F.linear(h, layer.weight, layer.bias).relu_()
+            h = F.linear(h, linears[-1].weight)
+            outs.append(h.max(dim=-2).indices if indices else h.amax(dim=-2))
+        return outs[0] if len(outs) == 1 else torch.cat(outs, dim=-2)
 
     def _max_pool_through_argmax(self, points: Tensor) -> Tensor:
         """The same max-pooled feature, with a graph through the winning points only.
@@ -137,16 +149,18 @@ class PointNetEncoder(nn.Module):
         autograd through all N points spends most of the backward on zeros (the
         last, widest layer is ~80 % of the FLOPs). Instead: find the winners
         without a graph, re-run the lower layers on the c_L winning rows with a
-        graph, and take channel d of winner d (an einsum with the last weight).
+        graph, and take channel d of winner d (an elementwise product with the last
+        weight, summed: the einsum form's backward ran as a strided batch-c_L ``bmm``,
+        and a PointNet forward + backward at B = N = 256 took 578 instead of 490 ms).
         Values equal the dense max; gradients equal autograd's except at exact
         ties (amax splits those evenly, this gives them to one point).
         """
         last, lower = self.point_mlp[-1], self.point_mlp[:-1]
         with torch.no_grad():  # max's indices: one pass, half the time of argmax over dim 1
-            winner = self._last_without_bias(points).max(dim=1).indices  # (B, c_L)
+            winner = self._pool_without_bias(points, indices=True)  # (B, c_L)
         rows = points.gather(-2, winner.unsqueeze(-1).expand(*winner.shape, points.shape[-1]))
         hidden = lower(rows)  # (B, c_L, c_{L-1}): row d is channel d's winning point
-        return torch.einsum("...dc,dc->...d", hidden, last.weight) + last.bias
+        return (hidden * last.weight).sum(-1) + last.bias
 
 
 def _shared_mlp(

@@ -59,7 +59,8 @@ class HDPCriticLoss(LazyInKeys, LossModule):
     [min, max] of the original tensor — distinct but not the layer's own init —
     while a list goes through ``TensorDict.from_modules`` and keeps each
     module's init, which is why a single module is turned into a list here.
-    The heads run in one ``torch.vmap`` call (``deactivate_vmap=True`` loops).
+    The heads run in one ``torch.vmap`` call (``deactivate_vmap=True`` loops); a
+    point-cloud encoder always loops over the heads (faster than vmapped, same values).
     The loss owns the critic parameters (``qvalue_network_params``) and their
     targets (``target_qvalue_network_params``); :class:`HDPActorLoss` reads the
     same tensors when given this loss.
@@ -210,10 +211,15 @@ class HDPCriticLoss(LazyInKeys, LossModule):
                 net, (None, None, None, None, 0), func="q_value",
                 randomness=self.vmap_randomness, pseudo_vmap=self.deactivate_vmap,
             )
-            # the same head in two parts, so HDPLoss can hand the embedding to the actor loss
+            # the same head in two parts, so HDPLoss can hand the embedding to the actor loss.
+            # Point-cloud encoders loop over the heads: vmapped, their per-point layers become
+            # bmm + a separate bias add, and a looped critic step at B = N = 256 took 0.84 s
+            # against 0.94 s vmapped (same values; the heads' MLPs stay vmapped)
+            self._loop_features = self.deactivate_vmap or bool(
+                getattr(getattr(net, "encoder", None), "point_cloud", False))
             self._vmap_features = _vmap_func(
                 net, (None, None, 0), func="features", randomness=self.vmap_randomness,
-                pseudo_vmap=self.deactivate_vmap,
+                pseudo_vmap=self._loop_features,
             )
             self._vmap_head = _vmap_func(
                 net, (0, None, None, 0), func="q_from_features",
@@ -225,6 +231,7 @@ class HDPCriticLoss(LazyInKeys, LossModule):
                 net, randomness=self.vmap_randomness, pseudo_vmap=self.deactivate_vmap
             )
             self._tensor_path = False
+            self._loop_features = False
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         self._set_in_keys()
@@ -283,6 +290,10 @@ class HDPCriticLoss(LazyInKeys, LossModule):
 
     def qvalues(self, inputs: dict[str, Tensor | None], params: TensorDictBase) -> Tensor:
         """Q of every head, shape (num_qvalue_nets, n), with the given stacked params."""
+        if self._tensor_path and self._loop_features and inputs["point_cloud"] is not None:
+            feats = self._vmap_features(inputs["observation"], inputs["point_cloud"], params)
+            return self._vmap_head(feats, inputs["objective_contact"], inputs["action"],
+                                   params).squeeze(-1)
         if self._tensor_path:
             out = self._vmap_qvalue(
                 inputs["observation"], inputs["point_cloud"], inputs["objective_contact"],
