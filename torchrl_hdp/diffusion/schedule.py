@@ -113,14 +113,16 @@ class NoiseSchedule(nn.Module):
             f"clip_sample={self.clip_sample}"
         )
 
-    def _gather(self, values: Tensor, k: Tensor | int, like: Tensor) -> Tensor:
+    def _gather(
+        self, values: Tensor, k: Tensor | int, like: Tensor, check_range: bool = True
+    ) -> Tensor:
         """ᾱ[k] (or any per-step buffer) shaped to broadcast against ``like``."""
         if not isinstance(k, Tensor):
             k = torch.as_tensor(k, device=values.device)
         k = k.to(device=values.device, dtype=torch.long)
         # checked on CPU only: on an accelerator the check would sync every call, and an
         # out-of-range index raises there anyway
-        if k.device.type == "cpu" and k.numel():
+        if check_range and k.device.type == "cpu" and k.numel():
             lo, hi = (int(v) for v in torch.aminmax(k))  # one reduction for both ends
             if lo < 0 or hi >= self.num_steps:
                 raise ValueError(
@@ -140,18 +142,27 @@ class NoiseSchedule(nn.Module):
             device=device if device is not None else self.betas.device,
         )
 
-    def add_noise(self, x0: Tensor, k: Tensor | int, noise: Tensor) -> Tensor:
-        """x^k = √ᾱ_k x⁰ + √(1 − ᾱ_k) z (eq. 32), with a per-sample ``k``."""
-        abar = self._gather(self.alphas_cumprod, k, x0)
+    def add_noise(
+        self, x0: Tensor, k: Tensor | int, noise: Tensor, check_range: bool = True
+    ) -> Tensor:
+        """x^k = √ᾱ_k x⁰ + √(1 − ᾱ_k) z (eq. 32), with a per-sample ``k``.
+
+        ``check_range=False`` skips the check that every k lies in [0, K) (for k drawn
+        by :meth:`sample_timesteps`, which cannot be out of range).
+        """
+        abar = self._gather(self.alphas_cumprod, k, x0, check_range)
         return abar.sqrt() * x0 + (1 - abar).sqrt() * noise
 
-    def predict_x0(self, x_k: Tensor, k: Tensor | int, eps: Tensor) -> Tensor:
+    def predict_x0(
+        self, x_k: Tensor, k: Tensor | int, eps: Tensor, check_range: bool = True
+    ) -> Tensor:
         """x̂⁰ = (x^k − √(1 − ᾱ_k) ε̂) / √ᾱ_k (eq. 34; the oneshot step of eq. 47).
 
         Differentiable in ``x_k`` and ``eps``: this is the *snapshot gradient*
-        path of the actor loss. No clipping is applied here.
+        path of the actor loss. No clipping is applied here; ``check_range`` as in
+        :meth:`add_noise`.
         """
-        abar = self._gather(self.alphas_cumprod, k, x_k)
+        abar = self._gather(self.alphas_cumprod, k, x_k, check_range)
         return (x_k - (1 - abar).sqrt() * eps) / abar.sqrt()
 
     def alpha_cumprod_prev(self, k: Tensor | int, like: Tensor) -> Tensor:

@@ -317,7 +317,7 @@ class HDPActorLoss(LazyInKeys, LossModule):
             cond = net.condition(obs, **kwargs)  # observation encoder: once per sample
             k_t = schedule.sample_timesteps((n,), device=a0.device)  # random k per sample
             noise = torch.randn_like(a0)
-            a_k = schedule.add_noise(a0, k_t, noise)  # eq. 32
+            a_k = schedule.add_noise(a0, k_t, noise, check_range=False)  # eq. 32
             eps = net.predict_noise(a_k, k_t, cond)
             weights = self._maybe_get_priority_weight(tensordict)
             # eq. 44; the plain batch mean is one fused op (forward and backward)
@@ -329,7 +329,7 @@ class HDPActorLoss(LazyInKeys, LossModule):
             q_metric = torch.zeros((), device=a0.device)
             if use_q:
                 if self.denoising == "oneshot":
-                    a0_hat = schedule.predict_x0(a_k, k_t, eps)  # eq. 47, same network call
+                    a0_hat = schedule.predict_x0(a_k, k_t, eps, False)  # eq. 47, same call
                 else:
                     with set_exploration_type(ExplorationType.RANDOM):
                         a0_hat = sample(  # eq. 46: full reverse chain, with gradients
@@ -349,16 +349,18 @@ class HDPActorLoss(LazyInKeys, LossModule):
                 i = j = 0
             loss_q = -self.eta * q[i] / q[j].abs().mean().detach()  # eq. 45
             q_metric = q.detach().mean()
-        else:
-            loss_q = torch.zeros_like(loss_bc)
+        else:  # already reduced: a scalar zero for "mean"/"sum", one per sample otherwise
+            loss_q = (torch.zeros((), device=a0.device) if self.reduction in ("mean", "sum")
+                      else torch.zeros_like(loss_bc))
 
         if weights is not None:
             weights = weights.reshape(batch_shape)
         if not fused:
             loss_bc = self._reduce_loss(loss_bc.reshape(batch_shape), tensordict=tensordict,
                                         weights=weights)
-        loss_q = (loss_q.mean() if fused else self._reduce_loss(
-            loss_q.reshape(batch_shape), tensordict=tensordict, weights=weights))
+        if use_q or self.reduction not in ("mean", "sum"):
+            loss_q = (loss_q.mean() if fused else self._reduce_loss(
+                loss_q.reshape(batch_shape), tensordict=tensordict, weights=weights))
         return TensorDict(
             {
                 "loss_actor_bc": loss_bc,

@@ -142,7 +142,7 @@ class GuiderLoss(LazyInKeys, LossModule):
         schedule = self.schedule
         k = schedule.sample_timesteps((n,), device=contact.device)  # random k per sample
         noise = torch.randn_like(contact)
-        c_k = schedule.add_noise(contact, k, noise)  # eq. 32
+        c_k = schedule.add_noise(contact, k, noise, check_range=False)  # eq. 32
         # its own Parameters: the plain swap, as TorchRL's DiffusionBCLoss does
         with self.guider_network_params.to_module(self.guider_network, preserve_module_state=False):
             cond = self.guider_network.condition(obs, pc) if self._use_pc else (
