@@ -103,3 +103,30 @@ def test_actor_q_term_reuses_critic_embeddings_exactly(batch, point_cloud):
     loss.actor_loss(other)
     loss.critic_loss.share_features, loss.critic_loss.shared_features = False, None
     assert len(calls) == per_input
+
+
+@pytest.mark.parametrize("deactivate_vmap", [False, True])
+@pytest.mark.parametrize("point_cloud", [False, True])
+def test_every_trainable_parameter_gets_a_gradient(batch, point_cloud, deactivate_vmap):
+    """One HDP step trains every parameter of the Guider, both critic heads and the Actor,
+    their point-cloud encoders included (a graph-free encoder path would leave them None)."""
+    td = batch.clone()
+    if point_cloud:
+        g = torch.Generator().manual_seed(6)
+        td["point_cloud"] = torch.randn(*td.shape, 2, 16, 3, generator=g)
+        td["next", "point_cloud"] = torch.randn(*td.shape, 2, 16, 3, generator=g)
+    kw = {"point_cloud": point_cloud}
+    torch.manual_seed(0)
+    loss = HDPLoss(make_guider(**kw), make_actor(**kw), make_critic(**kw), eta=0.5,
+                   deactivate_vmap=deactivate_vmap)
+    out = loss(td)
+    sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+    names = [n for n, p in loss.named_parameters() if p.requires_grad]
+    assert any("point" in n for n in names) == point_cloud
+    for name, p in loss.named_parameters():
+        if not p.requires_grad:
+            continue
+        assert p.grad is not None, f"{name} got no gradient"
+        # stacked critic heads: each head's slice must be reached, not only one of them
+        per_head = p.grad.flatten(1).abs().sum(1) if "qvalue" in name else p.grad.abs().sum()[None]
+        assert (per_head > 0).all(), f"{name} has a zero gradient ({per_head.tolist()})"

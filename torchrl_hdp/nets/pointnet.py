@@ -111,9 +111,11 @@ class PointNetEncoder(nn.Module):
 
     def forward(self, points: Tensor) -> Tensor:
         _check_points(points, self.in_channels, self.check_finite)
-        graph = torch.is_grad_enabled() and (
-            _needs_grad(points) or any(_needs_grad(p) for p in self.point_mlp.parameters())
-        )
+        # the layers' own weight attributes, not .parameters(): TorchRL's losses swap plain
+        # tensors in (TensorDict.to_module, vmap over stacked heads), which .parameters() does
+        # not list - the critic's PointNet then took the graph-free path and never trained
+        graph = torch.is_grad_enabled() and (_needs_grad(points) or any(
+            _needs_grad(t) for layer in self.point_mlp[::2] for t in (layer.weight, layer.bias)))
         if not graph:
             with torch.no_grad():
                 # symmetric max-pool: point order is irrelevant; the last bias is per channel,
