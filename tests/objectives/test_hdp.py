@@ -9,6 +9,16 @@ from hdp_loss_helpers import make_actor, make_critic, make_guider
 from torchrl_hdp.objectives import HDPLoss
 
 
+def _with_clouds(batch, point_cloud: bool, seed: int):
+    """A copy of ``batch`` with random 16-point clouds (T_o = 2) now and next, if asked."""
+    td = batch.clone()
+    if point_cloud:
+        g = torch.Generator().manual_seed(seed)
+        td["point_cloud"] = torch.randn(*td.shape, 2, 16, 3, generator=g)
+        td["next", "point_cloud"] = torch.randn(*td.shape, 2, 16, 3, generator=g)
+    return td
+
+
 def test_compose_step_and_update(batch):
     loss = HDPLoss(make_guider(), make_actor(), make_critic(), eta=1e-2)
     assert {"loss_guider", "loss_qvalue", "loss_actor_bc", "loss_actor_q"} <= set(loss.out_keys)
@@ -55,11 +65,7 @@ def test_actor_q_term_reuses_critic_embeddings_exactly(batch, point_cloud):
     """Inside HDPLoss the actor's Q term takes the critic's embeddings of the same entries:
     the critic's encoder runs twice (O_t, O_{t+T_r}) instead of three times, and every loss and
     gradient equals the parts called one by one (which embed O_t again)."""
-    td = batch.clone()
-    if point_cloud:
-        g = torch.Generator().manual_seed(5)
-        td["point_cloud"] = torch.randn(*td.shape, 2, 16, 3, generator=g)
-        td["next", "point_cloud"] = torch.randn(*td.shape, 2, 16, 3, generator=g)
+    td = _with_clouds(batch, point_cloud, seed=5)
     kw = {"point_cloud": point_cloud}
     torch.manual_seed(0)
     loss = HDPLoss(make_guider(**kw), make_actor(**kw), make_critic(**kw), eta=0.5)
@@ -110,11 +116,7 @@ def test_actor_q_term_reuses_critic_embeddings_exactly(batch, point_cloud):
 def test_every_trainable_parameter_gets_a_gradient(batch, point_cloud, deactivate_vmap):
     """One HDP step trains every parameter of the Guider, both critic heads and the Actor,
     their point-cloud encoders included (a graph-free encoder path would leave them None)."""
-    td = batch.clone()
-    if point_cloud:
-        g = torch.Generator().manual_seed(6)
-        td["point_cloud"] = torch.randn(*td.shape, 2, 16, 3, generator=g)
-        td["next", "point_cloud"] = torch.randn(*td.shape, 2, 16, 3, generator=g)
+    td = _with_clouds(batch, point_cloud, seed=6)
     kw = {"point_cloud": point_cloud}
     torch.manual_seed(0)
     loss = HDPLoss(make_guider(**kw), make_actor(**kw), make_critic(**kw), eta=0.5,
