@@ -298,3 +298,30 @@ def test_lip_sticks_out_of_the_right_finger_at_its_tip():
     pad = (d.geom_xpos[m.geom("gripper0_right_finger2_pad_collision").id] - p) @ r
     assert centre[0] > pad[0] + 0.01  # beyond the right pad, away from the left finger
     assert 0.0 < centre[2] < 0.02  # near the fingertips, past the grip site
+
+
+def test_smooth_table_and_wall_friction_acts_on_the_box():
+    """The box's contacts with the table (wall) have friction 0.4 (0.3), not the box's own 1.
+
+    MuJoCo combines two geoms' friction by the maximum unless one has the higher priority; the
+    values come from the contact list itself, for a box resting on the table and pushed on the wall.
+    """
+    env = make_robosuite("tilt", seed=0)
+    seeded_reset(env, 0)
+    m, d = _mj(env)
+    box, table = m.geom("box_g0").id, m.geom("table_collision").id
+    wall = m.geom("wall_collision").id
+    assert m.geom_friction[box][0] == pytest.approx(1.0)
+    # put the resting box against the wall face, flat, and let MuJoCo find the contacts
+    qadr = m.jnt_qposadr[m.body("box_main").jntadr[0]]
+    half = m.geom_size[box]
+    d.qpos[qadr : qadr + 7] = [0.0, WALL_FACE_Y - half[1] + 1e-4, TABLE_TOP + half[2] - 1e-4,
+                               1.0, 0.0, 0.0, 0.0]  # fmt: skip
+    mujoco.mj_forward(m, d)
+    mu = {}
+    for k in range(d.ncon):
+        pair = {int(d.contact[k].geom1), int(d.contact[k].geom2)}
+        for name, g in (("table", table), ("wall", wall)):
+            if pair == {box, g}:
+                mu[name] = float(d.contact[k].friction[0])
+    assert mu == {"table": pytest.approx(0.4), "wall": pytest.approx(0.3)}

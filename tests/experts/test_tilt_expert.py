@@ -107,7 +107,7 @@ def test_push_flush_rate_over_seeds():
         if push.flush:
             _assert_flush(env)
             flush += 1
-    assert flush >= 17  # 18 of 20 measured with the lip (86 of 100 in benchmarks/results/tilt.md)
+    assert flush >= 19  # 20 of 20 measured (100 of 100 in benchmarks/results/tilt.md)
 
 
 def _contact_names(env) -> set[frozenset]:
@@ -148,11 +148,17 @@ def _assert_tilted_and_held(env) -> None:
     thin = int(np.argmin(m.geom_size[g]))
     k = min((i for i in range(3) if i != thin), key=lambda i: abs(rot[0, i]))
     up = rot[:, k] * np.sign(rot[2, k])
-    assert up[1] < 0.05 and abs(rot[0, k]) < 0.2
+    # (on the smooth table the box yaws a little while it turns: |rot[0, k]| 0.24 on seed 5)
+    assert up[1] < 0.05 and abs(rot[0, k]) < 0.3
     pairs = _contact_names(env)
-    # it rests on the table or the wall (not lifted), and a finger of the closed gripper holds it
+    # it rests on the table or the wall (not lifted), and a finger of the closed gripper holds it,
+    # unless it is past its tipping angle atan(length / thickness) (then it leans on the wall by
+    # itself and the finger has stopped pressing)
     arena = {frozenset(("box_g0", "table_collision")), frozenset(("box_g0", "wall_collision"))}
     assert pairs & arena
+    tipping = np.degrees(np.arctan2(m.geom_size[g][k], m.geom_size[g][thin]))
+    if _tilt_deg(env) >= tipping:
+        return
     parts = ("collision", "pad_collision")
     fingers = {f"gripper0_right_finger{i}_{part}" for i in (1, 2) for part in parts}
     fingers.add("gripper0_right_finger2_lip_collision")
@@ -268,12 +274,12 @@ def test_tilt_rate_over_seeds():
             assert _contact_names(env) & arena
             assert _corners(env)[:, 2].max() > TABLE_TOP + 0.05
             up += 1
-    assert up >= 15
+    assert up >= 15  # 17 of 20 measured
 
 
 @pytest.mark.slow
 def test_task_success_rate_over_seeds():
-    """Measured 13 of seeds 0..19 (benchmarks/results/tilt.md); the threshold is a regression guard
+    """Measured 15 of seeds 0..19 (benchmarks/results/tilt.md); the threshold is a regression guard
     below the measured rate, not the 90 % target, which the demonstrator misses."""
     env = make_robosuite("tilt", seed=0)
     ok = 0
@@ -283,7 +289,7 @@ def test_task_success_rate_over_seeds():
             k = rec["success"].index(True)
             assert all(low > 0.05 for low in rec["low"][k - 4 : k + 1])
             ok += 1
-    assert ok >= 10
+    assert ok >= 13
 
 
 def test_expert_rejects_other_tasks():

@@ -16,7 +16,13 @@ environment and its ``TableWallArenaY`` arena:
   from above"; the thickness (2-5 cm) can be pinched once the box is tilted;
 * box pose: centre x uniform in [-0.05, 0.05], y uniform in [0.05, 0.15] (0.15-0.25 m from the
   wall face), resting flat on the table, yaw uniform in [-pi/6, pi/6] (the official +-0.523 rad);
-  density 100 kg/m^3, friction 1 (table and wall friction 1). Box, table and wall contacts are
+  density 100 kg/m^3, friction 1. The table top and the wall are smooth: sliding friction 0.4 and
+  0.3 (:data:`TABLE_FRICTION`, :data:`WALL_FRICTION`, e.g. laminate panels), with MuJoCo contact
+  priority over the box's 1 (MuJoCo otherwise takes the larger of the two geoms' friction). Measured
+  with the demonstrator (:mod:`torchrl_hdp.experts.tilt`, seeds 0..99): at friction 1 the pushed
+  box stalls before the wall (flush 86 of 100) and the tilt jams; at 0.4 / 0.3 every push ends flush
+  and 73 of 100 tasks succeed (66 with the table at 0.4 and the wall at 1). Box, table and wall
+  contacts are
   stiffer than robosuite's default (:data:`CONTACT_SOLREF`, :data:`CONTACT_SOLIMP`; the official
   code also stiffens the box, ``solimp=[1, 1, 0.001]``): with the defaults a box pushed against
   the wall sinks 5-9 mm into it, with these 0.1-0.2 mm.
@@ -98,6 +104,8 @@ __all__ = [
     "BOX_YAW_RANGE",
     "CONTACT_SOLREF",
     "CONTACT_SOLIMP",
+    "TABLE_FRICTION",
+    "WALL_FRICTION",
     "FINGER_FRICTION",
     "LIP_POS",
     "LIP_HALF_SIZE",
@@ -118,6 +126,12 @@ BOX_YAW_RANGE = (-np.pi / 6, np.pi / 6)
 #: (0.02, 1) / (0.9, 0.95, 0.001), with which a pushed box sinks 5-9 mm into the wall)
 CONTACT_SOLREF = (0.005, 1.0)
 CONTACT_SOLIMP = (0.99, 0.99, 0.001)
+#: sliding / torsional / rolling friction of the table top and of the wall (smooth surfaces: the
+#: push slides the box to the wall, and the tilted box's edges slide on both instead of jamming)
+TABLE_FRICTION = (0.4, 5e-3, 1e-4)
+WALL_FRICTION = (0.3, 5e-3, 1e-4)
+#: MuJoCo contact priority of the table and wall geoms: their friction is used against the box's
+_ARENA_PRIORITY = "1"
 #: sliding / torsional / rolling friction of the Panda finger collision meshes in this task (the
 #: pads' own value; robosuite's mesh default is 1): the demonstrator's 45-degree edge pinch needs it
 FINGER_FRICTION = (2.0, 0.005, 0.0001)
@@ -158,7 +172,9 @@ class TableWallArena(TableArena):
 
     The wall is two geoms of the table body, ``wall_collision`` and ``wall_visual``, a box of
     half-size ``wall_half_size`` centred at ``(0, wall_center_y)`` (table frame) standing on the
-    table top. The table's and the wall's collision geoms get the contact ``solref`` / ``solimp``.
+    table top. The table's and the wall's collision geoms get the contact ``solref`` / ``solimp``,
+    the frictions ``table_friction`` / ``wall_friction`` and contact priority 1 (so those frictions,
+    not the larger one of the pair, act on the box and the fingers).
 
     Example:
         >>> arena = TableWallArena()
@@ -169,12 +185,13 @@ class TableWallArena(TableArena):
     def __init__(
         self,
         table_full_size: tuple[float, float, float] = TABLE_FULL_SIZE,
-        table_friction: tuple[float, float, float] = (1.0, 5e-3, 1e-4),
+        table_friction: tuple[float, float, float] = TABLE_FRICTION,
         table_offset: tuple[float, float, float] = (0.0, 0.0, TABLE_TOP_Z),
         wall_half_size: tuple[float, float, float] = WALL_HALF_SIZE,
         wall_center_y: float = WALL_CENTER_Y,
         solref: tuple[float, float] = CONTACT_SOLREF,
         solimp: tuple[float, float, float] = CONTACT_SOLIMP,
+        wall_friction: tuple[float, float, float] = WALL_FRICTION,
     ) -> None:
         super().__init__(
             table_full_size=table_full_size, table_friction=table_friction,
@@ -186,11 +203,12 @@ class TableWallArena(TableArena):
         size = array_to_string(self.wall_half_size)
         self.wall_collision = new_geom(
             "wall_collision", "box", size, pos=array_to_string(pos), group=0,
-            friction=array_to_string(table_friction), solref=array_to_string(solref),
-            solimp=array_to_string(solimp),
+            friction=array_to_string(wall_friction), solref=array_to_string(solref),
+            solimp=array_to_string(solimp), priority=_ARENA_PRIORITY,
         )  # fmt: skip
         self.table_collision.set("solref", array_to_string(solref))
         self.table_collision.set("solimp", array_to_string(solimp))
+        self.table_collision.set("priority", _ARENA_PRIORITY)
         self.wall_visual = new_geom(
             "wall_visual", "box", size, pos=array_to_string(pos), group=1, conaffinity="0",
             contype="0", rgba="0.6 0.6 0.65 1",
@@ -209,6 +227,8 @@ class Tilt(ManipulationEnv):
         box_half_size_range: ``(low, high)`` half-size bounds (m), sampled uniformly per axis.
         box_x_range / box_y_range: ranges of the box centre (m, world = table frame in x, y).
         box_yaw_range: range of the box's yaw (rad).
+        table_friction / wall_friction: the table top's / the wall's friction (sliding,
+            torsional, rolling), used against the box (contact priority).
         box_density / box_friction: box material (kg/m^3, sliding friction).
         lift_clearance: how far the box's lowest corner must be above the table top (m).
         hold_steps: consecutive lifted control steps before success.
@@ -231,7 +251,8 @@ class Tilt(ManipulationEnv):
         gripper_types: Any = "default",
         initialization_noise: Any = "default",
         table_full_size: tuple[float, float, float] = TABLE_FULL_SIZE,
-        table_friction: tuple[float, float, float] = (1.0, 5e-3, 1e-4),
+        table_friction: tuple[float, float, float] = TABLE_FRICTION,
+        wall_friction: tuple[float, float, float] = WALL_FRICTION,
         box_half_size_range: tuple = BOX_HALF_SIZE_RANGE,
         box_x_range: tuple[float, float] = BOX_X_RANGE,
         box_y_range: tuple[float, float] = BOX_Y_RANGE,
@@ -273,6 +294,7 @@ class Tilt(ManipulationEnv):
             raise ValueError(f"hold_steps must be >= 1, got {hold_steps}")
         self.table_full_size = table_full_size
         self.table_friction = table_friction
+        self.wall_friction = wall_friction
         self.table_offset = np.array((0.0, 0.0, TABLE_TOP_Z))
         self.box_half_size_low, self.box_half_size_high = low, high
         self.box_x_range, self.box_y_range = tuple(box_x_range), tuple(box_y_range)
@@ -305,7 +327,7 @@ class Tilt(ManipulationEnv):
         self.robots[0].robot_model.set_base_xpos(xpos)
         arena = TableWallArena(
             table_full_size=self.table_full_size, table_friction=self.table_friction,
-            table_offset=tuple(self.table_offset),
+            table_offset=tuple(self.table_offset), wall_friction=self.wall_friction,
         )  # fmt: skip
         arena.set_origin([0, 0, 0])
         _tilt_gripper(self.robots[0])

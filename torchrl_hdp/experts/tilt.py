@@ -17,14 +17,16 @@ fingertip height is chosen per box so that the hand clears the box's top (the Pa
 above the grip site) and the finger meshes clear the table (they reach ~1.1 cm below the site).
 Measured while building it: an open gripper as a line pusher aligned 6 of 20 boxes; the closed
 point pusher through the centre 39 of 40 but needed up to 220 steps; with the trailing-end push at
-the wall, 20 of 20 in 40-57 steps.
+the wall, 20 of 20 in 40-57 steps. When the box is flush but the right fingertip's lip has ridden
+onto its top face (thin boxes), the push starts over from behind the box (``max_reseats``).
 
 :class:`TiltUp` (phases tilt, hold) lifts the box's far (robot-side) end by friction: the closed
 fingers stay pressed ``depth`` into the far face while their height goal rises ``rise`` per step,
 re-aimed every step at the face and capped ``cap`` above the far top edge. The demonstrator runs
 it to 80 degrees: past ``atan(length / thickness)`` the box tips over onto the wall by itself and
 comes to rest **upright** (tilt ~90 degrees), standing on its former wall-side end face, its top
-face leaning on the wall, its bottom face toward the robot, which needs no support.
+face leaning on the wall, its bottom face toward the robot, which needs no support. In the
+``hold`` after it, a box past that angle is no longer pressed (pressing on flung thick boxes off).
 
 :class:`PinchLift` (phases release, reach, insert, close, lift) grasps the upright box across
 its exposed top edge (the far bottom edge of the flat box): the hand rises off the box, turns to
@@ -39,25 +41,28 @@ gives the finger meshes the pads' friction 2 (:data:`~torchrl_hdp.envs.tilt.FING
 :class:`TiltExpert` chains the three with :class:`RobosuiteExpert
 <torchrl_hdp.experts.robosuite.RobosuiteExpert>`'s interface (``reset`` / ``act`` / ``phase``).
 
-Measured (``benchmarks/results/tilt.md``, seeds 0..99): the task succeeds on 57 of 100 seeds,
-short of the 90 % target; the successes take ~190 steps (42 of 100 succeed within the paper's 200).
-Where it fails: (1) the **tilt** brings the box upright on about three quarters of the seeds;
-boxes thinner than ~3 cm or shorter than ~11 cm across the wall jam between the finger and the
-wall at 40-65 degrees (the wall-side end lifts off the table and the finger's push runs through
-the box's contact with the wall) or fall back. Pushing the far face can only turn the box about
-its wall contact by friction, so the drag stalls once the push presses it into the wall; the lip
-of the Tilt gripper's right finger (:mod:`torchrl_hdp.envs.tilt`) raised the upright count from
-51 to 76 of 100. (2) the **pinch** on thin boxes: the upper finger and its lip reach the wall
-behind a top face only 2-3 cm wide; :data:`THIN_PINCH` (shallower, narrower, moved toward the
-robot-side face) helps some. (3) the lip costs some pushes (flush 86 vs 99 of 100). Tried for
-the tilt, none better than the plain drag (scratch runs on the 11 short-box seeds of 0..29:
-0-2 of 11 upright without the lip): smaller / larger pressing depth and cap, slower / faster rise,
-finger friction 4 and 8, a force-direction command at 50 degrees to the far face's normal, a goal
-leading the box's rotation about its wall contact (or its table edge) by 5-15 degrees, a contact
-force regulated to 5-12 N with a drag along the face, a quick flick past the tipping angle,
-pressing the far top edge, no x tracking, a pitched hand hooking the far bottom edge, a dip of
-the lip under the edge (the box drops with the lip: friction drags it down). A pinch frame turned
-by 180 degrees (the lip on the lower finger) makes the arm swing through the wall and the table.
+Measured (``benchmarks/results/tilt.md``, seeds 0..99): the task succeeds on 73 of 100 seeds,
+all within the paper's 200 steps (~160 each), short of the 90 % target; every push ends flush
+(on the Tilt env's smooth table and wall, :data:`~torchrl_hdp.envs.tilt.TABLE_FRICTION`; at
+friction 1: 57 of 100, 42 within 200 steps, 86 pushes flush). Where it fails: (1) the **tilt**
+brings the box upright on 81 of 100 seeds; boxes thinner than ~3 cm jam between the finger and
+the wall at 40-60 degrees: the lip stays on the far bottom corner, the box pivots about its
+wall-side top edge with its bottom edge off the table, then drops onto the table and leans,
+where (quasi-statically) only a push 10-35 degrees from the far face's normal, toward the wall
+and down, would move it, and the drag pushes at ~60 degrees; or the lip rides onto the top face
+again after the re-push. The lip of the Tilt gripper's right finger (:mod:`torchrl_hdp.envs.tilt`)
+raised the upright count from 51 to 76 of 100 at friction 1. (2) the **pinch** on thin boxes
+(8 of the 81 upright boxes not lifted): the upper finger and its lip reach the wall behind a top
+face only 2-3 cm wide; :data:`THIN_PINCH` (shallower, narrower, moved toward the robot-side face)
+helps some. Tried for the tilt, none better than the plain drag (``benchmarks/results/tilt.md``
+lists them with numbers): smaller / larger pressing depth and cap (also on the measured grip
+site), slower / faster rise, finger friction 4 and 8, force-direction goals at 10-50 degrees to
+the far face's normal (from the start, from 35 degrees, once the tilt stalls), a goal leading the
+box's rotation by 5-15 degrees, a contact force regulated to 5-12 N, a quick flick past the
+tipping angle, pressing the far top edge, the lip higher on the far face, no x tracking, a
+pitched hand hooking the far bottom edge, a dip of the lip under the edge (the box drops with
+the lip: friction drags it down). A pinch frame turned by 180 degrees (the lip on the lower
+finger) makes the arm swing through the wall and the table.
 
 Example:
     >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -86,6 +91,7 @@ __all__ = [
     "tilt_angle",
     "far_end",
     "pinch_frame",
+    "lip_geom_id",
     "PinchLift",
     "PUSH_PHASES",
     "PINCH_PHASES",
@@ -108,6 +114,7 @@ PHASE_NAMES = dict(enumerate(TILT_PHASES))
 THIN_PINCH = {"depth": 0.006, "open_steps": 3, "shift": -0.006}
 _HAND_ABOVE_SITE = 0.02  # site height = box top - this, so the hand (~3 cm up) clears the box
 _MIN_SITE_HEIGHT = 0.015  # the finger meshes reach ~1.1 cm below the grip site
+_LIP_ON_TOP = 0.004  # lip centre this close below the box top (or above): it is on the top face
 
 
 def box_state(env) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -152,6 +159,20 @@ def _ray_y(rot: np.ndarray, half: np.ndarray) -> float:
     return float(min(half[0] / s if s > 1e-9 else np.inf, half[1] / c if c > 1e-9 else np.inf))
 
 
+def lip_geom_id(env) -> int:
+    """MuJoCo id of the Tilt gripper's lip geom (:data:`~torchrl_hdp.envs.tilt.LIP_POS`).
+
+    Example:
+        >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
+        >>> env = make_robosuite("tilt", seed=0)
+        >>> env.sim.model._model.geom(lip_geom_id(env)).name
+        'gripper0_right_finger2_lip_collision'
+    """
+    m = env.sim.model._model
+    names = (m.geom(i).name or "" for i in range(m.ngeom))
+    return next(i for i, name in enumerate(names) if name.endswith("finger2_lip_collision"))
+
+
 def _down(yaw: float) -> np.ndarray:
     """Gripper pointing down (z = -world z), finger axis (x) at ``yaw`` in the xy-plane."""
     x = np.array([np.cos(yaw), np.sin(yaw), 0.0])
@@ -163,8 +184,9 @@ class PushToWall:
     """Push the box flat against the wall with the closed fingers as a point pusher.
 
     Call :meth:`act` once per control step until :attr:`done`. Done when the box's face is within
-    ``tol`` of the wall and its yaw residual is below ``yaw_tol`` (:attr:`flush` true), or after
-    ``max_push_steps`` push steps (:attr:`flush` false). :attr:`phases` holds the phase index
+    ``tol`` of the wall and its yaw residual is below ``yaw_tol`` (:attr:`flush` true) with the
+    fingertip's lip below the box's top (else it re-approaches from behind, :attr:`reseats`), or
+    after ``max_push_steps`` push steps (:attr:`flush` false). :attr:`phases` holds the phase index
     (:data:`PUSH_PHASES`) of every action returned.
 
     Args:
@@ -179,7 +201,9 @@ class PushToWall:
             half-length off the centre, toward the trailing end (turns the box flat faster).
         standoff: how far (m) behind the box's near boundary the fingers come down (0.05 made
             more pushes flush with the Tilt lip, 92 vs 86 of 100, but fewer tasks succeed, 51 vs
-            57 of 100).
+            57 of 100; both with the table and wall at friction 1).
+        max_reseats: when the box is flush but the lip has ridden onto its top face (it cannot
+            drag the far face up from there), go back up and push again, at most this often.
 
     Example:
         >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -200,6 +224,7 @@ class PushToWall:
         max_push_steps: int = 200,
         turn_offset: float = 0.5,
         standoff: float = 0.03,
+        max_reseats: int = 2,
     ) -> None:
         ctrl = env.robots[0].part_controllers["right"]
         if getattr(ctrl, "input_type", None) != "absolute":
@@ -211,6 +236,9 @@ class PushToWall:
         self.max_push_steps = int(max_push_steps)
         self.turn_offset = float(turn_offset)
         self.standoff = float(standoff)
+        self.max_reseats = int(max_reseats)
+        self.reseats = 0
+        self._lip = lip_geom_id(env)
         self.rotvec = Rotation.from_matrix(_down(np.pi / 2)).as_rotvec()
         self.target = eef_pose(env)[:3].copy()
         self.phase = 0
@@ -265,6 +293,13 @@ class PushToWall:
             self._push_steps += 1
             self.flush = bool(at_wall and yaw_residual(rot) < self.yaw_tol)
             self.done = self.flush or self._push_steps >= self.max_push_steps
+            top = centre[2] + float(np.abs(rot[2]) @ half)
+            lip_z = float(self.env.sim.data._data.geom_xpos[self._lip][2])
+            if self.flush and lip_z > top - _LIP_ON_TOP and self.reseats < self.max_reseats:
+                # the lip rode onto the top face (thin boxes): come down behind the box again
+                self.done = self.flush = False
+                self.phase = 0
+                self.reseats += 1
         self.phases.append(self.phase)
         return np.concatenate([self.target, self.rotvec, [1.0]])
 
@@ -308,9 +343,12 @@ class TiltUp:
 
     Starts from :class:`PushToWall`'s end state (closed fingers pointing down, pressed on the far
     face) and continues its commanded target. Call :meth:`act` until :attr:`done`: phase ``tilt``
-    while the tilt is below ``target``, then ``hold`` (goal height frozen, the finger still
-    pressed) for ``hold_steps``. :attr:`reached` says whether the tilt got to ``target`` within
-    ``max_steps`` tilt steps; :attr:`phases` holds 3 (tilt) / 4 (hold) per action
+    while the tilt is below ``target``, then ``hold`` for ``hold_steps``: the goal height frozen
+    and the finger still pressed, or, once the box is past its tipping angle ``atan(length /
+    thickness)``, the goal on the measured grip site: the finger stops pressing and the box settles
+    against the wall (pressing on flung 3 thick short boxes of seeds 0..39 off the table once they
+    stood upright). :attr:`reached` says whether the tilt got to ``target`` within ``max_steps``
+    tilt steps; :attr:`phases` holds 3 (tilt) / 4 (hold) per action
     (:data:`TILT_PHASES`).
 
     Args:
@@ -380,7 +418,7 @@ class TiltUp:
             'act'
         """
         centre, rot, half = box_state(self.env)
-        edge, u, n, _, thick = far_end(centre, rot, half)
+        edge, u, n, length, thick = far_end(centre, rot, half)
         if self.phase == 3:
             # the goal keeps rising: OSC's force is proportional to the error, a goal at a fixed
             # offset from the moving face stalls; capped so the fingertips stay on the face
@@ -393,6 +431,10 @@ class TiltUp:
         else:
             self._held += 1
             self.done = self._held >= self.hold_steps
+            if tilt_angle(rot) >= np.arctan2(length, thick):  # tips onto the wall by itself
+                self.target[1:] = eef_pose(self.env)[1:3]  # no pressing: the goal is the site
+                self.phases.append(self.phase)
+                return np.concatenate([self.target, self.rotvec, [1.0]])
         # the far face's y at the goal height (the face is the segment edge + s n, s in [0, t])
         s = float(np.clip((self.target[2] - edge[2]) / max(n[2], 1e-3), 0.0, thick))
         self.target[1] = edge[1] + s * n[1] + self.depth
