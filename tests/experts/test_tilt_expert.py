@@ -279,7 +279,7 @@ def test_tilt_rate_over_seeds():
 
 @pytest.mark.slow
 def test_task_success_rate_over_seeds():
-    """Measured 15 of seeds 0..19 (benchmarks/results/tilt.md); the threshold is a regression guard
+    """Measured 16 of seeds 0..19 (benchmarks/results/tilt.md); the threshold is a regression guard
     below the measured rate, not the 90 % target, which the demonstrator misses."""
     env = make_robosuite("tilt", seed=0)
     ok = 0
@@ -289,7 +289,33 @@ def test_task_success_rate_over_seeds():
             k = rec["success"].index(True)
             assert all(low > 0.05 for low in rec["low"][k - 4 : k + 1])
             ok += 1
-    assert ok >= 13
+    assert ok >= 14
+
+
+def test_box_not_upright_is_pushed_and_tilted_again():
+    """Seed 13 (a 2.2 cm box) jams below upright: the expert pushes and tilts once more, then stops.
+
+    Read from the phase codes and the box pose, not from the expert's own flags: after the first
+    tilt phase a push phase comes again, at most ``max_retries`` times; with ``max_retries=0`` no
+    push follows a tilt.
+    """
+    env = make_robosuite("tilt", seed=13)
+    runs = {}
+    for retries in (0, 1):
+        seeded_reset(env, 13)
+        expert = TiltExpert(max_retries=retries)
+        expert.reset(env, 13)
+        steps = 0
+        while not expert.done and steps < 300:
+            env.step(expert.act(env))
+            steps += 1
+        names = [PHASE_NAMES[c] for c in expert.phase]
+        first_tilt = names.index("tilt")
+        runs[retries] = ("push" in names[first_tilt:], expert.retries, _tilt_deg(env), steps)
+    assert runs[0][0] is False and runs[0][1] == 0
+    assert runs[1][0] is True and runs[1][1] == 1
+    # it gave up (a jammed or fallen box, nothing pinched) well before the bench's 300 steps
+    assert runs[1][2] < 75.0 and runs[1][3] < 300
 
 
 def test_expert_rejects_other_tasks():

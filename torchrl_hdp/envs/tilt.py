@@ -21,7 +21,8 @@ environment and its ``TableWallArenaY`` arena:
   priority over the box's 1 (MuJoCo otherwise takes the larger of the two geoms' friction). Measured
   with the demonstrator (:mod:`torchrl_hdp.experts.tilt`, seeds 0..99): at friction 1 the pushed
   box stalls before the wall (flush 86 of 100) and the tilt jams; at 0.4 / 0.3 every push ends flush
-  and 73 of 100 tasks succeed (66 with the table at 0.4 and the wall at 1). Box, table and wall
+  and 73 of 100 tasks succeed (66 with the table at 0.4 and the wall at 1; the demonstrator
+  without its later retry and pinch change). Box, table and wall
   contacts are
   stiffer than robosuite's default (:data:`CONTACT_SOLREF`, :data:`CONTACT_SOLIMP`; the official
   code also stiffens the box, ``solimp=[1, 1, 0.001]``): with the defaults a box pushed against

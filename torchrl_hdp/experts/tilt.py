@@ -41,18 +41,19 @@ gives the finger meshes the pads' friction 2 (:data:`~torchrl_hdp.envs.tilt.FING
 :class:`TiltExpert` chains the three with :class:`RobosuiteExpert
 <torchrl_hdp.experts.robosuite.RobosuiteExpert>`'s interface (``reset`` / ``act`` / ``phase``).
 
-Measured (``benchmarks/results/tilt.md``, seeds 0..99): the task succeeds on 73 of 100 seeds,
-all within the paper's 200 steps (~160 each), short of the 90 % target; every push ends flush
-(on the Tilt env's smooth table and wall, :data:`~torchrl_hdp.envs.tilt.TABLE_FRICTION`; at
-friction 1: 57 of 100, 42 within 200 steps, 86 pushes flush). Where it fails: (1) the **tilt**
-brings the box upright on 81 of 100 seeds; boxes thinner than ~3 cm jam between the finger and
-the wall at 40-60 degrees: the lip stays on the far bottom corner, the box pivots about its
-wall-side top edge with its bottom edge off the table, then drops onto the table and leans,
-where (quasi-statically) only a push 10-35 degrees from the far face's normal, toward the wall
-and down, would move it, and the drag pushes at ~60 degrees; or the lip rides onto the top face
-again after the re-push. The lip of the Tilt gripper's right finger (:mod:`torchrl_hdp.envs.tilt`)
+Measured (``benchmarks/results/tilt.md``, seeds 0..99): the task succeeds on 76 of 100 seeds,
+74 within the paper's 200 steps (~160 each; the 2 after a retry later), short of the 90 %
+target; every push ends flush (on the Tilt env's smooth table and wall,
+:data:`~torchrl_hdp.envs.tilt.TABLE_FRICTION`; at friction 1: 57 of 100, 42 within 200 steps, 86
+pushes flush). Where it fails: (1) the **tilt** brings the box upright on 83 of 100 seeds
+(one retry included); boxes thinner than ~3 cm jam between the finger and the wall at 40-60
+degrees: the lip stays on the far bottom corner, the box pivots about its wall-side top edge
+with its bottom edge off the table, then drops onto the table and leans, where
+(quasi-statically) only a push 10-35 degrees from the far face's normal, toward the wall and
+down, would move it, and the drag pushes at ~60 degrees; or the lip rides onto the top face again
+after the re-push. The lip of the Tilt gripper's right finger (:mod:`torchrl_hdp.envs.tilt`)
 raised the upright count from 51 to 76 of 100 at friction 1. (2) the **pinch** on thin boxes
-(8 of the 81 upright boxes not lifted): the upper finger and its lip reach the wall behind a top
+(7 of the 83 upright boxes not lifted): the upper finger and its lip reach the wall behind a top
 face only 2-3 cm wide; :data:`THIN_PINCH` (shallower, narrower, moved toward the robot-side face)
 helps some. Tried for the tilt, none better than the plain drag (``benchmarks/results/tilt.md``
 lists them with numbers): smaller / larger pressing depth and cap (also on the measured grip
@@ -108,10 +109,11 @@ PINCH_PHASES = ("release", "reach", "insert", "close", "lift")
 TILT_PHASES = (*PUSH_PHASES, "tilt", "hold", *PINCH_PHASES)
 #: ``expert_phase`` code -> name, as :data:`torchrl_hdp.experts.robosuite.PHASE_NAMES`
 PHASE_NAMES = dict(enumerate(TILT_PHASES))
-#: :class:`PinchLift` settings for boxes thinner than ``TiltExpert(thin=...)``: half as deep, a
-#: narrower opening and the grasp moved 6 mm toward the robot-side face, so that the upper finger
-#: (and its lip) stays off the wall behind the box's 2-3.5 cm top face
-THIN_PINCH = {"depth": 0.006, "open_steps": 3, "shift": -0.006}
+#: :class:`PinchLift` settings for boxes thinner than ``TiltExpert(thin=...)``: shallower, a
+#: narrower opening and the grasp moved 3 mm toward the robot-side face, so that the upper finger
+#: (and its lip) stays off the wall behind the box's 2-3.5 cm top face (on the smooth table and
+#: wall a 6 mm shift lifted 73 of 100 boxes, 3 mm 74, 0 mm or 10 mm fewer of the 8 thin misses)
+THIN_PINCH = {"depth": 0.006, "open_steps": 3, "shift": -0.003}
 _HAND_ABOVE_SITE = 0.02  # site height = box top - this, so the hand (~3 cm up) clears the box
 _MIN_SITE_HEIGHT = 0.015  # the finger meshes reach ~1.1 cm below the grip site
 _LIP_ON_TOP = 0.004  # lip centre this close below the box top (or above): it is on the top face
@@ -361,6 +363,8 @@ class TiltUp:
         cap: the height goal stays at most this far above the far top edge (m).
         hold_steps: steps of ``hold``.
         max_steps: give up tilting (and hold) after this many ``tilt`` steps.
+        stall_steps: give up tilting (and hold) when the tilt, above 3 degrees, has grown less
+            than 1 degree over this many steps (a jammed box: :class:`TiltExpert` starts over).
 
     Example:
         >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -387,12 +391,15 @@ class TiltUp:
         cap: float = 0.008,
         hold_steps: int = 20,
         max_steps: int = 120,
+        stall_steps: int = 15,
     ) -> None:
         self.env = env
         self.target = np.asarray(target, dtype=np.float64).copy()
         self.rotvec = np.asarray(rotvec, dtype=np.float64).copy()
         self.tilt_target, self.rise, self.depth = float(tilt_target), float(rise), float(depth)
         self.cap, self.hold_steps, self.max_steps = float(cap), int(hold_steps), int(max_steps)
+        self.stall_steps = int(stall_steps)
+        self._tilts: list[float] = []
         self.phase = 3
         self.phases: list[int] = []
         self.done = False
@@ -425,8 +432,13 @@ class TiltUp:
             top = edge[2] + thick * n[2]
             self.target[2] = min(self.target[2] + self.rise, top + self.cap)
             self._steps += 1
-            if tilt_angle(rot) >= self.tilt_target or self._steps >= self.max_steps:
-                self.reached = tilt_angle(rot) >= self.tilt_target
+            tilt = tilt_angle(rot)
+            self._tilts.append(tilt)
+            k = self.stall_steps
+            stalled = (len(self._tilts) > k and tilt > np.radians(3.0)
+                       and tilt - self._tilts[-k - 1] < np.radians(1.0))  # fmt: skip
+            if tilt >= self.tilt_target or self._steps >= self.max_steps or stalled:
+                self.reached = tilt >= self.tilt_target
                 self.phase = 4
         else:
             self._held += 1
@@ -636,13 +648,15 @@ class TiltExpert:
 
     Same interface as :class:`~torchrl_hdp.experts.robosuite.RobosuiteExpert`: :meth:`reset` after
     each ``env.reset()``, :meth:`act` every step, :attr:`phase` the phase code of every action
-    (:data:`PHASE_NAMES`), :attr:`retries` and :attr:`misoperations` (always 0 and empty: the
-    proficient operator only). The tilt runs to ``tilt_target`` (default 80 degrees; the box then
-    tips onto the wall by itself) and holds ``hold_steps``; if the box is then below
-    ``min_pinch_tilt`` the pinch is not tried (:attr:`upright` false) and the expert is done. After
-    the lift it keeps the last action. The env is the raw robosuite env; through
-    :class:`~torchrl_hdp.envs.robosuite.RobosuiteEnv` pass its ``robosuite_env`` and step with
-    ``robosuite_to_action10(action)``.
+    (:data:`PHASE_NAMES`), :attr:`retries` (how often the push and tilt started over) and
+    :attr:`misoperations` (always empty: the proficient operator only). The tilt runs to
+    ``tilt_target`` (default 80 degrees; the box then tips onto the wall by itself) or until it
+    stalls, and holds ``hold_steps``; if the box is then below ``min_pinch_tilt`` (fallen back or
+    jammed) the push and tilt start over, at most ``max_retries`` times (on seeds 0..99 one retry
+    lifted 2 more boxes, both after step 200), then the pinch is not tried (:attr:`upright` false)
+    and the expert is done. After the lift it keeps the last action. The env is the raw robosuite
+    env; through :class:`~torchrl_hdp.envs.robosuite.RobosuiteEnv` pass its ``robosuite_env`` and
+    step with ``robosuite_to_action10(action)``.
 
     Args:
         mode: only ``"proficient"``.
@@ -653,6 +667,7 @@ class TiltExpert:
         pinch_kwargs: passed to :class:`PinchLift` (over :data:`THIN_PINCH` for thin boxes).
         thin: boxes thinner than this (m, full size) get :data:`THIN_PINCH`.
         push_standoff: passed to :class:`PushToWall` as ``standoff``.
+        max_retries: how often a box not upright after the tilt is pushed and tilted again.
 
     Example:
         >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -678,6 +693,7 @@ class TiltExpert:
         pinch_kwargs: dict | None = None,
         thin: float = 0.036,
         push_standoff: float = 0.03,
+        max_retries: int = 1,
     ) -> None:
         if mode != "proficient":
             raise ValueError(f"TiltExpert has only mode='proficient', got {mode!r}")
@@ -689,6 +705,7 @@ class TiltExpert:
         self.pinch_kwargs = dict(pinch_kwargs or {})
         self.thin = float(thin)
         self.push_standoff = float(push_standoff)
+        self.max_retries = int(max_retries)
         self.phase: list[int] = []
         self.retries = 0
         self.misoperations: list[tuple[str, int, int]] = []
@@ -710,6 +727,9 @@ class TiltExpert:
         """
         return self._gave_up or (self.pinch is not None and self.pinch.done)
 
+    def _new_push(self, env) -> PushToWall:
+        return PushToWall(env, max_push_steps=self.max_push_steps, standoff=self.push_standoff)
+
     def reset(self, env, episode_seed: int | None = None) -> None:
         """Start a new episode on ``env`` (already reset).
 
@@ -719,12 +739,11 @@ class TiltExpert:
         """
         if type(env).__name__ != "Tilt":
             raise ValueError(f"TiltExpert needs a Tilt env, got {type(env).__name__}")
-        self.push = PushToWall(
-            env, max_push_steps=self.max_push_steps, standoff=self.push_standoff
-        )  # raises on relative actions
+        self.push = self._new_push(env)  # raises on relative actions
         self.tilt = None
         self.pinch = None
         self.upright = False
+        self.retries = 0
         self._gave_up = False
         self.phase = []
         self._env = env
@@ -753,6 +772,12 @@ class TiltExpert:
         else:
             if self.pinch is None:
                 self.upright = tilt_angle(box_state(env)[1]) >= self.min_pinch_tilt
+                if not self.upright and self.retries < self.max_retries:  # push and tilt again
+                    self.retries += 1
+                    self.push = self._new_push(env)
+                    self.push.target = self.tilt.target.copy()  # go on from the last goal
+                    self.tilt = None
+                    return self.act(env)
                 if not self.upright:  # fallen back or stalled: nothing to grasp
                     self._gave_up = True
                     self.phase.append(self.phase[-1])
