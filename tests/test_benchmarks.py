@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -84,3 +86,18 @@ def test_bench_profiles_quick():
     assert out.stdout.count("### ") == 3
     rows = [r for r in out.stdout.splitlines() if r.startswith("| `")]
     assert len(rows) == 24 and all(float(r.split("|")[3]) >= 0 for r in rows)
+
+
+@pytest.mark.slow  # two inductor compiles, ~70 s here
+def test_bench_compile_quick():
+    """torch.compile'd variants run and match the plain module (tiny UNet, prints only)."""
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_compile.py"),
+                          "--quick"], env=env, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    rows = [r for r in out.stdout.splitlines() if r.startswith("| plain") or r.startswith(
+        "| prepared")]
+    assert len(rows) == 4
+    for row in rows:
+        assert float(row.split("|")[2].split()[0]) > 0  # a positive time
+        assert float(row.split("|")[4]) < 1e-4  # same output as the plain module
