@@ -22,9 +22,8 @@ environment and its ``TableWallArenaY`` arena:
   with the demonstrator (:mod:`torchrl_hdp.experts.tilt`, seeds 0..99): at friction 1 the pushed
   box stalls before the wall (flush 86 of 100) and the tilt jams; at 0.4 / 0.3 every push ends flush
   and 73 of 100 tasks succeed (66 with the table at 0.4 and the wall at 1; the demonstrator
-  without its later retry and pinch change). Box, table and wall
-  contacts are
-  stiffer than robosuite's default (:data:`CONTACT_SOLREF`, :data:`CONTACT_SOLIMP`; the official
+  without its later retry and pinch change). Box, table and wall contacts are stiffer than
+  robosuite's default (:data:`CONTACT_SOLREF`, :data:`CONTACT_SOLIMP`; the official
   code also stiffens the box, ``solimp=[1, 1, 0.001]``): with the defaults a box pushed against
   the wall sinks 5-9 mm into it, with these 0.1-0.2 mm.
 
