@@ -329,7 +329,7 @@ class HDPActorLoss(LazyInKeys, LossModule):
             q_metric = torch.zeros((), device=a0.device)
             if use_q:
                 if self.denoising == "oneshot":
-                    a0_hat = schedule.predict_x0(a_k, k_t, eps, False)  # eq. 47, same call
+                    a0_hat = schedule.predict_x0(a_k, k_t, eps, check_range=False)  # eq. 47
                 else:
                     with set_exploration_type(ExplorationType.RANDOM):
                         a0_hat = sample(  # eq. 46: full reverse chain, with gradients
@@ -349,16 +349,17 @@ class HDPActorLoss(LazyInKeys, LossModule):
                 i = j = 0
             loss_q = -self.eta * q[i] / q[j].abs().mean().detach()  # eq. 45
             q_metric = q.detach().mean()
-        else:  # already reduced: a scalar zero for "mean"/"sum", one per sample otherwise
-            loss_q = (torch.zeros((), device=a0.device) if self.reduction in ("mean", "sum")
-                      else torch.zeros_like(loss_bc))
+        else:  # already in its reduced shape: a scalar, or one zero per sample
+            reduced = self.reduction in ("mean", "sum")
+            loss_q = torch.zeros(() if reduced else batch_shape, dtype=loss_bc.dtype,
+                                 device=a0.device)
 
         if weights is not None:
             weights = weights.reshape(batch_shape)
         if not fused:
             loss_bc = self._reduce_loss(loss_bc.reshape(batch_shape), tensordict=tensordict,
                                         weights=weights)
-        if use_q or self.reduction not in ("mean", "sum"):
+        if use_q:
             loss_q = (loss_q.mean() if fused else self._reduce_loss(
                 loss_q.reshape(batch_shape), tensordict=tensordict, weights=weights))
         return TensorDict(

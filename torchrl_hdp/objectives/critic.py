@@ -206,20 +206,16 @@ class HDPCriticLoss(LazyInKeys, LossModule):
     def _make_vmap(self) -> None:
         net = self.qvalue_network
         if callable(getattr(net, "q_value", None)):
-            # tensor path: the inputs are shared by the heads (in_dims None), params batched
-            self._vmap_qvalue = _vmap_func(
-                net, (None, None, None, None, 0), func="q_value",
-                randomness=self.vmap_randomness, pseudo_vmap=self.deactivate_vmap,
-            )
-            # the same head in two parts, so HDPLoss can hand the embedding to the actor loss.
-            # Point-cloud encoders loop over the heads: vmapped, their per-point layers become
-            # bmm + a separate bias add, and a looped critic step at B = N = 256 took 0.84 s
-            # against 0.94 s vmapped (same values; the heads' MLPs stay vmapped)
-            self._loop_features = self.deactivate_vmap or bool(
+            # tensor path: Q = head(features), each vmapped over the stacked params with the
+            # inputs shared by the heads (in_dims None); in two parts so HDPLoss can hand the
+            # embedding to the actor loss. Point-cloud encoders loop over the heads: vmapped,
+            # their per-point layers become bmm + a separate bias add, and a looped critic step
+            # at B = N = 256 took 0.84 s against 0.94 s vmapped (same values)
+            loop_features = self.deactivate_vmap or bool(
                 getattr(getattr(net, "encoder", None), "point_cloud", False))
             self._vmap_features = _vmap_func(
                 net, (None, None, 0), func="features", randomness=self.vmap_randomness,
-                pseudo_vmap=self._loop_features,
+                pseudo_vmap=loop_features,
             )
             self._vmap_head = _vmap_func(
                 net, (0, None, None, 0), func="q_from_features",
@@ -231,7 +227,6 @@ class HDPCriticLoss(LazyInKeys, LossModule):
                 net, randomness=self.vmap_randomness, pseudo_vmap=self.deactivate_vmap
             )
             self._tensor_path = False
-            self._loop_features = False
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         self._set_in_keys()
@@ -290,21 +285,21 @@ class HDPCriticLoss(LazyInKeys, LossModule):
 
     def qvalues(self, inputs: dict[str, Tensor | None], params: TensorDictBase) -> Tensor:
         """Q of every head, shape (num_qvalue_nets, n), with the given stacked params."""
-        if self._tensor_path and self._loop_features and inputs["point_cloud"] is not None:
-            feats = self._vmap_features(inputs["observation"], inputs["point_cloud"], params)
-            return self._vmap_head(feats, inputs["objective_contact"], inputs["action"],
-                                   params).squeeze(-1)
         if self._tensor_path:
-            out = self._vmap_qvalue(
-                inputs["observation"], inputs["point_cloud"], inputs["objective_contact"],
-                inputs["action"], params,
-            )
-            return out.squeeze(-1)
+            return self._features_and_q(inputs, params)[1]
         n = inputs["action"].shape[0]
         td = TensorDict(
             {self._net_keys[r]: v for r, v in inputs.items() if v is not None}, batch_size=[n]
         ).expand(self.num_qvalue_nets, n)
         return self._vmap_qvalue(td, params).get(self._net_out_key).squeeze(-1)
+
+    def _features_and_q(
+        self, inputs: dict[str, Tensor | None], params: TensorDictBase
+    ) -> tuple[Tensor, Tensor]:
+        """Tensor path: every head's observation embedding and its Q, (heads, n)."""
+        feats = self._vmap_features(inputs["observation"], inputs["point_cloud"], params)
+        q = self._vmap_head(feats, inputs["objective_contact"], inputs["action"], params)
+        return feats, q.squeeze(-1)
 
     def _raw_observation(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor | None]:
         """The observation and point-cloud entries as stored (identity marks the same input)."""
@@ -362,10 +357,7 @@ class HDPCriticLoss(LazyInKeys, LossModule):
             # one embedding per head, kept (detached) for HDPActorLoss's Q term on the same
             # entries with the same parameters: the critic is frozen there, so the values are
             # the ones it would compute, without re-running the heads' encoders
-            params = self.qvalue_network_params
-            feats = self._vmap_features(inputs["observation"], inputs["point_cloud"], params)
-            q = self._vmap_head(feats, inputs["objective_contact"], inputs["action"],
-                                params).squeeze(-1)
+            feats, q = self._features_and_q(inputs, self.qvalue_network_params)
             self.shared_features = (*self._raw_observation(tensordict), feats.detach())
         else:
             q = self.qvalues(inputs, self.qvalue_network_params)
