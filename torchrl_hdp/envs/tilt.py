@@ -107,8 +107,10 @@ __all__ = [
     "TABLE_FRICTION",
     "WALL_FRICTION",
     "FINGER_FRICTION",
+    "LIP_ANGLE",
     "LIP_POS",
     "LIP_HALF_SIZE",
+    "LIP_QUAT",
 ]
 
 TABLE_FULL_SIZE = (0.7, 0.7, 0.05)
@@ -137,11 +139,29 @@ _ARENA_PRIORITY = "1"
 FINGER_FRICTION = (2.0, 0.005, 0.0001)
 #: the finger geoms (robosuite's names, before the robot prefix) that get :data:`FINGER_FRICTION`
 _FINGER_MESHES = ("finger1_collision", "finger2_collision")
-#: the lip on the right (wall-side while pushing) fingertip: a box in the ``finger_joint2_tip``
-#: body's frame (-y = outward, away from the other finger; +z = toward the tip), metres: it sticks
-#: out 0.5-2.0 cm beyond the finger's outer face over the last 4 mm of the fingertip
-LIP_POS = (0.0, -0.0125, -0.001)
-LIP_HALF_SIZE = (0.009, 0.0075, 0.003)
+#: the lip's incline (deg from the finger's cross-section): a wedge under a lifted box corner
+LIP_ANGLE = 20.0
+
+
+def _wedge(angle: float, length: float, thickness: float, tip_y: float, low_z: float):
+    """Pose of a thin plate in the fingertip body's frame: its outer edge at ``tip_y``, its lowest
+    point at ``low_z`` (toward the tip), sloping ``angle`` degrees back up toward the finger."""
+    a = np.radians(angle)
+    along = np.array([0.0, -np.cos(a), np.sin(a)])  # plate axis: outward and toward the tip
+    up = np.array([0.0, -np.sin(a), -np.cos(a)])  # the incline's normal: outward, toward the hand
+    edge = np.array([0.0, tip_y, low_z - thickness * np.cos(a)])  # the outer upper edge
+    centre = edge - length / 2 * along - thickness / 2 * up
+    b = np.pi - a  # rotation about the body's x taking the plate's own y onto `along`
+    return tuple(float(x) for x in centre.round(6)), (0.009, length / 2, thickness / 2), (
+        float(np.cos(b / 2)), float(np.sin(b / 2)), 0.0, 0.0)
+
+
+#: the lip on the right (wall-side while pushing) fingertip, in the ``finger_joint2_tip`` body's
+#: frame (-y = outward, away from the other finger; +z = toward the tip), metres: a 1.2 mm plate,
+#: 1.8 cm wide, sticking out to 2.0 cm beyond the finger's outer face at the fingertip and sloping
+#: :data:`LIP_ANGLE` back up toward the finger (a spatula). Its outer upper edge is what pushes
+#: the far face and, once the drag has lifted the box's far end, slides under its bottom face
+LIP_POS, LIP_HALF_SIZE, LIP_QUAT = _wedge(LIP_ANGLE, 0.016, 0.0012, -0.02, 0.003)
 
 
 def _tilt_gripper(robot) -> None:
@@ -154,11 +174,13 @@ def _tilt_gripper(robot) -> None:
     for body in robot.robot_model.worldbody.iter("body"):
         if body.get("name") == f"{prefix}finger_joint2_tip":
             size, pos = array_to_string(LIP_HALF_SIZE), array_to_string(LIP_POS)
+            quat = array_to_string(LIP_QUAT)
             body.append(new_geom(f"{prefix}finger2_lip_collision", "box", size, pos=pos, group=0,
-                                 friction=array_to_string(FINGER_FRICTION), contype="1",
-                                 conaffinity="1"))  # fmt: skip
+                                 quat=quat, friction=array_to_string(FINGER_FRICTION),
+                                 contype="1", conaffinity="1"))  # fmt: skip
             body.append(new_geom(f"{prefix}finger2_lip_visual", "box", size, pos=pos, group=1,
-                                 contype="0", conaffinity="0", rgba="0.5 0.5 0.5 1"))  # fmt: skip
+                                 quat=quat, contype="0", conaffinity="0",
+                                 rgba="0.5 0.5 0.5 1"))  # fmt: skip
     # the finger readers (finger_contacts, important_geoms["right_finger"]) see the lip
     base = type(gripper)
     geoms = {k: list(v) for k, v in base._important_geoms.fget(gripper).items()}

@@ -97,6 +97,8 @@ __all__ = [
     "PUSH_PHASES",
     "PINCH_PHASES",
     "THIN_PINCH",
+    "FLIP_PINCH",
+    "THICK_PINCH",
     "TILT_PHASES",
     "PHASE_NAMES",
 ]
@@ -114,6 +116,14 @@ PHASE_NAMES = dict(enumerate(TILT_PHASES))
 #: (and its lip) stays off the wall behind the box's 2-3.5 cm top face (on the smooth table and
 #: wall a 6 mm shift lifted 73 of 100 boxes, 3 mm 74, 0 mm or 10 mm fewer of the 8 thin misses)
 THIN_PINCH = {"depth": 0.006, "open_steps": 3, "shift": -0.003}
+#: :class:`PinchLift` settings added for thin boxes shorter than ``TiltExpert(flip_below=...)``
+#: across the wall (upright: lower than that): the flipped pinch, the lip on the lower finger,
+#: turned slowly (THIN_PINCH's shift dropped). On seeds 0..99 (scratch runs) the plain pinch lifted
+#: the thin boxes of 14.5-16 cm, the flipped one those of 8-13 cm
+FLIP_PINCH = {"flip": True, "turn_steps": 60, "max_phase_steps": 85}
+#: :class:`PinchLift` settings for the other boxes: the grasp 6 mm toward the robot-side face, so
+#: that the lip stays off the wall (0 / 3 / 6 mm: 3 / 5 / 6 of 10 thick misses lifted)
+THICK_PINCH = {"shift": -0.006}
 _HAND_ABOVE_SITE = 0.02  # site height = box top - this, so the hand (~3 cm up) clears the box
 _MIN_SITE_HEIGHT = 0.015  # the finger meshes reach ~1.1 cm below the grip site
 _LIP_ON_TOP = 0.004  # lip centre this close below the box top (or above): it is on the top face
@@ -353,6 +363,20 @@ class TiltUp:
     tilt steps; :attr:`phases` holds 3 (tilt) / 4 (hold) per action
     (:data:`TILT_PHASES`).
 
+    **Scoop** (``scoop=True``): once the drag has lifted the far end ``scoop_from``, if the lip's
+    outer edge (:data:`~torchrl_hdp.envs.tilt.LIP_POS`, a wedge) is at the far bottom corner
+    (within ``scoop_low`` of the bottom face's plane: thin boxes, whose push runs the fingers at
+    their lowest), the edge slides ``scoop_in`` under the bottom face and pushes the box up along
+    its thin axis ``n`` (``scoop_press`` into the face), which turns it about its wall-side end
+    with no friction needed at the finger (the drag pushes along the far face, which only friction
+    turns: thin boxes jammed at 40-60 degrees). The goal also pulls the box's wall-side end back to
+    where it would be with its top edge on the wall (it slides away otherwise), and past the lip's
+    incline angle plus ``scoop_pitch_margin`` the hand turns its wall-side end up (at most
+    ``scoop_max_pitch``) so that it clears the wall. The scoop runs to ``past_tipping`` beyond the
+    box's tipping angle (88 degrees at most) when that is set, else to ``tilt_target``; in its
+    ``hold`` the lip withdraws along ``-n``. Otherwise (the lip higher on the far face, thicker
+    boxes) the drag goes on as before.
+
     Args:
         env: the raw robosuite Tilt env (absolute OSC_POSE actions).
         target: position of the grip site to start from (m, world; PushToWall's last target).
@@ -365,6 +389,14 @@ class TiltUp:
         max_steps: give up tilting (and hold) after this many ``tilt`` steps.
         stall_steps: give up tilting (and hold) when the tilt, above 3 degrees, has grown less
             than 1 degree over this many steps (a jammed box: :class:`TiltExpert` starts over).
+        scoop: whether to scoop (above) when the lip is at the far bottom corner.
+        scoop_from / scoop_low / scoop_in / scoop_press: tilt (rad) at which the choice is made,
+            how close (m) the lip's edge must be to the bottom face's plane, how far (m) it goes
+            under the face and how far (m) its goal is pressed into it.
+        scoop_speed: commanded target speed of the scoop (m/step).
+        scoop_pitch_margin / scoop_max_pitch: the hand turns up by the tilt minus the lip's
+            incline minus this margin (rad), at most this much (rad).
+        past_tipping: the scoop's end, beyond the tipping angle (rad); ``None``: ``tilt_target``.
 
     Example:
         >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -392,8 +424,29 @@ class TiltUp:
         hold_steps: int = 20,
         max_steps: int = 120,
         stall_steps: int = 15,
+        scoop: bool = True,
+        scoop_from: float = np.radians(6.0),
+        scoop_low: float = 0.002,
+        scoop_in: float = 0.008,
+        scoop_press: float = 0.006,
+        scoop_speed: float = 0.004,
+        scoop_pitch_margin: float = np.radians(15.0),
+        scoop_max_pitch: float = np.radians(50.0),
+        past_tipping: float | None = None,
     ) -> None:
         self.env = env
+        self.scoop = bool(scoop)
+        self.scoop_from, self.scoop_low = float(scoop_from), float(scoop_low)
+        self.scoop_in, self.scoop_press = float(scoop_in), float(scoop_press)
+        self.scoop_speed = float(scoop_speed)
+        self.scoop_pitch_margin = float(scoop_pitch_margin)
+        self.scoop_max_pitch = float(scoop_max_pitch)
+        self.past_tipping = None if past_tipping is None else float(past_tipping)
+        #: ``"drag"``, then ``"scoop"`` or ``"plain"`` (the drag goes on) from ``scoop_from``
+        self.mode = "drag"
+        self._lip = lip_geom_id(env)
+        self._start_rot = Rotation.from_rotvec(np.asarray(rotvec, dtype=np.float64))
+        self._lip_offset: np.ndarray | None = None
         self.target = np.asarray(target, dtype=np.float64).copy()
         self.rotvec = np.asarray(rotvec, dtype=np.float64).copy()
         self.tilt_target, self.rise, self.depth = float(tilt_target), float(rise), float(depth)
@@ -426,6 +479,11 @@ class TiltUp:
         """
         centre, rot, half = box_state(self.env)
         edge, u, n, length, thick = far_end(centre, rot, half)
+        if self.scoop and self.mode == "drag" and tilt_angle(rot) >= self.scoop_from:
+            at_corner = (self._lip_edge() - edge) @ n < self.scoop_low
+            self.mode = "scoop" if at_corner else "plain"
+        if self.mode == "scoop":
+            return self._scoop(centre, rot, edge, u, n, length, thick)
         if self.phase == 3:
             # the goal keeps rising: OSC's force is proportional to the error, a goal at a fixed
             # offset from the moving face stalls; capped so the fingertips stay on the face
@@ -437,6 +495,7 @@ class TiltUp:
             k = self.stall_steps
             stalled = (len(self._tilts) > k and tilt > np.radians(3.0)
                        and tilt - self._tilts[-k - 1] < np.radians(1.0))  # fmt: skip
+            stalled &= not (self.scoop and self.mode == "drag")  # slow first degrees: go on
             if tilt >= self.tilt_target or self._steps >= self.max_steps or stalled:
                 self.reached = tilt >= self.tilt_target
                 self.phase = 4
@@ -451,6 +510,52 @@ class TiltUp:
         s = float(np.clip((self.target[2] - edge[2]) / max(n[2], 1e-3), 0.0, thick))
         self.target[1] = edge[1] + s * n[1] + self.depth
         self.target[0] += float(np.clip(centre[0] - self.target[0], -0.002, 0.002))
+        self.phases.append(self.phase)
+        return np.concatenate([self.target, self.rotvec, [1.0]])
+
+
+    def _lip_edge(self) -> np.ndarray:
+        """World position of the lip's outer upper edge (its wedge tip), at the edge's middle."""
+        from torchrl_hdp.envs.tilt import LIP_HALF_SIZE
+
+        d = self.env.sim.data._data
+        local = np.array([0.0, LIP_HALF_SIZE[1], LIP_HALF_SIZE[2]])
+        return d.geom_xpos[self._lip] + d.geom_xmat[self._lip].reshape(3, 3) @ local
+
+    def _scoop(self, centre, rot, edge, u, n, length, thick) -> np.ndarray:
+        """One scoop step: the lip's edge under the far bottom corner, pushing along ``n``."""
+        from torchrl_hdp.envs.tilt import LIP_ANGLE
+
+        site = eef_pose(self.env)
+        if self._lip_offset is None:  # the lip's edge in the grip-site frame (fingers closed)
+            self._lip_offset = Rotation.from_quat(site[3:]).inv().apply(self._lip_edge() - site[:3])
+        tilt = tilt_angle(rot)
+        self._steps += 1
+        if self.phase == 3:
+            end = self.tilt_target
+            if self.past_tipping is not None:
+                end = min(np.arctan2(length, thick) + self.past_tipping, np.radians(88.0))
+            if tilt >= end or self._steps >= self.max_steps:
+                self.reached = tilt >= end
+                self.phase = 4
+        incline = np.radians(LIP_ANGLE)
+        pitch = float(np.clip(tilt - incline - self.scoop_pitch_margin, 0.0, self.scoop_max_pitch))
+        rot_goal = Rotation.from_rotvec([pitch, 0.0, 0.0]) * self._start_rot  # wall-side end up
+        above = max(incline + pitch - tilt, 0.0)  # the incline rises above the bottom face's plane
+        lip = edge - self.scoop_in * u - (self.scoop_in * np.tan(above) - self.scoop_press) * n
+        lip[0] = centre[0]
+        # with its top edge on the wall the wall-side bottom edge is at y = wall - t sin(tilt)
+        lip[1] += WALL_FACE_Y - thick * np.sin(tilt) - (edge - length * u)[1]
+        goal = lip - rot_goal.apply(self._lip_offset)
+        step = goal - self.target
+        dist = float(np.linalg.norm(step))
+        speed = self.scoop_speed
+        self.target = goal if dist <= speed else self.target + step / dist * speed
+        self.rotvec = rot_goal.as_rotvec()
+        if self.phase == 4:
+            self._held += 1
+            self.done = self._held >= self.hold_steps
+            self.target = self.target - 0.004 * n  # the lip withdraws from the bottom face
         self.phases.append(self.phase)
         return np.concatenate([self.target, self.rotvec, [1.0]])
 
@@ -514,8 +619,10 @@ class PinchLift:
         max_phase_steps: ...or after this many steps.
         open_steps: steps of the opening command at the start of ``reach`` (5: from closed to
             half open, ~4 cm between the pads; the pads need only clear the edge by ``depth``).
-        flip: turn the pinch frame 180 degrees about the approach (the left finger on top; the
-            arm then swings through the wall and the table, so off).
+        flip: turn the pinch frame 180 degrees about the approach: the lipped right finger lands
+            on the robot-side face, the left one on the top end face, so the lip stays off the
+            wall behind a thin box's narrow top face. The hand then turns through the unflipped
+            frame and half a turn more (see :meth:`_turn`); give it ``turn_steps`` of ~60.
         shift: move the grasp this far (m) along the closing axis (< 0: toward the robot-side
             face).
 
@@ -564,6 +671,7 @@ class PinchLift:
         self.open_steps = int(open_steps)
         self.flip = bool(flip)
         self.shift = float(shift)
+        self._wrist_sign: float | None = None
         self.phase = 5
         self.phases: list[int] = []
         self.done = False
@@ -588,6 +696,25 @@ class PinchLift:
         dist = float(np.linalg.norm(step))
         self.target = goal.copy() if dist <= speed else self.target + step / dist * speed
         return dist
+
+    def _turn(self, alpha: float, u: np.ndarray, n: np.ndarray, frame: np.ndarray) -> Rotation:
+        """The hand's orientation ``alpha`` of the way from the start to the pinch frame.
+
+        Flipped: through the unflipped frame, then half a turn about the approach, the way that
+        keeps the wrist joint (the Panda's 7th, range +-2.9 rad) in range: a slerp straight to the
+        flipped frame made the arm swing through the wall and the table.
+        """
+        if not self.flip:
+            keys = Rotation.concatenate([self.start_rot, Rotation.from_matrix(frame)])
+            return Slerp([0.0, 1.0], keys)(alpha)
+        if self._wrist_sign is None:
+            robot = self.env.robots[0]
+            q7 = float(robot.sim.data.qpos[robot._ref_joint_pos_indexes][-1])
+            self._wrist_sign = 1.0 if abs(q7 + np.pi) < abs(q7 - np.pi) else -1.0
+        plain = Rotation.from_matrix(pinch_frame(u, n))
+        mid = plain * Rotation.from_rotvec([0.0, 0.0, self._wrist_sign * np.pi / 2])
+        keys = Rotation.concatenate([self.start_rot, plain, mid, Rotation.from_matrix(frame)])
+        return Slerp([0.0, 1.0, 2.0, 3.0], keys)(3.0 * alpha)
 
     def _across(self, goal: np.ndarray, frame: np.ndarray) -> float:
         """Distance of the measured grip site from ``goal`` across the edge (edge axis removed)."""
@@ -615,9 +742,7 @@ class PinchLift:
             frame = pinch_frame(u, n, self.flip)
             if self.phase == 6:
                 alpha = min(1.0, self._k / self.turn_steps)
-                rot = Slerp([0.0, 1.0], Rotation.concatenate(
-                    [self.start_rot, Rotation.from_matrix(frame)]))(alpha)  # fmt: skip
-                self.rotvec = rot.as_rotvec()
+                self.rotvec = self._turn(alpha, u, n, frame).as_rotvec()
                 goal = edge - self.standoff * frame[:, 2] + self.shift * frame[:, 0]
                 self._toward(goal, self.speed)
                 # done on the *measured* grip site (the arm lags its target by centimetres), in
@@ -630,7 +755,10 @@ class PinchLift:
                 arrived = self._toward(goal, self.approach_speed) <= self.approach_speed
                 if arrived and self._across(goal, frame) < self.tol:
                     self._next()
-            if self._k >= self.max_phase_steps:
+            limit = self.max_phase_steps
+            if self.phase == 6:  # the turn itself takes turn_steps
+                limit = max(limit, self.turn_steps + 10)
+            if self._k >= limit:
                 self._next()
         elif self.phase == 8:
             if self._k >= self.close_steps:
@@ -665,7 +793,9 @@ class TiltExpert:
         min_pinch_tilt: tilt (rad) below which the pinch is not tried.
         tilt_kwargs: passed to :class:`TiltUp` (defaults: 80 degrees, hold 6 steps).
         pinch_kwargs: passed to :class:`PinchLift` (over :data:`THIN_PINCH` for thin boxes).
-        thin: boxes thinner than this (m, full size) get :data:`THIN_PINCH`.
+        thin: boxes thinner than this (m, full size) get :data:`THIN_PINCH`, others
+            :data:`THICK_PINCH`.
+        flip_below: thin boxes shorter than this across the wall (m) get :data:`FLIP_PINCH`.
         push_standoff: passed to :class:`PushToWall` as ``standoff``.
         max_retries: how often a box not upright after the tilt is pushed and tilted again.
 
@@ -692,6 +822,7 @@ class TiltExpert:
         tilt_kwargs: dict | None = None,
         pinch_kwargs: dict | None = None,
         thin: float = 0.036,
+        flip_below: float = 0.14,
         push_standoff: float = 0.03,
         max_retries: int = 1,
     ) -> None:
@@ -701,9 +832,10 @@ class TiltExpert:
         self.max_push_steps = int(max_push_steps)
         self.min_pinch_tilt = float(min_pinch_tilt)
         self.tilt_kwargs = {"tilt_target": np.radians(80.0), "hold_steps": 6,
-                            **(tilt_kwargs or {})}  # fmt: skip
+                            "past_tipping": np.radians(4.0), **(tilt_kwargs or {})}  # fmt: skip
         self.pinch_kwargs = dict(pinch_kwargs or {})
         self.thin = float(thin)
+        self.flip_below = float(flip_below)
         self.push_standoff = float(push_standoff)
         self.max_retries = int(max_retries)
         self.phase: list[int] = []
@@ -783,9 +915,14 @@ class TiltExpert:
                     self.phase.append(self.phase[-1])
                     self._last = self._last if self._last is not None else self.tilt.act()
                     return self._last.copy()
-                kwargs = dict(self.pinch_kwargs)
-                if 2 * box_state(env)[2][2] < self.thin:  # keep the upper finger off the wall
-                    kwargs = {**THIN_PINCH, **kwargs}
+                _, _, _, length, thick = far_end(*box_state(env))
+                if thick >= self.thin:
+                    kwargs = {**THICK_PINCH, **self.pinch_kwargs}
+                elif length >= self.flip_below:  # keep the upper finger off the wall
+                    kwargs = {**THIN_PINCH, **self.pinch_kwargs}
+                else:  # the lip on the lower finger
+                    kwargs = {**THIN_PINCH, **FLIP_PINCH, **self.pinch_kwargs}
+                    kwargs.pop("shift")
                 self.pinch = PinchLift(env, self.tilt.target, self.tilt.rotvec, **kwargs)
             action = self.pinch.act()
             self.phase.append(self.pinch.phases[-1])
