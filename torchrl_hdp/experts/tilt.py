@@ -97,7 +97,6 @@ __all__ = [
     "PUSH_PHASES",
     "PINCH_PHASES",
     "THIN_PINCH",
-    "FLIP_PINCH",
     "THICK_PINCH",
     "TILT_PHASES",
     "PHASE_NAMES",
@@ -116,11 +115,6 @@ PHASE_NAMES = dict(enumerate(TILT_PHASES))
 #: (and its lip) stays off the wall behind the box's 2-3.5 cm top face (on the smooth table and
 #: wall a 6 mm shift lifted 73 of 100 boxes, 3 mm 74, 0 mm or 10 mm fewer of the 8 thin misses)
 THIN_PINCH = {"depth": 0.006, "open_steps": 3, "shift": -0.003}
-#: :class:`PinchLift` settings added for thin boxes shorter than ``TiltExpert(flip_below=...)``
-#: across the wall (upright: lower than that): the flipped pinch, the lip on the lower finger,
-#: turned slowly (THIN_PINCH's shift dropped). On seeds 0..99 (scratch runs) the plain pinch lifted
-#: the thin boxes of 14.5-16 cm, the flipped one those of 8-13 cm
-FLIP_PINCH = {"flip": True, "turn_steps": 60, "max_phase_steps": 85}
 #: :class:`PinchLift` settings for the other boxes: the grasp 6 mm toward the robot-side face, so
 #: that the lip stays off the wall (0 / 3 / 6 mm: 3 / 5 / 6 of 10 thick misses lifted)
 THICK_PINCH = {"shift": -0.006}
@@ -447,6 +441,8 @@ class TiltUp:
         self._lip = lip_geom_id(env)
         self._start_rot = Rotation.from_rotvec(np.asarray(rotvec, dtype=np.float64))
         self._lip_offset: np.ndarray | None = None
+        self._prev_edge: np.ndarray | None = None
+        self._pitch = 0.0
         self.target = np.asarray(target, dtype=np.float64).copy()
         self.rotvec = np.asarray(rotvec, dtype=np.float64).copy()
         self.tilt_target, self.rise, self.depth = float(tilt_target), float(rise), float(depth)
@@ -540,6 +536,11 @@ class TiltUp:
                 self.phase = 4
         incline = np.radians(LIP_ANGLE)
         pitch = float(np.clip(tilt - incline - self.scoop_pitch_margin, 0.0, self.scoop_max_pitch))
+        # at most 3 deg a step and never back (the box tips over fast near its tipping angle and
+        # a hand turning that fast drifts sideways), frozen in the hold
+        pitch = self._pitch if self.phase == 4 else min(max(pitch, self._pitch),
+                                                          self._pitch + np.radians(3.0))
+        self._pitch = pitch
         rot_goal = Rotation.from_rotvec([pitch, 0.0, 0.0]) * self._start_rot  # wall-side end up
         above = max(incline + pitch - tilt, 0.0)  # the incline rises above the bottom face's plane
         lip = edge - self.scoop_in * u - (self.scoop_in * np.tan(above) - self.scoop_press) * n
@@ -549,7 +550,10 @@ class TiltUp:
         goal = lip - rot_goal.apply(self._lip_offset)
         step = goal - self.target
         dist = float(np.linalg.norm(step))
-        speed = self.scoop_speed
+        # the target keeps up with the box (its far end moves up to ~1 cm/step) plus scoop_speed
+        moved = 0.0 if self._prev_edge is None else float(np.linalg.norm(edge - self._prev_edge))
+        self._prev_edge = edge
+        speed = self.scoop_speed + moved
         self.target = goal if dist <= speed else self.target + step / dist * speed
         self.rotvec = rot_goal.as_rotvec()
         if self.phase == 4:
@@ -560,7 +564,9 @@ class TiltUp:
         return np.concatenate([self.target, self.rotvec, [1.0]])
 
 
-def pinch_frame(u: np.ndarray, n: np.ndarray, flip: bool = False) -> np.ndarray:
+def pinch_frame(
+    u: np.ndarray, n: np.ndarray, flip: bool = False, angle: float = np.pi / 4
+) -> np.ndarray:
     """Gripper rotation (columns: closing axis, third axis, approach) for the far-edge pinch.
 
     ``flip`` turns it 180 degrees about the approach (the closing axis reversed).
@@ -576,9 +582,9 @@ def pinch_frame(u: np.ndarray, n: np.ndarray, flip: bool = False) -> np.ndarray:
         >>> r[:, 2].round(3).tolist(), r[:, 0].round(3).tolist()
         ([0.0, 0.707, -0.707], [0.0, 0.707, 0.707])
     """
-    a = n - u
+    a = np.sin(angle) * n - np.cos(angle) * u
     a = a / np.linalg.norm(a)
-    c = u + n
+    c = np.cos(angle) * n + np.sin(angle) * u
     c = c / np.linalg.norm(c)
     if flip:
         c = -c
@@ -619,10 +625,8 @@ class PinchLift:
         max_phase_steps: ...or after this many steps.
         open_steps: steps of the opening command at the start of ``reach`` (5: from closed to
             half open, ~4 cm between the pads; the pads need only clear the edge by ``depth``).
-        flip: turn the pinch frame 180 degrees about the approach: the lipped right finger lands
-            on the robot-side face, the left one on the top end face, so the lip stays off the
-            wall behind a thin box's narrow top face. The hand then turns through the unflipped
-            frame and half a turn more (see :meth:`_turn`); give it ``turn_steps`` of ~60.
+        flip: turn the pinch frame 180 degrees about the approach (the left finger on top; the
+            arm then swings through the wall and the table, so off).
         shift: move the grasp this far (m) along the closing axis (< 0: toward the robot-side
             face).
 
@@ -655,7 +659,9 @@ class PinchLift:
         open_steps: int = 5,
         flip: bool = False,
         shift: float = 0.0,
+        angle: float = np.radians(65.0),
     ) -> None:
+        self.angle = float(angle)
         self.env = env
         self.target = np.asarray(target, dtype=np.float64).copy()
         self.start_rot = Rotation.from_rotvec(np.asarray(rotvec, dtype=np.float64))
@@ -671,7 +677,6 @@ class PinchLift:
         self.open_steps = int(open_steps)
         self.flip = bool(flip)
         self.shift = float(shift)
-        self._wrist_sign: float | None = None
         self.phase = 5
         self.phases: list[int] = []
         self.done = False
@@ -697,25 +702,6 @@ class PinchLift:
         self.target = goal.copy() if dist <= speed else self.target + step / dist * speed
         return dist
 
-    def _turn(self, alpha: float, u: np.ndarray, n: np.ndarray, frame: np.ndarray) -> Rotation:
-        """The hand's orientation ``alpha`` of the way from the start to the pinch frame.
-
-        Flipped: through the unflipped frame, then half a turn about the approach, the way that
-        keeps the wrist joint (the Panda's 7th, range +-2.9 rad) in range: a slerp straight to the
-        flipped frame made the arm swing through the wall and the table.
-        """
-        if not self.flip:
-            keys = Rotation.concatenate([self.start_rot, Rotation.from_matrix(frame)])
-            return Slerp([0.0, 1.0], keys)(alpha)
-        if self._wrist_sign is None:
-            robot = self.env.robots[0]
-            q7 = float(robot.sim.data.qpos[robot._ref_joint_pos_indexes][-1])
-            self._wrist_sign = 1.0 if abs(q7 + np.pi) < abs(q7 - np.pi) else -1.0
-        plain = Rotation.from_matrix(pinch_frame(u, n))
-        mid = plain * Rotation.from_rotvec([0.0, 0.0, self._wrist_sign * np.pi / 2])
-        keys = Rotation.concatenate([self.start_rot, plain, mid, Rotation.from_matrix(frame)])
-        return Slerp([0.0, 1.0, 2.0, 3.0], keys)(3.0 * alpha)
-
     def _across(self, goal: np.ndarray, frame: np.ndarray) -> float:
         """Distance of the measured grip site from ``goal`` across the edge (edge axis removed)."""
         err = eef_pose(self.env)[:3] - goal
@@ -739,10 +725,12 @@ class PinchLift:
             # wall-side finger hits the wall on thick boxes
             gripper = -1.0 if self.phase == 6 and self._k <= self.open_steps else 0.0
             edge, u, n, _, _ = far_end(*box_state(self.env))
-            frame = pinch_frame(u, n, self.flip)
+            frame = pinch_frame(u, n, self.flip, self.angle)
             if self.phase == 6:
                 alpha = min(1.0, self._k / self.turn_steps)
-                self.rotvec = self._turn(alpha, u, n, frame).as_rotvec()
+                rot = Slerp([0.0, 1.0], Rotation.concatenate(
+                    [self.start_rot, Rotation.from_matrix(frame)]))(alpha)  # fmt: skip
+                self.rotvec = rot.as_rotvec()
                 goal = edge - self.standoff * frame[:, 2] + self.shift * frame[:, 0]
                 self._toward(goal, self.speed)
                 # done on the *measured* grip site (the arm lags its target by centimetres), in
@@ -795,7 +783,6 @@ class TiltExpert:
         pinch_kwargs: passed to :class:`PinchLift` (over :data:`THIN_PINCH` for thin boxes).
         thin: boxes thinner than this (m, full size) get :data:`THIN_PINCH`, others
             :data:`THICK_PINCH`.
-        flip_below: thin boxes shorter than this across the wall (m) get :data:`FLIP_PINCH`.
         push_standoff: passed to :class:`PushToWall` as ``standoff``.
         max_retries: how often a box not upright after the tilt is pushed and tilted again.
 
@@ -822,7 +809,6 @@ class TiltExpert:
         tilt_kwargs: dict | None = None,
         pinch_kwargs: dict | None = None,
         thin: float = 0.036,
-        flip_below: float = 0.14,
         push_standoff: float = 0.03,
         max_retries: int = 1,
     ) -> None:
@@ -835,7 +821,6 @@ class TiltExpert:
                             "past_tipping": np.radians(4.0), **(tilt_kwargs or {})}  # fmt: skip
         self.pinch_kwargs = dict(pinch_kwargs or {})
         self.thin = float(thin)
-        self.flip_below = float(flip_below)
         self.push_standoff = float(push_standoff)
         self.max_retries = int(max_retries)
         self.phase: list[int] = []
@@ -915,14 +900,8 @@ class TiltExpert:
                     self.phase.append(self.phase[-1])
                     self._last = self._last if self._last is not None else self.tilt.act()
                     return self._last.copy()
-                _, _, _, length, thick = far_end(*box_state(env))
-                if thick >= self.thin:
-                    kwargs = {**THICK_PINCH, **self.pinch_kwargs}
-                elif length >= self.flip_below:  # keep the upper finger off the wall
-                    kwargs = {**THIN_PINCH, **self.pinch_kwargs}
-                else:  # the lip on the lower finger
-                    kwargs = {**THIN_PINCH, **FLIP_PINCH, **self.pinch_kwargs}
-                    kwargs.pop("shift")
+                thin = 2 * box_state(env)[2][2] < self.thin  # keep the upper finger off the wall
+                kwargs = {**(THIN_PINCH if thin else THICK_PINCH), **self.pinch_kwargs}
                 self.pinch = PinchLift(env, self.tilt.target, self.tilt.rotvec, **kwargs)
             action = self.pinch.act()
             self.phase.append(self.pinch.phases[-1])
