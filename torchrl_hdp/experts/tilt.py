@@ -527,6 +527,14 @@ class TiltUp:
             self._lip_offset = Rotation.from_quat(site[3:]).inv().apply(self._lip_edge() - site[:3])
         tilt = tilt_angle(rot)
         self._steps += 1
+        self._tilts.append(tilt)
+        k = self.stall_steps
+        if self.phase == 3 and len(self._tilts) > k and tilt - self._tilts[-k - 1] < np.radians(1.0):
+            # stalled (the edge sat just above the corner, off the bottom face): back to the drag,
+            # whose stall check then ends the tilt, with the drag's hold (still pressing below
+            # the tipping angle), and TiltExpert pushes and tilts again
+            self.mode = "plain"
+            return self.act()
         if self.phase == 3:
             end = self.tilt_target
             if self.past_tipping is not None:
@@ -659,7 +667,7 @@ class PinchLift:
         open_steps: int = 5,
         flip: bool = False,
         shift: float = 0.0,
-        angle: float = np.radians(65.0),
+        angle: float = np.radians(60.0),
     ) -> None:
         self.angle = float(angle)
         self.env = env
