@@ -103,6 +103,10 @@ def report(results: list[dict]) -> str:
     firsts = np.array([r["first"] for r in results if r["success"]])
     upright = [r for r in results if r["upright"]]
     gripped = [r for r in upright if r["gripped"]]
+    ok = sum(r["success"] for r in results)
+    md += ("| measurement | value | target | met |\n|---|---|---|---|\n"
+           f"| demonstrator task success, {n} seeds | {100 * ok / n:.0f} % | ≥ 90 % | "
+           f"{'yes' if ok >= 0.9 * n else 'no'} |\n\n")
     md += (f"- seeds 0..{n - 1} on one `make_robosuite('tilt')` env (Panda with the Tilt fingers, "
            "absolute OSC_POSE, 20 Hz), `TiltExpert` (push, tilt upright, edge pinch, lift)\n"
            f"- **task success (env flag: lifted > 5 cm, free of table and wall, 5 steps): "

@@ -46,12 +46,15 @@ model load (:func:`_tilt_gripper`), both for the scripted demonstrator
   on the meshes' tips (they reach ~1 cm beyond the pads): at friction 1 the 45-degree contacts
   sit on the friction cone and slipped (0 of 5 lifts in a scratch run), at 2 (cone half-angle 63
   degrees) 8 of 8 held;
-* a **lip** on the right finger's tip (``gripper0_right_finger2_lip_collision``, a 1.8 x 1.5 x
-  0.6 cm box sticking out 0.5-2.0 cm beyond the finger's outer face, away from the other finger,
-  over the last 4 mm of the fingertip; :data:`LIP_POS`, :data:`LIP_HALF_SIZE`, friction 2). While
-  the closed fingers push and tilt the box, the lip is what touches its far face, at its bottom:
-  in scratch runs of the demonstrator on seeds 0..29 the box came upright on 22 of 30 with the
-  lip, 17 of 30 without (the boxes shorter than ~11 cm across the wall: 5 of 11 and 0 of 11).
+* a **lip** on the right finger's tip (``gripper0_right_finger2_lip_collision``): a wedge, a 1.2
+  mm plate 1.8 cm wide sticking out to 2.0 cm beyond the finger's outer face, away from the other
+  finger, at the fingertip, sloping :data:`LIP_ANGLE` (20 deg) back up toward the finger
+  (:data:`LIP_POS`, :data:`LIP_HALF_SIZE`, :data:`LIP_QUAT`, friction 2). While the closed fingers
+  push and tilt the box, its outer upper edge is what touches the far face, at its bottom, and
+  once the far end is lifted a few degrees that edge slides under the bottom face (the
+  demonstrator's scoop). In scratch runs of the demonstrator on seeds 0..29 a 6 mm box lip (the
+  earlier design) brought 22 of 30 boxes upright, no lip 17 of 30; the wedge with the scoop 97 of
+  seeds 0..99 (the box lip: 83).
 
 The fingers keep robosuite's geom names and the lip is added to the gripper's
 ``important_geoms["right_finger"]``, so :func:`~torchrl_hdp.envs.robosuite_sim.finger_contacts`
@@ -152,8 +155,11 @@ def _wedge(angle: float, length: float, thickness: float, tip_y: float, low_z: f
     edge = np.array([0.0, tip_y, low_z - thickness * np.cos(a)])  # the outer upper edge
     centre = edge - length / 2 * along - thickness / 2 * up
     b = np.pi - a  # rotation about the body's x taking the plate's own y onto `along`
-    return tuple(float(x) for x in centre.round(6)), (0.009, length / 2, thickness / 2), (
-        float(np.cos(b / 2)), float(np.sin(b / 2)), 0.0, 0.0)
+    return (
+        tuple(float(x) for x in centre.round(6)),
+        (0.009, length / 2, thickness / 2),
+        (float(np.cos(b / 2)), float(np.sin(b / 2)), 0.0, 0.0),
+    )
 
 
 #: the lip on the right (wall-side while pushing) fingertip, in the ``finger_joint2_tip`` body's

@@ -20,50 +20,44 @@ point pusher through the centre 39 of 40 but needed up to 220 steps; with the tr
 the wall, 20 of 20 in 40-57 steps. When the box is flush but the right fingertip's lip has ridden
 onto its top face (thin boxes), the push starts over from behind the box (``max_reseats``).
 
-:class:`TiltUp` (phases tilt, hold) lifts the box's far (robot-side) end by friction: the closed
-fingers stay pressed ``depth`` into the far face while their height goal rises ``rise`` per step,
-re-aimed every step at the face and capped ``cap`` above the far top edge. The demonstrator runs
-it to 80 degrees: past ``atan(length / thickness)`` the box tips over onto the wall by itself and
-comes to rest **upright** (tilt ~90 degrees), standing on its former wall-side end face, its top
-face leaning on the wall, its bottom face toward the robot, which needs no support. In the
-``hold`` after it, a box past that angle is no longer pressed (pressing on flung thick boxes off).
+:class:`TiltUp` (phases tilt, hold) lifts the box's far (robot-side) end: first by friction,
+the *drag* (the closed fingers stay pressed ``depth`` into the far face while their height goal
+rises ``rise`` per step, re-aimed every step at the face and capped ``cap`` above the far top
+edge); then, once the far end is a few degrees up and if the lip's edge is at the far bottom
+corner (thin boxes), by the *scoop*: the Tilt gripper's wedge lip
+(:data:`~torchrl_hdp.envs.tilt.LIP_POS`) slides under the bottom face and pushes the box up along
+its thin axis, which turns it about its wall-side end with no friction needed at the finger (the
+drag's push along the far face turns it only by friction: thin boxes jammed at 40-60 degrees).
+Past ``atan(length / thickness)`` the box tips over onto the wall by itself and comes to rest
+**upright** (tilt ~90 degrees), standing on its former wall-side end face, its top face leaning
+on the wall, its bottom face toward the robot, which needs no support. In the ``hold`` after the
+drag, a box past that angle is no longer pressed (pressing on flung thick boxes off); after the
+scoop the lip withdraws.
 
 :class:`PinchLift` (phases release, reach, insert, close, lift) grasps the upright box across
 its exposed top edge (the far bottom edge of the flat box): the hand rises off the box, turns to
-:func:`pinch_frame` (approach along the edge's inward bisector, 45 degrees down toward the wall;
-closing axis 45 degrees up toward the wall), opens half-way, moves in along the bisector until the
-grip site is 1 cm inside the edge, and closes: one finger on the top end face, the other on the
-robot-side face, each at 45 degrees to its face (the Panda hand, 20 cm across the closing axis,
-clears the wall top and the table only in this frame near 90 degrees). It then lifts 6 mm and
-pulls 1 mm away from the wall per step. The 45-degree contacts need friction above 1: the Tilt env
-gives the finger meshes the pads' friction 2 (:data:`~torchrl_hdp.envs.tilt.FINGER_FRICTION`).
+:func:`pinch_frame` (closing axis 60 degrees up from the wall's normal, approach 30 degrees below
+horizontal toward the wall), opens half-way, moves in until the grip site is 1 cm inside the edge,
+and closes: the upper finger presses down on the top end face, the lower one on the robot-side
+face (at 45 degrees, the earlier frame, the upper finger's lip reached the wall behind thin
+boxes: on 14 thin, short upright boxes 45 / 55 / 65 degrees lifted 0 / 12 / 14; at 70 degrees the
+hand reaches the table). It then lifts 6 mm and pulls 1 mm away from the wall per step. The
+slanted contacts need friction above 1: the Tilt env gives the finger meshes the pads' friction 2
+(:data:`~torchrl_hdp.envs.tilt.FINGER_FRICTION`).
 
 :class:`TiltExpert` chains the three with :class:`RobosuiteExpert
 <torchrl_hdp.experts.robosuite.RobosuiteExpert>`'s interface (``reset`` / ``act`` / ``phase``).
 
-Measured (``benchmarks/results/tilt.md``, seeds 0..99): the task succeeds on 76 of 100 seeds,
-74 within the paper's 200 steps (~160 each; the 2 after a retry later), short of the 90 %
-target; every push ends flush (on the Tilt env's smooth table and wall,
-:data:`~torchrl_hdp.envs.tilt.TABLE_FRICTION`; at friction 1: 57 of 100, 42 within 200 steps, 86
-pushes flush). Where it fails: (1) the **tilt** brings the box upright on 83 of 100 seeds
-(one retry included); boxes thinner than ~3 cm jam between the finger and the wall at 40-60
-degrees: the lip stays on the far bottom corner, the box pivots about its wall-side top edge
-with its bottom edge off the table, then drops onto the table and leans, where
-(quasi-statically) only a push 10-35 degrees from the far face's normal, toward the wall and
-down, would move it, and the drag pushes at ~60 degrees; or the lip rides onto the top face again
-after the re-push. The lip of the Tilt gripper's right finger (:mod:`torchrl_hdp.envs.tilt`)
-raised the upright count from 51 to 76 of 100 at friction 1. (2) the **pinch** on thin boxes
-(7 of the 83 upright boxes not lifted): the upper finger and its lip reach the wall behind a top
-face only 2-3 cm wide; :data:`THIN_PINCH` (shallower, narrower, moved toward the robot-side face)
-helps some. Tried for the tilt, none better than the plain drag (``benchmarks/results/tilt.md``
-lists them with numbers): smaller / larger pressing depth and cap (also on the measured grip
-site), slower / faster rise, finger friction 4 and 8, force-direction goals at 10-50 degrees to
-the far face's normal (from the start, from 35 degrees, once the tilt stalls), a goal leading the
-box's rotation by 5-15 degrees, a contact force regulated to 5-12 N, a quick flick past the
-tipping angle, pressing the far top edge, the lip higher on the far face, no x tracking, a
-pitched hand hooking the far bottom edge, a dip of the lip under the edge (the box drops with
-the lip: friction drags it down). A pinch frame turned by 180 degrees (the lip on the lower
-finger) makes the arm swing through the wall and the table.
+Measured (``benchmarks/results/tilt.md``, seeds 0..99): the task succeeds on 92 of 100 seeds,
+84 within the paper's 200 steps; 97 boxes come upright (one retry included; 83 with the earlier
+6 mm box lip and the drag alone), every push ends flush (on the Tilt env's smooth table and wall,
+:data:`~torchrl_hdp.envs.tilt.TABLE_FRICTION`). On seeds 100..199: 84, 80 within 200 steps, 92
+upright. The simulation is chaotic at this level (a lip moved by under a micrometre changes a
+seed's outcome), so variants within a few successes of each other are not told apart by 100
+seeds. Where it still fails: a lip that rides onto a thin box's top face on every push; a scoop
+that never gets under the face, then a drag that jams; a reach that knocks the upright box over.
+``benchmarks/results/tilt.md`` lists what was tried, this round and the previous one, with
+numbers.
 
 Example:
     >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -112,11 +106,12 @@ TILT_PHASES = (*PUSH_PHASES, "tilt", "hold", *PINCH_PHASES)
 PHASE_NAMES = dict(enumerate(TILT_PHASES))
 #: :class:`PinchLift` settings for boxes thinner than ``TiltExpert(thin=...)``: shallower, a
 #: narrower opening and the grasp moved 3 mm toward the robot-side face, so that the upper finger
-#: (and its lip) stays off the wall behind the box's 2-3.5 cm top face (on the smooth table and
-#: wall a 6 mm shift lifted 73 of 100 boxes, 3 mm 74, 0 mm or 10 mm fewer of the 8 thin misses)
+#: (and its lip) stays off the wall behind the box's 2-3.5 cm top face (measured with the earlier
+#: box lip and 45-degree pinch: a 6 mm shift lifted 73 of 100 boxes, 3 mm 74)
 THIN_PINCH = {"depth": 0.006, "open_steps": 3, "shift": -0.003}
 #: :class:`PinchLift` settings for the other boxes: the grasp 6 mm toward the robot-side face, so
-#: that the lip stays off the wall (0 / 3 / 6 mm: 3 / 5 / 6 of 10 thick misses lifted)
+#: that the wedge lip stays off the wall (0 / 3 / 6 mm: 3 / 5 / 6 of 10 thick misses lifted, with
+#: the 45-degree pinch)
 THICK_PINCH = {"shift": -0.006}
 _HAND_ABOVE_SITE = 0.02  # site height = box top - this, so the hand (~3 cm up) clears the box
 _MIN_SITE_HEIGHT = 0.015  # the finger meshes reach ~1.1 cm below the grip site
@@ -509,7 +504,6 @@ class TiltUp:
         self.phases.append(self.phase)
         return np.concatenate([self.target, self.rotvec, [1.0]])
 
-
     def _lip_edge(self) -> np.ndarray:
         """World position of the lip's outer upper edge (its wedge tip), at the edge's middle."""
         from torchrl_hdp.envs.tilt import LIP_HALF_SIZE
@@ -529,7 +523,8 @@ class TiltUp:
         self._steps += 1
         self._tilts.append(tilt)
         k = self.stall_steps
-        if self.phase == 3 and len(self._tilts) > k and tilt - self._tilts[-k - 1] < np.radians(1.0):
+        stalled = len(self._tilts) > k and tilt - self._tilts[-k - 1] < np.radians(1.0)
+        if self.phase == 3 and stalled:
             # stalled (the edge sat just above the corner, off the bottom face): back to the drag,
             # whose stall check then ends the tilt, with the drag's hold (still pressing below
             # the tipping angle), and TiltExpert pushes and tilts again
@@ -546,8 +541,11 @@ class TiltUp:
         pitch = float(np.clip(tilt - incline - self.scoop_pitch_margin, 0.0, self.scoop_max_pitch))
         # at most 3 deg a step and never back (the box tips over fast near its tipping angle and
         # a hand turning that fast drifts sideways), frozen in the hold
-        pitch = self._pitch if self.phase == 4 else min(max(pitch, self._pitch),
-                                                          self._pitch + np.radians(3.0))
+        pitch = (
+            self._pitch
+            if self.phase == 4
+            else min(max(pitch, self._pitch), self._pitch + np.radians(3.0))
+        )
         self._pitch = pitch
         rot_goal = Rotation.from_rotvec([pitch, 0.0, 0.0]) * self._start_rot  # wall-side end up
         above = max(incline + pitch - tilt, 0.0)  # the incline rises above the bottom face's plane
@@ -579,16 +577,21 @@ def pinch_frame(
 
     ``flip`` turns it 180 degrees about the approach (the closing axis reversed).
 
-    ``u`` and ``n`` are :func:`far_end`'s axes. The approach (gripper z) is the inward bisector of
-    the far bottom edge, ``(n - u) / sqrt(2)``, and the closing axis (gripper x, from the left to
-    the right finger) ``(u + n) / sqrt(2)``: the right finger lands on the far end face, the left
-    one on the bottom face, each at 45 degrees to its face. On the upright box (tilt 90 degrees:
-    ``u`` up, ``n`` toward the wall) the fingers point 45 degrees down toward the wall.
+    ``u`` and ``n`` are :func:`far_end`'s axes. The closing axis (gripper x, from the left to the
+    right finger) is ``cos(angle) n + sin(angle) u`` and the approach (gripper z)
+    ``sin(angle) n - cos(angle) u``, both in the plane across the far bottom edge: the right finger
+    lands on the far end face, the left one on the bottom face. At ``angle`` 45 degrees the approach
+    is the edge's inward bisector, each finger at 45 degrees to its face; larger angles press the
+    right finger more squarely on the end face. On the upright box (tilt 90 degrees: ``u`` up,
+    ``n`` toward the wall) the fingers point ``90 - angle`` degrees down toward the wall.
 
     Example:
         >>> r = pinch_frame(np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]))
         >>> r[:, 2].round(3).tolist(), r[:, 0].round(3).tolist()
         ([0.0, 0.707, -0.707], [0.0, 0.707, 0.707])
+        >>> pinch_frame(np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]), angle=np.pi / 3)[
+        ...     :, 0].round(3).tolist()
+        [0.0, 0.5, 0.866]
     """
     a = np.sin(angle) * n - np.cos(angle) * u
     a = a / np.linalg.norm(a)
@@ -637,6 +640,7 @@ class PinchLift:
             arm then swings through the wall and the table, so off).
         shift: move the grasp this far (m) along the closing axis (< 0: toward the robot-side
             face).
+        angle: the :func:`pinch_frame` angle (rad; 60 degrees: see the module docstring).
 
     Example:
         >>> PINCH_PHASES
