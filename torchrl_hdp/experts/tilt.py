@@ -20,50 +20,44 @@ point pusher through the centre 39 of 40 but needed up to 220 steps; with the tr
 the wall, 20 of 20 in 40-57 steps. When the box is flush but the right fingertip's lip has ridden
 onto its top face (thin boxes), the push starts over from behind the box (``max_reseats``).
 
-:class:`TiltUp` (phases tilt, hold) lifts the box's far (robot-side) end by friction: the closed
-fingers stay pressed ``depth`` into the far face while their height goal rises ``rise`` per step,
-re-aimed every step at the face and capped ``cap`` above the far top edge. The demonstrator runs
-it to 80 degrees: past ``atan(length / thickness)`` the box tips over onto the wall by itself and
-comes to rest **upright** (tilt ~90 degrees), standing on its former wall-side end face, its top
-face leaning on the wall, its bottom face toward the robot, which needs no support. In the
-``hold`` after it, a box past that angle is no longer pressed (pressing on flung thick boxes off).
+:class:`TiltUp` (phases tilt, hold) lifts the box's far (robot-side) end: first by friction,
+the *drag* (the closed fingers stay pressed ``depth`` into the far face while their height goal
+rises ``rise`` per step, re-aimed every step at the face and capped ``cap`` above the far top
+edge); then, once the far end is a few degrees up and if the lip's edge is at the far bottom
+corner (thin boxes), by the *scoop*: the Tilt gripper's wedge lip
+(:data:`~torchrl_hdp.envs.tilt.LIP_POS`) slides under the bottom face and pushes the box up along
+its thin axis, which turns it about its wall-side end with no friction needed at the finger (the
+drag's push along the far face turns it only by friction: thin boxes jammed at 40-60 degrees).
+Past ``atan(length / thickness)`` the box tips over onto the wall by itself and comes to rest
+**upright** (tilt ~90 degrees), standing on its former wall-side end face, its top face leaning
+on the wall, its bottom face toward the robot, which needs no support. In the ``hold`` after the
+drag, a box past that angle is no longer pressed (pressing on flung thick boxes off); after the
+scoop the lip withdraws.
 
 :class:`PinchLift` (phases release, reach, insert, close, lift) grasps the upright box across
 its exposed top edge (the far bottom edge of the flat box): the hand rises off the box, turns to
-:func:`pinch_frame` (approach along the edge's inward bisector, 45 degrees down toward the wall;
-closing axis 45 degrees up toward the wall), opens half-way, moves in along the bisector until the
-grip site is 1 cm inside the edge, and closes: one finger on the top end face, the other on the
-robot-side face, each at 45 degrees to its face (the Panda hand, 20 cm across the closing axis,
-clears the wall top and the table only in this frame near 90 degrees). It then lifts 6 mm and
-pulls 1 mm away from the wall per step. The 45-degree contacts need friction above 1: the Tilt env
-gives the finger meshes the pads' friction 2 (:data:`~torchrl_hdp.envs.tilt.FINGER_FRICTION`).
+:func:`pinch_frame` (closing axis 60 degrees up from the wall's normal, approach 30 degrees below
+horizontal toward the wall), opens half-way, moves in until the grip site is 1 cm inside the edge,
+and closes: the upper finger presses down on the top end face, the lower one on the robot-side
+face (at 45 degrees, the earlier frame, the upper finger's lip reached the wall behind thin
+boxes: on 14 thin, short upright boxes 45 / 55 / 65 degrees lifted 0 / 12 / 14; at 70 degrees the
+hand reaches the table). It then lifts 6 mm and pulls 1 mm away from the wall per step. The
+slanted contacts need friction above 1: the Tilt env gives the finger meshes the pads' friction 2
+(:data:`~torchrl_hdp.envs.tilt.FINGER_FRICTION`).
 
 :class:`TiltExpert` chains the three with :class:`RobosuiteExpert
 <torchrl_hdp.experts.robosuite.RobosuiteExpert>`'s interface (``reset`` / ``act`` / ``phase``).
 
-Measured (``benchmarks/results/tilt.md``, seeds 0..99): the task succeeds on 76 of 100 seeds,
-74 within the paper's 200 steps (~160 each; the 2 after a retry later), short of the 90 %
-target; every push ends flush (on the Tilt env's smooth table and wall,
-:data:`~torchrl_hdp.envs.tilt.TABLE_FRICTION`; at friction 1: 57 of 100, 42 within 200 steps, 86
-pushes flush). Where it fails: (1) the **tilt** brings the box upright on 83 of 100 seeds
-(one retry included); boxes thinner than ~3 cm jam between the finger and the wall at 40-60
-degrees: the lip stays on the far bottom corner, the box pivots about its wall-side top edge
-with its bottom edge off the table, then drops onto the table and leans, where
-(quasi-statically) only a push 10-35 degrees from the far face's normal, toward the wall and
-down, would move it, and the drag pushes at ~60 degrees; or the lip rides onto the top face again
-after the re-push. The lip of the Tilt gripper's right finger (:mod:`torchrl_hdp.envs.tilt`)
-raised the upright count from 51 to 76 of 100 at friction 1. (2) the **pinch** on thin boxes
-(7 of the 83 upright boxes not lifted): the upper finger and its lip reach the wall behind a top
-face only 2-3 cm wide; :data:`THIN_PINCH` (shallower, narrower, moved toward the robot-side face)
-helps some. Tried for the tilt, none better than the plain drag (``benchmarks/results/tilt.md``
-lists them with numbers): smaller / larger pressing depth and cap (also on the measured grip
-site), slower / faster rise, finger friction 4 and 8, force-direction goals at 10-50 degrees to
-the far face's normal (from the start, from 35 degrees, once the tilt stalls), a goal leading the
-box's rotation by 5-15 degrees, a contact force regulated to 5-12 N, a quick flick past the
-tipping angle, pressing the far top edge, the lip higher on the far face, no x tracking, a
-pitched hand hooking the far bottom edge, a dip of the lip under the edge (the box drops with
-the lip: friction drags it down). A pinch frame turned by 180 degrees (the lip on the lower
-finger) makes the arm swing through the wall and the table.
+Measured (``benchmarks/results/tilt.md``, seeds 0..99): the task succeeds on 92 of 100 seeds,
+84 within the paper's 200 steps; 97 boxes come upright (one retry included; 83 with the earlier
+6 mm box lip and the drag alone), every push ends flush (on the Tilt env's smooth table and wall,
+:data:`~torchrl_hdp.envs.tilt.TABLE_FRICTION`). On seeds 100..199: 84, 80 within 200 steps, 92
+upright. The simulation is chaotic at this level (a lip moved by under a micrometre changes a
+seed's outcome), so variants within a few successes of each other are not told apart by 100
+seeds. Where it still fails: a lip that rides onto a thin box's top face on every push; a scoop
+that never gets under the face, then a drag that jams; a reach that knocks the upright box over.
+``benchmarks/results/tilt.md`` lists what was tried, this round and the previous one, with
+numbers.
 
 Example:
     >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -97,6 +91,7 @@ __all__ = [
     "PUSH_PHASES",
     "PINCH_PHASES",
     "THIN_PINCH",
+    "THICK_PINCH",
     "TILT_PHASES",
     "PHASE_NAMES",
 ]
@@ -111,9 +106,13 @@ TILT_PHASES = (*PUSH_PHASES, "tilt", "hold", *PINCH_PHASES)
 PHASE_NAMES = dict(enumerate(TILT_PHASES))
 #: :class:`PinchLift` settings for boxes thinner than ``TiltExpert(thin=...)``: shallower, a
 #: narrower opening and the grasp moved 3 mm toward the robot-side face, so that the upper finger
-#: (and its lip) stays off the wall behind the box's 2-3.5 cm top face (on the smooth table and
-#: wall a 6 mm shift lifted 73 of 100 boxes, 3 mm 74, 0 mm or 10 mm fewer of the 8 thin misses)
+#: (and its lip) stays off the wall behind the box's 2-3.5 cm top face (measured with the earlier
+#: box lip and 45-degree pinch: a 6 mm shift lifted 73 of 100 boxes, 3 mm 74)
 THIN_PINCH = {"depth": 0.006, "open_steps": 3, "shift": -0.003}
+#: :class:`PinchLift` settings for the other boxes: the grasp 6 mm toward the robot-side face, so
+#: that the wedge lip stays off the wall (0 / 3 / 6 mm: 3 / 5 / 6 of 10 thick misses lifted, with
+#: the 45-degree pinch)
+THICK_PINCH = {"shift": -0.006}
 _HAND_ABOVE_SITE = 0.02  # site height = box top - this, so the hand (~3 cm up) clears the box
 _MIN_SITE_HEIGHT = 0.015  # the finger meshes reach ~1.1 cm below the grip site
 _LIP_ON_TOP = 0.004  # lip centre this close below the box top (or above): it is on the top face
@@ -353,6 +352,20 @@ class TiltUp:
     tilt steps; :attr:`phases` holds 3 (tilt) / 4 (hold) per action
     (:data:`TILT_PHASES`).
 
+    **Scoop** (``scoop=True``): once the drag has lifted the far end ``scoop_from``, if the lip's
+    outer edge (:data:`~torchrl_hdp.envs.tilt.LIP_POS`, a wedge) is at the far bottom corner
+    (within ``scoop_low`` of the bottom face's plane: thin boxes, whose push runs the fingers at
+    their lowest), the edge slides ``scoop_in`` under the bottom face and pushes the box up along
+    its thin axis ``n`` (``scoop_press`` into the face), which turns it about its wall-side end
+    with no friction needed at the finger (the drag pushes along the far face, which only friction
+    turns: thin boxes jammed at 40-60 degrees). The goal also pulls the box's wall-side end back to
+    where it would be with its top edge on the wall (it slides away otherwise), and past the lip's
+    incline angle plus ``scoop_pitch_margin`` the hand turns its wall-side end up (at most
+    ``scoop_max_pitch``) so that it clears the wall. The scoop runs to ``past_tipping`` beyond the
+    box's tipping angle (88 degrees at most) when that is set, else to ``tilt_target``; in its
+    ``hold`` the lip withdraws along ``-n``. Otherwise (the lip higher on the far face, thicker
+    boxes) the drag goes on as before.
+
     Args:
         env: the raw robosuite Tilt env (absolute OSC_POSE actions).
         target: position of the grip site to start from (m, world; PushToWall's last target).
@@ -365,6 +378,14 @@ class TiltUp:
         max_steps: give up tilting (and hold) after this many ``tilt`` steps.
         stall_steps: give up tilting (and hold) when the tilt, above 3 degrees, has grown less
             than 1 degree over this many steps (a jammed box: :class:`TiltExpert` starts over).
+        scoop: whether to scoop (above) when the lip is at the far bottom corner.
+        scoop_from / scoop_low / scoop_in / scoop_press: tilt (rad) at which the choice is made,
+            how close (m) the lip's edge must be to the bottom face's plane, how far (m) it goes
+            under the face and how far (m) its goal is pressed into it.
+        scoop_speed: commanded target speed of the scoop (m/step).
+        scoop_pitch_margin / scoop_max_pitch: the hand turns up by the tilt minus the lip's
+            incline minus this margin (rad), at most this much (rad).
+        past_tipping: the scoop's end, beyond the tipping angle (rad); ``None``: ``tilt_target``.
 
     Example:
         >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -392,8 +413,31 @@ class TiltUp:
         hold_steps: int = 20,
         max_steps: int = 120,
         stall_steps: int = 15,
+        scoop: bool = True,
+        scoop_from: float = np.radians(6.0),
+        scoop_low: float = 0.002,
+        scoop_in: float = 0.008,
+        scoop_press: float = 0.006,
+        scoop_speed: float = 0.004,
+        scoop_pitch_margin: float = np.radians(15.0),
+        scoop_max_pitch: float = np.radians(50.0),
+        past_tipping: float | None = None,
     ) -> None:
         self.env = env
+        self.scoop = bool(scoop)
+        self.scoop_from, self.scoop_low = float(scoop_from), float(scoop_low)
+        self.scoop_in, self.scoop_press = float(scoop_in), float(scoop_press)
+        self.scoop_speed = float(scoop_speed)
+        self.scoop_pitch_margin = float(scoop_pitch_margin)
+        self.scoop_max_pitch = float(scoop_max_pitch)
+        self.past_tipping = None if past_tipping is None else float(past_tipping)
+        #: ``"drag"``, then ``"scoop"`` or ``"plain"`` (the drag goes on) from ``scoop_from``
+        self.mode = "drag"
+        self._lip = lip_geom_id(env)
+        self._start_rot = Rotation.from_rotvec(np.asarray(rotvec, dtype=np.float64))
+        self._lip_offset: np.ndarray | None = None
+        self._prev_edge: np.ndarray | None = None
+        self._pitch = 0.0
         self.target = np.asarray(target, dtype=np.float64).copy()
         self.rotvec = np.asarray(rotvec, dtype=np.float64).copy()
         self.tilt_target, self.rise, self.depth = float(tilt_target), float(rise), float(depth)
@@ -426,6 +470,11 @@ class TiltUp:
         """
         centre, rot, half = box_state(self.env)
         edge, u, n, length, thick = far_end(centre, rot, half)
+        if self.scoop and self.mode == "drag" and tilt_angle(rot) >= self.scoop_from:
+            at_corner = (self._lip_edge() - edge) @ n < self.scoop_low
+            self.mode = "scoop" if at_corner else "plain"
+        if self.mode == "scoop":
+            return self._scoop(centre, rot, edge, u, n, length, thick)
         if self.phase == 3:
             # the goal keeps rising: OSC's force is proportional to the error, a goal at a fixed
             # offset from the moving face stalls; capped so the fingertips stay on the face
@@ -437,6 +486,7 @@ class TiltUp:
             k = self.stall_steps
             stalled = (len(self._tilts) > k and tilt > np.radians(3.0)
                        and tilt - self._tilts[-k - 1] < np.radians(1.0))  # fmt: skip
+            stalled &= not (self.scoop and self.mode == "drag")  # slow first degrees: go on
             if tilt >= self.tilt_target or self._steps >= self.max_steps or stalled:
                 self.reached = tilt >= self.tilt_target
                 self.phase = 4
@@ -454,26 +504,98 @@ class TiltUp:
         self.phases.append(self.phase)
         return np.concatenate([self.target, self.rotvec, [1.0]])
 
+    def _lip_edge(self) -> np.ndarray:
+        """World position of the lip's outer upper edge (its wedge tip), at the edge's middle."""
+        from torchrl_hdp.envs.tilt import LIP_HALF_SIZE
 
-def pinch_frame(u: np.ndarray, n: np.ndarray, flip: bool = False) -> np.ndarray:
+        d = self.env.sim.data._data
+        local = np.array([0.0, LIP_HALF_SIZE[1], LIP_HALF_SIZE[2]])
+        return d.geom_xpos[self._lip] + d.geom_xmat[self._lip].reshape(3, 3) @ local
+
+    def _scoop(self, centre, rot, edge, u, n, length, thick) -> np.ndarray:
+        """One scoop step: the lip's edge under the far bottom corner, pushing along ``n``."""
+        from torchrl_hdp.envs.tilt import LIP_ANGLE
+
+        site = eef_pose(self.env)
+        if self._lip_offset is None:  # the lip's edge in the grip-site frame (fingers closed)
+            self._lip_offset = Rotation.from_quat(site[3:]).inv().apply(self._lip_edge() - site[:3])
+        tilt = tilt_angle(rot)
+        self._steps += 1
+        self._tilts.append(tilt)
+        k = self.stall_steps
+        stalled = len(self._tilts) > k and tilt - self._tilts[-k - 1] < np.radians(1.0)
+        if self.phase == 3 and stalled:
+            # stalled (the edge sat just above the corner, off the bottom face): back to the drag,
+            # whose stall check then ends the tilt, with the drag's hold (still pressing below
+            # the tipping angle), and TiltExpert pushes and tilts again
+            self.mode = "plain"
+            return self.act()
+        if self.phase == 3:
+            end = self.tilt_target
+            if self.past_tipping is not None:
+                end = min(np.arctan2(length, thick) + self.past_tipping, np.radians(88.0))
+            if tilt >= end or self._steps >= self.max_steps:
+                self.reached = tilt >= end
+                self.phase = 4
+        incline = np.radians(LIP_ANGLE)
+        pitch = float(np.clip(tilt - incline - self.scoop_pitch_margin, 0.0, self.scoop_max_pitch))
+        # at most 3 deg a step and never back (the box tips over fast near its tipping angle and
+        # a hand turning that fast drifts sideways), frozen in the hold
+        pitch = (
+            self._pitch
+            if self.phase == 4
+            else min(max(pitch, self._pitch), self._pitch + np.radians(3.0))
+        )
+        self._pitch = pitch
+        rot_goal = Rotation.from_rotvec([pitch, 0.0, 0.0]) * self._start_rot  # wall-side end up
+        above = max(incline + pitch - tilt, 0.0)  # the incline rises above the bottom face's plane
+        lip = edge - self.scoop_in * u - (self.scoop_in * np.tan(above) - self.scoop_press) * n
+        lip[0] = centre[0]
+        # with its top edge on the wall the wall-side bottom edge is at y = wall - t sin(tilt)
+        lip[1] += WALL_FACE_Y - thick * np.sin(tilt) - (edge - length * u)[1]
+        goal = lip - rot_goal.apply(self._lip_offset)
+        step = goal - self.target
+        dist = float(np.linalg.norm(step))
+        # the target keeps up with the box (its far end moves up to ~1 cm/step) plus scoop_speed
+        moved = 0.0 if self._prev_edge is None else float(np.linalg.norm(edge - self._prev_edge))
+        self._prev_edge = edge
+        speed = self.scoop_speed + moved
+        self.target = goal if dist <= speed else self.target + step / dist * speed
+        self.rotvec = rot_goal.as_rotvec()
+        if self.phase == 4:
+            self._held += 1
+            self.done = self._held >= self.hold_steps
+            self.target = self.target - 0.004 * n  # the lip withdraws from the bottom face
+        self.phases.append(self.phase)
+        return np.concatenate([self.target, self.rotvec, [1.0]])
+
+
+def pinch_frame(
+    u: np.ndarray, n: np.ndarray, flip: bool = False, angle: float = np.pi / 4
+) -> np.ndarray:
     """Gripper rotation (columns: closing axis, third axis, approach) for the far-edge pinch.
 
     ``flip`` turns it 180 degrees about the approach (the closing axis reversed).
 
-    ``u`` and ``n`` are :func:`far_end`'s axes. The approach (gripper z) is the inward bisector of
-    the far bottom edge, ``(n - u) / sqrt(2)``, and the closing axis (gripper x, from the left to
-    the right finger) ``(u + n) / sqrt(2)``: the right finger lands on the far end face, the left
-    one on the bottom face, each at 45 degrees to its face. On the upright box (tilt 90 degrees:
-    ``u`` up, ``n`` toward the wall) the fingers point 45 degrees down toward the wall.
+    ``u`` and ``n`` are :func:`far_end`'s axes. The closing axis (gripper x, from the left to the
+    right finger) is ``cos(angle) n + sin(angle) u`` and the approach (gripper z)
+    ``sin(angle) n - cos(angle) u``, both in the plane across the far bottom edge: the right finger
+    lands on the far end face, the left one on the bottom face. At ``angle`` 45 degrees the approach
+    is the edge's inward bisector, each finger at 45 degrees to its face; larger angles press the
+    right finger more squarely on the end face. On the upright box (tilt 90 degrees: ``u`` up,
+    ``n`` toward the wall) the fingers point ``90 - angle`` degrees down toward the wall.
 
     Example:
         >>> r = pinch_frame(np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]))
         >>> r[:, 2].round(3).tolist(), r[:, 0].round(3).tolist()
         ([0.0, 0.707, -0.707], [0.0, 0.707, 0.707])
+        >>> pinch_frame(np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]), angle=np.pi / 3)[
+        ...     :, 0].round(3).tolist()
+        [0.0, 0.5, 0.866]
     """
-    a = n - u
+    a = np.sin(angle) * n - np.cos(angle) * u
     a = a / np.linalg.norm(a)
-    c = u + n
+    c = np.cos(angle) * n + np.sin(angle) * u
     c = c / np.linalg.norm(c)
     if flip:
         c = -c
@@ -518,6 +640,7 @@ class PinchLift:
             arm then swings through the wall and the table, so off).
         shift: move the grasp this far (m) along the closing axis (< 0: toward the robot-side
             face).
+        angle: the :func:`pinch_frame` angle (rad; 60 degrees: see the module docstring).
 
     Example:
         >>> PINCH_PHASES
@@ -548,7 +671,9 @@ class PinchLift:
         open_steps: int = 5,
         flip: bool = False,
         shift: float = 0.0,
+        angle: float = np.radians(60.0),
     ) -> None:
+        self.angle = float(angle)
         self.env = env
         self.target = np.asarray(target, dtype=np.float64).copy()
         self.start_rot = Rotation.from_rotvec(np.asarray(rotvec, dtype=np.float64))
@@ -612,7 +737,7 @@ class PinchLift:
             # wall-side finger hits the wall on thick boxes
             gripper = -1.0 if self.phase == 6 and self._k <= self.open_steps else 0.0
             edge, u, n, _, _ = far_end(*box_state(self.env))
-            frame = pinch_frame(u, n, self.flip)
+            frame = pinch_frame(u, n, self.flip, self.angle)
             if self.phase == 6:
                 alpha = min(1.0, self._k / self.turn_steps)
                 rot = Slerp([0.0, 1.0], Rotation.concatenate(
@@ -630,7 +755,10 @@ class PinchLift:
                 arrived = self._toward(goal, self.approach_speed) <= self.approach_speed
                 if arrived and self._across(goal, frame) < self.tol:
                     self._next()
-            if self._k >= self.max_phase_steps:
+            limit = self.max_phase_steps
+            if self.phase == 6:  # the turn itself takes turn_steps
+                limit = max(limit, self.turn_steps + 10)
+            if self._k >= limit:
                 self._next()
         elif self.phase == 8:
             if self._k >= self.close_steps:
@@ -665,7 +793,8 @@ class TiltExpert:
         min_pinch_tilt: tilt (rad) below which the pinch is not tried.
         tilt_kwargs: passed to :class:`TiltUp` (defaults: 80 degrees, hold 6 steps).
         pinch_kwargs: passed to :class:`PinchLift` (over :data:`THIN_PINCH` for thin boxes).
-        thin: boxes thinner than this (m, full size) get :data:`THIN_PINCH`.
+        thin: boxes thinner than this (m, full size) get :data:`THIN_PINCH`, others
+            :data:`THICK_PINCH`.
         push_standoff: passed to :class:`PushToWall` as ``standoff``.
         max_retries: how often a box not upright after the tilt is pushed and tilted again.
 
@@ -701,7 +830,7 @@ class TiltExpert:
         self.max_push_steps = int(max_push_steps)
         self.min_pinch_tilt = float(min_pinch_tilt)
         self.tilt_kwargs = {"tilt_target": np.radians(80.0), "hold_steps": 6,
-                            **(tilt_kwargs or {})}  # fmt: skip
+                            "past_tipping": np.radians(4.0), **(tilt_kwargs or {})}  # fmt: skip
         self.pinch_kwargs = dict(pinch_kwargs or {})
         self.thin = float(thin)
         self.push_standoff = float(push_standoff)
@@ -783,9 +912,8 @@ class TiltExpert:
                     self.phase.append(self.phase[-1])
                     self._last = self._last if self._last is not None else self.tilt.act()
                     return self._last.copy()
-                kwargs = dict(self.pinch_kwargs)
-                if 2 * box_state(env)[2][2] < self.thin:  # keep the upper finger off the wall
-                    kwargs = {**THIN_PINCH, **kwargs}
+                thin = 2 * box_state(env)[2][2] < self.thin  # keep the upper finger off the wall
+                kwargs = {**(THIN_PINCH if thin else THICK_PINCH), **self.pinch_kwargs}
                 self.pinch = PinchLift(env, self.tilt.target, self.tilt.rotvec, **kwargs)
             action = self.pinch.act()
             self.phase.append(self.pinch.phases[-1])
