@@ -48,16 +48,16 @@ slanted contacts need friction above 1: the Tilt env gives the finger meshes the
 :class:`TiltExpert` chains the three with :class:`RobosuiteExpert
 <torchrl_hdp.experts.robosuite.RobosuiteExpert>`'s interface (``reset`` / ``act`` / ``phase``).
 
-Measured (``benchmarks/results/tilt.md``, seeds 0..99): the task succeeds on 92 of 100 seeds,
-84 within the paper's 200 steps; 97 boxes come upright (one retry included; 83 with the earlier
-6 mm box lip and the drag alone), every push ends flush (on the Tilt env's smooth table and wall,
+Measured (``benchmarks/results/tilt.md``, seeds 0..99): the task succeeds on 92 of 100 seeds, 84
+within the paper's 200 steps; 97 boxes come upright (one retry included; 83 with the earlier 6 mm
+box lip and the drag alone), every push ends flush (on the Tilt env's smooth table and wall,
 :data:`~torchrl_hdp.envs.tilt.TABLE_FRICTION`). On seeds 100..199: 84, 80 within 200 steps, 92
-upright; 200..299: 89, 80, 94; so about 88 % in all (265 of 300), short of the 90 % target. The simulation is chaotic at this level (a lip moved by under a micrometre changes a
-seed's outcome), so variants within a few successes of each other are not told apart by 100
-seeds. Where it still fails: a lip that rides onto a thin box's top face on every push; a scoop
-that never gets under the face, then a drag that jams; a reach that knocks the upright box over.
-``benchmarks/results/tilt.md`` lists what was tried, this round and the previous one, with
-numbers.
+upright; 200..299: 89, 80, 94; so about 88 % in all (265 of 300), short of the 90 % target. The
+simulation is chaotic at this level (a lip moved by under a micrometre changes a seed's outcome),
+so variants within a few successes of each other are not told apart by 100 seeds. Where it still
+fails: a lip that rides onto a thin box's top face on every push; a scoop that never gets under the
+face, then a drag that jams; a reach that knocks the upright box over.
+``benchmarks/results/tilt.md`` lists what was tried, this round and the previous one, with numbers.
 
 Example:
     >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
