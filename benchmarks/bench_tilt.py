@@ -1,6 +1,7 @@
 """Tilt demonstrator benchmark: task success, how far each phase gets, per-phase finger contacts.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_tilt.py --seeds 100
+    OMP_NUM_THREADS=1 python benchmarks/bench_tilt.py --first 100 --seeds 100   # held out, printed
 
 Runs :class:`~torchrl_hdp.experts.tilt.TiltExpert` (push to the wall, tilt the far end up until
 the box stands upright against the wall, grasp its exposed top edge, lift) from seeds
@@ -107,8 +108,9 @@ def report(results: list[dict]) -> str:
     md += ("| measurement | value | target | met |\n|---|---|---|---|\n"
            f"| demonstrator task success, {n} seeds | {100 * ok / n:.0f} % | ≥ 90 % | "
            f"{'yes' if ok >= 0.9 * n else 'no'} |\n\n")
-    md += (f"- seeds 0..{n - 1} on one `make_robosuite('tilt')` env (Panda with the Tilt fingers, "
-           "absolute OSC_POSE, 20 Hz), `TiltExpert` (push, tilt upright, edge pinch, lift)\n"
+    md += (f"- seeds {results[0]['seed']}..{results[-1]['seed']} on one `make_robosuite('tilt')` "
+           "env (Panda with the Tilt fingers, absolute OSC_POSE, 20 Hz), `TiltExpert` (push, tilt "
+           "upright, edge pinch, lift)\n"
            f"- **task success (env flag: lifted > 5 cm, free of table and wall, 5 steps): "
            f"{_rate(results, 'success')}**; within the paper's {DEMO_STEPS}-step demos: "
            f"{_rate(results, 'in_demo')}; step of first success mean / median / max: "
@@ -148,13 +150,18 @@ def main() -> None:
     """
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=100)
+    parser.add_argument("--first", type=int, default=0,
+                        help="first seed; other than 0 (held-out seeds) only prints the report")
     parser.add_argument(
         "--notes", type=str, default="", help="markdown file appended to the report"
     )
     args = parser.parse_args()
     env = make_robosuite("tilt", seed=0)
-    results = [run_episode(env, s) for s in range(args.seeds)]
+    results = [run_episode(env, s) for s in range(args.first, args.first + args.seeds)]
     md = report(results)
+    if args.first:  # held-out seeds: tilt.md stays the benchmark seeds' report
+        print(md)
+        return
     if args.notes:
         with open(args.notes) as f:
             md += "\n" + f.read()
