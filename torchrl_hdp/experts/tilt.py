@@ -75,7 +75,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from torchrl_hdp.envs.robosuite_sim import eef_pose
-from torchrl_hdp.envs.tilt import TABLE_TOP_Z, WALL_FACE_Y
+from torchrl_hdp.envs.tilt import LIP_ANGLE, LIP_HALF_SIZE, TABLE_TOP_Z, WALL_FACE_Y
 
 __all__ = [
     "PushToWall",
@@ -116,6 +116,7 @@ THICK_PINCH = {"shift": -0.006}
 _HAND_ABOVE_SITE = 0.02  # site height = box top - this, so the hand (~3 cm up) clears the box
 _MIN_SITE_HEIGHT = 0.015  # the finger meshes reach ~1.1 cm below the grip site
 _LIP_ON_TOP = 0.004  # lip centre this close below the box top (or above): it is on the top face
+_LIP_EDGE = np.array([0.0, LIP_HALF_SIZE[1], LIP_HALF_SIZE[2]])  # the wedge's edge, geom frame
 
 
 def box_state(env) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -475,6 +476,15 @@ class TiltUp:
             self.mode = "scoop" if at_corner else "plain"
         if self.mode == "scoop":
             return self._scoop(centre, rot, edge, u, n, length, thick)
+        return self._drag(centre, rot, edge, n, length, thick)
+
+    def _grew_little(self) -> bool:
+        """Whether the tilt grew less than 1 degree over the last ``stall_steps`` steps."""
+        k = self.stall_steps
+        return len(self._tilts) > k and self._tilts[-1] - self._tilts[-k - 1] < np.radians(1.0)
+
+    def _drag(self, centre, rot, edge, n, length, thick) -> np.ndarray:
+        """One drag (or hold) step: the fingers pressed into the far face, their goal rising."""
         if self.phase == 3:
             # the goal keeps rising: OSC's force is proportional to the error, a goal at a fixed
             # offset from the moving face stalls; capped so the fingertips stay on the face
@@ -483,9 +493,7 @@ class TiltUp:
             self._steps += 1
             tilt = tilt_angle(rot)
             self._tilts.append(tilt)
-            k = self.stall_steps
-            stalled = (len(self._tilts) > k and tilt > np.radians(3.0)
-                       and tilt - self._tilts[-k - 1] < np.radians(1.0))  # fmt: skip
+            stalled = tilt > np.radians(3.0) and self._grew_little()
             stalled &= not (self.scoop and self.mode == "drag")  # slow first degrees: go on
             if tilt >= self.tilt_target or self._steps >= self.max_steps or stalled:
                 self.reached = tilt >= self.tilt_target
@@ -506,30 +514,23 @@ class TiltUp:
 
     def _lip_edge(self) -> np.ndarray:
         """World position of the lip's outer upper edge (its wedge tip), at the edge's middle."""
-        from torchrl_hdp.envs.tilt import LIP_HALF_SIZE
-
         d = self.env.sim.data._data
-        local = np.array([0.0, LIP_HALF_SIZE[1], LIP_HALF_SIZE[2]])
-        return d.geom_xpos[self._lip] + d.geom_xmat[self._lip].reshape(3, 3) @ local
+        return d.geom_xpos[self._lip] + d.geom_xmat[self._lip].reshape(3, 3) @ _LIP_EDGE
 
     def _scoop(self, centre, rot, edge, u, n, length, thick) -> np.ndarray:
         """One scoop step: the lip's edge under the far bottom corner, pushing along ``n``."""
-        from torchrl_hdp.envs.tilt import LIP_ANGLE
-
         site = eef_pose(self.env)
         if self._lip_offset is None:  # the lip's edge in the grip-site frame (fingers closed)
             self._lip_offset = Rotation.from_quat(site[3:]).inv().apply(self._lip_edge() - site[:3])
         tilt = tilt_angle(rot)
         self._steps += 1
         self._tilts.append(tilt)
-        k = self.stall_steps
-        stalled = len(self._tilts) > k and tilt - self._tilts[-k - 1] < np.radians(1.0)
-        if self.phase == 3 and stalled:
+        if self.phase == 3 and self._grew_little():
             # stalled (the edge sat just above the corner, off the bottom face): back to the drag,
             # whose stall check then ends the tilt, with the drag's hold (still pressing below
             # the tipping angle), and TiltExpert pushes and tilts again
             self.mode = "plain"
-            return self.act()
+            return self._drag(centre, rot, edge, n, length, thick)
         if self.phase == 3:
             end = self.tilt_target
             if self.past_tipping is not None:
@@ -673,7 +674,6 @@ class PinchLift:
         shift: float = 0.0,
         angle: float = np.radians(60.0),
     ) -> None:
-        self.angle = float(angle)
         self.env = env
         self.target = np.asarray(target, dtype=np.float64).copy()
         self.start_rot = Rotation.from_rotvec(np.asarray(rotvec, dtype=np.float64))
@@ -689,6 +689,7 @@ class PinchLift:
         self.open_steps = int(open_steps)
         self.flip = bool(flip)
         self.shift = float(shift)
+        self.angle = float(angle)
         self.phase = 5
         self.phases: list[int] = []
         self.done = False
@@ -755,10 +756,7 @@ class PinchLift:
                 arrived = self._toward(goal, self.approach_speed) <= self.approach_speed
                 if arrived and self._across(goal, frame) < self.tol:
                     self._next()
-            limit = self.max_phase_steps
-            if self.phase == 6:  # the turn itself takes turn_steps
-                limit = max(limit, self.turn_steps + 10)
-            if self._k >= limit:
+            if self._k >= self.max_phase_steps:
                 self._next()
         elif self.phase == 8:
             if self._k >= self.close_steps:
@@ -900,7 +898,8 @@ class TiltExpert:
             self.phase.append(self.tilt.phases[-1])
         else:
             if self.pinch is None:
-                self.upright = tilt_angle(box_state(env)[1]) >= self.min_pinch_tilt
+                _, rot, half = box_state(env)
+                self.upright = tilt_angle(rot) >= self.min_pinch_tilt
                 if not self.upright and self.retries < self.max_retries:  # push and tilt again
                     self.retries += 1
                     self.push = self._new_push(env)
@@ -912,7 +911,7 @@ class TiltExpert:
                     self.phase.append(self.phase[-1])
                     self._last = self._last if self._last is not None else self.tilt.act()
                     return self._last.copy()
-                thin = 2 * box_state(env)[2][2] < self.thin  # keep the upper finger off the wall
+                thin = 2 * half[2] < self.thin  # keep the upper finger off the wall
                 kwargs = {**(THIN_PINCH if thin else THICK_PINCH), **self.pinch_kwargs}
                 self.pinch = PinchLift(env, self.tilt.target, self.tilt.rotvec, **kwargs)
             action = self.pinch.act()
