@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import time
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 
@@ -55,12 +56,15 @@ def run_episode(env, seed: int) -> dict:
     expert = TiltExpert()
     expert.reset(env, seed)
     contacts: dict[str, Counter] = {p: Counter() for p in TILT_PHASES}
-    first, steps, gripped = None, 0, False
+    first, steps, gripped, lip_lift = None, 0, False, False
     while not expert.done and steps < MAX_STEPS:
         env.step(expert.act(env))
         steps += 1
-        if first is None and env._check_success():
-            first = steps
+        if env._check_success():
+            if expert.grasping:  # the pinch's lift (not the lip alone, in the push or tilt)
+                first = steps if first is None else first
+            else:
+                lip_lift = True
         flags, _ = finger_contacts(env, pads_only=False)
         code = expert.phase[-1]
         contacts[TILT_PHASES[code]][_LABEL[(bool(flags[0]), bool(flags[1]))]] += 1
@@ -69,8 +73,8 @@ def run_episode(env, seed: int) -> dict:
     return {"seed": seed, "success": first is not None, "first": first,
             "in_demo": first is not None and first <= DEMO_STEPS, "flush": expert.push.flush,
             "upright": expert.upright, "gripped": gripped, "thickness": thickness,
-            "length": length, "steps": steps, "seconds": time.perf_counter() - t0,
-            "contacts": contacts}  # fmt: skip
+            "length": length, "lip_lift": lip_lift, "steps": steps,
+            "seconds": time.perf_counter() - t0, "contacts": contacts}  # fmt: skip
 
 
 def _rate(rows: list[dict], key: str) -> str:
@@ -111,7 +115,8 @@ def report(results: list[dict]) -> str:
     md += (f"- seeds {results[0]['seed']}..{results[-1]['seed']} on one `make_robosuite('tilt')` "
            "env (Panda with the Tilt fingers, absolute OSC_POSE, 20 Hz), `TiltExpert` (push, tilt "
            "upright, edge pinch, lift)\n"
-           f"- **task success (env flag: lifted > 5 cm, free of table and wall, 5 steps): "
+           f"- **task success (env flag: lifted > 5 cm, free of table and wall, 5 steps, while "
+           "the pinch closes or lifts): "
            f"{_rate(results, 'success')}**; within the paper's {DEMO_STEPS}-step demos: "
            f"{_rate(results, 'in_demo')}; step of first success mean / median / max: "
            f"{firsts.mean() if len(firsts) else float('nan'):.0f} / "
@@ -129,6 +134,9 @@ def report(results: list[dict]) -> str:
     md += f"- not upright after the tilt: {[r['seed'] for r in results if not r['upright']]}\n"
     md += ("- upright but not lifted: "
            f"{[r['seed'] for r in upright if not r['success']]}\n")  # fmt: skip
+    md += ("- the env's flag before the pinch (the lip alone carried the box > 5 cm up in the "
+           "push or tilt; not counted): "
+           f"{[r['seed'] for r in results if r.get('lip_lift')]}\n")  # fmt: skip
     md += ("- finger contacts with the box per phase (whole finger geoms, the right finger with "
            "its lip; right = the wall-side finger while pushing and the upper one in the pinch), "
            "steps summed over all episodes:\n\n")  # fmt: skip
@@ -153,7 +161,11 @@ def main() -> None:
     parser.add_argument("--first", type=int, default=0,
                         help="first seed; other than 0 (held-out seeds) only prints the report")
     parser.add_argument(
-        "--notes", type=str, default="", help="markdown file appended to the report"
+        "--notes",
+        type=str,
+        default=str(Path(__file__).resolve().parent / "tilt_notes.md"),
+        help="markdown file appended to the report (default: benchmarks/tilt_notes.md, the "
+        "how-it-works and the history of what was tried; '' for none)",
     )
     args = parser.parse_args()
     env = make_robosuite("tilt", seed=0)

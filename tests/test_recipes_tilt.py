@@ -31,8 +31,9 @@ def test_per_episode_clouds_are_the_envs_clouds():
     extent = [(p.max(0).values - p.min(0).values) for p in locals_]
     assert not torch.allclose(extent[0], extent[1], atol=1e-3)  # two box sizes
     table = torch.stack(locals_)
-    batch = TensorDict(object_pose=torch.stack([poses[1], poses[0]]),
-                       episode=torch.tensor([1, 0]), batch_size=[2])
+    batch = TensorDict(
+        object_pose=torch.stack([poses[1], poses[0]]), episode=torch.tensor([1, 0]), batch_size=[2]
+    )
     out = ObjectPointCloud(table)(batch)["point_cloud"]
     for b, e in enumerate((1, 0)):
         torch.testing.assert_close(out[b], clouds[e], atol=1e-5, rtol=0)
@@ -83,8 +84,14 @@ def test_smoke_run_trains_on_tilt_demos(tmp_path):
     from torchrl_hdp.data import load_dataset
 
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    out = subprocess.run([sys.executable, str(ROOT / "recipes" / "tilt.py"), "preset=smoke"],
-                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "tilt.py"), "preset=smoke"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-4000:]
     res = json.loads((tmp_path / "outputs" / "tilt_smoke" / "eval.json").read_text())
     assert res["task"] == "tilt" and res["demos"] == 2 and len(res["per_seed"]) == 3
@@ -119,3 +126,38 @@ def test_smoke_run_trains_on_tilt_demos(tmp_path):
     for phase in ("push", "tilt", "close", "lift"):
         assert f"phase: {phase}" in log, phase
     assert max(len(p or []) for p in objective) == 2  # both fingers' objective contacts
+
+
+def test_tilt_demo_ends_at_the_pinch_lift_not_a_lip_lift():
+    """Seed 56, a 4.5 cm box, pushed low as the thinner short boxes are (``low_thinner=1``): the
+    scoop's lip alone carries it > 5 cm up, free of table and wall (the env's success flag is on
+    there), in the tilt. The demo goes on and, if it succeeds, ends in the pinch's ``close`` /
+    ``lift``, not in the tilt."""
+    from robomimic_dataset import run_demo
+
+    from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset
+    from torchrl_hdp.experts.tilt import PHASE_NAMES, PushToWall, TiltExpert
+
+    class AllLow(TiltExpert):
+        def _new_push(self, env):
+            return PushToWall(env, max_push_steps=self.max_push_steps, low_thinner=1.0)
+
+    env = make_robosuite("tilt", seed=56, horizon=320)
+    seeded_reset(env, 56)
+    expert = AllLow()
+    expert.reset(env, 56)
+    flag_in_tilt = False
+    for _ in range(150):
+        env.step(expert.act(env))
+        name = PHASE_NAMES[expert.phase[-1]]
+        flag_in_tilt |= bool(env._check_success()) and name in ("tilt", "hold")
+    assert flag_in_tilt  # the case this guards against happens here
+
+    ep, success = run_demo(env, AllLow(), 56, 300)
+    names = [PHASE_NAMES[int(c)] for c in ep["expert_phase"]]
+    pinch = names.index("release") if "release" in names else len(names)
+    assert not any(ep["success"][:pinch])  # no success counted before the pinch
+    if success:
+        assert names[-1] in ("close", "lift") and bool(ep["success"][-1])
+    else:
+        assert len(names) == 300

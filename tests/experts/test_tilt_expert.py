@@ -277,13 +277,13 @@ def test_tilt_rate_over_seeds():
             assert _contact_names(env) & (arena | {lip})
             assert _corners(env)[:, 2].max() > TABLE_TOP + 0.05
             up += 1
-    assert up >= 15  # 17 of 20 measured
+    assert up >= 16  # 18 of 20 measured
 
 
 @pytest.mark.slow
 def test_task_success_rate_over_seeds():
-    """Measured 16 of seeds 0..19 (benchmarks/results/tilt.md); the threshold is a regression guard
-    below the measured rate, not the 90 % target, which the demonstrator misses."""
+    """Measured 19 of seeds 0..19 in these 260 steps; the threshold is a regression guard below
+    it (the >= 90 % target is benchmarks/bench_tilt.py's, over 100 seeds and more)."""
     env = make_robosuite("tilt", seed=0)
     ok = 0
     for seed in range(20):
@@ -292,7 +292,7 @@ def test_task_success_rate_over_seeds():
             k = rec["success"].index(True)
             assert all(low > 0.05 for low in rec["low"][k - 4 : k + 1])
             ok += 1
-    assert ok >= 14
+    assert ok >= 17
 
 
 def test_box_not_upright_is_pushed_and_tilted_again():
@@ -319,6 +319,99 @@ def test_box_not_upright_is_pushed_and_tilted_again():
     assert runs[1][0] is True and runs[1][1] == 1
     # it gave up (a jammed or fallen box, nothing pinched) well before the bench's 300 steps
     assert runs[1][2] < 75.0 and runs[1][3] < 300
+
+
+def _run_expert(env, seed: int, max_steps: int = 300, **kwargs) -> tuple[TiltExpert, dict]:
+    """A whole episode; per step: phase name, box lowest corner, success; lip-box distance."""
+    seeded_reset(env, seed)
+    expert = TiltExpert(**kwargs)
+    expert.reset(env, seed)
+    m, d = env.sim.model._model, env.sim.data._data
+    lip, box = m.geom("gripper0_right_finger2_lip_collision").id, m.geom("box_g0").id
+    rec = {"phase": [], "low": [], "success": [], "lip_box": [], "tilt": []}
+    for _ in range(max_steps):
+        env.step(expert.act(env))
+        rec["phase"].append(PHASE_NAMES[expert.phase[-1]])
+        rec["low"].append(float(_corners(env)[:, 2].min() - TABLE_TOP))
+        rec["success"].append(bool(env._check_success()))
+        rec["lip_box"].append(float(mujoco.mj_geomDistance(m, d, lip, box, 0.1, None)))
+        rec["tilt"].append(_tilt_deg(env))
+        if expert.done:
+            break
+    return expert, rec
+
+
+@pytest.mark.parametrize("seed", [5, 19])  # 3.3 and 2.6 cm boxes, both scooped
+def test_scoop_hold_leaves_the_lip_off_the_box(seed):
+    """After the scoop's hold the lip is clear of the box (MuJoCo's geom distance), so that the
+    release that follows cannot drag the box up or over (it did on both seeds: the hold's target
+    chased the pressing goal and left the lip on the bottom face)."""
+    env = make_robosuite("tilt", seed=seed)
+    expert, rec = _run_expert(env, seed, max_steps=200)
+    assert expert.tilt is not None and expert.tilt.mode == "scoop"
+    names = rec["phase"]
+    end = names.index("release")  # the first step after the hold
+    assert names[end - 1] == "hold"
+    # (mj_geomDistance now and then returns 0 for this box / box pair out of contact: take the
+    # largest of the hold's last 3 steps, and the release's first)
+    assert max(rec["lip_box"][end - 3 : end]) > 0.01 and rec["lip_box"][end] > 0.01
+    assert any(rec["success"])
+
+
+def test_short_thick_box_is_pushed_low_and_scooped():
+    """Seed 267, a 3.7 x 10.2 cm box: pushed with the fingers at their lowest, the tilt scoops and
+    the box stays near the table; pushed at the thick boxes' height (``low_below=0``) the lip and
+    the wall carry it flat up the wall to the 15 cm wall's top, and the episode fails."""
+    env = make_robosuite("tilt", seed=267)
+    m = env.sim.model._model
+    size = 2 * m.geom_size[m.geom("box_g0").id]
+    assert size[2] == pytest.approx(0.037, abs=5e-4) and size[:2].min() < 0.12
+    seeded_reset(env, 267)
+    assert PushToWall(env).site_height == pytest.approx(TABLE_TOP + 0.015)
+    expert, rec = _run_expert(env, 267, max_steps=200)
+    tilting = [low for low, p in zip(rec["low"], rec["phase"]) if p == "tilt"]
+    assert expert.tilt.mode == "scoop" and max(tilting) < 0.05 and any(rec["success"])
+
+    class HighPush(TiltExpert):
+        def _new_push(self, env):
+            return PushToWall(
+                env, max_push_steps=self.max_push_steps, standoff=self.push_standoff, low_below=0.0
+            )
+
+    seeded_reset(env, 267)
+    high = HighPush()
+    high.reset(env, 267)
+    lows = []
+    for _ in range(120):
+        env.step(high.act(env))
+        lows.append(float(_corners(env)[:, 2].min() - TABLE_TOP))
+    assert max(lows) > 0.10  # carried up the wall
+
+
+def test_box_fallen_back_flat_ends_the_tilt():
+    """Seed 93: the box rises, falls back flat; the tilt stops (and the push starts over) within
+    ~15 steps of the fall instead of tilting on to ``max_steps`` (120), and the retry lifts it."""
+    env = make_robosuite("tilt", seed=93)
+    expert, rec = _run_expert(env, 93)
+    names = rec["phase"]
+    start = names.index("tilt")
+    again = names.index("push", start)  # the retry's push
+    assert max(rec["tilt"][start:again]) > 20.0 and rec["tilt"][again - 1] < 5.0  # up, then flat
+    peak = start + int(np.argmax(rec["tilt"][start:again]))
+    flat = next(k for k in range(peak, again) if rec["tilt"][k] < 5.0)
+    assert again - flat < 25  # (tilting on to max_steps took 65 more steps)
+    assert expert.retries == 1 and any(rec["success"])
+
+
+def test_thinnest_box_gets_the_steeper_pinch():
+    """A 2.1 cm box (seed 275) is pinched at 65 degrees (:data:`THINNEST_PINCH`) and lifted."""
+    env = make_robosuite("tilt", seed=275)
+    m = env.sim.model._model
+    assert 2 * m.geom_size[m.geom("box_g0").id].min() < 0.025
+    expert, rec = _run_expert(env, 275, max_steps=200)
+    assert expert.pinch is not None
+    assert expert.pinch.angle == pytest.approx(np.radians(65.0))
+    assert any(rec["success"])
 
 
 def test_expert_rejects_other_tasks():

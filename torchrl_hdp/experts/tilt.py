@@ -32,7 +32,9 @@ Past ``atan(length / thickness)`` the box tips over onto the wall by itself and 
 **upright** (tilt ~90 degrees), standing on its former wall-side end face, its top face leaning
 on the wall, its bottom face toward the robot, which needs no support. In the ``hold`` after the
 drag, a box past that angle is no longer pressed (pressing on flung thick boxes off); after the
-scoop the lip withdraws.
+scoop the lip withdraws from where the hand is. Short boxes (< 12 cm across the wall, < 4.1 cm
+thick) are pushed with the fingers at their lowest so that they scoop (``PushToWall(low_below,
+low_thinner)``): pushed higher, the lip and the wall carried them flat up the wall.
 
 :class:`PinchLift` (phases release, reach, insert, close, lift) grasps the upright box across
 its exposed top edge (the far bottom edge of the flat box): the hand rises off the box, turns to
@@ -48,15 +50,15 @@ slanted contacts need friction above 1: the Tilt env gives the finger meshes the
 :class:`TiltExpert` chains the three with :class:`RobosuiteExpert
 <torchrl_hdp.experts.robosuite.RobosuiteExpert>`'s interface (``reset`` / ``act`` / ``phase``).
 
-Measured (``benchmarks/results/tilt.md``, seeds 0..99): the task succeeds on 92 of 100 seeds, 84
-within the paper's 200 steps; 97 boxes come upright (one retry included; 83 with the earlier 6 mm
-box lip and the drag alone), every push ends flush (on the Tilt env's smooth table and wall,
-:data:`~torchrl_hdp.envs.tilt.TABLE_FRICTION`). On seeds 100..199: 84, 80 within 200 steps, 92
-upright; 200..299: 89, 80, 94; so about 88 % in all (265 of 300), short of the 90 % target. The
+Measured (``benchmarks/results/tilt.md``; success: the env's flag while the pinch closes or
+lifts, :attr:`TiltExpert.grasping`): seeds 0..99, on which the benchmark runs, 97 of 100, 87
+within the paper's 200 steps; every design choice was made on seeds 0..299 (285 of 300); seeds
+300..799, which none looked at, 469 of 500 (94 %), 423 within 200 steps. Every push ends flush
+(on the Tilt env's smooth table and wall, :data:`~torchrl_hdp.envs.tilt.TABLE_FRICTION`). The
 simulation is chaotic at this level (a lip moved by under a micrometre changes a seed's outcome),
 so variants within a few successes of each other are not told apart by 100 seeds. Where it still
-fails: a lip that rides onto a thin box's top face on every push; a scoop that never gets under the
-face, then a drag that jams; a reach that knocks the upright box over.
+fails: a lip that rides onto a thin box's top face on every push; a drag or scoop that jams at
+55-60 degrees; a thick box pushed high that the lip and the wall carry up the wall, which falls.
 ``benchmarks/results/tilt.md`` lists what was tried, this round and the previous one, with numbers.
 
 Example:
@@ -113,6 +115,11 @@ THIN_PINCH = {"depth": 0.006, "open_steps": 3, "shift": -0.003}
 #: that the wedge lip stays off the wall (0 / 3 / 6 mm: 3 / 5 / 6 of 10 thick misses lifted, with
 #: the 45-degree pinch)
 THICK_PINCH = {"shift": -0.006}
+#: :class:`PinchLift` settings for boxes thinner than ``TiltExpert(thinnest=...)`` (2.5 cm): the
+#: :data:`THIN_PINCH` at 65 degrees, so that the upper finger's lip clears the wall behind the
+#: 2-2.5 cm top face (at 60 degrees it hit the wall on 3 of 23 such boxes of seeds 0..299, and
+#: 65 degrees for all thin boxes lost 2 thicker ones)
+THINNEST_PINCH = {**THIN_PINCH, "angle": np.radians(65.0)}
 _HAND_ABOVE_SITE = 0.02  # site height = box top - this, so the hand (~3 cm up) clears the box
 _MIN_SITE_HEIGHT = 0.015  # the finger meshes reach ~1.1 cm below the grip site
 _LIP_ON_TOP = 0.004  # lip centre this close below the box top (or above): it is on the top face
@@ -206,6 +213,16 @@ class PushToWall:
             57 of 100; both with the table and wall at friction 1).
         max_reseats: when the box is flush but the lip has ridden onto its top face (it cannot
             drag the far face up from there), go back up and push again, at most this often.
+        low_below / low_thinner: boxes shorter than ``low_below`` (m) across the wall and
+            thinner than ``low_thinner`` are pushed with the fingers at their lowest, so that the
+            lip sits at the far bottom corner and :class:`TiltUp` can scoop. Pushed higher, short
+            thick boxes were wedged between the lip and the wall and carried up it, flat (the
+            lip's line contact sits low on the far face, the wall's friction is 0.3 and a short
+            box has little lever against it), until they tipped over the 15 cm wall's top. Of
+            the 143 boxes of seeds 0..299 at least 3.6 cm thick, 138 were lifted with these
+            limits, 133 with none pushed low, 131 with every short one low (the lip then carries
+            4.2-4.5 cm boxes off the table, and they fall), 132 with all boxes low (the long ones
+            jam).
 
     Example:
         >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -227,6 +244,8 @@ class PushToWall:
         turn_offset: float = 0.5,
         standoff: float = 0.03,
         max_reseats: int = 2,
+        low_below: float = 0.12,
+        low_thinner: float = 0.041,
     ) -> None:
         ctrl = env.robots[0].part_controllers["right"]
         if getattr(ctrl, "input_type", None) != "absolute":
@@ -248,8 +267,13 @@ class PushToWall:
         self.done = False
         self.flush = False
         self._push_steps = 0
-        half = box_state(env)[2]
+        _, rot, half = box_state(env)
         self.site_height = TABLE_TOP_Z + max(_MIN_SITE_HEIGHT, 2 * half[2] - _HAND_ABOVE_SITE)
+        self.low_below, self.low_thinner = float(low_below), float(low_thinner)
+        kx = int(np.argmax(np.abs(rot[0, :2])))  # the box axis nearest the wall's (world x)
+        short = 2 * half[1 - kx] < self.low_below
+        if short and 2 * half[2] < self.low_thinner:  # lip at the far bottom corner
+            self.site_height = TABLE_TOP_Z + _MIN_SITE_HEIGHT
 
     @property
     def phase_name(self) -> str:
@@ -364,7 +388,8 @@ class TiltUp:
     incline angle plus ``scoop_pitch_margin`` the hand turns its wall-side end up (at most
     ``scoop_max_pitch``) so that it clears the wall. The scoop runs to ``past_tipping`` beyond the
     box's tipping angle (88 degrees at most) when that is set, else to ``tilt_target``; in its
-    ``hold`` the lip withdraws along ``-n``. Otherwise (the lip higher on the far face, thicker
+    ``hold`` the lip withdraws along ``-n`` from where the hand is once the box is past its tipping
+    angle (below it, the lip holds the box up). Otherwise (the lip higher on the far face, thicker
     boxes) the drag goes on as before.
 
     Args:
@@ -377,8 +402,9 @@ class TiltUp:
         cap: the height goal stays at most this far above the far top edge (m).
         hold_steps: steps of ``hold``.
         max_steps: give up tilting (and hold) after this many ``tilt`` steps.
-        stall_steps: give up tilting (and hold) when the tilt, above 3 degrees, has grown less
-            than 1 degree over this many steps (a jammed box: :class:`TiltExpert` starts over).
+        stall_steps: give up tilting (and hold) when the tilt, above 3 degrees or 10 degrees
+            below its highest so far (fallen back flat), has grown less than 1 degree over this
+            many steps (a jammed box: :class:`TiltExpert` starts over).
         scoop: whether to scoop (above) when the lip is at the far bottom corner.
         scoop_from / scoop_low / scoop_in / scoop_press: tilt (rad) at which the choice is made,
             how close (m) the lip's edge must be to the bottom face's plane, how far (m) it goes
@@ -451,6 +477,7 @@ class TiltUp:
         self.reached = False
         self._steps = 0
         self._held = 0
+        self._withdrawn = 0  # hold steps with the lip withdrawing (the box past tipping)
 
     @property
     def phase_name(self) -> str:
@@ -493,7 +520,10 @@ class TiltUp:
             self._steps += 1
             tilt = tilt_angle(rot)
             self._tilts.append(tilt)
-            stalled = tilt > np.radians(3.0) and self._grew_little()
+            # jammed, or fallen back (flat again: the tilt stays below 3 degrees, so only the
+            # drop shows it; tilting on to max_steps wasted up to 120 steps)
+            fell = max(self._tilts) > tilt + np.radians(10.0)
+            stalled = (tilt > np.radians(3.0) or fell) and self._grew_little()
             stalled &= not (self.scoop and self.mode == "drag")  # slow first degrees: go on
             if tilt >= self.tilt_target or self._steps >= self.max_steps or stalled:
                 self.reached = tilt >= self.tilt_target
@@ -555,6 +585,19 @@ class TiltUp:
         # with its top edge on the wall the wall-side bottom edge is at y = wall - t sin(tilt)
         lip[1] += WALL_FACE_Y - thick * np.sin(tilt) - (edge - length * u)[1]
         goal = lip - rot_goal.apply(self._lip_offset)
+        tipped = tilt >= np.arctan2(length, thick)  # it leans on the wall by itself
+        if self.phase == 4 and tipped:
+            # the lip withdraws from the face along -n, from where the hand is (its target is
+            # pressed ~1 cm into the box: withdrawing from that, or chasing the pressing goal,
+            # left the lip on the face, and the release then dragged the box up or over)
+            if self._withdrawn == 0:
+                self.target = site[:3].copy()
+            self._withdrawn += 1
+            self._held += 1
+            self.done = self._held >= self.hold_steps
+            self.target = self.target - 0.004 * n
+            self.phases.append(self.phase)
+            return np.concatenate([self.target, self.rotvec, [1.0]])
         step = goal - self.target
         dist = float(np.linalg.norm(step))
         # the target keeps up with the box (its far end moves up to ~1 cm/step) plus scoop_speed
@@ -563,10 +606,10 @@ class TiltUp:
         speed = self.scoop_speed + moved
         self.target = goal if dist <= speed else self.target + step / dist * speed
         self.rotvec = rot_goal.as_rotvec()
-        if self.phase == 4:
+        if self.phase == 4:  # below the tipping angle: the lip holds the box up
             self._held += 1
             self.done = self._held >= self.hold_steps
-            self.target = self.target - 0.004 * n  # the lip withdraws from the bottom face
+            self.target = self.target - 0.004 * n
         self.phases.append(self.phase)
         return np.concatenate([self.target, self.rotvec, [1.0]])
 
@@ -793,6 +836,7 @@ class TiltExpert:
         pinch_kwargs: passed to :class:`PinchLift` (over :data:`THIN_PINCH` for thin boxes).
         thin: boxes thinner than this (m, full size) get :data:`THIN_PINCH`, others
             :data:`THICK_PINCH`.
+        thinnest: boxes thinner than this get :data:`THINNEST_PINCH` instead.
         push_standoff: passed to :class:`PushToWall` as ``standoff``.
         max_retries: how often a box not upright after the tilt is pushed and tilted again.
 
@@ -819,6 +863,7 @@ class TiltExpert:
         tilt_kwargs: dict | None = None,
         pinch_kwargs: dict | None = None,
         thin: float = 0.036,
+        thinnest: float = 0.025,
         push_standoff: float = 0.03,
         max_retries: int = 1,
     ) -> None:
@@ -830,7 +875,7 @@ class TiltExpert:
         self.tilt_kwargs = {"tilt_target": np.radians(80.0), "hold_steps": 6,
                             "past_tipping": np.radians(4.0), **(tilt_kwargs or {})}  # fmt: skip
         self.pinch_kwargs = dict(pinch_kwargs or {})
-        self.thin = float(thin)
+        self.thin, self.thinnest = float(thin), float(thinnest)
         self.push_standoff = float(push_standoff)
         self.max_retries = int(max_retries)
         self.phase: list[int] = []
@@ -853,6 +898,20 @@ class TiltExpert:
             False
         """
         return self._gave_up or (self.pinch is not None and self.pinch.done)
+
+    @property
+    def grasping(self) -> bool:
+        """Whether the last action was one of the pinch's ``close`` or ``lift``.
+
+        The env's success flag (box > 5 cm up, free of table and wall) counts as a demonstrated
+        success only then: now and then the lip alone carries a box off the table for a few
+        steps during the push or the tilt (2 of seeds 0..99), which is not the task.
+
+        Example:
+            >>> TiltExpert().grasping
+            False
+        """
+        return bool(self.phase) and self.phase[-1] >= TILT_PHASES.index("close")
 
     def _new_push(self, env) -> PushToWall:
         return PushToWall(env, max_push_steps=self.max_push_steps, standoff=self.push_standoff)
@@ -911,8 +970,10 @@ class TiltExpert:
                     self.phase.append(self.phase[-1])
                     self._last = self._last if self._last is not None else self.tilt.act()
                     return self._last.copy()
-                thin = 2 * half[2] < self.thin  # keep the upper finger off the wall
-                kwargs = {**(THIN_PINCH if thin else THICK_PINCH), **self.pinch_kwargs}
+                thick = 2 * half[2]  # keep the upper finger off the wall
+                preset = THINNEST_PINCH if thick < self.thinnest else (
+                    THIN_PINCH if thick < self.thin else THICK_PINCH)  # fmt: skip
+                kwargs = {**preset, **self.pinch_kwargs}
                 self.pinch = PinchLift(env, self.tilt.target, self.tilt.rotvec, **kwargs)
             action = self.pinch.act()
             self.phase.append(self.pinch.phases[-1])
