@@ -136,7 +136,7 @@ def report(results: list[dict]) -> str:
            f"{[r['seed'] for r in upright if not r['success']]}\n")  # fmt: skip
     md += ("- the env's flag before the pinch (the lip alone carried the box > 5 cm up in the "
            "push or tilt; not counted): "
-           f"{[r['seed'] for r in results if r.get('lip_lift')]}\n")  # fmt: skip
+           f"{[r['seed'] for r in results if r['lip_lift']]}\n")  # fmt: skip
     md += ("- finger contacts with the box per phase (whole finger geoms, the right finger with "
            "its lip; right = the wall-side finger while pushing and the upper one in the pinch), "
            "steps summed over all episodes:\n\n")  # fmt: skip

@@ -136,15 +136,12 @@ def test_tilt_demo_ends_at_the_pinch_lift_not_a_lip_lift():
     from robomimic_dataset import run_demo
 
     from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset
-    from torchrl_hdp.experts.tilt import PHASE_NAMES, PushToWall, TiltExpert
+    from torchrl_hdp.experts.tilt import PHASE_NAMES, TiltExpert
 
-    class AllLow(TiltExpert):
-        def _new_push(self, env):
-            return PushToWall(env, max_push_steps=self.max_push_steps, low_thinner=1.0)
-
+    all_low = {"push_kwargs": {"low_thinner": 1.0}}
     env = make_robosuite("tilt", seed=56, horizon=320)
     seeded_reset(env, 56)
-    expert = AllLow()
+    expert = TiltExpert(**all_low)
     expert.reset(env, 56)
     flag_in_tilt = False
     for _ in range(150):
@@ -153,7 +150,7 @@ def test_tilt_demo_ends_at_the_pinch_lift_not_a_lip_lift():
         flag_in_tilt |= bool(env._check_success()) and name in ("tilt", "hold")
     assert flag_in_tilt  # the case this guards against happens here
 
-    ep, success = run_demo(env, AllLow(), 56, 300)
+    ep, success = run_demo(env, TiltExpert(**all_low), 56, 300)
     names = [PHASE_NAMES[int(c)] for c in ep["expert_phase"]]
     pinch = names.index("release") if "release" in names else len(names)
     assert not any(ep["success"][:pinch])  # no success counted before the pinch

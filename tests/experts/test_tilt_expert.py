@@ -372,14 +372,8 @@ def test_short_thick_box_is_pushed_low_and_scooped():
     tilting = [low for low, p in zip(rec["low"], rec["phase"]) if p == "tilt"]
     assert expert.tilt.mode == "scoop" and max(tilting) < 0.05 and any(rec["success"])
 
-    class HighPush(TiltExpert):
-        def _new_push(self, env):
-            return PushToWall(
-                env, max_push_steps=self.max_push_steps, standoff=self.push_standoff, low_below=0.0
-            )
-
     seeded_reset(env, 267)
-    high = HighPush()
+    high = TiltExpert(push_kwargs={"low_below": 0.0})
     high.reset(env, 267)
     lows = []
     for _ in range(120):

@@ -267,12 +267,10 @@ class PushToWall:
         self.done = False
         self.flush = False
         self._push_steps = 0
-        _, rot, half = box_state(env)
-        self.site_height = TABLE_TOP_Z + max(_MIN_SITE_HEIGHT, 2 * half[2] - _HAND_ABOVE_SITE)
+        *_, length, thick = far_end(*box_state(env))  # flat: the side across the wall
+        self.site_height = TABLE_TOP_Z + max(_MIN_SITE_HEIGHT, thick - _HAND_ABOVE_SITE)
         self.low_below, self.low_thinner = float(low_below), float(low_thinner)
-        kx = int(np.argmax(np.abs(rot[0, :2])))  # the box axis nearest the wall's (world x)
-        short = 2 * half[1 - kx] < self.low_below
-        if short and 2 * half[2] < self.low_thinner:  # lip at the far bottom corner
+        if length < self.low_below and thick < self.low_thinner:  # lip at the far bottom corner
             self.site_height = TABLE_TOP_Z + _MIN_SITE_HEIGHT
 
     @property
@@ -477,7 +475,7 @@ class TiltUp:
         self.reached = False
         self._steps = 0
         self._held = 0
-        self._withdrawn = 0  # hold steps with the lip withdrawing (the box past tipping)
+        self._withdrawing = False  # the scoop's hold, the box past tipping: the lip withdraws
 
     @property
     def phase_name(self) -> str:
@@ -578,35 +576,30 @@ class TiltUp:
             else min(max(pitch, self._pitch), self._pitch + np.radians(3.0))
         )
         self._pitch = pitch
-        rot_goal = Rotation.from_rotvec([pitch, 0.0, 0.0]) * self._start_rot  # wall-side end up
-        above = max(incline + pitch - tilt, 0.0)  # the incline rises above the bottom face's plane
-        lip = edge - self.scoop_in * u - (self.scoop_in * np.tan(above) - self.scoop_press) * n
-        lip[0] = centre[0]
-        # with its top edge on the wall the wall-side bottom edge is at y = wall - t sin(tilt)
-        lip[1] += WALL_FACE_Y - thick * np.sin(tilt) - (edge - length * u)[1]
-        goal = lip - rot_goal.apply(self._lip_offset)
-        tipped = tilt >= np.arctan2(length, thick)  # it leans on the wall by itself
-        if self.phase == 4 and tipped:
+        if self.phase == 4 and tilt >= np.arctan2(length, thick):  # leans on the wall by itself
             # the lip withdraws from the face along -n, from where the hand is (its target is
             # pressed ~1 cm into the box: withdrawing from that, or chasing the pressing goal,
             # left the lip on the face, and the release then dragged the box up or over)
-            if self._withdrawn == 0:
+            if not self._withdrawing:
                 self.target = site[:3].copy()
-            self._withdrawn += 1
-            self._held += 1
-            self.done = self._held >= self.hold_steps
-            self.target = self.target - 0.004 * n
-            self.phases.append(self.phase)
-            return np.concatenate([self.target, self.rotvec, [1.0]])
-        step = goal - self.target
-        dist = float(np.linalg.norm(step))
-        # the target keeps up with the box (its far end moves up to ~1 cm/step) plus scoop_speed
-        moved = 0.0 if self._prev_edge is None else float(np.linalg.norm(edge - self._prev_edge))
-        self._prev_edge = edge
-        speed = self.scoop_speed + moved
-        self.target = goal if dist <= speed else self.target + step / dist * speed
-        self.rotvec = rot_goal.as_rotvec()
-        if self.phase == 4:  # below the tipping angle: the lip holds the box up
+                self._withdrawing = True
+        else:  # tilting, or holding the box up below its tipping angle
+            rot_goal = Rotation.from_rotvec([pitch, 0.0, 0.0]) * self._start_rot  # wall end up
+            above = max(incline + pitch - tilt, 0.0)  # the incline above the bottom face's plane
+            lip = edge - self.scoop_in * u - (self.scoop_in * np.tan(above) - self.scoop_press) * n
+            lip[0] = centre[0]
+            # with its top edge on the wall the wall-side bottom edge is at y = wall - t sin(tilt)
+            lip[1] += WALL_FACE_Y - thick * np.sin(tilt) - (edge - length * u)[1]
+            goal = lip - rot_goal.apply(self._lip_offset)
+            step = goal - self.target
+            dist = float(np.linalg.norm(step))
+            # the target keeps up with the box (its far end moves up to ~1 cm/step) + scoop_speed
+            prev, self._prev_edge = self._prev_edge, edge
+            moved = 0.0 if prev is None else float(np.linalg.norm(edge - prev))
+            speed = self.scoop_speed + moved
+            self.target = goal if dist <= speed else self.target + step / dist * speed
+            self.rotvec = rot_goal.as_rotvec()
+        if self.phase == 4:
             self._held += 1
             self.done = self._held >= self.hold_steps
             self.target = self.target - 0.004 * n
@@ -838,6 +831,8 @@ class TiltExpert:
             :data:`THICK_PINCH`.
         thinnest: boxes thinner than this get :data:`THINNEST_PINCH` instead.
         push_standoff: passed to :class:`PushToWall` as ``standoff``.
+        push_kwargs: more :class:`PushToWall` arguments (e.g. ``{"low_below": 0.0}``: every box
+            pushed at its thickness's height).
         max_retries: how often a box not upright after the tilt is pushed and tilted again.
 
     Example:
@@ -865,6 +860,7 @@ class TiltExpert:
         thin: float = 0.036,
         thinnest: float = 0.025,
         push_standoff: float = 0.03,
+        push_kwargs: dict | None = None,
         max_retries: int = 1,
     ) -> None:
         if mode != "proficient":
@@ -877,6 +873,7 @@ class TiltExpert:
         self.pinch_kwargs = dict(pinch_kwargs or {})
         self.thin, self.thinnest = float(thin), float(thinnest)
         self.push_standoff = float(push_standoff)
+        self.push_kwargs = dict(push_kwargs or {})
         self.max_retries = int(max_retries)
         self.phase: list[int] = []
         self.retries = 0
@@ -914,7 +911,8 @@ class TiltExpert:
         return bool(self.phase) and self.phase[-1] >= TILT_PHASES.index("close")
 
     def _new_push(self, env) -> PushToWall:
-        return PushToWall(env, max_push_steps=self.max_push_steps, standoff=self.push_standoff)
+        kwargs = {"max_push_steps": self.max_push_steps, "standoff": self.push_standoff}
+        return PushToWall(env, **{**kwargs, **self.push_kwargs})
 
     def reset(self, env, episode_seed: int | None = None) -> None:
         """Start a new episode on ``env`` (already reset).
@@ -971,8 +969,12 @@ class TiltExpert:
                     self._last = self._last if self._last is not None else self.tilt.act()
                     return self._last.copy()
                 thick = 2 * half[2]  # keep the upper finger off the wall
-                preset = THINNEST_PINCH if thick < self.thinnest else (
-                    THIN_PINCH if thick < self.thin else THICK_PINCH)  # fmt: skip
+                if thick < self.thinnest:
+                    preset = THINNEST_PINCH
+                elif thick < self.thin:
+                    preset = THIN_PINCH
+                else:
+                    preset = THICK_PINCH
                 kwargs = {**preset, **self.pinch_kwargs}
                 self.pinch = PinchLift(env, self.tilt.target, self.tilt.rotvec, **kwargs)
             action = self.pinch.act()
