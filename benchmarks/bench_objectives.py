@@ -17,7 +17,14 @@ Measures, in one run on this machine (CPU):
    per mode keeps them apart.) The warm-up steps allocate AdamW's state, so the
    delta is the step's activations and gradients — what the two modes differ in;
 3. the full HDP step (Guider + twin Critic + Actor losses, one AdamW step each,
-   SoftUpdate) vs a plain diffusion-BC step of the same Actor (η = 0, no critic).
+   SoftUpdate) vs a plain diffusion-BC step of the same Actor (η = 0, no critic), for
+   the 3-D setting at ``--points`` (256) and at the paper's 1024 points per cloud
+   (``--paper-points``, its task table), and for Push-T;
+4. the FLOPs of both steps (torch's matmul/convolution formulas) and the floor any
+   exact implementation of the paper's networks has: the HDP step runs everything the
+   BC step runs plus five more PointNets over the whole cloud (the Guider's, the two
+   critics' on O_t and the two target critics' on O_{t+T_r}); a max-pool's exact value
+   needs every point through the shared MLP, so HDP/BC ≥ (F_BC + 5·F_PointNet) / F_BC.
 
 Writes a markdown table to ``benchmarks/results/objectives.md``.
 
@@ -44,9 +51,17 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_hdp.modules import Actor, Critic, Guider
+from torchrl_hdp.nets import PointNetEncoder
 from torchrl_hdp.objectives import HDPActorLoss, HDPCriticLoss, HDPLoss
 
+try:
+    from benchmarks.common import count_flops
+except ImportError:  # run as a script: benchmarks/ itself is on sys.path
+    from common import count_flops
+
 T_O, T_P, T_R, K = 2, 16, 8, 10
+#: PointNets over the whole cloud that an HDP step runs beyond the BC step's (see item 4)
+EXTRA_POINTNETS = 5
 # the paper's two observation settings: 3-D tasks (13-D proprio + object point cloud,
 # 10-D actions, 2 fingers) and Push-T (20-D keypoint state, 2-D actions, 1 finger)
 TASKS = {"3d": {"obs": 13, "act": 10, "con": 8, "pc": True},
@@ -192,6 +207,26 @@ def _stats(num: list[float], den: list[float]) -> tuple[float, float, float]:
     return statistics.median(ratios), min(ratios), max(ratios)
 
 
+def _flops(batch: int, n_points: int) -> dict[str, float]:
+    """FLOPs of one BC and one HDP step, and the floor of HDP/BC for exact PointNets."""
+    td = make_batch(batch, n_points)
+    out: dict[str, float] = {}
+    for mode in ("bc", "hdp"):
+        step = _make(mode)
+        step(td)  # lazy state (optimiser, caches) outside the count
+        out[mode] = count_flops(lambda step=step: step(td))
+    out["ratio"] = out["hdp"] / out["bc"]
+    if TASK["pc"]:
+        mlp = PointNetEncoder(in_channels=3 * T_O).point_mlp
+        with torch.no_grad():
+            points = td["point_cloud"].transpose(1, 2).flatten(-2)  # (B, N, 3 T_o)
+            out["pointnet"] = count_flops(lambda: mlp(points))
+        out["floor"] = (out["bc"] + EXTRA_POINTNETS * out["pointnet"]) / out["bc"]
+    else:  # Push-T: no point cloud, the extra networks are small MLPs
+        out["pointnet"], out["floor"] = 0.0, 1.0
+    return out
+
+
 def _floor(batch: int, n_points: int, repeats: int) -> dict[str, float]:
     """Time the pieces the HDP step adds, as fractions of one diffusion-BC step (no optimiser)."""
     torch.manual_seed(0)
@@ -227,6 +262,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--points", type=int, default=256, help="points per object cloud")
+    p.add_argument("--paper-points", type=int, default=1024,
+                   help="a second 3-D row at the paper's points per cloud (0: skip it)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--out", default=str(Path(__file__).parent / "results" / "objectives.md"))
     p.add_argument("--actor-dims", type=int, nargs="+", default=None,
@@ -249,14 +286,17 @@ def main() -> None:
     t_one, t_it = time_pair(one, it, td, args.repeats)
     del one, it
     hdp_rows: dict[str, dict] = {}
-    for task in ("3d", "pusht"):
-        TASK.update(TASKS[task])
-        td = make_batch(args.batch, args.points)
+    settings = [("3d", args.points), ("3d_paper", args.paper_points), ("pusht", args.points)]
+    for name, n_points in settings:
+        if not n_points or (name == "3d_paper" and n_points == args.points):
+            continue
+        TASK.update(TASKS[name.removesuffix("_paper")])
+        td = make_batch(args.batch, n_points)
         bc, hdp = _make("bc"), _make("hdp")
         t_bc, t_hdp = time_pair(bc, hdp, td, args.repeats)
         del bc, hdp
-        hdp_rows[task] = {"t_bc": t_bc, "t_hdp": t_hdp,
-                          "floor": _floor(args.batch, args.points, args.repeats)}
+        hdp_rows[name] = {"t_bc": t_bc, "t_hdp": t_hdp, "flops": _flops(args.batch, n_points),
+                          "floor": _floor(args.batch, n_points, args.repeats)}
     TASK.update(TASKS["3d"])
 
     mem = {}
@@ -277,6 +317,7 @@ def main() -> None:
     med = statistics.median
     cmd = "python " + " ".join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]])
     names = {"3d": f"3-D (point cloud {args.points} pts, 2 fingers)",
+             "3d_paper": f"3-D (point cloud {args.paper_points} pts, the paper's, 2 fingers)",
              "pusht": "Push-T (low-dim state, 1 finger)"}
     lines = [
         "# HDP objectives benchmark", "",
@@ -300,15 +341,31 @@ def main() -> None:
         f"| 24 % | ≥ 30 % | {'yes' if saving >= 0.3 else 'no'} |", "",
         "Full HDP step (Guider + twin Critic + Actor with the Q term, one optimiser step, "
         "SoftUpdate) over a plain diffusion-BC step of the same Actor (η = 0, no Guider, no "
-        "critic), each network at the paper's size:", "",
-        "| task | plain diffusion BC s | full HDP step s | HDP/BC (median / min / max) | target "
-        "| met |", "|---|---|---|---|---|---|",
+        "critic), each network at the paper's size. FLOPs: torch's matmul/convolution "
+        "count of one step; floor: the FLOP ratio of the BC step plus the "
+        f"{EXTRA_POINTNETS} PointNets over the whole cloud that HDP adds (docstring, item 4):",
+        "", "| task | plain diffusion BC s | full HDP step s | HDP/BC time (median / min / "
+        "max) | HDP/BC FLOPs (BC / HDP GFLOP) | FLOP floor | target | met |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for task, row in hdp_rows.items():
-        r = _stats(row["t_hdp"], row["t_bc"])
+        r, fl = _stats(row["t_hdp"], row["t_bc"]), row["flops"]
         lines.append(f"| {names[task]} | {med(row['t_bc']):.3f} | {med(row['t_hdp']):.3f} | "
-                     f"{r[0]:.2f} / {r[1]:.2f} / {r[2]:.2f} | ≤ 1.3× | "
-                     f"{'yes' if r[0] <= 1.3 else 'no'} |")
+                     f"{r[0]:.2f} / {r[1]:.2f} / {r[2]:.2f} | {fl['ratio']:.2f} "
+                     f"({fl['bc'] / 1e9:.1f} / {fl['hdp'] / 1e9:.1f}) | {fl['floor']:.2f} | "
+                     f"≤ 1.3× | {'yes' if r[0] <= 1.3 else 'no'} |")
+    time_floors = {}  # the FLOP floor in time, at this run's time per FLOP of the extra work
+    for task, row in hdp_rows.items():
+        fl = row["flops"]
+        if fl["floor"] > 1:
+            per_flop = (_stats(row["t_hdp"], row["t_bc"])[0] - 1) / (fl["ratio"] - 1)
+            time_floors[names[task]] = 1 + per_flop * (fl["floor"] - 1)
+    if time_floors:
+        lines += ["", "The floor counts arithmetic, not time: the PointNets' wide matmuls can run "
+                  "at a different FLOP rate from the UNet's convolutions. Scaled by this run's "
+                  "own time per FLOP of the extra work ((time ratio − 1) / (FLOP ratio − 1)), "
+                  "the floor in time is " + "; ".join(
+                      f"{v:.2f}× for {k}" for k, v in time_floors.items()) + "."]
     lines += ["", "Where the extra time goes (forward + backward, no optimiser, as a fraction "
               "of one diffusion-BC forward + backward; medians):", "",
               "| task | Guider loss | Critic loss (twins + twin targets) | one observation "
@@ -320,8 +377,11 @@ def main() -> None:
     lines += ["", "Raw: " + json.dumps({"t_oneshot": t_one, "t_iterative": t_it,
                                          "hdp": hdp_rows, "mem": mem})]
     text = "\n".join(lines) + "\n"
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")  # atomic: a killed run leaves the last table intact
+    tmp.write_text(text)
+    os.replace(tmp, out)
     print(text)
 
 

@@ -67,3 +67,36 @@ def write_result(name: str, markdown: str) -> Path:
 def fmt(t: tuple[float, ...]) -> str:
     """'median (min–max)' in ms."""
     return f"{t[0]:.1f} ({t[1]:.1f}–{t[2]:.1f})"
+
+
+def count_flops(fn: Callable[[], object]) -> int:
+    """Matmul/convolution FLOPs of one ``fn()`` call, forward and backward, as torch counts them.
+
+    Uses torch's own per-op formulas (``torch.utils.flop_counter.flop_registry``) under a
+    dispatch mode. ``FlopCounterMode`` itself cannot count a TorchRL loss: its module
+    tracker looks every submodule up in a weak set, and a loss's ``TensorDictParams`` (an
+    nn.Module that is a TensorDict) raises on that ("Converting a tensordict to boolean
+    value is not permitted").
+    """
+    from torch.utils._python_dispatch import TorchDispatchMode
+    from torch.utils._pytree import tree_map
+    from torch.utils.flop_counter import flop_registry
+
+    def shape(x: object) -> object:
+        return x.shape if isinstance(x, torch.Tensor) else x
+
+    class _Count(TorchDispatchMode):
+        total = 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            kwargs = kwargs or {}
+            out = func(*args, **kwargs)
+            formula = flop_registry.get(func._overloadpacket)
+            if formula is not None:
+                self.total += formula(*tree_map(shape, args), **tree_map(shape, kwargs),
+                                      out_val=tree_map(shape, out))
+            return out
+
+    with _Count() as mode:
+        fn()
+    return int(mode.total)

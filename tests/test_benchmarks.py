@@ -36,8 +36,29 @@ def test_bench_objectives_quick(tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     text = out_md.read_text()
     rows = [r for r in text.splitlines() if r.startswith("| 3-D") or r.startswith("| Push-T")]
-    assert len(rows) == 4  # HDP/BC and the cost breakdown, for both tasks
+    assert len(rows) == 6  # HDP/BC and the cost breakdown: 3-D at 8 and 1024 points, Push-T
     assert float(text.split("iterative/oneshot ")[1].split()[0]) > 0
+    for row in rows[:3]:  # the FLOP ratio of our step can't beat the floor every exact one has
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        flop_ratio, floor = float(cells[4].split()[0]), float(cells[5])
+        assert flop_ratio >= floor >= 1.0
+        assert (floor > 1.0) == row.startswith("| 3-D")
+
+
+def test_count_flops_matches_hand_count():
+    """Linear forward + backward: 2·m·k·n for the product, twice that for the two gradients."""
+    import torch
+
+    from benchmarks.common import count_flops
+
+    x = torch.randn(64, 32, requires_grad=True)
+    w = torch.randn(16, 32, requires_grad=True)
+    assert count_flops(lambda: torch.nn.functional.linear(x, w).sum().backward()) == (
+        3 * 2 * 64 * 32 * 16)
+    conv = torch.nn.Conv1d(4, 8, kernel_size=3, bias=False)  # 2·C_out·C_in·k per output step
+    y = torch.randn(2, 4, 10)
+    with torch.no_grad():
+        assert count_flops(lambda: conv(y)) == 2 * 8 * 4 * 3 * 2 * 8
 
 
 def test_bench_eval_quick():

@@ -360,3 +360,42 @@ def test_pointnet_hdp_chunked_pass_spans_chunks():
     got = torch.autograd.grad((enc(x) * g).sum(), list(enc.parameters()))
     for a, b in zip(got, ref):
         torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_pointnet_hdp_winner_path_equals_both_other_paths():
+    """Training path: the graph-free path's values bit for bit, the argmax path's gradients."""
+    torch.manual_seed(4)
+    enc = PointNetEncoder(6)  # the paper's widths, float32: c_L = 256 > N, many shared winners
+    x = cloud(B=5, N=40)
+    g = torch.randn(5, 256)
+    out = enc(x)
+    assert out.requires_grad
+    with torch.no_grad():
+        assert torch.equal(out, enc(x))
+    got = torch.autograd.grad((out * g).sum(), list(enc.parameters()))
+    ref = torch.autograd.grad((enc._max_pool_through_argmax(x) * g).sum(), list(enc.parameters()))
+    for a, b in zip(got, ref):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_pointnet_hdp_gradients_with_duplicate_points_and_one_point():
+    """Ties between identical points: the weights' gradient is still the dense one; N = 1 too."""
+    torch.manual_seed(5)
+    enc = PointNetEncoder(6, channels=(8, 16, 32)).double()
+    x = cloud(B=3, N=20).double()
+    x = torch.cat([x, x[:, :7]], dim=1)  # 7 points twice: amax splits, the winner path picks one
+    for pts in (x, x[:, :1]):
+        g = torch.randn(3, 32, dtype=torch.float64)
+        ref = torch.autograd.grad((_dense_reference(enc, pts) * g).sum(), list(enc.parameters()))
+        got = torch.autograd.grad((enc(pts) * g).sum(), list(enc.parameters()))
+        for a, b in zip(got, ref):
+            torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_pointnet_hdp_second_derivative_raises():
+    """The winner path's backward is not differentiable: asking for it fails loudly."""
+    enc = PointNetEncoder(6, channels=(8, 16))
+    x = cloud(B=2, N=10).requires_grad_(True)
+    (gx,) = torch.autograd.grad(enc(x).square().sum(), x, create_graph=True)
+    with pytest.raises(RuntimeError):
+        gx.sum().backward()

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+from torch.autograd.function import once_differentiable
 
 __all__ = [
     "PointNetEncoder",
@@ -120,12 +121,19 @@ class PointNetEncoder(nn.Module):
             with torch.no_grad():
                 # symmetric max-pool: point order is irrelevant; the last bias is per channel,
                 # so max(x + b) = max(x) + b (rounding is monotonic: equal in float too)
-                pooled = self._pool_without_bias(points, indices=False) + self.point_mlp[-1].bias
+                pooled = self._pool_without_bias(points)[0] + self.point_mlp[-1].bias
             return self.proj(pooled)
-        return self.proj(self._max_pool_through_argmax(points))
+        if _functorch_active() or torch.compiler.is_compiling():
+            # vmap/grad transforms and compiled graphs cannot take the custom backward (or
+            # the data-dependent number of winners): autograd through the winners instead
+            return self.proj(self._max_pool_through_argmax(points))
+        return self.proj(self._max_pool_through_winners(points))
 
-    def _pool_without_bias(self, points: Tensor, indices: bool) -> Tensor:
-        """(B, c_L) channel maxima (or their point indices) of the last layer before its bias.
+    def _pool_without_bias(
+        self, points: Tensor, indices: bool = False
+    ) -> tuple[Tensor, Tensor | None]:
+        """(B, c_L) channel maxima of the last layer before its bias, and (``indices``) their
+        point indices.
 
         No graph. The same MLP on every point; ReLUs in place and the last bias left out
         (it cannot change a channel's max or argmax): ~10 % of the dense pass. Runs on
@@ -135,34 +143,114 @@ class PointNetEncoder(nn.Module):
         """
         linears = self.point_mlp[::2]
         n = points.shape[-2]
-        outs = []
+        values, winners = [], []
         for chunk in points.split(max(1, POOL_CHUNK_ROWS // n), dim=-3):
             h = chunk
             for layer in linears[:-1]:
                 h = F.linear(h, layer.weight, layer.bias).relu_()
             h = F.linear(h, linears[-1].weight)
-            outs.append(h.max(dim=-2).indices if indices else h.amax(dim=-2))
-        return outs[0] if len(outs) == 1 else torch.cat(outs, dim=-2)
+            if indices:  # max with indices: ~10x amax's time (not vectorised), ~15 % of a pass
+                best = h.max(dim=-2)
+                values.append(best.values)
+                winners.append(best.indices)
+            else:
+                values.append(h.amax(dim=-2))
+        if len(values) == 1:
+            return values[0], winners[0] if indices else None
+        return torch.cat(values, dim=-2), torch.cat(winners, dim=-2) if indices else None
 
-    def _max_pool_through_argmax(self, points: Tensor) -> Tensor:
-        """The same max-pooled feature, with a graph through the winning points only.
+    def _max_pool_through_winners(self, points: Tensor) -> Tensor:
+        """The max-pooled feature, with a graph through each cloud's distinct winning points.
 
         The max-pool's gradient reaches only the point that wins each channel, so
-        autograd through all N points spends most of the backward on zeros (the
-        last, widest layer is ~80 % of the FLOPs). Instead: find the winners
-        without a graph, re-run the lower layers on the c_L winning rows with a
-        graph, and take channel d of winner d (an elementwise product with the last
-        weight, summed: the einsum form's backward ran as a strided batch-c_L ``bmm``,
-        and a PointNet forward + backward at B = N = 256 took 578 instead of 490 ms).
-        Values equal the dense max; gradients equal autograd's except at exact
-        ties (amax splits those evenly, this gives them to one point).
+        autograd through all N points spends most of the backward on zeros (the last,
+        widest layer is ~80 % of the FLOPs). The values come from the graph-free pass
+        (so they equal the dense max exactly); the lower layers re-run with a graph on
+        the U distinct winners of each cloud (U <= c_L, typically N/5-N/2), and the last
+        layer's backward is two weighted gathers (:class:`_WinnerMaxPool`). A PointNet
+        forward + backward at B = N = 256: 0.26 s, against 0.42 s for autograd through
+        all c_L winning rows (:meth:`_max_pool_through_argmax`) on the 2-core dev machine.
         """
         last, lower = self.point_mlp[-1], self.point_mlp[:-1]
-        with torch.no_grad():  # max's indices: one pass, half the time of argmax over dim 1
-            winner = self._pool_without_bias(points, indices=True)  # (B, c_L)
+        batch, n, channels = points.shape
+        with torch.no_grad():
+            values, winner = self._pool_without_bias(points, indices=True)  # (B, c_L) each
+            won = torch.zeros(batch, n, dtype=torch.bool, device=points.device)
+            won.scatter_(1, winner, True)
+            n_distinct = int(won.sum(1).max())
+            # each cloud's winners first (in point order), padded with losers to U rows
+            rows = won.to(torch.uint8).argsort(dim=1, descending=True, stable=True)
+            rows = rows[:, :n_distinct]
+            slot = (won.cumsum(1) - 1).gather(1, winner)  # channel d's winner's row in rows
+        points = points.gather(1, rows.unsqueeze(-1).expand(batch, n_distinct, channels))
+        return _WinnerMaxPool.apply(lower(points), last.weight, last.bias, slot, values)
+
+    def _max_pool_through_argmax(self, points: Tensor) -> Tensor:
+        """The same max-pooled feature, with autograd through every channel's winning point.
+
+        For torch.vmap / torch.func transforms and compiled graphs, where
+        :meth:`_max_pool_through_winners` cannot run. Finds the winners without a
+        graph, re-runs the lower layers on the c_L winning rows with a graph, and takes
+        channel d of winner d (an elementwise product with the last weight, summed: the
+        einsum form's backward ran as a strided batch-c_L ``bmm``). Values equal the
+        dense max up to rounding; gradients equal autograd's except at exact ties (amax
+        splits those evenly, this gives them to one point).
+        """
+        last, lower = self.point_mlp[-1], self.point_mlp[:-1]
+        with torch.no_grad():
+            winner = self._pool_without_bias(points, indices=True)[1]  # (B, c_L)
         rows = points.gather(-2, winner.unsqueeze(-1).expand(*winner.shape, points.shape[-1]))
         hidden = lower(rows)  # (B, c_L, c_{L-1}): row d is channel d's winning point
         return (hidden * last.weight).sum(-1) + last.bias
+
+
+def _functorch_active() -> bool:
+    """Whether a torch.func transform (vmap, grad, ...) is running."""
+    try:
+        from torch._C._functorch import maybe_current_level
+    except ImportError:  # pragma: no cover - private API moved: take the transform-safe path
+        return True
+    return maybe_current_level() is not None
+
+
+class _WinnerMaxPool(torch.autograd.Function):
+    """Last layer + max-pool of :class:`PointNetEncoder` from precomputed maxima.
+
+    Forward: ``values + bias``. Backward, with ``g = dL/dpooled`` (B, c_L) and
+    ``hidden`` (B, U, c_{L-1}) the lower layers' output on each cloud's distinct
+    winners: ``dW[d] = sum_b g[b, d] hidden[b, slot[b, d]]`` and ``dhidden[b, u] =
+    sum_{d: slot[b, d] = u} g[b, d] W[d]`` - both ``embedding_bag`` weighted sums, so
+    neither the (B, c_L, c_{L-1}) rows of the dense formula nor the zeros of the
+    one-hot (B, U, c_L) gradient are formed.
+    """
+
+    @staticmethod
+    def forward(ctx, hidden: Tensor, weight: Tensor, bias: Tensor, slot: Tensor,
+                values: Tensor) -> Tensor:
+        ctx.save_for_backward(hidden, weight, slot)
+        return values + bias
+
+    @staticmethod
+    @once_differentiable  # no double backward: a second derivative raises instead of lying
+    def backward(ctx, grad: Tensor):
+        hidden, weight, slot = ctx.saved_tensors
+        batch, n_rows, width = hidden.shape
+        n_out = weight.shape[0]
+        grad = grad.contiguous()
+        # the winning row of every (cloud, channel) in the flattened (B * U, c_{L-1}) hidden
+        row = slot + torch.arange(batch, device=slot.device).unsqueeze(1) * n_rows
+        grad_weight = F.embedding_bag(  # one bag per channel: its B winners, weighted by g
+            row.t().reshape(-1), hidden.reshape(batch * n_rows, width),
+            torch.arange(n_out, device=row.device) * batch, mode="sum",
+            per_sample_weights=grad.t().reshape(-1).to(hidden.dtype))
+        flat = row.reshape(-1)
+        order = flat.argsort()
+        counts = torch.bincount(flat, minlength=batch * n_rows)
+        grad_hidden = F.embedding_bag(  # one bag per hidden row: the channels it won
+            order % n_out, weight, torch.cumsum(counts, 0) - counts, mode="sum",
+            per_sample_weights=grad.reshape(-1)[order].to(weight.dtype))
+        return (grad_hidden.view(batch, n_rows, width), grad_weight, grad.sum(0),
+                None, None)
 
 
 def _shared_mlp(
