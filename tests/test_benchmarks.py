@@ -45,6 +45,18 @@ def test_bench_objectives_quick(tmp_path):
         assert (floor > 1.0) == row.startswith("| 3-D")
 
 
+def test_bench_pointnet_quick():
+    """All three training paths run and give the dense gradients (relative error < 1e-4)."""
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_pointnet.py"),
+                          "--quick"], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    rows = {line for line in out.stdout.splitlines() if line.startswith("| 8 × 32 |")}
+    assert len(rows) == 3
+    for row in rows:
+        assert float(row.strip("|").split("|")[-2]) < 1e-4
+
+
 def test_count_flops_matches_hand_count():
     """Linear forward + backward: 2·m·k·n for the product, twice that for the two gradients."""
     import torch

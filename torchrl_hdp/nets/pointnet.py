@@ -168,8 +168,9 @@ class PointNetEncoder(nn.Module):
         (so they equal the dense max exactly); the lower layers re-run with a graph on
         the U distinct winners of each cloud (U <= c_L, typically N/5-N/2), and the last
         layer's backward is two weighted gathers (:class:`_WinnerMaxPool`). A PointNet
-        forward + backward at B = N = 256: 0.26 s, against 0.42 s for autograd through
-        all c_L winning rows (:meth:`_max_pool_through_argmax`) on the 2-core dev machine.
+        forward + backward at B = N = 256 (``benchmarks/bench_pointnet.py``, 2-core dev
+        machine, one thread): 207 ms, against 394 ms for autograd through all c_L winning
+        rows (:meth:`_max_pool_through_argmax`) and 701 ms for autograd through every point.
         """
         last, lower = self.point_mlp[-1], self.point_mlp[:-1]
         batch, n, channels = points.shape
