@@ -52,6 +52,7 @@ train:
   logger: csv
   out_dir: outputs/pusht
   progress: true
+  device: cpu          # cpu, cuda, cuda:N, or auto (a GPU when one is visible)
 eval:
   n_seeds: 50          # test seeds 100000 … 100049
   periodic_seeds: 10
@@ -73,4 +74,5 @@ presets:
     model: {down_dims: [32, 64, 128]}
     train: {pretrain_steps: 2000, actor_steps: 13000, batch_size: 64, lr_actor: 0.0003,
             log_every: 50, ckpt_every: 500, eval_every: 2500, out_dir: outputs/pusht_cpu}
-  paper: {}            # the paper's sizes and steps (a GPU job)
+  paper:               # the paper's sizes and steps (a GPU job: on a GPU when one is visible)
+    train: {device: auto}

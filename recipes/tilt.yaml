@@ -67,6 +67,7 @@ train:
   logger: csv
   out_dir: outputs/tilt_${data.dataset}
   progress: true
+  device: cpu          # cpu, cuda, cuda:N, or auto (a GPU when one is visible)
 eval:
   n_seeds: 50          # test seeds 100000 ... 100049, success rate
   periodic_seeds: 10
@@ -92,4 +93,5 @@ presets:
     train: {pretrain_steps: 1500, actor_steps: 8000, actor_epochs: null, batch_size: 64,
             lr_actor: 0.0003, log_every: 50, ckpt_every: 250, eval_every: 0,
             out_dir: "outputs/tilt_cpu"}
-  paper: {}            # the paper's sizes and steps (a GPU job)
+  paper:               # the paper's sizes and steps (a GPU job: on a GPU when one is visible)
+    train: {device: auto}

@@ -143,3 +143,34 @@ def test_sigkill_then_rerun_resumes_to_the_same_model(tmp_path):
     assert step == 60
     for key, value in ref.items():
         torch.testing.assert_close(resumed[key], value, rtol=0, atol=0, msg=key)
+
+
+def test_train_steps_make_every_tensor_on_their_inputs_device(episodes, tmp_path):
+    """The device contract a GPU run relies on, checked on CPU: with the default device set
+    to 'meta', steps of CPU networks on CPU batches still run, so no tensor of a step (losses,
+    action noise, optimisers, EMAs, target updates) is made on the default device."""
+    trainer = build(episodes, tmp_path)
+    batches = [trainer.rb.sample() for _ in range(8)]  # 4 Guider + Critic, then 4 Actor steps
+    logs = []
+    torch.set_default_device("meta")
+    try:
+        for batch in batches:
+            logs.append(trainer.train_step(batch))
+            trainer.step += 1
+    finally:
+        torch.set_default_device("cpu")
+    assert {"loss_guider", "loss_qvalue"} <= set(logs[0]) and "loss_actor_bc" in logs[-1]
+    assert all(math.isfinite(v) for step in logs for v in step.values())
+    assert all(p.device.type == "cpu" for p in trainer.loss.parameters())
+
+
+def test_device_option(episodes, tmp_path):
+    """'auto' picks a GPU only when one is visible; a device this machine lacks is refused
+    when the config is made, naming the key."""
+    assert build(episodes, tmp_path, device="auto").device == torch.device(
+        "cuda" if torch.cuda.is_available() else "cpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="train.device must be .*'cuda'"):
+            TrainConfig(device="cuda")
+    with pytest.raises(ValueError, match="train.device"):
+        TrainConfig(device="gpu0")

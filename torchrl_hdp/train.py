@@ -33,7 +33,7 @@ from .data import ActionNoise, Normaliser
 from .objectives import HDPLoss
 from .objectives.ema import PowerEMA
 
-__all__ = ["TrainConfig", "Trainer", "cosine_with_warmup", "atomic_save"]
+__all__ = ["TrainConfig", "Trainer", "cosine_with_warmup", "atomic_save", "resolve_device"]
 
 
 @dataclass
@@ -64,17 +64,45 @@ class TrainConfig:
     logger: str = "csv"
     out_dir: str = "outputs/run"
     progress: bool = True
+    device: str = "cpu"
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.schedule not in ("sequential", "joint"):
             raise ValueError(f"schedule must be 'sequential' or 'joint', got {self.schedule!r}")
         self.betas = tuple(self.betas)  # OmegaConf gives lists
+        try:
+            resolve_device(self.device)
+        except (RuntimeError, ValueError) as err:
+            raise ValueError(
+                f"train.device must be 'auto', 'cpu' or an available accelerator such as "
+                f"'cuda' / 'cuda:1', got {self.device!r} ({err})"
+            ) from None
 
     @property
     def total_steps(self) -> int:
         pre = self.pretrain_steps if self.schedule == "sequential" else 0
         return pre + self.actor_steps
+
+
+def resolve_device(name: str) -> torch.device:
+    """``"auto"`` -> ``cuda`` when a GPU is visible, else ``cpu``; any other name as given.
+
+    A device that this machine lacks is an error here rather than at the first step.
+
+    Example:
+        >>> resolve_device("cpu")
+        device(type='cpu')
+    """
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError("CUDA is not available on this machine")
+    if device.type == "cuda" and device.index is not None and (
+            device.index >= torch.cuda.device_count()):
+        raise RuntimeError(f"there are {torch.cuda.device_count()} CUDA devices")
+    return device
 
 
 def cosine_with_warmup(
@@ -126,14 +154,21 @@ def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def _rng_state() -> dict[str, Any]:
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
-            "python": random.getstate()}
+    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
+             "python": random.getstate()}
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
 
 
 def _set_rng_state(state: dict[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
     np.random.set_state(state["numpy"])
     random.setstate(state["python"])
+    cuda = state.get("cuda")
+    # a run resumed on another machine keeps its CPU streams; the GPU's only where it matches
+    if cuda is not None and torch.cuda.is_available() and len(cuda) == torch.cuda.device_count():
+        torch.cuda.set_rng_state_all(cuda)
 
 
 class Trainer:
@@ -148,6 +183,11 @@ class Trainer:
 
     ``eval_fn(trainer, step) -> dict`` runs every ``eval_every`` steps (and at
     the end); its scalars are logged and kept in ``trainer.eval_history``.
+
+    The loss (all its networks and targets) is moved to ``config.device``
+    (``"auto"``: a GPU when one is visible); the replay buffer stays where it
+    is and each sampled batch is moved to the device. Checkpoints load onto
+    whatever device the resuming run uses.
 
     Example:
         >>> # see recipes/pusht.py for a complete run
@@ -171,7 +211,8 @@ class Trainer:
         if loss.guider_loss is None and loss.critic_loss is None and config.pretrain_steps:
             # nothing to pretrain (e.g. Diffusion Policy: no Guider, no Critic)
             config = dataclasses.replace(config, pretrain_steps=0)
-        self.loss = loss
+        self.device = resolve_device(config.device)
+        self.loss = loss.to(self.device)
         self.rb = replay_buffer
         self.cfg = config
         self.normaliser = normaliser
@@ -294,13 +335,15 @@ class Trainer:
         path = self.out_dir / self.checkpoint_name
         if not path.exists():
             return False
-        self.load_state_dict(torch.load(path, weights_only=False))
+        # onto the CPU first: a checkpoint written on a GPU resumes on a CPU-only machine
+        self.load_state_dict(torch.load(path, weights_only=False, map_location="cpu"))
         return True
 
     # ------------------------------------------------------------------ training
     def train_step(self, batch: TensorDictBase) -> dict[str, float]:
         """One gradient step of every network in the current phase; returns the losses."""
         phase = self._phase(self.step)
+        batch = batch.to(self.device)
         logs: dict[str, float] = {}
         losses: dict[str, torch.Tensor] = {}
         if "guider" in phase and self.loss.guider_loss is not None:

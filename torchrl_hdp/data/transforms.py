@@ -244,9 +244,10 @@ class ActionNoise(Transform):
         action = tensordict.get(self.action_key)
         b = tensordict.batch_size[0]
         g = self.generator
-        u = torch.rand(b, generator=g)
+        # drawn on the generator's device (CPU), then moved: the same stream on any device
+        u = torch.rand(b, generator=g, device=g.device)
         level = (u >= self.p_clean).long() + (u >= self.p_clean + self.p_minor).long()
-        z = torch.randn(action.shape, generator=g, dtype=action.dtype)
+        z = torch.randn(action.shape, generator=g, dtype=action.dtype, device=g.device)
         shape = (b,) + (1,) * (action.ndim - 1)
         lv = level.view(shape).to(action.device)
         z = z.to(action.device)

@@ -20,6 +20,8 @@ class EnvPolicy(TensorDictModuleBase):
     values), the planner runs in the normalised space it was trained in, and
     ``action_plan``/``action_chunk`` (and the objective/Guider contacts, and a
     ``prompt`` given in env units) are mapped back to the environment's units.
+    A planner on another device (a GPU) gets its input moved there and its
+    output moved back to the observation's device.
 
     Example:
         >>> import torch
@@ -60,7 +62,9 @@ class EnvPolicy(TensorDictModuleBase):
                 sub.set(k, norm.normalise_observation(sub.get(k)))
             if p.prompt_key in sub.keys():
                 sub.set(p.prompt_key, norm.normalise_contact(sub.get(p.prompt_key)))
-        sub = p(sub)
+        home = sub.get(keys[0]).device
+        device = next(p.parameters()).device
+        sub = p(sub.to(device)).to(home) if device != home else p(sub)
         for k in (p.plan_key, p.chunk_key):
             value = sub.get(k)
             tensordict.set(k, norm.denormalise_action(value) if norm is not None else value)

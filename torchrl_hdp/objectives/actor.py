@@ -343,8 +343,9 @@ class HDPActorLoss(LazyInKeys, LossModule):
             q = self._critic_q(a0_hat, obs, pc, contact, (obs_raw, pc_raw))  # critic frozen
             heads = q.shape[0]
             if heads > 1:  # Diffusion-QL: score with one head, normalise by the other
-                i = int(torch.randint(heads, ()).item())
-                j = (i + 1 + int(torch.randint(heads - 1, ()).item())) % heads
+                # a host-side draw from the CPU generator, whatever the default device
+                i = int(torch.randint(heads, (), device="cpu"))
+                j = (i + 1 + int(torch.randint(heads - 1, (), device="cpu"))) % heads
             else:
                 i = j = 0
             loss_q = -self.eta * q[i] / q[j].abs().mean().detach()  # eq. 45
