@@ -32,6 +32,8 @@ Usage::
 
     python benchmarks/bench_objectives.py                # batch 256, paper sizes
     python benchmarks/bench_objectives.py --batch 32 --repeats 2   # quick check
+    python benchmarks/bench_objectives.py --device cuda             # on a GPU (memory: the
+                                                                    # CUDA allocator's peak)
 """
 
 from __future__ import annotations
@@ -60,6 +62,8 @@ except ImportError:  # run as a script: benchmarks/ itself is on sys.path
     from common import count_flops
 
 T_O, T_P, T_R, K = 2, 16, 8, 10
+#: where the networks and batches live (``--device``)
+DEVICE = torch.device("cpu")
 #: PointNets over the whole cloud that an HDP step runs beyond the BC step's (see item 4)
 EXTRA_POINTNETS = 5
 # the paper's two observation settings: 3-D tasks (13-D proprio + object point cloud,
@@ -81,7 +85,7 @@ def make_batch(batch: int, n_points: int) -> TensorDict:
             prefix["point_cloud"] = r(batch, T_O, n_points, 3)
         return prefix
 
-    return TensorDict(frame({
+    return TensorDict(frame({  # drawn on the CPU (seeded alike everywhere), then moved
         "observation": r(batch, T_O, obs),
         "objective_contact": r(batch, con), "action": r(batch, T_P, act),
         "noise_level": torch.randint(0, 3, (batch,), generator=g),
@@ -89,23 +93,23 @@ def make_batch(batch: int, n_points: int) -> TensorDict:
                        "objective_contact": r(batch, con), "action": r(batch, T_P, act),
                        "reward": torch.zeros(batch, 1),
                        "done": torch.zeros(batch, 1, dtype=torch.bool)}),
-    }), [batch])
+    }), [batch]).to(DEVICE)
 
 
 def make_actor() -> Actor:
     return Actor(TASK["obs"], TASK["act"], TASK["con"], T_O, T_P, point_cloud=TASK["pc"],
                  down_dims=TASK.get("down_dims", (128, 256, 512)), n_res_blocks=1,
-                 num_diffusion_steps=K)
+                 num_diffusion_steps=K).to(DEVICE)
 
 
 def make_critic() -> Critic:
     return Critic(TASK["obs"], TASK["act"], TASK["con"], T_O, T_R, point_cloud=TASK["pc"],
-                  hidden_dims=(512, 256, 128))
+                  hidden_dims=(512, 256, 128)).to(DEVICE)
 
 
 def make_guider() -> Guider:
     return Guider(TASK["obs"], TASK["con"], T_O, point_cloud=TASK["pc"],
-                  hidden_dims=(1024, 512, 256), num_diffusion_steps=100)
+                  hidden_dims=(1024, 512, 256), num_diffusion_steps=100).to(DEVICE)
 
 
 def _adamw(params, lr: float = 1e-4) -> torch.optim.Optimizer:
@@ -158,6 +162,12 @@ def _make(mode: str):
             "bc": lambda: ActorStep(None), "hdp": HDPStep}[mode]()
 
 
+def _sync() -> None:
+    """Wait for the GPU's queued work, so a wall-clock interval covers it."""
+    if DEVICE.type == "cuda":
+        torch.cuda.synchronize(DEVICE)
+
+
 def _rss_mib() -> float:
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
@@ -170,6 +180,15 @@ def mem_worker(mode: str, batch: int, n_points: int) -> dict:
     step, td = _make(mode), make_batch(batch, n_points)
     step(td)  # warm-up: allocates optimiser state and one-off caches
     step(td)
+    if DEVICE.type == "cuda":  # the caching allocator's own count of live tensor bytes
+        _sync()
+        torch.cuda.reset_peak_memory_stats(DEVICE)
+        base = torch.cuda.memory_allocated(DEVICE) / 2**20
+        step(td)
+        _sync()
+        peak_cuda = torch.cuda.max_memory_allocated(DEVICE) / 2**20
+        return {"mode": mode, "base_mib": base, "peak_mib": peak_cuda,
+                "delta_mib": peak_cuda - base}
     ctypes.CDLL("libc.so.6").malloc_trim(0)  # give freed pages back before the baseline
     base = _rss_mib()
     peak = [base]
@@ -193,11 +212,14 @@ def time_pair(a, b, td: TensorDict, repeats: int) -> tuple[list[float], list[flo
         a(td), b(td)
     ta, tb = [], []
     for _ in range(repeats):  # interleaved, so machine load affects both alike
+        _sync()
         t0 = time.perf_counter()
         a(td)
+        _sync()
         ta.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         b(td)
+        _sync()
         tb.append(time.perf_counter() - t0)
     return ta, tb
 
@@ -217,7 +239,7 @@ def _flops(batch: int, n_points: int) -> dict[str, float]:
         out[mode] = count_flops(lambda step=step: step(td))
     out["ratio"] = out["hdp"] / out["bc"]
     if TASK["pc"]:
-        mlp = PointNetEncoder(in_channels=3 * T_O).point_mlp
+        mlp = PointNetEncoder(in_channels=3 * T_O).point_mlp.to(DEVICE)
         with torch.no_grad():
             points = td["point_cloud"].transpose(1, 2).flatten(-2)  # (B, N, 3 T_o)
             out["pointnet"] = count_flops(lambda: mlp(points))
@@ -251,8 +273,10 @@ def _floor(batch: int, n_points: int, repeats: int) -> dict[str, float]:
         f()
     for _ in range(repeats):
         for name, f in fns.items():
+            _sync()
             t0 = time.perf_counter()
             f()
+            _sync()
             times[name].append(time.perf_counter() - t0)
     ref = statistics.median(times["bc"])
     return {k: statistics.median(v) / ref for k, v in times.items() if k != "bc"}
@@ -265,11 +289,18 @@ def main() -> None:
     p.add_argument("--paper-points", type=int, default=1024,
                    help="a second 3-D row at the paper's points per cloud (0: skip it)")
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--out", default=str(Path(__file__).parent / "results" / "objectives.md"))
+    p.add_argument("--out", default=None,
+                   help="default: results/objectives.md (objectives_gpu.md with --device cuda)")
     p.add_argument("--actor-dims", type=int, nargs="+", default=None,
                    help="UNet down dims (default: the paper's 128 256 512)")
+    p.add_argument("--device", default="cpu", help="cpu (default), cuda, cuda:N")
     p.add_argument("--mem-worker", default=None, help=argparse.SUPPRESS)
     args = p.parse_args()
+    global DEVICE
+    DEVICE = torch.device(args.device)
+    if args.out is None:
+        name = "objectives.md" if DEVICE.type == "cpu" else "objectives_gpu.md"
+        args.out = str(Path(__file__).parent / "results" / name)
     if args.actor_dims:
         for setting in TASKS.values():
             setting["down_dims"] = tuple(args.actor_dims)
@@ -303,7 +334,7 @@ def main() -> None:
     for mode in ("oneshot", "iterative"):
         res = subprocess.run(
             [sys.executable, __file__, "--mem-worker", mode, "--batch", str(args.batch),
-             "--points", str(args.points)]
+             "--points", str(args.points), "--device", args.device]
             + (["--actor-dims", *map(str, args.actor_dims)] if args.actor_dims else []),
             capture_output=True, text=True, check=True,
             # a fixed mmap threshold makes glibc map/unmap every large tensor, so the
@@ -323,15 +354,18 @@ def main() -> None:
         "# HDP objectives benchmark", "",
         f"- command: `OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', '')} {cmd}`",
         f"- machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores "
-        f"(shared with other jobs), torch {torch.__version__}, {threads} threads, CPU",
+        f"(shared with other jobs), torch {torch.__version__}, {threads} threads, "
+        + (torch.cuda.get_device_name(DEVICE) if DEVICE.type == "cuda" else "CPU"),
         f"- date: {_dt.datetime.now().isoformat(timespec='minutes')}",
         f"- Actor: paper's 3-D Actor (obs {TASK['obs']}×{T_O} + point cloud {args.points} pts, "
         f"action {TASK['act']}, T_p {T_P}, down dims {TASK.get('down_dims', (128, 256, 512))}, "
         f"1 res block, K = {K}), "
         f"{n_actor / 1e6:.1f} M params; batch {args.batch}; {args.repeats} repeats; "
         "fused AdamW (the Trainer's)",
-        "- memory: peak RSS increase (sampled every 0.5 ms) of one step in a fresh process "
-        "after two warm-up steps (see the script's docstring)", "",
+        ("- memory: the CUDA allocator's peak increase over its live bytes during one step, "
+         "in a fresh process after two warm-up steps" if DEVICE.type == "cuda" else
+         "- memory: peak RSS increase (sampled every 0.5 ms) of one step in a fresh process "
+         "after two warm-up steps (see the script's docstring)"), "",
         "| measurement | oneshot | iterative | ratio (median / min / max) | paper | target | met |",
         "|---|---|---|---|---|---|---|",
         f"| actor step time (s, median) | {med(t_one):.3f} | {med(t_it):.3f} | "

@@ -1,6 +1,7 @@
 """The HDP PointNet's training pass (forward + backward): three ways to get the same gradients.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_pointnet.py
+    python benchmarks/bench_pointnet.py --device cuda     # on a GPU
 
 The paper's encoder (shared per-point layers 64-128-256, max-pool), batch 256, at 256 points
 and at the paper's 1024 points per cloud (its task table), ``loss = (pooled * g).sum()``:
@@ -34,7 +35,9 @@ except ImportError:  # run as a script
 from torchrl_hdp.nets import PointNetEncoder
 
 
-def measure(batch: int, n_points: int, repeats: int) -> dict[str, dict[str, float]]:
+def measure(
+    batch: int, n_points: int, repeats: int, device: str = "cpu"
+) -> dict[str, dict[str, float]]:
     """Per path: ``ms`` (median, min, max) and ``grad_err`` against dense autograd.
 
     Example:
@@ -42,13 +45,17 @@ def measure(batch: int, n_points: int, repeats: int) -> dict[str, dict[str, floa
         True
     """
     torch.manual_seed(0)
-    enc = PointNetEncoder(in_channels=6)
+    enc = PointNetEncoder(in_channels=6).to(device)
     params = list(enc.point_mlp.parameters())
     g = torch.Generator().manual_seed(1)
     # two frames of the same surface points, as the Tilt/robomimic clouds are
     base = torch.rand(batch, n_points, 3, generator=g) * 0.1
     points = torch.cat([base, base + 0.002 * torch.randn(base.shape, generator=g)], dim=-1)
-    weight = torch.randn(batch, 256, generator=g)
+    points, weight = points.to(device), torch.randn(batch, 256, generator=g).to(device)
+
+    def sync() -> None:  # so a wall-clock interval covers a GPU's queued work
+        if points.is_cuda:
+            torch.cuda.synchronize(points.device)
     paths = {
         "dense autograd": lambda: enc.point_mlp(points).amax(dim=1),
         "argmax rows": lambda: enc._max_pool_through_argmax(points),
@@ -67,8 +74,10 @@ def measure(batch: int, n_points: int, repeats: int) -> dict[str, dict[str, floa
         grads(path)
     for _ in range(repeats):
         for name, path in paths.items():
+            sync()
             t0 = time.perf_counter()
             grads(path)
+            sync()
             times[name].append((time.perf_counter() - t0) * 1e3)
     out = {}
     for name, path in paths.items():
@@ -83,10 +92,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sizes, print only")
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--device", default="cpu", help="cpu (default), cuda, cuda:N")
     args = parser.parse_args()
     sizes = [(8, 32)] if args.quick else [(256, 256), (256, 1024)]
     repeats = 1 if args.quick else args.repeats
-    lines = [header("PointNet training pass (forward + backward)"),
+    title = "PointNet training pass (forward + backward)"
+    if args.device != "cpu":
+        title += f" on {torch.cuda.get_device_name(args.device)}"
+    lines = [header(title),
              "The paper's encoder (per-point layers 64-128-256, max-pool), "
              f"{repeats} repeats, interleaved; gradient error = max |Δgrad| / max |grad| "
              "against dense autograd, over the layers' weights and biases; tied channels = "
@@ -96,7 +109,7 @@ def main() -> None:
              "| batch × points | path | ms, median (min–max) | vs dense autograd | "
              "gradient error | tied channels |", "|---|---|---|---|---|---|"]
     for batch, n_points in sizes:
-        res = measure(batch, n_points, repeats)
+        res = measure(batch, n_points, repeats, args.device)
         dense = res["dense autograd"]["ms"][0]
         for name, r in res.items():
             ms = r["ms"]
@@ -108,7 +121,7 @@ def main() -> None:
     if args.quick:
         print(text)
     else:
-        print(write_result("pointnet", text))
+        print(write_result("pointnet" if args.device == "cpu" else "pointnet_gpu", text))
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """The benchmark scripts still run (tiny sizes; they write nothing in quick mode)."""
 
+import math
 import os
 import subprocess
 import sys
@@ -55,6 +56,27 @@ def test_bench_pointnet_quick():
     assert len(rows) == 3
     for row in rows:
         assert float(row.strip("|").split("|")[-2]) < 1e-4
+
+
+def test_gpu_check_quick(tmp_path):
+    """The prepared device check runs end to end at toy size on the CPU: dense gradients,
+    finite losses in both training phases, a score in [0, 1], both files written."""
+    import json
+
+    env = dict(os.environ, OMP_NUM_THREADS="1", RL_WARNINGS="0")
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "gpu_check.py"), "--device",
+                          "cpu", "--quick", "--out", str(tmp_path)],
+                         env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads((tmp_path / "gpu_check.json").read_text())
+    assert "## Short Push-T training run" in (tmp_path / "gpu_check.md").read_text()
+    assert all(r["grad_err"] < 1e-4 for r in res["pointnet"]["8 × 32"].values())
+    assert set(res["planning_ms"]) == {"pusht", "3d"}
+    phases = res["training"]["phases"]
+    assert "loss_guider" in phases["guider+critic"]["last"]
+    assert "loss_actor_bc" in phases["actor"]["last"]
+    assert all(math.isfinite(v) for ph in phases.values() for v in ph["last"].values())
+    assert 0.0 <= res["training"]["eval_score"] <= 1.0
 
 
 def test_count_flops_matches_hand_count():
