@@ -11,7 +11,7 @@ task:
   R: 10.0
   tau_l: 0.02          # m: two object poses are "the same subgoal" within 2 cm ...
   tau_r_deg: 10.0      # ... and 10 degrees
-  tau_f: 0.008         # m: a finger reached its objective contact (the finger radius)
+  tau_f: 0.004         # m: a finger reached its objective contact (the paper: a quarter of the 0.016 m end-effector)
   finger_radius: 0.008 # m; minor action noise is clipped to half of it
   n_fingers: 2
   contact_dim: 8       # [finger_1 xyz, finger_2 xyz, flag_1, flag_2]

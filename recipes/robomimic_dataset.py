@@ -59,7 +59,7 @@ PER_EPISODE_POINTS = ("tilt",)  # tasks whose object changes shape every episode
 N_POINTS = 1024
 # phased-contact thresholds for the 3-D tasks (REFERENCE.md): similarity 2 cm / 10 deg,
 # reach = finger radius 8 mm; T_r = 8, R = 10
-CONTACT = {"T_r": 8, "R": 10.0, "tau_l": 0.02, "tau_r": math.radians(10.0), "tau_f": 0.008}
+CONTACT = {"T_r": 8, "R": 10.0, "tau_l": 0.02, "tau_r": math.radians(10.0), "tau_f": 0.004}
 TASK_T_R = {"tilt": 2}  # the paper's Tilt row: T_r = 2
 
 

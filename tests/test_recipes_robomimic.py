@@ -17,6 +17,17 @@ RECIPE = ROOT / "recipes" / "robomimic.py"
 sys.path.insert(0, str(ROOT / "recipes"))
 
 
+@pytest.mark.parametrize("task", ["can", "square"])
+def test_config_is_the_papers_row(task):
+    """The paper's hyper-parameter table, Can and Square rows: T_o/T_p/T_a/T_r 2/16/8/8,
+    tau_l 0.02 m, tau_r 10 deg, tau_f 0.004 m (a quarter of the 0.016 m end-effector), R 10."""
+    from robomimic import load_config
+
+    t = load_config("cpu", [f"task.name={task}"]).task
+    assert (t.T_o, t.T_p, t.T_a, t.T_r) == (2, 16, 8, 8)
+    assert (t.tau_l, t.tau_r_deg, t.tau_f, t.R) == (0.02, 10.0, 0.004, 10.0)
+
+
 def run(*args, cwd, check=True):
     env = dict(os.environ, OMP_NUM_THREADS="1")
     out = subprocess.run([sys.executable, str(RECIPE), *args], cwd=cwd, env=env,

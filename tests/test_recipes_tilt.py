@@ -69,6 +69,8 @@ def test_tilt_config_is_the_papers_tilt_row():
     cfg = load_config("cpu", [], ROOT / "recipes" / "tilt.yaml", ("tilt",))
     t = cfg.task
     assert (t.name, t.T_o, t.T_p, t.T_a, t.T_r, t.max_steps) == ("tilt", 2, 4, 2, 2, 200)
+    # the paper's hyper-parameter table, Tilt row: tau_l 0.02 m, tau_r 10 deg, tau_f 0.004 m, R 10
+    assert (t.tau_l, t.tau_r_deg, t.tau_f, t.R) == (0.02, 10.0, 0.004, 10.0)
     assert cfg.data.n_demos == 100 and cfg.model.n_points == 64
     assert load_config("paper", [], ROOT / "recipes" / "tilt.yaml", ("tilt",)).data.n_demos == 200
     with pytest.raises(SystemExit, match="unknown task 'can'; valid tasks: \\['tilt'\\]"):
