@@ -399,3 +399,17 @@ def test_pointnet_hdp_second_derivative_raises():
     (gx,) = torch.autograd.grad(enc(x).square().sum(), x, create_graph=True)
     with pytest.raises(RuntimeError):
         gx.sum().backward()
+
+
+def test_pointnet_hdp_only_last_layer_trainable():
+    """Lower layers frozen: the winner path still gives the last layer its dense gradient."""
+    torch.manual_seed(6)
+    enc = PointNetEncoder(6, channels=(8, 16, 32)).double()
+    for layer in enc.point_mlp[:-1]:
+        layer.requires_grad_(False)
+    x = cloud(B=3, N=25).double()
+    last = list(enc.point_mlp[-1].parameters())
+    got = torch.autograd.grad(enc(x).square().sum(), last)
+    ref = torch.autograd.grad(_dense_reference(enc, x).square().sum(), last)
+    for a, b in zip(got, ref):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)

@@ -240,18 +240,22 @@ class _WinnerMaxPool(torch.autograd.Function):
         grad = grad.contiguous()
         # the winning row of every (cloud, channel) in the flattened (B * U, c_{L-1}) hidden
         row = slot + torch.arange(batch, device=slot.device).unsqueeze(1) * n_rows
-        grad_weight = F.embedding_bag(  # one bag per channel: its B winners, weighted by g
-            row.t().reshape(-1), hidden.reshape(batch * n_rows, width),
-            torch.arange(n_out, device=row.device) * batch, mode="sum",
-            per_sample_weights=grad.t().reshape(-1).to(hidden.dtype))
-        flat = row.reshape(-1)
-        order = flat.argsort()
-        counts = torch.bincount(flat, minlength=batch * n_rows)
-        grad_hidden = F.embedding_bag(  # one bag per hidden row: the channels it won
-            order % n_out, weight, torch.cumsum(counts, 0) - counts, mode="sum",
-            per_sample_weights=grad.reshape(-1)[order].to(weight.dtype))
-        return (grad_hidden.view(batch, n_rows, width), grad_weight, grad.sum(0),
-                None, None)
+        grad_hidden = grad_weight = None
+        if ctx.needs_input_grad[1]:
+            grad_weight = F.embedding_bag(  # one bag per channel: its B winners, weighted by g
+                row.t().reshape(-1), hidden.reshape(batch * n_rows, width),
+                torch.arange(n_out, device=row.device) * batch, mode="sum",
+                per_sample_weights=grad.t().reshape(-1).to(hidden.dtype))
+        if ctx.needs_input_grad[0]:
+            flat = row.reshape(-1)
+            order = flat.argsort()
+            counts = torch.bincount(flat, minlength=batch * n_rows)
+            grad_hidden = F.embedding_bag(  # one bag per hidden row: the channels it won
+                order % n_out, weight, torch.cumsum(counts, 0) - counts, mode="sum",
+                per_sample_weights=grad.reshape(-1)[order].to(weight.dtype),
+            ).view(batch, n_rows, width)
+        grad_bias = grad.sum(0) if ctx.needs_input_grad[2] else None
+        return grad_hidden, grad_weight, grad_bias, None, None
 
 
 def _shared_mlp(
