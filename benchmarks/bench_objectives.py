@@ -229,14 +229,10 @@ def _stats(num: list[float], den: list[float]) -> tuple[float, float, float]:
     return statistics.median(ratios), min(ratios), max(ratios)
 
 
-def _flops(batch: int, n_points: int) -> dict[str, float]:
-    """FLOPs of one BC and one HDP step, and the floor of HDP/BC for exact PointNets."""
-    td = make_batch(batch, n_points)
-    out: dict[str, float] = {}
-    for mode in ("bc", "hdp"):
-        step = _make(mode)
-        step(td)  # lazy state (optimiser, caches) outside the count
-        out[mode] = count_flops(lambda step=step: step(td))
+def _flops(bc: ActorStep, hdp: HDPStep, td: TensorDict) -> dict[str, float]:
+    """FLOPs of one BC and one HDP step (already warmed up: optimiser state and caches exist),
+    and the floor of HDP/BC for exact PointNets."""
+    out: dict[str, float] = {"bc": count_flops(lambda: bc(td)), "hdp": count_flops(lambda: hdp(td))}
     out["ratio"] = out["hdp"] / out["bc"]
     if TASK["pc"]:
         mlp = PointNetEncoder(in_channels=3 * T_O).point_mlp.to(DEVICE)
@@ -325,8 +321,9 @@ def main() -> None:
         td = make_batch(args.batch, n_points)
         bc, hdp = _make("bc"), _make("hdp")
         t_bc, t_hdp = time_pair(bc, hdp, td, args.repeats)
+        flops = _flops(bc, hdp, td)  # the timed steps themselves, after their warm-up
         del bc, hdp
-        hdp_rows[name] = {"t_bc": t_bc, "t_hdp": t_hdp, "flops": _flops(args.batch, n_points),
+        hdp_rows[name] = {"t_bc": t_bc, "t_hdp": t_hdp, "flops": flops,
                           "floor": _floor(args.batch, n_points, args.repeats)}
     TASK.update(TASKS["3d"])
 

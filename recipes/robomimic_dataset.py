@@ -57,8 +57,8 @@ from torchrl_hdp.data import load_dataset, load_meta, write_episode, write_meta
 TASK_MAX_STEPS = {"lift": 400, "can": 400, "square": 400, "tilt": 200}
 PER_EPISODE_POINTS = ("tilt",)  # tasks whose object changes shape every episode
 N_POINTS = 1024
-# phased-contact thresholds for the 3-D tasks (REFERENCE.md): similarity 2 cm / 10 deg,
-# reach = finger radius 8 mm; T_r = 8, R = 10
+# phased-contact thresholds for the 3-D tasks (the paper's table): similarity 2 cm / 10 deg,
+# reach tau_f = 4 mm (a quarter of the 16 mm end-effector); T_r = 8, R = 10
 CONTACT = {"T_r": 8, "R": 10.0, "tau_l": 0.02, "tau_r": math.radians(10.0), "tau_f": 0.004}
 TASK_T_R = {"tilt": 2}  # the paper's Tilt row: T_r = 2
 

@@ -106,6 +106,7 @@ PINCH_PHASES = ("release", "reach", "insert", "close", "lift")
 TILT_PHASES = (*PUSH_PHASES, "tilt", "hold", *PINCH_PHASES)
 #: ``expert_phase`` code -> name, as :data:`torchrl_hdp.experts.robosuite.PHASE_NAMES`
 PHASE_NAMES = dict(enumerate(TILT_PHASES))
+_CLOSE = TILT_PHASES.index("close")  # phases from here on grasp the box
 #: :class:`PinchLift` settings for boxes thinner than ``TiltExpert(thin=...)``: shallower, a
 #: narrower opening and the grasp moved 3 mm toward the robot-side face, so that the upper finger
 #: (and its lip) stays off the wall behind the box's 2-3.5 cm top face (measured with the earlier
@@ -908,7 +909,7 @@ class TiltExpert:
             >>> TiltExpert().grasping
             False
         """
-        return bool(self.phase) and self.phase[-1] >= TILT_PHASES.index("close")
+        return bool(self.phase) and self.phase[-1] >= _CLOSE
 
     def _new_push(self, env) -> PushToWall:
         kwargs = {"max_push_steps": self.max_push_steps, "standoff": self.push_standoff}
