@@ -50,14 +50,22 @@ def generate(
         "task": "pusht", "n_demos": n, "data_seed": seed, "imperfect": imperfect,
         "expert": "torchrl_hdp.experts.pusht.PushTExpert", "max_steps": max_steps,
         "keys": list(KEEP), "contact": {"n_fingers": 1, "layout": "[x, y, flag]"},
+        # seeded starts in the reference's order (position, then angle); demos written before
+        # that change have no "reset" entry and started elsewhere
+        "reset": "reference",
     }
     if (root / "meta.json").exists():
         # never mix demos of another task or another generator setting into one folder
         old = load_meta(root)
-        for key in ("task", "data_seed", "imperfect", "max_steps"):
+        for key in ("task", "data_seed", "imperfect", "max_steps", "reset"):
+            if key == "reset" and old.get(key) is None:
+                raise SystemExit(f"{root}: these demos predate the reference's seeded starts "
+                                 f"(meta.json has no 'reset' entry); delete {root} to "
+                                 f"regenerate them, or use another data.root")
             if old.get(key) != meta[key]:
                 raise SystemExit(f"{root}: meta.json names {key}={old.get(key)!r}, this run "
-                                 f"wants {meta[key]!r}; use another data.root")
+                                 f"wants {meta[key]!r}; use another data.root (or delete "
+                                 f"{root} to regenerate it)")
         meta["n_demos"] = max(n, int(old.get("n_demos", 0)))
     write_meta(root, meta)
     missing = [i for i in range(n) if not _episode_dir(root, i).exists()]

@@ -82,6 +82,20 @@ def test_unknown_preset_and_key(tmp_path):
     assert "unknown config key 'train.sed'" in out.stderr and "'seed'" in out.stderr
 
 
+def test_demos_from_before_the_reference_resets_are_refused(tmp_path):
+    from tensordict import TensorDict
+
+    from torchrl_hdp.data import write_episode
+
+    root = tmp_path / "data"
+    meta = {"task": "pusht", "data_seed": 0, "imperfect": False, "max_steps": 16}  # no "reset"
+    ep = TensorDict(observation=torch.zeros(20, 20), action=torch.zeros(20, 2), batch_size=[20])
+    write_episode(root, 0, ep, meta=meta)
+    out = run("preset=smoke", f"data.root={root}", cwd=tmp_path, check=False)
+    assert out.returncode != 0
+    assert "predate the reference's seeded starts" in out.stderr and str(root) in out.stderr
+
+
 def test_dataset_of_another_task_is_refused(tmp_path):
     from tensordict import TensorDict
 
@@ -98,7 +112,7 @@ def test_dataset_of_another_task_is_refused(tmp_path):
     # a folder of Push-T-named data with other dims is refused by shape
     write_episode(root, 0, TensorDict(observation=torch.zeros(20, 13), action=torch.zeros(20, 2),
                                       batch_size=[20]), meta={"task": "pusht", "data_seed": 0,
-                  "imperfect": False, "max_steps": 16}, overwrite=True)
+                  "imperfect": False, "max_steps": 16, "reset": "reference"}, overwrite=True)
     out = run("preset=smoke", f"data.root={root}", "data.n_demos=1", cwd=tmp_path, check=False)
     expected = "episode 0 'observation' has per-step shape (13,), the config expects (20,)"
     assert expected in out.stderr

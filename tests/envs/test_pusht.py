@@ -8,12 +8,13 @@ import math
 import numpy as np
 import pytest
 import torch
+from shapely.geometry import Point
 from tensordict import TensorDict
 from torchrl.envs import ParallelEnv, SerialEnv
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_hdp.envs.pusht import PushTEnv, render_pusht
-from torchrl_hdp.envs.pusht_sim import GOAL_POSE, PushTSim, coverage_of
+from torchrl_hdp.envs.pusht_sim import GOAL_POSE, coverage_of, t_polygon
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
@@ -27,6 +28,12 @@ def _expected_reference_state(seed: int) -> tuple[float, float, float, float, fl
     return float(ax), float(ay), float(bx), float(by), float(th)
 
 
+def _legacy_origin(bx: float, by: float, th: float) -> tuple[float, float]:
+    # The reference places the un-rotated T's origin at (bx, by), so its centre of gravity is at
+    # (bx, by + 45), then turns the body about that point: origin = cog - R(th) (0, 45).
+    return bx + 45.0 * math.sin(th), by + 45.0 - 45.0 * math.cos(th)
+
+
 @pytest.mark.parametrize("seed", range(10))
 def test_reset_matches_reference_initial_state(seed: int) -> None:
     env = PushTEnv()
@@ -35,14 +42,59 @@ def test_reset_matches_reference_initial_state(seed: int) -> None:
     ax, ay, bx, by, th = _expected_reference_state(seed)
     torch.testing.assert_close(td["agent_pos"], torch.tensor([ax, ay]))
     # The reference runs one physics step after placing the state; the block only moves if the
-    # draw overlaps the agent, so compare the pose only when they are apart.
-    sim = PushTSim()
-    sim.reset_to([ax, ay, bx, by, th])
-    if not sim.touched and math.hypot(ax - bx, ay - by) > 140:
+    # draw overlaps the agent or a wall, so compare the pose only when it is clear of both.
+    ox, oy = _legacy_origin(bx, by, th)
+    poly = t_polygon((ox, oy, th))
+    if poly.distance(Point(ax, ay)) > 20.0 and min(poly.bounds) > 10 and max(poly.bounds) < 500:
         torch.testing.assert_close(
-            td["block_pose"], torch.tensor([bx, by, th % (2 * math.pi)]), atol=1e-4, rtol=0
+            td["block_pose"], torch.tensor([ox, oy, th % (2 * math.pi)]), atol=1e-3, rtol=0
         )
     torch.testing.assert_close(td["object_pose"], td["block_pose"])
+
+
+def test_seeded_resets_are_the_reference_s_not_the_drawn_pose() -> None:
+    """Over 20 seeds the block is where the reference's order puts it, and on average ~57 px
+    (90 |sin(theta / 2)|) from the drawn xy, where the other order would put it."""
+    env = PushTEnv(seed=0)
+    moved, checked = [], 0
+    for seed in range(20):
+        td = env.reset()
+        ax, ay, bx, by, th = _expected_reference_state(seed)
+        ox, oy = _legacy_origin(bx, by, th)
+        poly = t_polygon((ox, oy, th))
+        if poly.distance(Point(ax, ay)) > 20.0 and min(poly.bounds) > 10 and max(poly.bounds) < 500:
+            assert td["block_pose"][:2].tolist() == pytest.approx([ox, oy], abs=1e-3)
+            checked += 1
+        moved.append(math.hypot(td["block_pose"][0].item() - bx, td["block_pose"][1].item() - by))
+    assert checked >= 15
+    assert 30.0 < np.mean(moved) < 80.0 and max(moved) <= 90.0 + 1e-3
+
+
+@pytest.mark.parametrize(
+    "th, origin",
+    [(0.0, (250.0, 260.0)), (math.pi / 2, (295.0, 305.0)), (math.pi, (250.0, 350.0)),
+     (-math.pi / 2, (205.0, 305.0))],
+)
+def test_reset_state_conventions(th: float, origin: tuple[float, float]) -> None:
+    """``"pose"`` puts the block exactly at the given pose; ``"reference"`` applies the reference's
+    order, which moves the origin by (45 sin th, 45 (1 - cos th)) — the hand-computed values."""
+    state = [60.0, 60.0, 250.0, 260.0, th]
+    exact = PushTEnv().reset(reset_state=state)
+    assert exact["block_pose"][:2].tolist() == pytest.approx([250.0, 260.0], abs=1e-4)
+    ref = PushTEnv(reset_state_convention="reference").reset(reset_state=state)
+    assert ref["block_pose"][:2].tolist() == pytest.approx(list(origin), abs=1e-4)
+    assert ref["block_pose"][2].item() == pytest.approx(th % (2 * math.pi), abs=1e-5)
+    with pytest.raises(ValueError, match="reset_state_convention"):
+        PushTEnv(reset_state_convention="legacy")
+
+
+def test_reference_convention_validates_the_pose_it_reaches() -> None:
+    # at theta = pi the exact pose's T spans y 310..430; the reference's order moves the origin
+    # to 430 + 90 = 520, outside the walls
+    env = PushTEnv(reset_state_convention="reference")
+    with pytest.raises(ValueError, match="overlaps the walls"):
+        env.reset(reset_state=[60.0, 60.0, 256.0, 430.0, math.pi])
+    PushTEnv().reset(reset_state=[60.0, 60.0, 256.0, 430.0, math.pi])  # the exact pose fits
 
 
 def test_consecutive_resets_follow_seed_sequence() -> None:

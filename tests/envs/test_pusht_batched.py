@@ -1,5 +1,7 @@
 """BatchedPushTEnv: one TorchRL step for N Push-T sims, equal to a SerialEnv of PushTEnvs."""
 
+import math
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -50,8 +52,10 @@ def test_first_observation_is_the_reference_initial_state():
     for i, seed in enumerate(SEEDS):
         ax, ay, bx, by, th = reference_initial_state(seed)
         torch.testing.assert_close(td["agent_pos"][i], torch.tensor([ax, ay], dtype=torch.float32))
+        # the reference's order: position, then the angle about the centre of gravity (0, 45)
+        origin = [bx + 45 * math.sin(th), by + 45 * (1 - math.cos(th))]
         torch.testing.assert_close(td["block_pose"][i, :2],
-                                   torch.tensor([bx, by], dtype=torch.float32))
+                                   torch.tensor(origin, dtype=torch.float32), atol=1e-3, rtol=0)
 
 
 def test_partial_reset_touches_only_the_masked_env():

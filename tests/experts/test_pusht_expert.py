@@ -29,21 +29,22 @@ KEYS = [
 
 
 def test_episode_layout_and_consistency() -> None:
-    ep = PushTExpert(seed=0).run_episode(seed=1, max_steps=40)
+    # seed 2: the first contact comes at step ~13 (before it nothing is chaotic: a free approach)
+    ep = PushTExpert(seed=0).run_episode(seed=2, max_steps=60)
     n = ep.shape[0]
-    assert n == 40
+    assert n == 60
     for key in KEYS:
         assert key in ep.keys(), key
     assert ep["observation"].shape == (n, 20) and ep["keypoints"].shape == (n, 9, 2)
     assert ep["contact_point"].shape == (n, 1, 2) and ep["in_contact"].dtype == torch.bool
-    assert (ep["seed"] == 1).all()
+    assert (ep["seed"] == 2).all()
     # Root entries are the state at t, "next" the state at t + 1.
     torch.testing.assert_close(ep["next", "agent_pos"][:-1], ep["agent_pos"][1:])
     torch.testing.assert_close(ep["reward"], ep["next", "reward"])
     # Contact points are zero exactly when there is no contact.
     no = ~ep["in_contact"][:, 0]
     assert (ep["contact_point"][no] == 0).all()
-    assert ep["next", "in_contact"].any(), "40 steps of pushing without a single contact"
+    assert ep["next", "in_contact"].any(), "60 steps of pushing without a single contact"
 
 
 def test_deterministic_given_seeds() -> None:

@@ -33,11 +33,17 @@ Actions are target positions ``(x, y)`` for the PD controller. Non-finite action
 does not clip; inside the workspace the two agree exactly).
 
 Resetting: ``env.set_seed(s)`` makes the next reset the reference's initial state for seed ``s``
-and the following resets seeds ``s + 1, s + 2, ...``. A reset can instead be given a state, as the
+and the following resets seeds ``s + 1, s + 2, ...``. Seeded resets reproduce the reference
+evaluation's physical initial state (its draws applied in its order: position, then angle; see
+:func:`~torchrl_hdp.envs.pusht_sim.reference_pose`). A reset can instead be given a state, as the
 reference's ``reset_to_state``: a TensorDict entry ``"reset_state"`` (5,) =
 ``[agent_x, agent_y, block_x, block_y, theta]`` (works through ``SerialEnv``/``ParallelEnv``), or
 ``env.reset(reset_state=...)`` on a single env; ``"reset_seed"`` (or ``reset_seed=``) picks a seed.
-A given state is validated and an impossible one raises ``ValueError``.
+How a given state is read is the env's ``reset_state_convention``: ``"pose"`` (default) puts the
+block exactly at the given pose, as an observation or a dataset records it (replaying data);
+``"reference"`` applies it in the reference's order, as gym-pusht's ``reset_to_state`` and Diffusion
+Policy's ``legacy=True`` env do (replaying the reference's reset vectors). The pose a given state
+reaches is validated and an impossible one raises ``ValueError``.
 """
 
 from __future__ import annotations
@@ -57,6 +63,7 @@ from torchrl_hdp.envs.pusht_sim import (
     AGENT_RADIUS,
     GOAL_POSE,
     KEYPOINTS_LOCAL,
+    RESET_CONVENTIONS,
     SUCCESS_THRESHOLD,
     WALL_HI,
     WALL_LO,
@@ -65,6 +72,7 @@ from torchrl_hdp.envs.pusht_sim import (
     PushTSim,
     block_polygons,
     reference_initial_state,
+    reference_pose,
     t_polygon,
 )
 
@@ -104,6 +112,39 @@ def validate_pusht_state(agent_pos: Sequence[float], block_pose: Sequence[float]
         raise ValueError(
             f"impossible Push-T pose: the agent at {(ax, ay)} overlaps the block at {vals[2:]}"
         )
+
+
+def check_reset_convention(convention: str) -> str:
+    """``convention`` if it is one of ``"pose"`` / ``"reference"``, else a ``ValueError``.
+
+    Example:
+        >>> check_reset_convention("reference")
+        'reference'
+    """
+    if convention not in RESET_CONVENTIONS:
+        raise ValueError(
+            f"reset_state_convention must be one of {RESET_CONVENTIONS} ('pose': the block exactly "
+            f"at the given pose; 'reference': the reference's order), got {convention!r}"
+        )
+    return convention
+
+
+def given_reset_state(state: Any, convention: str) -> list[float]:
+    """A given ``reset_state`` as 5 floats, after checking the pose it reaches is possible.
+
+    Example:
+        >>> given_reset_state(torch.tensor([100.0, 100.0, 256.0, 300.0, 0.0]), "pose")
+        [100.0, 100.0, 256.0, 300.0, 0.0]
+    """
+    state = [float(v) for v in torch.as_tensor(state).reshape(-1).tolist()]
+    if len(state) != 5:
+        raise ValueError(
+            f"reset_state must be [agent_x, agent_y, block_x, block_y, theta] (5 numbers), "
+            f"got {len(state)}: {state}"
+        )
+    pose = state[2:] if convention == "pose" else reference_pose(state).tolist()
+    validate_pusht_state(state[:2], pose)
+    return state
 
 
 def observation_arrays(
@@ -278,6 +319,9 @@ class PushTEnv(EnvBase):
         max_steps: steps before ``truncated`` (reference: 300).
         shape_friction: shape friction (reference's effective value: 0, see ``pusht_sim``).
         render_size: default image side of :meth:`render`.
+        reset_state_convention: how a given ``reset_state`` is read: ``"pose"`` (the block exactly
+            at it) or ``"reference"`` (the reference's order); seeded resets are always the
+            reference's.
         device: torch device of the outputs.
 
     Example:
@@ -294,9 +338,11 @@ class PushTEnv(EnvBase):
         max_steps: int = 300,
         shape_friction: float = 0.0,
         render_size: int = WINDOW_SIZE,
+        reset_state_convention: str = "pose",
         device: torch.device | str | None = "cpu",
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size([]))
+        self.reset_state_convention = check_reset_convention(reset_state_convention)
         self.max_steps = int(max_steps)
         self.render_size = int(render_size)
         self.sim = PushTSim(shape_friction=shape_friction)
@@ -366,14 +412,15 @@ class PushTEnv(EnvBase):
             if seed is None and "reset_seed" in tensordict.keys():
                 seed = tensordict.get("reset_seed")
         if state is not None:
-            state = [float(v) for v in torch.as_tensor(state).reshape(-1).tolist()]
-            validate_pusht_state(state[:2], state[2:])
+            state = given_reset_state(state, self.reset_state_convention)
+            convention = self.reset_state_convention
         else:
             if seed is None:
                 seed = self._next_seed
                 self._next_seed += 1
             state = reference_initial_state(int(torch.as_tensor(seed).reshape(-1)[0]))
-        self.sim.reset_to(state)
+            convention = "reference"
+        self.sim.reset_to(state, convention)
         self._ep.step_count = 0
         self._ep.last_action = None
         return self._observe(self.sim.coverage())

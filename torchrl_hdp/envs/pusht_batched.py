@@ -20,7 +20,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
 
-from torchrl_hdp.envs.pusht import PushTEnv, split_observation, validate_pusht_state
+from torchrl_hdp.envs.pusht import PushTEnv, given_reset_state, split_observation
 from torchrl_hdp.envs.pusht_sim import (
     KEYPOINTS_LOCAL,
     SUCCESS_THRESHOLD,
@@ -85,6 +85,7 @@ class BatchedPushTEnv(EnvBase):
         seeds: one seed per sub-env (their number is the batch size).
         max_steps: steps before ``truncated`` (reference: 300).
         shape_friction: shape friction (see ``pusht_sim``).
+        reset_state_convention: how a given ``"reset_state"`` is read (see ``PushTEnv``).
 
     Example:
         >>> env = BatchedPushTEnv([0, 1, 2])
@@ -94,7 +95,12 @@ class BatchedPushTEnv(EnvBase):
     """
 
     def __init__(
-        self, seeds: Sequence[int], *, max_steps: int = 300, shape_friction: float = 0.0
+        self,
+        seeds: Sequence[int],
+        *,
+        max_steps: int = 300,
+        shape_friction: float = 0.0,
+        reset_state_convention: str = "pose",
     ) -> None:
         seeds = [int(s) for s in seeds]
         if not seeds:
@@ -103,8 +109,15 @@ class BatchedPushTEnv(EnvBase):
         super().__init__(device="cpu", batch_size=torch.Size([n]))
         # sub-envs own the simulations and the per-episode counters; their specs are
         # ours without the batch dimension
-        self.envs = [PushTEnv(seed=s, max_steps=max_steps, shape_friction=shape_friction)
-                     for s in seeds]
+        self.envs = [
+            PushTEnv(
+                seed=s,
+                max_steps=max_steps,
+                shape_friction=shape_friction,
+                reset_state_convention=reset_state_convention,
+            )
+            for s in seeds
+        ]
         self.max_steps = int(max_steps)
         one = self.envs[0]
         self.observation_spec = one.observation_spec.expand(n)
@@ -140,15 +153,15 @@ class BatchedPushTEnv(EnvBase):
             if not mask[i]:
                 continue  # rows of envs not being reset keep their last values
             if states is not None:
-                state = [float(v) for v in states[i]]
-                validate_pusht_state(state[:2], state[2:])
+                convention = env.reset_state_convention
+                state = given_reset_state(states[i], convention)
             else:
                 seed = seeds[i] if seeds is not None else None
                 if seed is None:
                     seed = env._next_seed
                     env._next_seed += 1
-                state = reference_initial_state(int(seed))
-            env.sim.reset_to(state)
+                state, convention = reference_initial_state(int(seed)), "reference"
+            env.sim.reset_to(state, convention)
             env._ep.step_count = 0
             env._ep.last_action = None
         rows = [i for i in range(n) if mask[i]]

@@ -20,9 +20,16 @@ Reference facts reproduced here (see ``shared/REFERENCE.md``):
   ``shape_friction=0.0`` (our default) reproduces that behaviour.
 * Goal pose (256, 256, pi/4); coverage = area(T & goal T) / area(goal T) computed with shapely.
 * Reset: ``np.random.RandomState(seed)`` draws agent x, agent y (``randint(50, 450)``),
-  block x, block y (``randint(100, 400)``), then angle ``randn() * 2 pi - pi``, in that order; the
-  state is applied (angle before position, so the body origin lands exactly on the drawn xy) and
-  one physics step is run, as the reference does.
+  block x, block y (``randint(100, 400)``), then angle ``randn() * 2 pi - pi``, in that order, and
+  applies them as the reference's evaluation does (gym-pusht's ``_set_state``, Diffusion Policy's
+  env with ``legacy=True``): the block's position first, then its angle, which turns the T about
+  its centre of gravity (``T_COG``, (0, 45) in its frame), so the body origin ends
+  :func:`reference_pose` away from the drawn xy; then one physics step is run.
+
+Two readings of a state ``[ax, ay, bx, by, theta]`` (``convention`` of :meth:`PushTSim.reset_to`):
+``"pose"`` places the body origin exactly at ``(bx, by)`` with angle ``theta`` (what an observation
+or a dataset records: use it to replay data), ``"reference"`` applies the reference's order (use it
+for the reference's reset vectors, e.g. ``reference_initial_state(seed)``).
 
 Block pose convention: ``(x, y)`` is the position of the body *origin* (the middle of the bar's
 top edge in the T's frame, local ``(0, 0)``), as in the reference's observation; ``theta`` is the
@@ -101,6 +108,27 @@ def reference_initial_state(seed: int) -> np.ndarray:
         ],
         dtype=np.float64,
     )
+
+
+RESET_CONVENTIONS = ("pose", "reference")
+
+
+def reference_pose(state: Sequence[float]) -> np.ndarray:
+    """The exact block pose ``(x, y, theta)`` the reference reaches from its vector ``state``.
+
+    The reference sets the position ``(bx, by)`` of the un-rotated T (its centre of gravity then at
+    ``(bx, by) + T_COG``) and then the angle, which keeps the centre of gravity where it is. So the
+    origin is ``(bx, by) + T_COG - R(theta) T_COG`` =
+    ``(bx + 45 sin theta, by + 45 (1 - cos theta))``.
+
+    Example:
+        >>> np.round(reference_pose([0, 0, 200, 300, np.pi]), 6).tolist()
+        [200.0, 390.0, 3.141593]
+    """
+    bx, by, th = (float(v) for v in state[2:5])
+    cx, cy = T_COG
+    c, s = math.cos(th), math.sin(th)
+    return np.array([bx + cx - (c * cx - s * cy), by + cy - (s * cx + c * cy), th])
 
 
 def pose_to_world(points: np.ndarray, pose: Sequence[float]) -> np.ndarray:
@@ -277,18 +305,31 @@ class PushTSim:
             self.contact_point = (p.x, p.y)
 
     # ------------------------------------------------------------------ state
-    def reset_to(self, state: Sequence[float]) -> None:
-        """Rebuild the space and apply ``[ax, ay, bx, by, theta]`` as the reference does.
+    def reset_to(self, state: Sequence[float], convention: str = "pose") -> None:
+        """Rebuild the space, apply ``[ax, ay, bx, by, theta]`` and run one physics step.
+
+        ``convention="pose"``: the block's origin lands exactly on ``(bx, by)`` (angle set first);
+        ``"reference"``: position first, then angle, as the reference's reset does (the origin ends
+        at :func:`reference_pose`). See the module docstring.
 
         Example:
             >>> sim = PushTSim(); sim.reset_to([100, 100, 256, 300, 0.5]); sim.block_pose[0]
             256.0
+            >>> sim.reset_to([100, 100, 256, 300, np.pi / 2], "reference")
+            >>> [round(v, 6) for v in sim.block_pose[:2]]
+            [301.0, 345.0]
         """
+        if convention not in RESET_CONVENTIONS:
+            raise ValueError(f"convention must be one of {RESET_CONVENTIONS}, got {convention!r}")
         self._build()
         self.agent.position = (float(state[0]), float(state[1]))
-        # Angle first: setting the angle rotates about the centre of gravity and moves the origin.
-        self.block.angle = float(state[4])
-        self.block.position = (float(state[2]), float(state[3]))
+        # pymunk's angle setter turns the body about its centre of gravity, moving the origin
+        if convention == "pose":
+            self.block.angle = float(state[4])
+            self.block.position = (float(state[2]), float(state[3]))
+        else:
+            self.block.position = (float(state[2]), float(state[3]))
+            self.block.angle = float(state[4])
         self.space.step(DT)  # the reference runs one physics step to let the state take effect
         self.touched = False
         self.contact_point = None
