@@ -13,15 +13,18 @@ import copy
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
+import numpy as np
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_hdp import HDPPolicy
 from torchrl_hdp.data import ActionNoise, Normaliser
+from torchrl_hdp.data.contacts import SENSING, distance_contacts
 from torchrl_hdp.eval import EnvPolicy
 from torchrl_hdp.objectives import HDPLoss
 from torchrl_hdp.train import TrainConfig, Trainer
 
-__all__ = ["load_config", "parse_cli", "make_planner", "make_trainer"]
+__all__ = ["load_config", "parse_cli", "make_planner", "make_trainer", "sense_contacts"]
 
 
 def load_config(yaml_path: str | Path, preset: str, overrides: list[str]) -> DictConfig:
@@ -138,3 +141,37 @@ def make_trainer(
         print(f"resumed from {Path(section['out_dir']) / Trainer.checkpoint_name} "
               f"at step {trainer.step}")
     return trainer
+
+
+def sense_contacts(
+    episodes: list, sensing: str, object_points, *, radius: float, margin: float,
+    quat_order: str = "xyzw",
+) -> list:
+    """The episodes with ``in_contact`` by ``task.contact_sensing`` (``collision`` | ``distance``).
+
+    ``collision`` keeps the simulator's flags; ``distance`` replaces them with the authors' rule
+    (:func:`~torchrl_hdp.data.contacts.distance_contacts`: within ``radius + margin`` of the
+    object's points). ``object_points`` is ``(M, D)``, or one cloud per episode ``(E, M, D)``.
+    The files on disk are not touched.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> ep = TensorDict(fingers=torch.tensor([[[3.0, 0.0]]]), object_pose=torch.zeros(1, 3),
+        ...                 in_contact=torch.zeros(1, 1, dtype=torch.bool), batch_size=[1])
+        >>> out = sense_contacts([ep], "distance", np.array([[1.0, 0.0]]), radius=1.5, margin=0.6)
+        >>> out[0]["in_contact"].tolist()
+        [[True]]
+    """
+    if sensing not in SENSING:
+        raise SystemExit(f"task.contact_sensing must be one of {SENSING}, got {sensing!r}")
+    if sensing == "collision":
+        return episodes
+    points = np.asarray(object_points)
+    out = []
+    for k, ep in enumerate(episodes):
+        cloud = points[k] if points.ndim == 3 else points
+        flags = distance_contacts(ep["fingers"].numpy(), ep["object_pose"].numpy(), cloud,
+                                  radius=radius, margin=margin, quat_order=quat_order)
+        # a new td: the episode may be a view of the dataset's memmap files
+        out.append(ep.exclude("in_contact").set("in_contact", torch.from_numpy(flags)))
+    return out

@@ -34,6 +34,7 @@ from torchrl_hdp.data import (
 )
 from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.envs.pusht_batched import BatchedPushTEnv
+from torchrl_hdp.envs.pusht_sim import t_outline_points
 from torchrl_hdp.eval import EnvPolicy, evaluate, test_seeds, write_json
 from torchrl_hdp.objectives import HDPLoss
 from torchrl_hdp.train import Trainer
@@ -47,7 +48,7 @@ from torchrl_hdp.viz import (
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common  # noqa: E402
-from _common import make_planner, make_trainer, parse_cli  # noqa: E402
+from _common import make_planner, make_trainer, parse_cli, sense_contacts  # noqa: E402
 from pusht_dataset import generate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -79,6 +80,8 @@ def make_data(cfg: DictConfig):
     episodes = generate(d.root, d.n_demos, seed=d.seed, imperfect=d.imperfect,
                         max_steps=t.max_steps)
     check_dataset(episodes, d.root, cfg)
+    episodes = sense_contacts(episodes, t.contact_sensing, t_outline_points(1.0),
+                              radius=t.finger_radius, margin=t.contact_margin)
     normaliser = Normaliser(n_fingers=t.n_fingers, contact_obs_dims=list(t.contact_obs_dims))
     normaliser.fit(episodes)
     labeller = PhasedContacts(T_r=t.T_r, R=t.R, tau_l=t.tau_l, tau_r=math.radians(t.tau_r_deg),

@@ -17,6 +17,8 @@ task:
   finger_radius: 15.0  # px; minor action noise is clipped to half of it
   max_steps: 300
   contact_scheme: phased   # phased | nearest | none (the paper's OC ablation)
+  contact_sensing: collision   # collision (pymunk's, any substep) | distance (the authors':
+  contact_margin: 3.0          # px; within finger_radius + margin of the T's outline)
 data:
   root: outputs/data/pusht
   n_demos: 200

@@ -51,7 +51,7 @@ from torchrl_hdp.train import Trainer
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common  # noqa: E402
-from _common import make_planner, make_trainer, parse_cli  # noqa: E402
+from _common import make_planner, make_trainer, parse_cli, sense_contacts  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 TASKS = ("lift", "can", "square")
@@ -213,6 +213,9 @@ def make_data(cfg: DictConfig):
             obs = torch.cat([obs, ep[t.object_key]], -1)
         episodes.append(ep.select("fingers", "in_contact", "object_pose").set(
             "observation", obs).set("action", ep[t.action_key]))
+    if t.contact_sensing != "collision":  # the whole stored cloud: the rule's resolution
+        episodes = sense_contacts(episodes, t.contact_sensing, load_points(root, n, None),
+                                  radius=t.finger_radius, margin=t.contact_margin)
     normaliser = Normaliser(n_fingers=t.n_fingers, contact_obs_dims=list(t.contact_obs_dims))
     normaliser.fit(episodes)
     labeller = PhasedContacts(T_r=t.T_r, R=t.R, tau_l=t.tau_l, tau_r=math.radians(t.tau_r_deg),
@@ -236,12 +239,13 @@ def make_data(cfg: DictConfig):
     return episodes, rb, normaliser, noise, object_dim
 
 
-def load_points(root: Path, n_episodes: int, n_points: int) -> np.ndarray:
+def load_points(root: Path, n_episodes: int, n_points: int | None) -> np.ndarray:
     """The object-frame cloud of the dataset (N, 3), or one per episode (E, N, 3) for a task
     whose object changes shape (``meta.json``'s ``object_points`` names per-episode files).
 
     The stored points are i.i.d. samples over the surface: the first ``n_points`` are a
-    subsample. A missing file or too few points is an error naming the file.
+    subsample (``None``: all of them). A missing file or too few points is an error naming the
+    file.
     """
     from robomimic_dataset import episode_points_path
 
@@ -254,7 +258,7 @@ def load_points(root: Path, n_episodes: int, n_points: int) -> np.ndarray:
             raise SystemExit(f"{f} is missing: the object cloud of "
                              f"{'that episode' if per_episode else 'the dataset'}")
         pts = np.load(f)
-        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < n_points:
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < (n_points or 1):
             raise SystemExit(f"{f} holds points of shape {pts.shape}; model.n_points={n_points} "
                              "needs at least that many (N, 3) rows")
         clouds.append(pts[:n_points])

@@ -24,6 +24,8 @@ task:
                              # model.point_encoder=none (what Diffusion Policy's low-dim reads)
   max_steps: 400       # rollout limit at evaluation (paper: 400)
   contact_scheme: phased     # phased | nearest | none (the paper's OC ablation)
+  contact_sensing: collision # collision (MuJoCo's finger-object contacts) | distance (the
+  contact_margin: 0.01       # authors': m, within finger_radius + margin of the object's cloud)
 data:
   dataset: ph          # ph (proficient demonstrator) | mh (multi-human style)  (shortcut: dataset=mh)
   root: outputs/data/${task.name}_${data.dataset}   # recipes/robomimic_dataset.py's default folder

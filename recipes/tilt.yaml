@@ -27,6 +27,8 @@ task:
   object_key: object_state
   max_steps: 200       # rollout limit at evaluation (paper: 200)
   contact_scheme: phased
+  contact_sensing: collision # collision | distance (the authors' rule, see robomimic.yaml)
+  contact_margin: 0.01
 data:
   dataset: ph          # one demonstrator (the paper's 200 automated demos)
   root: outputs/data/tilt_ph   # recipes/robomimic_dataset.py --task tilt's default folder

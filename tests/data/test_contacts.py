@@ -452,3 +452,68 @@ def test_properties(seed, scheme):
     # C' == C when the object does not move
     still = label(fingers, flags, np.repeat(pose[:1], n, axis=0), scheme=scheme, **thr)
     np.testing.assert_allclose(still.next_objective_contact, still.objective_contact, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- distance sensing
+
+
+def test_distance_contacts_se2_by_hand():
+    from torchrl_hdp.data.contacts import distance_contacts
+
+    # object at (10, 5) turned by 90 degrees: its local point (1, 0) sits at world (10, 6)
+    points = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    pose = np.array([[10.0, 5.0, np.pi / 2]] * 3)
+    fingers = np.array([[[10.0, 8.5]], [[10.0, 8.7]], [[13.0, 6.0]]])  # 2.5, 2.7, 3.0 away
+    flags = distance_contacts(fingers, pose, points, radius=2.0, margin=0.6)
+    assert flags[:, 0].tolist() == [True, False, False]
+    assert distance_contacts(fingers, pose, points, radius=2.0, margin=1.0)[:, 0].tolist() == [
+        True, True, True]
+
+
+def test_distance_contacts_se3_two_fingers_by_hand():
+    from torchrl_hdp.data.contacts import distance_contacts
+
+    # 90 degrees about z (xyzw quaternion): local (1, 0, 0) -> world (0, 1, 1) around (0, 0, 1)
+    q = [0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)]
+    pose = np.array([[0.0, 0.0, 1.0, *q]])
+    fingers = np.array([[[0.0, 1.015, 1.0], [1.0, 0.0, 1.0]]])  # 1.5 cm off; far (1.41 m)
+    flags = distance_contacts(fingers, pose, np.array([[1.0, 0.0, 0.0]]), radius=0.008,
+                              margin=0.01)
+    assert flags.tolist() == [[True, False]]
+    with pytest.raises(ValueError, match="object_points"):
+        distance_contacts(fingers, pose, np.zeros((4, 2)), radius=0.008, margin=0.01)
+
+
+def test_distance_rule_on_a_hand_built_pusht_episode():
+    """The T at (256, y_b, 0): its bar's top edge is the line y = y_b for x in [196, 316]. An agent
+    of radius 15 at y_b - 17 has a 2 px gap (contact with the authors' 3 px margin), at y_b - 19 a
+    4 px gap (none)."""
+    from torchrl_hdp.data.contacts import distance_contacts, label_statistics
+    from torchrl_hdp.envs.pusht_sim import t_outline_points
+
+    # steps 2-3 push the T 5 px a step (+y); the agent then backs off
+    block_y = np.array([256.0, 256.0, 256.0, 261.0, 266.0, 266.0])
+    gap = np.array([41.0, 4.0, 2.0, 2.0, 10.0, 50.0])  # agent surface to the bar's top edge
+    fingers = np.stack([np.full(6, 256.0), block_y - 15.0 - gap], -1)[:, None, :]
+    pose = np.stack([np.full(6, 256.0), block_y, np.zeros(6)], -1)
+    flags = distance_contacts(fingers, pose, t_outline_points(1.0), radius=15.0, margin=3.0)
+    assert flags[:, 0].tolist() == [False, False, True, True, False, False]
+    lab = phased_objective_contacts(fingers, flags, pose, T_r=2, R=10.0, tau_l=3.0,
+                                    tau_r=np.radians(1.0), tau_f=7.5)
+    # steps 0-1 aim at the step-2 contact, 17 px above the origin in the T's frame: (256, 239)
+    assert lab.objective_contact[0].tolist() == pytest.approx([256.0, 239.0, 1.0])
+    stats = label_statistics([flags], [lab])
+    assert stats["contact_fraction"] == pytest.approx(2 / 6)
+
+
+def test_label_statistics_by_hand():
+    from torchrl_hdp.data.contacts import ContactLabels, label_statistics
+
+    # 4 tuples: flagged + reached, flagged + not, unflagged + R (vacuous), unflagged + 0
+    oc = np.array([[1.0, 2.0, 1.0], [1.0, 2.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    reward = np.array([10.0, 0.0, 10.0, 0.0], dtype=np.float32)
+    lab = ContactLabels(oc, oc, reward, reward == 10.0, np.array([0, 2]))
+    touch = np.array([[True], [False], [False], [False]])
+    s = label_statistics([touch], [lab])
+    assert s["contact_fraction"] == 0.25 and s["reward_R_fraction"] == 0.5
+    assert s["vacuous_R_fraction"] == 0.25 and s["phases_per_episode"] == 2.0

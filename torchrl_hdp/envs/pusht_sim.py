@@ -113,6 +113,25 @@ def reference_initial_state(seed: int) -> np.ndarray:
 RESET_CONVENTIONS = ("pose", "reference")
 
 
+def t_outline_points(spacing: float = 1.0) -> np.ndarray:
+    """Points along the T's outline in its own frame, at most ``spacing`` px apart: ``(M, 2)``.
+
+    The Push-T object's point cloud for the authors' distance contact rule (the agent is never
+    inside the T, so the nearest outline point is the nearest point of the T, to ``spacing / 2``).
+
+    Example:
+        >>> pts = t_outline_points(1.0); pts.shape, bool(np.abs(pts).max() <= 120)
+        ((480, 2), True)
+    """
+    if not (spacing > 0 and math.isfinite(spacing)):
+        raise ValueError(f"spacing must be a positive number of px, got {spacing}")
+    out = []
+    for a, b in zip(T_OUTLINE, np.roll(T_OUTLINE, -1, axis=0)):
+        k = max(1, math.ceil(float(np.linalg.norm(b - a)) / spacing))
+        out.append(a + (b - a) * (np.arange(k)[:, None] / k))
+    return np.concatenate(out, axis=0)
+
+
 def reference_pose(state: Sequence[float]) -> np.ndarray:
     """The exact block pose ``(x, y, theta)`` the reference reaches from its vector ``state``.
 
