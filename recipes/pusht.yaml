@@ -57,7 +57,7 @@ train:
   device: cpu          # cpu, cuda, cuda:N, or auto (a GPU when one is visible)
 eval:
   n_seeds: 50          # test seeds 100000 … 100049
-  periodic_seeds: 10
+  periodic_seeds: 50   # the paper's protocol: 50 initialisations per checkpoint (~70 s each here)
   num_envs: 50         # all 50 test seeds in one BatchedPushTEnv: one policy call per replan
   batched: true        # BatchedPushTEnv: one TorchRL step for num_envs sims (false: SerialEnv)
   parallel: false      # ParallelEnv of single envs instead (worker processes)
@@ -75,6 +75,6 @@ presets:
     data: {n_demos: 100}
     model: {down_dims: [32, 64, 128]}
     train: {pretrain_steps: 2000, actor_steps: 13000, batch_size: 64, lr_actor: 0.0003,
-            log_every: 50, ckpt_every: 500, eval_every: 2500, out_dir: outputs/pusht_cpu}
+            log_every: 50, ckpt_every: 500, eval_every: 1300, out_dir: outputs/pusht_cpu}  # 10 checkpoints
   paper:               # the paper's sizes and steps (a GPU job: on a GPU when one is visible)
     train: {device: auto}

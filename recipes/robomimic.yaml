@@ -71,7 +71,7 @@ train:
   device: cpu          # cpu, cuda, cuda:N, or auto (a GPU when one is visible)
 eval:
   n_seeds: 50          # test seeds 100000 ... 100049, success rate
-  periodic_seeds: 10
+  periodic_seeds: 50   # the paper's protocol (50 initialisations per checkpoint; ~3 min each at cpu size here)
   num_envs: 10         # envs per SerialEnv (one batched planner call for all of them)
   parallel: false      # ParallelEnv (worker processes) instead of SerialEnv
   n_rendered: 3        # test episodes written to rerun/*.rrd (3-D)

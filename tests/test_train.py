@@ -174,3 +174,13 @@ def test_device_option(episodes, tmp_path):
             TrainConfig(device="cuda")
     with pytest.raises(ValueError, match="train.device"):
         TrainConfig(device="gpu0")
+
+
+def test_periodic_evaluations_count_actor_steps(episodes, tmp_path):
+    """pretrain 4 + actor 4 steps, eval_every 2: the protocol's checkpoints are Actor steps 2 and 4
+    (global steps 6 and 8), none in the pretraining, whose Actor is untrained."""
+    trainer = build(episodes, tmp_path, eval_every=2)
+    seen = []
+    trainer.eval_fn = lambda tr, step: seen.append(step) or {"score": 0.0}
+    trainer.fit()
+    assert seen == [6, 8]

@@ -181,8 +181,9 @@ class Trainer:
     ``SoftUpdate`` after each critic step; the Actor and Guider have
     :class:`~torchrl_hdp.objectives.ema.PowerEMA` copies, used for evaluation.
 
-    ``eval_fn(trainer, step) -> dict`` runs every ``eval_every`` steps (and at
-    the end); its scalars are logged and kept in ``trainer.eval_history``.
+    ``eval_fn(trainer, step) -> dict`` runs every ``eval_every`` Actor steps
+    (after the Guider + Critic pretraining, which has no policy to score) and at
+    the end; its scalars are logged and kept in ``trainer.eval_history``.
 
     The loss (all its networks and targets) is moved to ``config.device``
     (``"auto"``: a GPU when one is visible); the replay buffer stays where it
@@ -398,8 +399,10 @@ class Trainer:
                 for name, value in logs.items():
                     self.logger.log_scalar(name, value, step=self.step)
                 bar.set_postfix({k: f"{v:.4g}" for k, v in logs.items() if k.startswith("loss_")})
-            if cfg.eval_every and self.eval_fn is not None and (
-                self.step % cfg.eval_every == 0 or self.step == total
+            # the protocol's checkpoints are Actor steps: the pretraining has no policy to score
+            actor_step = self.step - (total - cfg.actor_steps)
+            if cfg.eval_every and self.eval_fn is not None and actor_step > 0 and (
+                actor_step % cfg.eval_every == 0 or self.step == total
             ):
                 self.evaluate()
             if self.step % cfg.ckpt_every == 0 or self.step == total:
