@@ -1,0 +1,139 @@
+"""Does the Guider converge? Its held-out contact error against training steps, on Push-T.
+
+Usage::
+
+    OMP_NUM_THREADS=1 python benchmarks/bench_guider.py [--steps 20000] [--batch 64 256]
+
+Trains the Guider alone (the ``cpu`` preset's network: MLP 1024-512-256, DDPM 100 steps, AdamW lr
+1e-3, cosine with 500 warm-up steps over ``--steps``, PowerEMA) on the first 90 of 100 Push-T demos
+and, every ``--every`` steps, samples the EMA Guider on windows of the 10 held-out demos and
+compares with their phased-contact labels: flag accuracy (sample flag > 0.5 vs label) and the
+position error in px where the label has a contact. Writes ``benchmarks/results/guider.md``.
+The cosine runs over the whole ``--steps``: a shorter run decays earlier, so a point of this
+curve is an upper bound of the error a run of that length reaches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import sys
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+try:
+    from benchmarks.common import header, write_result
+except ImportError:  # run as a script
+    from common import header, write_result
+
+from torchrl_hdp import Guider
+from torchrl_hdp.data import Normaliser, PhasedContacts, load_dataset, make_replay_buffer
+from torchrl_hdp.objectives import GuiderLoss
+from torchrl_hdp.objectives.ema import PowerEMA
+from torchrl_hdp.train import cosine_with_warmup
+
+HERE = Path(__file__).resolve().parent
+
+
+def buffers(root: str, n_train: int, n_held: int, batch: int, held_batch: int, seed: int):
+    cfg = OmegaConf.load(HERE.parent / "recipes" / "pusht.yaml").task
+    episodes = load_dataset(root)
+    if len(episodes) < n_train + n_held:
+        raise SystemExit(f"{root} holds {len(episodes)} demos, need {n_train + n_held}")
+    keep = ("observation", "action", "fingers", "in_contact", "object_pose")
+    train = [e.select(*keep) for e in episodes[:n_train]]
+    held = [e.select(*keep) for e in episodes[n_train : n_train + n_held]]
+    norm = Normaliser(n_fingers=1, contact_obs_dims=list(cfg.contact_obs_dims)).fit(train)
+
+    def rb(eps, bs, s):
+        labeller = PhasedContacts(T_r=cfg.T_r, R=cfg.R, tau_l=cfg.tau_l,
+                                  tau_r=math.radians(cfg.tau_r_deg), tau_f=cfg.tau_f)
+        return make_replay_buffer(eps, T_o=cfg.T_o, T_p=cfg.T_p, T_r=cfg.T_r, batch_size=bs,
+                                  storage="tensor", transforms=[labeller, norm], seed=s,
+                                  observation_keys=("observation",))
+
+    return rb(train, batch, seed), rb(held, held_batch, 12345).sample(), norm
+
+
+@torch.no_grad()
+def held_out_error(guider: Guider, held, norm: Normaliser) -> dict[str, float]:
+    gen = torch.Generator().manual_seed(0)
+    guider.generator = gen
+    with set_exploration_type(ExplorationType.RANDOM):
+        pred = guider(held.select("observation").clone())["objective_contact"]
+    label = held["objective_contact"]
+    flag_p, flag_l = pred[:, 2] > 0.5, label[:, 2] > 0.5
+    # positions back in px, both read with the label's flag (where the label has a contact)
+    with_flag = torch.cat([pred[:, :2], label[:, 2:]], -1)
+    px_p = norm.normalise_contact(with_flag, inverse=True)[:, :2]
+    px_l = norm.normalise_contact(label, inverse=True)[:, :2]
+    err = (px_p - px_l).norm(dim=-1)[flag_l]
+    return {
+        "flag_acc": float((flag_p == flag_l).float().mean()),
+        "pos_err_median": float(err.median()) if err.numel() else float("nan"),
+        "pos_err_mean": float(err.mean()) if err.numel() else float("nan"),
+        "contact_share": float(flag_l.float().mean()),
+    }
+
+
+def run(root: str, steps: int, every: int, batch: int, seed: int, held_batch: int) -> list[dict]:
+    torch.manual_seed(seed)
+    rb, held, norm = buffers(root, 90, 10, batch, held_batch, seed)
+    guider = Guider(20, 3, 2, hidden_dims=(1024, 512, 256), num_diffusion_steps=100)
+    loss = GuiderLoss(guider)
+    opt = torch.optim.AdamW(loss.parameters(), lr=1e-3, betas=(0.95, 0.999), weight_decay=1e-6)
+    sched = cosine_with_warmup(opt, 500, steps)
+    ema = PowerEMA(guider)
+    rows, t0, run_loss = [], time.perf_counter(), []
+    for step in range(1, steps + 1):
+        out = loss(rb.sample())
+        opt.zero_grad(set_to_none=True)
+        out["loss_guider"].backward()
+        opt.step()
+        sched.step()
+        ema.step()
+        run_loss.append(float(out["loss_guider"]))
+        if step % every == 0 or step == steps:
+            eval_guider = copy.deepcopy(ema.ema)
+            row = {"step": step, "batch": batch, "loss": sum(run_loss) / len(run_loss),
+                   "seconds": time.perf_counter() - t0,
+                   **held_out_error(eval_guider, held, norm)}
+            run_loss = []
+            print({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()},
+                  flush=True)
+            rows.append(row)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--root", default="outputs/data/pusht")
+    parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument("--every", type=int, default=1000)
+    parser.add_argument("--batch", type=int, nargs="+", default=[64, 256])
+    parser.add_argument("--held-batch", type=int, default=1024)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args(argv)
+    md = header("Guider held-out contact error against training steps (Push-T)")
+    md += ("90 training demos, 10 held-out demos (1024 windows sampled once, seeded); EMA Guider, "
+           "one DDPM sample per window. *flag acc.*: sample flag > 0.5 equals the label's; "
+           "*pos. error*: px, where the label has a contact.\n\n"
+           "| batch | step | train loss (since last row) | flag acc. | pos. error median / mean "
+           "(px) | time (s) |\n|---|---|---|---|---|---|\n")
+    for batch in args.batch:
+        for r in run(args.root, args.steps, args.every, batch, args.seed, args.held_batch):
+            md += (f"| {batch} | {r['step']} | {r['loss']:.4f} | {r['flag_acc']:.3f} | "
+                   f"{r['pos_err_median']:.1f} / {r['pos_err_mean']:.1f} | {r['seconds']:.0f} |\n")
+    print(md)
+    if not args.no_write:
+        print(write_result("guider", md))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
