@@ -15,6 +15,10 @@ MODULES = [
     "torchrl_hdp.modules.policy",
     "torchrl_hdp.objectives.ema",
     "torchrl_hdp.envs.history",
+    "torchrl_hdp.envs.pusht_sim",
+    "torchrl_hdp.envs.pusht",
+    "torchrl_hdp.envs.pusht_batched",
+    "torchrl_hdp.eval.stats",
 ]
 
 
