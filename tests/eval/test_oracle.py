@@ -1,0 +1,71 @@
+"""Oracle contacts: the demonstrator's next push start replaces the Guider's contact at each plan.
+
+Physics tests here construct their states (``reset_state``) and assert properties that hold for
+any trajectory (where a contact lies relative to the T, what the Actor was handed), never one
+seed's chaotic outcome.
+"""
+
+import pytest
+import torch
+from shapely.geometry import Point
+from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_hdp import Actor, Guider, HDPPolicy
+from torchrl_hdp.envs.history import observation_history
+from torchrl_hdp.envs.pusht import PushTEnv
+from torchrl_hdp.envs.pusht_sim import AGENT_RADIUS, t_polygon
+from torchrl_hdp.eval import EnvPolicy
+from torchrl_hdp.eval.oracle import PushTOracle
+
+
+def _planner(with_guider=True):
+    torch.manual_seed(0)
+    guider = Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=2) if with_guider else None
+    return HDPPolicy(guider, Actor(20, 2, 3 if with_guider else 0, down_dims=(8, 16)), T_a=4)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_fresh_push_starts_just_off_the_t(seed):
+    """Agent far from the T: the contact is a pre-push point, 3 px beyond the agent's radius from
+    the T's outline (the demonstrator's _PRE = 15 + 3 px), flagged."""
+    oracle = PushTOracle(EnvPolicy(_planner(), None), seed=seed, n_candidates=16)
+    pose = [256.0, 280.0, 0.7]
+    x, y, flag = oracle.contact([60.0, 60.0], pose)
+    assert flag == 1.0
+    gap = t_polygon(pose).distance(Point(x, y))
+    assert AGENT_RADIUS + 3.0 - 1.0 <= gap <= AGENT_RADIUS + 3.0 + 1.0
+
+
+def test_the_actor_is_handed_the_oracle_contact():
+    oracle = PushTOracle(EnvPolicy(_planner(), None), n_candidates=16)
+    env = TransformedEnv(PushTEnv(), observation_history(2))
+    td = env.reset(reset_state=[60.0, 60.0, 256.0, 280.0, 0.7])
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        out = oracle(td.clone())
+    # the Actor's contact is the oracle's, the Guider's own prediction is kept apart
+    torch.testing.assert_close(out["objective_contact"], torch.tensor(oracle.contacts[0]))
+    assert not torch.allclose(out["guider_contact"], out["objective_contact"])
+
+
+def test_the_oracle_plans_once_per_chunk():
+    oracle = PushTOracle(EnvPolicy(_planner(), None), n_candidates=16)
+    env = TransformedEnv(PushTEnv(), observation_history(2))
+    start = env.reset(reset_state=[60.0, 60.0, 256.0, 280.0, 0.7])
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        env.rollout(9, oracle.multistep(), auto_reset=False, tensordict=start)
+    assert len(oracle.contacts) == 3  # plans at steps 0, 4 and 8 (T_a = 4)
+
+
+def test_a_planner_without_a_guider_is_refused():
+    with pytest.raises(ValueError, match="Guider"):
+        PushTOracle(EnvPolicy(_planner(with_guider=False), None))
+
+
+def test_docstring_examples():
+    import doctest
+
+    from torchrl_hdp.eval import oracle
+
+    result = doctest.testmod(oracle, extraglobs={"torch": torch}, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0

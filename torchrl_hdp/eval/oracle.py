@@ -1,0 +1,105 @@
+"""Oracle contacts on Push-T: the Guider replaced by the demonstrator's planned next contact.
+
+Scoring a trained HDP with :class:`PushTOracle` instead of its Guider separates the two levels:
+the oracle's score is what the Actor does with a contact the demonstrator would choose (the
+hand-off's upper bound), and the gap to the Guider's score is what the Guider's contacts cost.
+
+At every plan (each T_a steps, when the chunk executor calls it) the oracle runs the scripted
+demonstrator's planner (:meth:`PushTExpert.plan <torchrl_hdp.experts.pusht.PushTExpert.plan>`,
+the simulator as its model) from the env's current state and hands the Actor the point where that
+push starts, ``[x, y, 1]`` in env units: the pre-push point just off the T for a fresh push, the
+agent's own position for a push it continues. Training labels are the agent's centre where it
+touches the T, in the same place to within a few px (below tau_f = 7.5 px).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from ..envs.pusht_sim import PushTSim
+from ..experts.pusht import PushTExpert
+from ..modules.policy import ChunkExecutor
+from .policy import EnvPolicy
+
+__all__ = ["PushTOracle"]
+
+
+class PushTOracle(TensorDictModuleBase):
+    """An :class:`~torchrl_hdp.eval.policy.EnvPolicy` whose every plan gets the oracle's contact.
+
+    Reads ``agent_pos`` and ``block_pose`` (env units) besides the policy's inputs and writes the
+    policy's outputs; the oracle's contact is the ``prompt`` the planner uses in place of its
+    Guider (so ``objective_contact`` is the oracle's and ``guider_contact`` the Guider's own).
+
+    Args:
+        policy: the env-unit planner of a trained HDP (with a Guider: a planner without one,
+            Diffusion Policy, cannot take a contact).
+        seed: the demonstrator's random stream (its candidate pushes).
+        n_candidates: candidate pushes per plan (the demonstrator's default: 64).
+
+    Example:
+        >>> from torchrl_hdp import Actor, Guider, HDPPolicy
+        >>> from torchrl_hdp.envs.pusht import PushTEnv
+        >>> from torchrl_hdp.eval import evaluate
+        >>> planner = HDPPolicy(Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=2),
+        ...                     Actor(20, 2, 3, down_dims=(8, 16)), T_a=8)
+        >>> oracle = PushTOracle(EnvPolicy(planner, None), n_candidates=8)
+        >>> res = evaluate(oracle.multistep(), lambda s: PushTEnv(seed=s), [0], max_steps=9)
+        >>> len(oracle.contacts), oracle.contacts[0][2]   # two plans, each a flagged contact
+        (2, 1.0)
+    """
+
+    def __init__(self, policy: EnvPolicy, *, seed: int = 0, n_candidates: int = 64) -> None:
+        super().__init__()
+        if policy.planner.guider is None:
+            raise ValueError("PushTOracle needs an HDP planner with a Guider: a planner without "
+                             "one (Diffusion Policy) takes no objective contact")
+        self.policy = policy
+        self.expert = PushTExpert(seed=seed, n_candidates=n_candidates)
+        self.rng = np.random.default_rng(seed)
+        self.sim = PushTSim()
+        self.in_keys = list(dict.fromkeys([*policy.in_keys, "agent_pos", "block_pose"]))
+        self.in_keys = [k for k in self.in_keys if k != policy.planner.prompt_key]
+        self.out_keys = list(policy.out_keys)
+        self.T_a = policy.T_a
+        #: every contact handed over, ``[x, y, 1]`` (env units), in call order
+        self.contacts: list[list[float]] = []
+
+    def contact(self, agent: list[float], pose: list[float]) -> list[float]:
+        """The demonstrator's next contact ``[x, y, 1]`` from the state (agent xy, block pose).
+
+        Example:
+            >>> from torchrl_hdp import Actor, Guider, HDPPolicy
+            >>> planner = HDPPolicy(Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=2),
+            ...                     Actor(20, 2, 3, down_dims=(8, 16)), T_a=8)
+            >>> c = PushTOracle(EnvPolicy(planner, None), n_candidates=8).contact(
+            ...     [100.0, 100.0], [256.0, 300.0, 0.0])
+            >>> c[2], bool(0 < c[0] < 512 and 0 < c[1] < 512)
+            (1.0, True)
+        """
+        self.sim.reset_to([*agent, *pose])
+        push = self.expert.plan(self.sim, self.rng)
+        if push is None:  # no candidate pushes the T closer: stay where the agent is
+            return [float(agent[0]), float(agent[1]), 1.0]
+        return [float(push.p0[0]), float(push.p0[1]), 1.0]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        batch = tensordict.batch_size
+        n = math.prod(batch) if len(batch) else 1
+        agent = tensordict.get("agent_pos").reshape(n, 2).tolist()
+        pose = tensordict.get("block_pose").reshape(n, 3).tolist()
+        rows = [self.contact(a, p) for a, p in zip(agent, pose)]
+        self.contacts += rows
+        prompt = torch.tensor(rows, dtype=torch.float32, device=tensordict.device)
+        tensordict.set(self.policy.planner.prompt_key, prompt.reshape(*batch, 3))
+        return self.policy(tensordict)
+
+    def multistep(self, action_key="action") -> ChunkExecutor:
+        """Receding-horizon execution: the oracle plans once per chunk of T_a actions."""
+        return ChunkExecutor(self, n_steps=self.T_a, action_keys=[action_key],
+                             chunk_keys=[self.policy.planner.chunk_key])
