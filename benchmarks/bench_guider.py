@@ -61,27 +61,33 @@ def buffers(root: str, n_train: int, n_held: int, batch: int, held_batch: int, s
 
 
 @torch.no_grad()
-def held_out_error(guider: Guider, held, norm: Normaliser) -> dict[str, float]:
+def held_out_error(guider: Guider, held, norm: Normaliser, k: int) -> dict[str, float]:
+    """Single-sample errors, and the best of ``k`` samples (the demos are multimodal: one sample
+    can be a good contact the demo did not take)."""
     gen = torch.Generator().manual_seed(0)
     guider.generator = gen
+    n = held.shape[0]
+    obs = held.select("observation").expand(k, n).reshape(k * n).clone()
     with set_exploration_type(ExplorationType.RANDOM):
-        pred = guider(held.select("observation").clone())["objective_contact"]
+        pred = guider(obs)["objective_contact"].reshape(k, n, 3)
     label = held["objective_contact"]
-    flag_p, flag_l = pred[:, 2] > 0.5, label[:, 2] > 0.5
+    flag_p, flag_l = pred[..., 2] > 0.5, label[:, 2] > 0.5
     # positions back in px, both read with the label's flag (where the label has a contact)
-    with_flag = torch.cat([pred[:, :2], label[:, 2:]], -1)
-    px_p = norm.normalise_contact(with_flag, inverse=True)[:, :2]
+    with_flag = torch.cat([pred[..., :2], label[:, 2:].expand(k, n, 1)], -1)
+    px_p = norm.normalise_contact(with_flag, inverse=True)[..., :2]
     px_l = norm.normalise_contact(label, inverse=True)[:, :2]
-    err = (px_p - px_l).norm(dim=-1)[flag_l]
+    err = (px_p - px_l).norm(dim=-1)[:, flag_l]  # (k, contacts)
+    nan = float("nan")
     return {
-        "flag_acc": float((flag_p == flag_l).float().mean()),
-        "pos_err_median": float(err.median()) if err.numel() else float("nan"),
-        "pos_err_mean": float(err.mean()) if err.numel() else float("nan"),
+        "flag_acc": float((flag_p[0] == flag_l).float().mean()),
+        "pos_err_median": float(err[0].median()) if err.numel() else nan,
+        "pos_err_best_median": float(err.min(0).values.median()) if err.numel() else nan,
         "contact_share": float(flag_l.float().mean()),
     }
 
 
-def run(root: str, steps: int, every: int, batch: int, seed: int, held_batch: int) -> list[dict]:
+def run(root: str, steps: int, every: int, batch: int, seed: int, held_batch: int,
+        k: int) -> list[dict]:
     torch.manual_seed(seed)
     rb, held, norm = buffers(root, 90, 10, batch, held_batch, seed)
     guider = Guider(20, 3, 2, hidden_dims=(1024, 512, 256), num_diffusion_steps=100)
@@ -97,12 +103,12 @@ def run(root: str, steps: int, every: int, batch: int, seed: int, held_batch: in
         opt.step()
         sched.step()
         ema.step()
-        run_loss.append(float(out["loss_guider"]))
+        run_loss.append(float(out["loss_guider"].detach()))
         if step % every == 0 or step == steps:
             eval_guider = copy.deepcopy(ema.ema)
             row = {"step": step, "batch": batch, "loss": sum(run_loss) / len(run_loss),
                    "seconds": time.perf_counter() - t0,
-                   **held_out_error(eval_guider, held, norm)}
+                   **held_out_error(eval_guider, held, norm, k)}
             run_loss = []
             print({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()},
                   flush=True)
@@ -113,23 +119,30 @@ def run(root: str, steps: int, every: int, batch: int, seed: int, held_batch: in
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--root", default="outputs/data/pusht")
-    parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument("--steps", type=int, nargs="+", default=[16000, 8000],
+                        help="steps per --batch entry")
     parser.add_argument("--every", type=int, default=1000)
     parser.add_argument("--batch", type=int, nargs="+", default=[64, 256])
     parser.add_argument("--held-batch", type=int, default=1024)
+    parser.add_argument("--k", type=int, default=8, help="samples per window for best-of-k")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
     md = header("Guider held-out contact error against training steps (Push-T)")
     md += ("90 training demos, 10 held-out demos (1024 windows sampled once, seeded); EMA Guider, "
-           "one DDPM sample per window. *flag acc.*: sample flag > 0.5 equals the label's; "
-           "*pos. error*: px, where the label has a contact.\n\n"
-           "| batch | step | train loss (since last row) | flag acc. | pos. error median / mean "
-           "(px) | time (s) |\n|---|---|---|---|---|---|\n")
-    for batch in args.batch:
-        for r in run(args.root, args.steps, args.every, batch, args.seed, args.held_batch):
-            md += (f"| {batch} | {r['step']} | {r['loss']:.4f} | {r['flag_acc']:.3f} | "
-                   f"{r['pos_err_median']:.1f} / {r['pos_err_mean']:.1f} | {r['seconds']:.0f} |\n")
+           f"DDPM samples per window. *flag acc.*: one sample's flag > 0.5 equals the label's; "
+           f"*pos. error*: px, where the label has a contact, of one sample and the best of "
+           f"{args.k} (the demos are multimodal).\n\n"
+           "| batch | step | samples seen | train loss (since last row) | flag acc. | pos. error "
+           f"median, 1 sample (px) | best of {args.k} (px) | time (s) |\n"
+           "|---|---|---|---|---|---|---|---|\n")
+    if len(args.steps) != len(args.batch):
+        raise SystemExit(f"--steps needs one entry per --batch entry, got {args.steps}")
+    for batch, steps in zip(args.batch, args.steps):
+        for r in run(args.root, steps, args.every, batch, args.seed, args.held_batch, args.k):
+            md += (f"| {batch} | {r['step']} | {r['step'] * batch} | {r['loss']:.4f} | "
+                   f"{r['flag_acc']:.3f} | {r['pos_err_median']:.1f} | "
+                   f"{r['pos_err_best_median']:.1f} | {r['seconds']:.0f} |\n")
     print(md)
     if not args.no_write:
         print(write_result("guider", md))

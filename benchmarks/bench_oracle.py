@@ -42,7 +42,7 @@ def score(run: Path, n_seeds: int, seed: int) -> dict:
     out = {"run": str(run), "seeds": seeds}
     for name in ("guider", "oracle"):
         torch.manual_seed(seed)
-        actor = policy.multistep() if name == "guider" else PushTOracle(policy, seed=seed).multistep()
+        actor = (policy if name == "guider" else PushTOracle(policy, seed=seed)).multistep()
         t0 = time.perf_counter()
         res = evaluate(actor, lambda s: PushTEnv(seed=s, max_steps=t["max_steps"]), seeds,
                        T_o=t["T_o"], max_steps=t["max_steps"], num_envs=10)
