@@ -1,0 +1,198 @@
+"""The HDP-vs-Diffusion-Policy study: every arm's command, resumable runs, and the report.
+
+Usage::
+
+    python benchmarks/study.py list                   # the arms and their commands
+    OMP_NUM_THREADS=1 python benchmarks/study.py run pusht_dp   # one arm, all its seeds
+    python benchmarks/study.py report                 # benchmarks/results/study.md + plot
+
+Each arm is a recipe run per training seed under ``outputs/study/<arm>_seed<k>`` (re-running a
+command resumes from its ``last.pt``; a finished seed is only re-evaluated). The protocol is the
+paper's: 50-seed evaluations at 10 checkpoints of the Actor's training (max and mean of the
+last 10) and a final 50-seed evaluation, whose per-test-seed scores are compared paired
+(HDP seed k against Diffusion Policy seed k on the same test seeds, pooled over k):
+:func:`~torchrl_hdp.eval.stats.paired_comparison`. Run two arms at a time on this 2-core machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from benchmarks.common import header, write_result  # noqa: E402
+from torchrl_hdp.eval import protocol_summary  # noqa: E402
+from torchrl_hdp.eval.stats import paired_comparison  # noqa: E402
+
+OUT = ROOT / "outputs" / "study"
+SEEDS = (0, 1, 2)
+DP = ["model.use_guider=false", "loss.eta=0"]
+#: arm -> (recipe, overrides); the Push-T `cpu` preset evaluates 50 seeds every 1300 Actor steps
+ARMS: dict[str, tuple[str, list[str]]] = {
+    "pusht_hdp": ("pusht.py", []),
+    "pusht_dp": ("pusht.py", DP),
+    "pusht_hdp_eta0": ("pusht.py", ["loss.eta=0"]),
+    "pusht_hdp_nearest": ("pusht.py", ["task.contact_scheme=nearest"]),
+    "pusht_hdp_distance": ("pusht.py", ["task.contact_sensing=distance"]),
+    "can_hdp": ("robomimic.py", ["task.name=can", "data.dataset=ph", "data.n_demos=100",
+                                 "train.eval_every=800"]),
+    "can_dp": ("robomimic.py", ["task.name=can", "data.dataset=ph", "data.n_demos=100",
+                                "train.eval_every=800", *DP]),
+}
+#: the paired comparisons of the report: (A, B)
+PAIRS = [("pusht_hdp", "pusht_dp"), ("can_hdp", "can_dp"), ("pusht_hdp_eta0", "pusht_hdp"),
+         ("pusht_hdp_nearest", "pusht_hdp"), ("pusht_hdp_distance", "pusht_hdp")]
+
+
+def command(arm: str, seed: int) -> list[str]:
+    recipe, extra = ARMS[arm]
+    return [sys.executable, str(ROOT / "recipes" / recipe), "preset=cpu", *extra,
+            f"train.seed={seed}", "train.progress=false",
+            f"train.out_dir={OUT / f'{arm}_seed{seed}'}"]
+
+
+def run(arm: str, seeds: list[int]) -> None:
+    OUT.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+    for seed in seeds:
+        cmd = command(arm, seed)
+        print(" ".join(cmd[1:]), flush=True)
+        subprocess.run(cmd, check=True, cwd=ROOT, env=env)
+
+
+def load(arm: str) -> list[dict]:
+    """The finished runs of ``arm`` (their eval.json), in seed order."""
+    runs = []
+    for seed in SEEDS:
+        path = OUT / f"{arm}_seed{seed}" / "eval.json"
+        if path.exists():
+            runs.append({"seed": seed, **json.loads(path.read_text())})
+    return runs
+
+
+def pretrain_steps(arm: str, seed: int) -> int:
+    """The Guider + Critic steps before the Actor's of a run (none without Guider and Critic)."""
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.load(OUT / f"{arm}_seed{seed}" / "config.yaml")
+    trains_first = cfg.model.use_guider or cfg.loss.eta > 0
+    return int(cfg.train.pretrain_steps) if trains_first and cfg.train.schedule == "sequential" \
+        else 0
+
+
+def _scores(run: dict, success: bool) -> list[float]:
+    key = "success" if success else "score"
+    return [float(r[key]) for r in run["per_seed"]]
+
+
+def report(plot: bool = True) -> str:
+    md = "# HDP vs Diffusion Policy: the study\n\n"
+    md += header("Status and results").replace("## ", "", 1).split("\n", 1)[1]
+    md += ("Protocol: the `cpu` presets, training seeds 0, 1, 2; 50-seed evaluations at 10 "
+           "checkpoints of the Actor's training (max and mean of the last 10) and a final "
+           "50-seed evaluation (test seeds 100000..100049). Commands: "
+           "`python benchmarks/study.py list`.\n\n")
+    md += ("| arm | seeds done | final score (mean, range) | max | mean of last 10 |\n"
+           "|---|---|---|---|---|\n")
+    for arm in ARMS:
+        runs = load(arm)
+        if not runs:
+            md += f"| {arm} | 0 | | | |\n"
+            continue
+        key = "success_rate" if arm.startswith("can") else "score"
+        finals = [r[key] for r in runs]
+        hist = [[p[key] for p in r["periodic"]] + [r[key]] for r in runs]
+        summ = protocol_summary(hist)
+        md += (f"| {arm} | {len(runs)} ({', '.join(str(r['seed']) for r in runs)}) | "
+               f"{sum(finals) / len(finals):.3f} ({min(finals):.3f}–{max(finals):.3f}) | "
+               f"{summ['max']:.3f} | {summ['last']:.3f} |\n")
+    md += ("\nPaired per test seed, pooled over the training seeds both arms have finished "
+           "(A − B; Can: success 0/1):\n\n| A | B | seeds | pairs | A | B | A − B (± s.e.) | "
+           "per seed | wins / ties / losses | sign test p |\n" + "|---" * 10 + "|\n")
+    for a, b in PAIRS:
+        ra, rb = {r["seed"]: r for r in load(a)}, {r["seed"]: r for r in load(b)}
+        common = sorted(set(ra) & set(rb))
+        if not common:
+            continue
+        success = a.startswith("can")
+        c = paired_comparison([_scores(ra[s], success) for s in common],
+                              [_scores(rb[s], success) for s in common])
+        per = ", ".join(f"{d:+.3f}" for d in c["per_run_diff"])
+        md += (f"| {a} | {b} | {len(common)} | {c['n']} | {c['mean_a']:.3f} | {c['mean_b']:.3f} "
+               f"| {c['mean_diff']:+.3f} ± {c['se']:.3f} | {per} | {c['wins']} / {c['ties']} / "
+               f"{c['losses']} | {c['sign_p']:.3g} |\n")
+    if plot:
+        path = plot_curves()
+        if path is not None:
+            md += f"\n![50-seed score against Actor step](../../docs/images/{path.name})\n"
+    return md
+
+
+def plot_curves() -> Path | None:
+    """50-seed score against Actor step: mean and range over seeds, one colour per arm."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    drawn = False
+    for arm in ("pusht_hdp", "pusht_dp", "pusht_hdp_eta0", "pusht_hdp_nearest"):
+        runs = load(arm)
+        if not runs:
+            continue
+        curves = []
+        for r in runs:
+            curves.append({int(p["step"]) - pretrain_steps(arm, r["seed"]): p["score"]
+                           for p in r["periodic"]})
+        steps = sorted(set.intersection(*(set(c) for c in curves)))
+        if not steps:
+            continue
+        y = np.array([[c[s] for s in steps] for c in curves])
+        ax.plot(steps, y.mean(0), label=f"{arm} ({len(runs)} seeds)")
+        ax.fill_between(steps, y.min(0), y.max(0), alpha=0.2)
+        drawn = True
+    if not drawn:
+        plt.close(fig)
+        return None
+    ax.set_xlabel("Actor step")
+    ax.set_ylabel("Push-T score (50 test seeds)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = ROOT / "docs" / "images" / "study_pusht.png"
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    sub.add_parser("list")
+    p_run = sub.add_parser("run")
+    p_run.add_argument("arm", choices=sorted(ARMS))
+    p_run.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
+    sub.add_parser("report")
+    args = parser.parse_args(argv)
+    if args.cmd == "list":
+        for arm in ARMS:
+            print(f"{arm}: OMP_NUM_THREADS=1 " + " ".join(command(arm, 0)[1:]).replace(
+                "train.seed=0", "train.seed=K").replace("_seed0", "_seedK"))
+    elif args.cmd == "run":
+        run(args.arm, args.seeds)
+    else:
+        md = report()
+        print(md)
+        print(write_result("study", md))
+
+
+if __name__ == "__main__":
+    main()
