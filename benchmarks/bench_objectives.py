@@ -92,7 +92,7 @@ def make_batch(batch: int, n_points: int) -> TensorDict:
         "next": frame({"observation": r(batch, T_O, obs),
                        "objective_contact": r(batch, con), "action": r(batch, T_P, act),
                        "reward": torch.zeros(batch, 1),
-                       "done": torch.zeros(batch, 1, dtype=torch.bool)}),
+                       "reached": torch.zeros(batch, 1, dtype=torch.bool)}),
     }), [batch]).to(DEVICE)
 
 

@@ -128,13 +128,13 @@ def short_training(device: str, quick: bool, n_demos: int, steps: int, eval_seed
         transforms=[PhasedContacts(T_r=T_R, R=10.0, tau_l=3.0, tau_r=math.radians(1.0),
                                    tau_f=7.5), norm])
     half = 0.5 * 15.0 * float(norm.act_scale.mean())  # minor noise: half a finger radius
+    rb.append_transform(ActionNoise(tau_n1=-half, tau_n2=half, seed=0))  # critic-only entries
     torch.manual_seed(0)
     loss = HDPLoss(*_nets(quick, 20, 2, 3, False), eta=1e-3)
     config = TrainConfig(seed=0, pretrain_steps=steps, actor_steps=steps, batch_size=batch,
                          warmup_steps=min(500, steps), log_every=10**9, ckpt_every=10**9,
                          out_dir="/tmp/gpu_check_run", progress=False, device=device)
-    trainer = Trainer(loss, rb, config, normaliser=norm,
-                      action_noise=ActionNoise(tau_n1=-half, tau_n2=half, seed=0))
+    trainer = Trainer(loss, rb, config, normaliser=norm)
     phases: dict[str, dict] = {}
     for phase in ("guider+critic", "actor"):
         logs, dev = [], trainer.device

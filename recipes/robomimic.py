@@ -232,6 +232,7 @@ def make_data(cfg: DictConfig):
     # minor noise is clipped to half a finger radius, in normalised action units (eq. 431)
     half = 0.5 * t.finger_radius * float(normaliser.act_scale[:3].mean())
     noise = ActionNoise(tau_n1=-half, tau_n2=half, seed=cfg.train.seed)
+    rb.append_transform(noise)  # writes critic-only entries (noised_action, noise_level)
     object_dim = int(raw[0][t.object_key].shape[-1])
     return episodes, rb, normaliser, noise, object_dim
 

@@ -38,13 +38,12 @@ def build(episodes, out_dir, init_seed=0, **cfg):
     rb = make_replay_buffer(
         episodes, T_o=2, T_p=8, T_r=4, batch_size=8, storage="tensor", seed=3,
         transforms=[PhasedContacts(T_r=4, R=10.0, tau_l=3.0, tau_r=math.radians(1), tau_f=7.5),
-                    norm],
+                    norm, ActionNoise(tau_n1=-0.02, tau_n2=0.02, seed=1)],
     )
     config = TrainConfig(seed=0, pretrain_steps=4, actor_steps=4, batch_size=8, warmup_steps=2,
                          log_every=1, ckpt_every=3, out_dir=str(out_dir), progress=False, **cfg)
     loss = HDPLoss(guider, actor, critic, eta=1e-2)
-    return Trainer(loss, rb, config, normaliser=norm,
-                   action_noise=ActionNoise(tau_n1=-0.02, tau_n2=0.02, seed=1))
+    return Trainer(loss, rb, config, normaliser=norm)
 
 
 def record(trainer, until):

@@ -153,6 +153,23 @@ def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _buffer_action_noise(replay_buffer: Any, given: ActionNoise | None) -> ActionNoise | None:
+    """The replay buffer's ActionNoise (whose generator the checkpoint saves).
+
+    ``given`` must be that transform: noise the Trainer applied itself would make its step
+    differ from ``loss(rb.sample())``.
+    """
+    transform = getattr(replay_buffer, "_transform", None) or getattr(
+        replay_buffer, "transform", None)
+    found = [t for t in getattr(transform, "transforms", [transform]) if isinstance(t, ActionNoise)]
+    if given is not None and not any(t is given for t in found):
+        raise ValueError(
+            "action_noise is not a transform of the replay buffer: append it there "
+            "(rb.append_transform(noise)); the critic reads the noised copy it writes"
+        )
+    return given if given is not None else (found[0] if found else None)
+
+
 def _rng_state() -> dict[str, Any]:
     state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
              "python": random.getstate()}
@@ -174,10 +191,15 @@ def _set_rng_state(state: dict[str, Any]) -> None:
 class Trainer:
     """Trains an :class:`~torchrl_hdp.objectives.HDPLoss` on a replay buffer of HDP tuples.
 
-    Each gradient step samples one batch from ``replay_buffer``. The Guider
-    and the Actor learn from the clean batch; the Critic learns from a copy
-    with ``action_noise`` applied (eq. 431–433, as the official code does: the
-    noise augments the critic's data only). Targets follow TorchRL's
+    Each gradient step samples one batch from ``replay_buffer`` and calls the
+    loss once, ``loss(batch, parts=phase)`` (sequential schedule: the Guider
+    and Critic parts, then the Actor part against the frozen critic; joint:
+    all three); each ``loss_*`` entry goes to the optimiser of the part that
+    wrote it (one backward of their sum: the parts share no parameters, the
+    actor's Q term reads the critic detached). The critic's action noise (eq.
+    431–433) is an :class:`~torchrl_hdp.data.ActionNoise` on the buffer, which
+    writes critic-only entries; ``action_noise`` names it for the checkpoint
+    (found on the buffer when not given). Targets follow TorchRL's
     ``SoftUpdate`` after each critic step; the Actor and Guider have
     :class:`~torchrl_hdp.objectives.ema.PowerEMA` copies, used for evaluation.
 
@@ -216,7 +238,7 @@ class Trainer:
         self.rb = replay_buffer
         self.cfg = config
         self.normaliser = normaliser
-        self.action_noise = action_noise
+        self.action_noise = _buffer_action_noise(replay_buffer, action_noise)
         self.eval_fn = eval_fn
         self.out_dir = Path(config.out_dir)
         self.step = 0
@@ -236,9 +258,12 @@ class Trainer:
             ("critic", loss.critic_loss, c.lr_critic, pre),
             ("actor", loss.actor_loss, c.lr_actor, c.actor_steps),
         ]
+        #: which optimiser each ``loss_*`` output of the loss goes to
+        self.routes: dict[str, str] = {}
         for name, part, lr, steps in parts:
             if part is None:
                 continue
+            self.routes.update({k: name for k in part.out_keys if str(k).startswith("loss_")})
             params = [p for p in part.parameters() if p.requires_grad]
             # torch's fused AdamW kernel: ~4x faster than the per-tensor loop on CPU
             fused = all(p.device.type in ("cpu", "cuda") and p.is_floating_point() for p in params)
@@ -344,45 +369,34 @@ class Trainer:
         """One gradient step of every network in the current phase; returns the losses."""
         phase = self._phase(self.step)
         batch = batch.to(self.device)
+        out = self.loss(batch, parts=phase)  # the step: the parts of this phase, once
         logs: dict[str, float] = {}
         losses: dict[str, torch.Tensor] = {}
-        if "guider" in phase and self.loss.guider_loss is not None:
-            losses["guider"] = self._sum(self.loss.guider_loss(batch), logs)
-        if "critic" in phase and self.loss.critic_loss is not None:
-            critic_batch = batch
-            if self.action_noise is not None:
-                critic_batch = self.action_noise(batch.clone())
-            losses["critic"] = self._sum(self.loss.critic_loss(critic_batch), logs)
-        if "actor" in phase:
-            losses["actor"] = self._sum(self.loss.actor_loss(batch), logs)
+        for key, value in out.items():
+            name = key if isinstance(key, str) else "/".join(key)
+            if name.startswith("loss_"):
+                opt = self.routes[name]
+                losses[opt] = losses[opt] + value if opt in losses else value
+            if value.numel() == 1:
+                logs[name] = float(value.detach())
         for name, value in logs.items():
             if not math.isfinite(value):
                 raise FloatingPointError(
                     f"{name} is {value} at step {self.step}; training stopped, the last good "
                     f"checkpoint is {self.out_dir / self.checkpoint_name}"
                 )
-        for name, value in losses.items():
-            opt = self.optimizers[name]
-            opt.zero_grad(set_to_none=True)
-            value.backward()
-            opt.step()
+        for name in losses:
+            self.optimizers[name].zero_grad(set_to_none=True)
+        # one backward: each parameter gets the gradient of its own part only
+        sum(losses.values()).backward()
+        for name in losses:
+            self.optimizers[name].step()
             self.schedulers[name].step()
             if name in self.emas:
                 self.emas[name].step()
         if "critic" in losses and self.loss.target_updater is not None:
             self.loss.target_updater.step()
         return logs
-
-    @staticmethod
-    def _sum(out: TensorDictBase, logs: dict[str, float]) -> torch.Tensor:
-        total = 0.0
-        for key, value in out.items():
-            name = key if isinstance(key, str) else "/".join(key)
-            if name.startswith("loss_"):
-                total = total + value
-            if value.numel() == 1:
-                logs[name] = float(value.detach())
-        return total
 
     def fit(self) -> list[dict[str, float]]:
         """Run (or resume) training to ``total_steps``; returns the evaluation history."""

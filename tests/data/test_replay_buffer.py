@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -62,7 +64,9 @@ def test_batch_matches_reference_indexing(storage, tmp_path):
     assert batch["point_cloud"].shape == (64, T_o, 4, 3)
     assert batch["action"].shape == (64, T_p, 2)
     assert batch["next", "action"].shape == (64, T_p, 2)
-    assert batch["next", "reward"].shape == batch["next", "done"].shape == (64, 1)
+    assert batch["next", "reward"].shape == batch["next", "reached"].shape == (64, 1)
+    # the macro-transition label has its own key: TorchRL's done is never written
+    assert ("next", "done") not in batch.keys(True)
     assert batch["objective_contact"].shape == batch["next", "objective_contact"].shape == (64, 3)
     labels = [
         phased_objective_contacts(e["fingers"].numpy(), e["in_contact"].numpy(),
@@ -84,7 +88,7 @@ def test_batch_matches_reference_indexing(storage, tmp_path):
         np.testing.assert_allclose(batch["next", "objective_contact"][b].numpy(),
                                    lab.next_objective_contact[t])
         assert batch["next", "reward"][b, 0].item() == lab.reward[t]
-        assert batch["next", "done"][b, 0].item() == lab.done[t]
+        assert batch["next", "reached"][b, 0].item() == lab.done[t]
     # all anchors are reachable, including episode edges and the 1-step episode
     seen = set()
     for _ in range(20):
@@ -125,43 +129,88 @@ def test_phased_contacts_transform_splits_episodes():
         rb2.extend(bad)
 
 
-def _noise_batch(b=4000):
+def _noise_batch(b=4000, act_dim=2):
     return TensorDict(
-        action=torch.zeros(b, 16, 2),
-        next=TensorDict(reward=torch.full((b, 1), 10.0), done=torch.zeros(b, 1, dtype=torch.bool),
-                        batch_size=[b]),
+        action=torch.zeros(b, 16, act_dim),
+        next=TensorDict(reward=torch.full((b, 1), 10.0), batch_size=[b]),
         batch_size=[b],
     )
 
 
-def test_action_noise_levels_and_rewards():
+def _normal_cdf(x: float) -> float:
+    return 0.5 * (1.0 + math.erf(x / math.sqrt(2.0)))
+
+
+def test_action_noise_levels_and_critic_only_keys():
     t = ActionNoise(tau_n1=-0.05, tau_n2=0.05, seed=0)
     out = t(_noise_batch())
     lv = out["noise_level"][:, 0]
     frac = torch.bincount(lv, minlength=3).float() / lv.numel()
     torch.testing.assert_close(frac, torch.tensor([0.5, 0.25, 0.25]), atol=0.03, rtol=0)
-    a = out["action"].abs().flatten(1).amax(1)
+    a = out["noised_action"].abs().flatten(1).amax(1)
     assert torch.all(a[lv == 0] == 0)
     assert torch.all(a[lv == 1] <= 0.05) and torch.all(a[lv == 1] > 0)
     assert a[lv == 2].mean() > 1.0  # N(0, 1) over 32 entries
-    # eq. 432: reward 0 on major noise; done set so the TD target is 0 (eq. 433)
-    r, d = out["next", "reward"][:, 0], out["next", "done"][:, 0]
-    assert torch.all(r[lv == 2] == 0) and torch.all(r[lv < 2] == 10)
-    assert torch.all(d[lv == 2]) and not d[lv < 2].any()
+    # the clean action, the reward and TorchRL's done are untouched: eq. 433's target 0 is
+    # the critic's job (it reads noise_level), so the Actor and Guider never see the noise
+    assert torch.all(out["action"] == 0)
+    assert torch.all(out["next", "reward"] == 10)
+    assert ("next", "done") not in out.keys(True)
     # seeded
     again = ActionNoise(tau_n1=-0.05, tau_n2=0.05, seed=0)(_noise_batch())
-    torch.testing.assert_close(again["action"], out["action"])
+    torch.testing.assert_close(again["noised_action"], out["noised_action"])
     with pytest.raises(ValueError):
         ActionNoise(tau_n1=0.1, tau_n2=-0.1)
+    with pytest.raises(ValueError, match="reading"):
+        ActionNoise(tau_n1=-0.1, tau_n2=0.1, reading="both")
+
+
+@pytest.mark.parametrize("reading", ["official", "paper"])
+def test_action_noise_readings_match_eq_431(reading):
+    """Eq. 431 read two ways. official: 50 % clean / 25 % minor / 25 % major, N(0, μ) with μ a
+    standard deviation; paper: P in {0, 1} with equal probability (no clean share), μ a
+    variance. The clip is wide here, so the minor noise's std is the unclipped σ₁."""
+    mu1, mu2 = 0.04, 0.25
+    t = ActionNoise(tau_n1=-10.0, tau_n2=10.0, mu1=mu1, mu2=mu2, reading=reading, seed=3)
+    out = t(_noise_batch(20000))
+    lv = out["noise_level"][:, 0]
+    frac = torch.bincount(lv, minlength=3).float() / lv.numel()
+    shares = [0.5, 0.25, 0.25] if reading == "official" else [0.0, 0.5, 0.5]
+    torch.testing.assert_close(frac, torch.tensor(shares), atol=0.015, rtol=0)
+    sigma1, sigma2 = (mu1, mu2) if reading == "official" else (math.sqrt(mu1), math.sqrt(mu2))
+    noise = out["noised_action"]
+    assert abs(noise[lv == 1].std().item() - sigma1) / sigma1 < 0.02
+    assert abs(noise[lv == 2].std().item() - sigma2) / sigma2 < 0.02
+    assert abs(noise[lv == 1].mean().item()) < 0.01 and abs(noise[lv == 2].mean().item()) < 0.02
+
+
+def test_action_noise_clips_each_dimension_with_its_own_bound():
+    """Per-dimension bounds: each dimension's minor noise stays in its own [lo, hi], and the
+    share of clipped entries is P(|σz| ≥ τ_d) = 2 (1 − Φ(τ_d / σ)) for that dimension."""
+    tau = torch.tensor([0.02, 0.1, 0.3])
+    t = ActionNoise(tau_n1=-tau, tau_n2=tau, mu1=0.1, seed=4)
+    out = t(_noise_batch(12000, act_dim=3))
+    minor = out["noised_action"][out["noise_level"][:, 0] == 1]  # (n, 16, 3)
+    for d in range(3):
+        x = minor[..., d]
+        assert x.abs().max().item() <= tau[d].item() + 1e-7
+        clipped = (x.abs() >= tau[d] - 1e-7).float().mean().item()
+        expected = 2 * (1 - _normal_cdf(tau[d].item() / 0.1))
+        assert abs(clipped - expected) < 0.01, (d, clipped, expected)
 
 
 def test_action_noise_in_replay_buffer():
+    """On the buffer, ActionNoise adds the critic's entries and changes nothing else: the
+    batch equals the same sampler's batch without it."""
     eps = [make_episode(12, 0)]
+    kw = dict(T_o=2, T_p=4, T_r=3, batch_size=32, storage="tensor", seed=0)
     rb = make_replay_buffer(
-        eps, T_o=2, T_p=4, T_r=3, batch_size=32, storage="tensor", seed=0,
-        transforms=[PhasedContacts(**TH), ActionNoise(tau_n1=-0.1, tau_n2=0.1, seed=1)],
+        eps, **kw, transforms=[PhasedContacts(**TH), ActionNoise(tau_n1=-0.1, tau_n2=0.1, seed=1)],
     )
-    s = rb.sample()
+    clean = make_replay_buffer(eps, **kw, transforms=[PhasedContacts(**TH)])
+    s, c = rb.sample(), clean.sample()
     assert s["noise_level"].shape == (32, 1)
-    major = s["noise_level"][:, 0] == 2
-    assert torch.all(s["next", "reward"][major] == 0)
+    assert (s.exclude("noised_action", "noise_level") == c).all()
+    noised = s["noise_level"][:, 0] > 0
+    assert not torch.isclose(s["noised_action"], s["action"]).flatten(1).all(1)[noised].any()
+    torch.testing.assert_close(s["noised_action"][~noised], s["action"][~noised])

@@ -40,12 +40,12 @@ def make_batch(batch: int = B, seed: int = 0, noise_level: bool = True) -> Tenso
                 "objective_contact": r(batch, CON),
                 "action": r(batch, T_P, ACT),
                 "reward": (torch.rand(batch, 1, generator=g) > 0.5).float() * 10,
-                "done": torch.zeros(batch, 1, dtype=torch.bool),
+                "reached": torch.zeros(batch, 1, dtype=torch.bool),
             },
         },
         [batch],
     )
-    td["next", "done"] = td["next", "reward"] > 0
+    td["next", "reached"] = td["next", "reward"] > 0
     if noise_level:
         td["noise_level"] = torch.arange(batch) % 3
     return td

@@ -100,12 +100,15 @@ def test_gradient_isolation(batch):
     assert all(p.grad is None for p in actor.parameters())
 
 
-def test_shares_the_critic_loss_params(batch):
+def test_holds_the_critic_loss_params(batch):
     actor, critic_loss = make_actor(), _critic_loss()
     loss = HDPActorLoss(actor, critic_loss, eta=1.0)
-    assert loss.shared_critic is critic_loss
-    assert not any("qvalue" in k for k in loss.state_dict())
+    assert loss.critic_loss is critic_loss
+    # held as a sub-module (saved with it) but never listed among its parameters
+    qkeys = [k for k in loss.state_dict() if "qvalue" in k]
+    assert qkeys and all(k.startswith("critic_loss.") for k in qkeys)
     ids = {id(p) for p in loss.parameters()}
+    assert ids == {id(p) for p in actor.parameters()}
     assert not ids & {id(p) for p in critic_loss.parameters()}
     torch.manual_seed(0)
     q0 = loss(batch)["q_actor"]

@@ -28,7 +28,7 @@ def test_target_by_hand():
     loss = _loss(gamma=0.9)
     td = make_batch(3, noise_level=False)
     td["next", "reward"] = torch.tensor([[10.0], [0.0], [2.0]])
-    td["next", "done"] = torch.tensor([[True], [False], [False]])
+    td["next", "reached"] = torch.tensor([[True], [False], [False]])
     _constant_heads(loss.target_qvalue_network_params, [1.0, 3.0])  # Q'_1 = 1, Q'_2 = 3
     _constant_heads(loss.qvalue_network_params, [0.5, -1.0])  # Q_1 = 0.5, Q_2 = -1
     out = HDPCriticLoss.forward(loss, td)  # same as loss(td)
@@ -45,7 +45,7 @@ def test_major_noise_regresses_to_zero():  # eq. 433
     loss = _loss(gamma=0.9)
     td = make_batch(3, noise_level=False)
     td["next", "reward"] = torch.tensor([[10.0], [0.0], [10.0]])
-    td["next", "done"] = torch.tensor([[True], [False], [True]])
+    td["next", "reached"] = torch.tensor([[True], [False], [True]])
     td["noise_level"] = torch.tensor([0, 1, 2])  # clean, minor, major
     _constant_heads(loss.target_qvalue_network_params, [1.0, 3.0])
     _constant_heads(loss.qvalue_network_params, [0.5, -1.0])
@@ -85,7 +85,8 @@ def test_set_keys_and_unknown(batch):
 def test_no_tensordict_call_matches(batch):
     loss = _loss()
     ref = loss(batch)
-    kwargs = {"_".join(k) if isinstance(k, tuple) else k: batch.get(k) for k in loss.in_keys}
+    kwargs = {"_".join(k) if isinstance(k, tuple) else k: batch.get(k) for k in loss.in_keys
+              if k in batch.keys(True)}
     vals = loss(**kwargs)
     assert len(vals) == len(loss.out_keys)
     for key, val in zip(loss.out_keys, vals):
@@ -125,7 +126,8 @@ def test_targets_get_no_grad_and_input_unchanged(batch):
     assert all(p.grad is not None for p in loss.qvalue_network_params.values(True, True))
     for t in loss.target_qvalue_network_params.values(True, True):
         assert t.grad is None and not t.requires_grad
-    assert (batch == before).all()
+    # TorchRL's convention: the per-sample TD error is added, nothing else changes
+    assert (batch.exclude("td_error") == before).all()
 
 
 def test_soft_update_moves_targets_by_tau(batch):

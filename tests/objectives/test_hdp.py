@@ -30,7 +30,7 @@ def test_compose_step_and_update(batch):
     sum(v for k, v in out.items() if k.startswith("loss_")).backward()
     optim.step()
     loss.update_targets()
-    assert (batch == before).all()
+    assert (batch.exclude("td_error") == before).all()
     src = loss.critic_loss.qvalue_network_params.detach()
     expected = tgt.apply(lambda t, s: t + 0.005 * (s - t), src)
     torch.testing.assert_close(
@@ -62,8 +62,8 @@ def test_diffusion_policy_is_a_configuration(batch):
 
 @pytest.mark.parametrize("point_cloud", [False, True])
 def test_actor_q_term_reuses_critic_embeddings_exactly(batch, point_cloud):
-    """Inside HDPLoss the actor's Q term takes the critic's embeddings of the same entries:
-    the critic's encoder runs twice (O_t, O_{t+T_r}) instead of three times, and every loss and
+    """Inside HDPLoss the critic loss hands its embeddings of O_t to the actor's Q term: the
+    critic's encoder runs twice (O_t, O_{t+T_r}) instead of three times, and every loss and
     gradient equals the parts called one by one (which embed O_t again)."""
     td = _with_clouds(batch, point_cloud, seed=5)
     kw = {"point_cloud": point_cloud}
@@ -94,21 +94,17 @@ def test_actor_q_term_reuses_critic_embeddings_exactly(batch, point_cloud):
     # vmapped heads call the encoder once per input; point-cloud encoders loop over the 2 heads
     per_input = 2 if point_cloud else 1
     assert (n_together, len(calls)) == (2 * per_input, 3 * per_input)
-    assert loss.critic_loss.shared_features is None  # nothing kept past the call
     for key in out_b:
         torch.testing.assert_close(out_a[key], out_b[key], rtol=1e-6, atol=1e-7)
     assert set(grads_a) == set(grads_b)
     for name in grads_b:
         torch.testing.assert_close(grads_a[name], grads_b[name], rtol=1e-5, atol=1e-7)
-    # a different observation entry is not the one embedded: no reuse
-    other = td.clone()
-    other["observation"] = other["observation"] + 0
-    loss.critic_loss.share_features = True
-    loss.critic_loss(td)
+    # keys that differ between the parts: no hand-over (the actor embeds its own entry)
+    loss.actor_loss.set_keys(observation="obs_actor")
+    other = td.clone().set("obs_actor", td["observation"] + 1)
     calls.clear()
-    loss.actor_loss(other)
-    loss.critic_loss.share_features, loss.critic_loss.shared_features = False, None
-    assert len(calls) == per_input
+    loss(other)
+    assert len(calls) == 3 * per_input
 
 
 @pytest.mark.parametrize("deactivate_vmap", [False, True])

@@ -14,12 +14,14 @@ from .contacts import phased_objective_contacts
 __all__ = ["PhasedContacts", "ActionNoise", "label_episode"]
 
 
-#: Where the contact labels go: C_t, C'_{t+T_r}, reward and done (DESIGN.md's contract).
+#: Where the contact labels go: C_t, C'_{t+T_r}, reward and reached (DESIGN.md's contract).
+#: ``reached`` (r == R, the official ``done``) has its own key: TorchRL's ``("next", "done")``
+#: keeps the env's meaning and is never overwritten.
 LABEL_KEYS: tuple[NestedKey, ...] = (
     "objective_contact",
     ("next", "objective_contact"),
     ("next", "reward"),
-    ("next", "done"),
+    ("next", "reached"),
 )
 
 def _episode_slices(td: TensorDictBase, episode_key: NestedKey | None) -> list[slice]:
@@ -44,11 +46,11 @@ def label_episode(
     episode_name: str = "episode",
     **kwargs,
 ) -> TensorDictBase:
-    """Write objective contacts, next contacts, reward and done into an episode td (in place).
+    """Write objective contacts, next contacts, reward and reached into an episode td (in place).
 
     ``td`` has batch ``(N,)``; ``kwargs`` go to
     :func:`~torchrl_hdp.data.contacts.phased_objective_contacts`. Rewards and
-    dones are written with a trailing singleton dim (TorchRL convention).
+    ``reached`` flags are written with a trailing singleton dim (TorchRL convention).
     Errors name ``episode_name`` and the missing/bad key.
 
     Example:
@@ -100,7 +102,10 @@ class PhasedContacts(Transform):
     Appended to a replay buffer, ``rb.extend(episode_td)`` runs Algorithm 1 once
     per episode (batch ``(N,)``) and stores ``objective_contact``,
     ``("next", "objective_contact")``, ``("next", "reward")`` (N, 1) and
-    ``("next", "done")`` (N, 1). If the extended td holds several episodes, the
+    ``("next", "reached")`` (N, 1): the macro-transition reaches its objective
+    contact (r == R), after which the critic does not bootstrap. TorchRL's
+    ``("next", "done")`` / ``terminated`` / ``truncated`` are left as the env
+    wrote them. If the extended td holds several episodes, the
     ``episode_key`` entry splits them (consecutive equal values). ``forward``
     (sampling) is the identity.
 
@@ -183,56 +188,79 @@ class PhasedContacts(Transform):
         return torch.cat(parts, 0)
 
 
-class ActionNoise(Transform):
-    """Minor/major action noise of eq. 431, with the reward rule of eq. 432.
+NOISE_READINGS = ("official", "paper")
 
-    Each sample of the batch is, independently, clean (probability
-    ``p_clean``), gets minor noise ``clip(mu1 * N(0, I), tau_n1, tau_n2)``
-    (``p_minor``), or major noise ``mu2 * N(0, I)`` (the rest). On major noise
-    the reward is set to 0 (eq. 432) and, by default, done to True, so the plain
-    TD target ``r + (1 - d) gamma Q'`` equals eq. 433's 0; ``noise_level``
-    (B, 1) records 0 clean / 1 minor / 2 major for losses that want it. The
-    official choice is 50 % / 25 % / 25 %, ``mu1 = 0.1``, ``mu2 = 1`` and
-    ``tau_n = +-`` half a finger radius, in the units of the action it sees
-    (normalised if a normaliser ran before it). Runs at sample time
-    (``forward``), seeded through its own ``torch.Generator``.
+
+class ActionNoise(Transform):
+    """Minor/major action noise of eq. 431, for the critic only, at sample time.
+
+    Writes two critic-only entries and leaves everything else as it is:
+    ``noised_action`` (A_t plus the noise) and ``noise_level`` (B, 1): 0
+    clean, 1 minor, 2 major. :class:`~torchrl_hdp.objectives.HDPCriticLoss`
+    scores ``noised_action`` and regresses major-noise samples to 0 (eqs.
+    432–433), while the Guider and the Actor read the clean ``action``: the
+    transform is safe on the replay buffer. Minor noise is
+    ``clip(σ₁ z, tau_n1, tau_n2)``, major ``σ₂ z``, z ~ N(0, I); the clip
+    bounds may be per action dimension (tensors broadcast over the last dim).
+    Two readings of eq. 431 (``reading``):
+
+    * ``"official"`` (default; the authors' code): 50 % clean, 25 % minor,
+      25 % major, and σ = μ (μ read as a standard deviation);
+    * ``"paper"``: P ∈ {0, 1} with equal probability — every sample is minor
+      or major, none clean — and N(0, μI) with μ a variance, σ = √μ.
+
+    ``p_clean`` / ``p_minor`` override the reading's shares. The official
+    choice of bounds is ± half a finger radius, in the units of the action it
+    sees (normalised if a normaliser ran before it). Seeded through its own
+    ``torch.Generator``.
 
     Example:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> t = ActionNoise(tau_n1=-0.05, tau_n2=0.05, seed=0)
-        >>> nxt = TensorDict(reward=torch.ones(8, 1),
-        ...                  done=torch.zeros(8, 1, dtype=torch.bool), batch_size=[8])
-        >>> td = TensorDict(action=torch.zeros(8, 16, 2), next=nxt, batch_size=[8])
+        >>> td = TensorDict(action=torch.zeros(8, 16, 2), batch_size=[8])
         >>> out = t(td)
         >>> sorted(out["noise_level"].unique().tolist()) <= [0, 1, 2]
+        True
+        >>> bool((out["action"] == 0).all())  # the clean action is untouched
         True
     """
 
     def __init__(
         self,
         *,
-        tau_n1: float,
-        tau_n2: float,
+        tau_n1: float | torch.Tensor,
+        tau_n2: float | torch.Tensor,
         mu1: float = 0.1,
         mu2: float = 1.0,
-        p_clean: float = 0.5,
-        p_minor: float = 0.25,
+        reading: str = "official",
+        p_clean: float | None = None,
+        p_minor: float | None = None,
         action_key: NestedKey = "action",
-        reward_key: NestedKey = ("next", "reward"),
-        done_key: NestedKey | None = ("next", "done"),
+        noised_action_key: NestedKey = "noised_action",
         noise_level_key: NestedKey = "noise_level",
         seed: int | None = None,
     ) -> None:
-        super().__init__(in_keys=[action_key], out_keys=[action_key, noise_level_key])
+        super().__init__(in_keys=[action_key], out_keys=[noised_action_key, noise_level_key])
+        if reading not in NOISE_READINGS:
+            raise ValueError(f"reading must be one of {NOISE_READINGS}, got {reading!r}")
+        default = (0.5, 0.25) if reading == "official" else (0.0, 0.5)
+        p_clean = default[0] if p_clean is None else p_clean
+        p_minor = default[1] if p_minor is None else p_minor
         if not (0 <= p_clean and 0 <= p_minor and p_clean + p_minor <= 1):
             raise ValueError(f"need p_clean, p_minor >= 0 and p_clean + p_minor <= 1, got "
                              f"{p_clean}, {p_minor}")
-        if tau_n1 > tau_n2:
+        tau_n1 = torch.as_tensor(tau_n1, dtype=torch.float32)
+        tau_n2 = torch.as_tensor(tau_n2, dtype=torch.float32)
+        if (tau_n1 > tau_n2).any():
             raise ValueError(f"tau_n1 ({tau_n1}) must be <= tau_n2 ({tau_n2})")
         self.tau_n1, self.tau_n2, self.mu1, self.mu2 = tau_n1, tau_n2, mu1, mu2
+        self.reading = reading
+        # eq. 431's N(0, μI): μ a std (official) or a variance (paper)
+        self.sigma1, self.sigma2 = (mu1, mu2) if reading == "official" else (
+            mu1 ** 0.5, mu2 ** 0.5)
         self.p_clean, self.p_minor = p_clean, p_minor
-        self.action_key, self.reward_key, self.done_key = action_key, reward_key, done_key
+        self.action_key, self.noised_action_key = action_key, noised_action_key
         self.noise_level_key = noise_level_key
         self.generator = torch.Generator()
         self.generator.manual_seed(int(seed) if seed is not None else torch.seed())
@@ -251,19 +279,12 @@ class ActionNoise(Transform):
         shape = (b,) + (1,) * (action.ndim - 1)
         lv = level.view(shape).to(action.device)
         z = z.to(action.device)
-        minor = (self.mu1 * z).clamp(self.tau_n1, self.tau_n2)  # eq. 431, P = 1
-        major = self.mu2 * z  # eq. 431, P = 0
+        lo = self.tau_n1.to(device=action.device, dtype=action.dtype)
+        hi = self.tau_n2.to(device=action.device, dtype=action.dtype)
+        minor = torch.clamp(self.sigma1 * z, lo, hi)  # eq. 431, P = 1
+        major = self.sigma2 * z  # eq. 431, P = 0
         noise = torch.where(lv == 1, minor, torch.where(lv == 2, major, torch.zeros_like(z)))
-        tensordict.set(self.action_key, action + noise)
-        is_major = (level == 2).to(action.device)
-        if self.reward_key in tensordict.keys(include_nested=True):
-            r = tensordict.get(self.reward_key)
-            mask = is_major.view((b,) + (1,) * (r.ndim - 1))
-            tensordict.set(self.reward_key, torch.where(mask, torch.zeros_like(r), r))  # eq. 432
-        if self.done_key is not None and self.done_key in tensordict.keys(include_nested=True):
-            d = tensordict.get(self.done_key)
-            mask = is_major.view((b,) + (1,) * (d.ndim - 1))
-            tensordict.set(self.done_key, d | mask)  # eq. 433 through the TD target
+        tensordict.set(self.noised_action_key, action + noise)
         tensordict.set(self.noise_level_key, level.to(action.device).unsqueeze(-1))
         return tensordict
 
@@ -272,4 +293,3 @@ class ActionNoise(Transform):
 
     def inv(self, tensordict: TensorDictBase) -> TensorDictBase:
         return tensordict
-

@@ -16,7 +16,7 @@ from torchrl.objectives.common import LossModule
 
 from torchrl_hdp.diffusion import SamplerConfig, sample
 
-from ._utils import LazyInKeys, check_finite, check_last_dim, get_entry, uses_point_cloud
+from ._utils import LazyInKeys, SelectableOutKeys, check_finite, check_last_dim, get_entry, uses_point_cloud
 
 if TYPE_CHECKING:  # pragma: no cover
     from .critic import HDPCriticLoss
@@ -26,17 +26,17 @@ __all__ = ["HDPActorLoss"]
 _DENOISING = ("oneshot", "iterative")
 
 
-class HDPActorLoss(LazyInKeys, LossModule):
+class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
     r"""Actor loss of HDP: ε-MSE (eq. 44) − η·Q(O, C, Â⁰) (eq. 45), with a frozen critic.
 
     One diffusion step k ~ U{0, …, K−1} and noise z per sample give
     A^k = √ᾱ_k A⁰ + √(1 − ᾱ_k) z (eq. 32) and ε̂ = ε_θ(A^k, k, O, C):
 
     * ``loss_actor_bc`` = ‖z − ε̂‖² averaged over the chunk (eq. 44);
-    * ``loss_actor_q`` = −η · Q_i(O, C, Â⁰) / mean|Q_j(O, C, Â⁰)|.detach(), the
-      Diffusion-QL normalisation with the heads (i, j) drawn at random each
-      call; the critic scores Â⁰[:, T_o−1 : T_o−1+T_r] through its
-      ``action_offset``. Â⁰ is
+    * ``loss_actor_q`` = −η · Q_i(O, C, Â⁰) / max(mean|Q_j(O, C, Â⁰)|.detach(), ε),
+      the Diffusion-QL normalisation with the heads (i, j) drawn at random
+      each call (ε guards a critic whose Q is ~0, e.g. all rewards 0); the
+      critic scores Â⁰[:, T_o−1 : T_o−1+T_r] through its ``action_offset``. Â⁰ is
 
       - ``denoising="oneshot"`` (default, the paper's *snapshot gradient*):
         Â⁰ = (A^k − √(1 − ᾱ_k) ε̂)/√ᾱ_k from the **same** network call (eq. 47);
@@ -48,16 +48,18 @@ class HDPActorLoss(LazyInKeys, LossModule):
     (Diffusion Policy); with an Actor built with ``contact_dim=0`` (no
     objective contact) it is exactly Diffusion Policy's loss.
 
-    **Sharing the critic.** Pass the :class:`HDPCriticLoss` that trains the
-    critic: this loss then reads *its* ``qvalue_network_params`` at every call
-    (the very tensors the critic optimiser updates, never a copy), detached,
-    so no gradient reaches the critic parameters or its targets. The critic
-    loss is not registered as a sub-module: ``parameters()`` and
-    ``state_dict()`` of this loss hold only the actor, so an optimiser built
-    on ``actor_loss.parameters()`` never touches the critic. A bare Critic
-    module may be passed instead (e.g. a pre-trained, frozen critic): its live
-    parameters are used, detached, as a single head. :class:`HDPLoss`
-    composes both for you.
+    **Holding the critic.** Pass the :class:`HDPCriticLoss` that trains the
+    critic: this loss holds it as the sub-module ``critic_loss`` and reads
+    *its* ``qvalue_network_params`` at every call (the very tensors the critic
+    optimiser updates, never a copy), detached, so no gradient reaches the
+    critic parameters or its targets. Being a sub-module, the critic follows
+    ``.to(...)``, ``deepcopy`` and ``state_dict`` of this loss; but
+    ``parameters()`` lists only the actor's, so an optimiser built on
+    ``actor_loss.parameters()`` never touches the critic (the critic loss's
+    own ``parameters()`` are its optimiser's). A bare Critic module may be
+    passed instead (e.g. a pre-trained, frozen critic; held as
+    ``critic_network``): its live parameters are used, detached, as a single
+    head. :class:`HDPLoss` composes both for you.
 
     Args:
         actor: the :class:`~torchrl_hdp.modules.Actor`.
@@ -72,6 +74,7 @@ class HDPActorLoss(LazyInKeys, LossModule):
             (default: the critic's) and fit in the chunk (T_o − 1 + T_r ≤ T_p).
         clip_denoised: clip Â⁰ to the schedule's range before scoring it
             (default: the schedule's ``clip_sample``).
+        q_norm_eps: ε of the Q normalisation's denominator (default 1e-6).
         sampler: reverse process for ``"iterative"`` (default: the Actor's).
         reduction: ``"mean"`` (default), ``"sum"`` or ``"none"``.
         check_inputs: check shapes and finiteness, naming the key (default ``True``).
@@ -97,6 +100,8 @@ class HDPActorLoss(LazyInKeys, LossModule):
         ...                     "action": torch.rand(4, 8, 2) * 2 - 1}, [4])
         >>> out = loss(batch)
         >>> (out["loss_actor_bc"] + out["loss_actor_q"]).backward()
+        >>> len(list(loss.parameters())) == len(list(actor.parameters()))  # the actor's only
+        True
     """
 
     @dataclass
@@ -119,7 +124,7 @@ class HDPActorLoss(LazyInKeys, LossModule):
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
-    out_keys = ["loss_actor_bc", "loss_actor_q", "q_actor", "eta"]
+    _all_out_keys = ("loss_actor_bc", "loss_actor_q", "q_actor", "eta")
     _schedulable_buffers = frozenset({"eta"})
 
     actor_network: TensorDictModuleBase
@@ -135,6 +140,7 @@ class HDPActorLoss(LazyInKeys, LossModule):
         denoising: str = "oneshot",
         T_r: int | None = None,
         clip_denoised: bool | None = None,
+        q_norm_eps: float = 1e-6,
         sampler: SamplerConfig | None = None,
         reduction: str | None = None,
         check_inputs: bool = True,
@@ -164,13 +170,13 @@ class HDPActorLoss(LazyInKeys, LossModule):
         self._use_pc = uses_point_cloud(actor)
         self.sampler = sampler if sampler is not None else getattr(actor, "sampler", None)
         self.clip_denoised = clip_denoised
+        self.q_norm_eps = float(q_norm_eps)
 
-        # the critic: an HDPCriticLoss whose params are shared, or a bare module;
-        # kept out of the module tree on purpose: not in parameters()/state_dict()
-        shared = critic if isinstance(critic, HDPCriticLoss) else None
-        self.__dict__["_critic_loss"] = shared
-        self.__dict__["_bare_critic"] = critic if shared is None else None
-        critic_loss = shared
+        # the critic: an HDPCriticLoss whose params are read live, or a bare module; a
+        # sub-module (follows .to / deepcopy / state_dict), left out of parameters()
+        critic_loss = critic if isinstance(critic, HDPCriticLoss) else None
+        self.critic_loss = critic_loss
+        self.critic_network = critic if critic_loss is None else None
         critic_mod = critic_loss.qvalue_network if critic_loss is not None else critic
         critic_T_r = getattr(critic_mod, "T_r", None) if critic_mod is not None else None
         critic_offset = getattr(critic_mod, "action_offset", self.T_o - 1)
@@ -204,10 +210,26 @@ class HDPActorLoss(LazyInKeys, LossModule):
         self._in_keys = None
         self._make_vmap()
 
+    _CRITIC_PREFIXES = ("critic_loss.", "critic_network.")
+
+    def named_parameters(
+        self, prefix: str = "", recurse: bool = True, remove_duplicate: bool = True
+    ):
+        """The actor's parameters only: the critic it holds is trained by its own loss."""
+        for name, param in super().named_parameters(prefix=prefix, recurse=recurse):
+            if not name[len(prefix) + bool(prefix):].startswith(self._CRITIC_PREFIXES):
+                yield name, param
+
     # ------------------------------------------------------------------ keys
     def _make_vmap(self) -> None:
-        """No vmapped function of its own: the shared critic's heads run through
+        """No vmapped function of its own: the critic's heads run through
         HDPCriticLoss's vmapped call."""
+
+    def set_vmap_randomness(self, value: str) -> None:
+        """Set the vmap randomness of this loss and of the critic loss it holds."""
+        super().set_vmap_randomness(value)
+        if self.critic_loss is not None:
+            self.critic_loss.set_vmap_randomness(value)
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         self._set_in_keys()
@@ -229,34 +251,33 @@ class HDPActorLoss(LazyInKeys, LossModule):
 
     @property
     def shared_critic(self) -> HDPCriticLoss | None:
-        """The shared :class:`HDPCriticLoss` (``None`` for a bare critic or none)."""
-        return self.__dict__["_critic_loss"]
+        """The held :class:`HDPCriticLoss` (``None`` for a bare critic or none); = ``critic_loss``."""
+        return self.critic_loss
 
     # --------------------------------------------------------------- helpers
     def _critic_q(
         self, a0: Tensor, obs: Tensor, pc: Tensor | None, contact: Tensor | None,
-        raw: tuple[Tensor, Tensor | None] | None = None,
+        critic_features: Tensor | None = None,
     ) -> Tensor:
         """Q of Â⁰ under every head, (heads, n), with the critic frozen (detached params).
 
-        ``raw``: the observation / point-cloud entries as stored; when the shared critic loss
-        has just embedded these very entries (inside :class:`HDPLoss`, same parameters), its
-        embeddings are reused instead of running the heads' encoders again.
+        ``critic_features``: every head's embedding of this batch's O_t, from
+        :meth:`HDPCriticLoss.loss_and_features` with the same parameters (``HDPLoss`` passes
+        it); the heads' encoders then do not run again.
         """
-        critic_loss = self.shared_critic
+        critic_loss = self.critic_loss
         n = a0.shape[0]
         if critic_loss is not None:
-            params = critic_loss.qvalue_network_params.detach()  # frozen: eq. 45 trains θ only
-            shared = critic_loss.shared_features
+            # frozen: eq. 45 trains θ only (.data: TensorDictParams caches .detach() across .to)
+            params = critic_loss.qvalue_network_params.data
             use_contact = contact if critic_loss._use_contact else None
-            if (shared is not None and raw is not None and shared[0] is raw[0]
-                    and shared[1] is (raw[1] if critic_loss._use_pc else None)):
-                out = critic_loss._vmap_head(shared[2], use_contact, a0, params)
+            if critic_features is not None and critic_loss._tensor_path:
+                out = critic_loss._vmap_head(critic_features, use_contact, a0, params)
                 return out.squeeze(-1)
             inputs = {"observation": obs, "point_cloud": pc if critic_loss._use_pc else None,
                       "objective_contact": use_contact, "action": a0}
             return critic_loss.qvalues(inputs, params)
-        critic = self._bare_critic
+        critic = self.critic_network
         entries = {getattr(critic, "observation_key", "observation"): obs,
                    getattr(critic, "action_key", "action"): a0}
         if uses_point_cloud(critic):
@@ -286,6 +307,13 @@ class HDPActorLoss(LazyInKeys, LossModule):
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Compute ``loss_actor_bc`` (eq. 44) and ``loss_actor_q`` (eqs. 45–47)."""
+        return self._select_out(self.loss_from(tensordict))
+
+    def loss_from(
+        self, tensordict: TensorDictBase, critic_features: Tensor | None = None
+    ) -> TensorDictBase:
+        """:meth:`forward`, optionally with the critic's embeddings of this batch's O_t
+        (``HDPCriticLoss.loss_and_features``; same parameters, so the same Q values)."""
         k = self.tensor_keys
         if self.check_inputs:
             self._check(tensordict)
@@ -294,11 +322,11 @@ class HDPActorLoss(LazyInKeys, LossModule):
         n = batch_shape.numel()
         nb = len(batch_shape)
         a0 = action.reshape(n, *action.shape[nb:])
-        obs_raw = obs = get_entry(tensordict, k.observation, "HDPActorLoss")
+        obs = get_entry(tensordict, k.observation, "HDPActorLoss")
         obs = obs.reshape(n, *obs.shape[nb:])
-        pc = contact = pc_raw = None
+        pc = contact = None
         if self._use_pc:
-            pc_raw = pc = get_entry(tensordict, k.point_cloud, "HDPActorLoss")
+            pc = get_entry(tensordict, k.point_cloud, "HDPActorLoss")
             pc = pc.reshape(n, *pc.shape[nb:])
         if self.contact_dim:
             contact = get_entry(tensordict, k.objective_contact, "HDPActorLoss")
@@ -340,7 +368,7 @@ class HDPActorLoss(LazyInKeys, LossModule):
                 if clip:
                     a0_hat = a0_hat.clamp(-schedule.clip_range, schedule.clip_range)
         if use_q:
-            q = self._critic_q(a0_hat, obs, pc, contact, (obs_raw, pc_raw))  # critic frozen
+            q = self._critic_q(a0_hat, obs, pc, contact, critic_features)  # critic frozen
             heads = q.shape[0]
             if heads > 1:  # Diffusion-QL: score with one head, normalise by the other
                 # a host-side draw from the CPU generator, whatever the default device
@@ -348,7 +376,8 @@ class HDPActorLoss(LazyInKeys, LossModule):
                 j = (i + 1 + int(torch.randint(heads - 1, (), device="cpu"))) % heads
             else:
                 i = j = 0
-            loss_q = -self.eta * q[i] / q[j].abs().mean().detach()  # eq. 45
+            scale = q[j].abs().mean().detach().clamp_min(self.q_norm_eps)
+            loss_q = -self.eta * q[i] / scale  # eq. 45
             q_metric = q.detach().mean()
         else:  # already in its reduced shape: a scalar, or one zero per sample
             reduced = self.reduction in ("mean", "sum")

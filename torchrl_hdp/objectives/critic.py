@@ -11,10 +11,16 @@ from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.objectives.common import LossModule
-from torchrl.objectives.utils import _vmap_func, distance_loss
+from torchrl.objectives.utils import (
+    ValueEstimators,
+    _vmap_func,
+    dispatch_value_estimator,
+    distance_loss,
+)
 
 from ._utils import (
     LazyInKeys,
+    SelectableOutKeys,
     check_finite,
     check_last_dim,
     get_entry,
@@ -34,7 +40,7 @@ def _reset_parameters(module: torch.nn.Module) -> None:
             m.reset_parameters()
 
 
-class HDPCriticLoss(LazyInKeys, LossModule):
+class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
     r"""TD loss of HDP's twin critics on demonstrated macro-transitions, eqs. 49 and 433.
 
     For each of the ``num_qvalue_nets`` heads Q_i (twin critics, each with its
@@ -42,14 +48,22 @@ class HDPCriticLoss(LazyInKeys, LossModule):
 
     .. math::
         y = r + (1 - d)\,\gamma\,\min_i Q'_i(O_{t+T_r}, C'_{t+T_r}, A_{t+T_r})
-        \qquad \mathcal{L}_c = \sum_i (Q_i(O_t, C_t, A_t) - y)^2
+        \qquad \mathcal{L}_c = \sum_i (Q_i(O_t, C_t, \tilde A_t) - y)^2
 
     with the **dataset's** next chunk A_{t+T_r} (eq. 49, SARSA-style, as the
-    official implementation). Samples whose action carries *major* noise
-    (``noise_level == 2``, written by the data pipeline's ActionNoise
-    transform) regress to y = 0 (eq. 433); without a ``noise_level`` entry all
-    samples are treated as clean. The critic scores the T_r actions
-    ``action[..., T_o-1 : T_o-1+T_r, :]`` of each chunk (its ``action_offset``).
+    official implementation). TorchRL's conventions: d = ``reached`` or
+    ``terminated`` (the macro-transition reached its objective contact, the
+    official ``done``; or the env terminated), so a truncated transition
+    bootstraps; ``("next", "done")`` is not read. y goes through TorchRL's
+    TD(0) value estimator (:meth:`make_value_estimator`, γ a schedulable
+    buffer: ``loss.gamma = 0.9``). Ã_t is the critic-only noised copy
+    ``noised_action`` that :class:`~torchrl_hdp.data.ActionNoise` writes
+    (eq. 431; the clean ``action`` when absent), and samples with
+    ``noise_level == 2`` (major noise) regress to y = 0 (eq. 433). The critic
+    scores the T_r actions ``[..., T_o-1 : T_o-1+T_r, :]`` of each chunk (its
+    ``action_offset``). The per-sample ``td_error`` (max over heads of
+    \|Q_i − y\|) is written into the input TensorDict, so a TorchRL
+    ``PrioritizedSampler`` is updated with ``rb.update_tensordict_priority(batch)``.
 
     Twin heads: pass one Critic (``num_qvalue_nets`` copies are made, each
     re-initialised with its layers' own ``reset_parameters``, so the heads
@@ -62,8 +76,8 @@ class HDPCriticLoss(LazyInKeys, LossModule):
     The heads run in one ``torch.vmap`` call (``deactivate_vmap=True`` loops); a
     point-cloud encoder always loops over the heads (faster than vmapped, same values).
     The loss owns the critic parameters (``qvalue_network_params``) and their
-    targets (``target_qvalue_network_params``); :class:`HDPActorLoss` reads the
-    same tensors when given this loss.
+    targets (``target_qvalue_network_params``); :class:`HDPActorLoss` holds
+    this loss and reads the same tensors.
 
     Args:
         critic: one :class:`~torchrl_hdp.modules.Critic` or a list of them.
@@ -78,10 +92,11 @@ class HDPCriticLoss(LazyInKeys, LossModule):
         use_prioritized_weights: use ``priority_weight`` when present (``"auto"``).
 
     Input keys (:meth:`set_keys`): ``observation``, ``point_cloud`` (if used),
-    ``objective_contact``, ``action``, ``noise_level`` and, under ``"next"``,
-    the same observation/contact/action entries plus ``reward`` and ``done``.
-    Outputs: ``loss_qvalue`` and the metrics ``q_value`` (mean over heads and
-    batch), ``target_value`` (mean y), ``td_error`` (mean |Q − y|).
+    ``objective_contact``, ``action``, ``noised_action`` and ``noise_level``
+    (optional) and, under ``"next"``, the same observation/contact/action
+    entries plus ``reward``, ``reached`` and ``terminated`` (optional; absent
+    = False). Outputs: ``loss_qvalue`` and the metrics ``q_value`` (mean over
+    heads and batch), ``target_value`` (mean y), ``td_error`` (mean |Q − y|).
 
     Example:
         >>> import torch
@@ -96,15 +111,18 @@ class HDPCriticLoss(LazyInKeys, LossModule):
         >>> B = 4
         >>> batch = TensorDict({
         ...     "observation": torch.randn(B, 2, 5), "objective_contact": torch.randn(B, 3),
-        ...     "action": torch.randn(B, 8, 2), "noise_level": torch.zeros(B, dtype=torch.long),
+        ...     "action": torch.randn(B, 8, 2),
         ...     "next": {"observation": torch.randn(B, 2, 5),
         ...              "objective_contact": torch.randn(B, 3),
         ...              "action": torch.randn(B, 8, 2), "reward": torch.zeros(B, 1),
-        ...              "done": torch.zeros(B, 1, dtype=torch.bool)},
+        ...              "reached": torch.zeros(B, 1, dtype=torch.bool),
+        ...              "terminated": torch.zeros(B, 1, dtype=torch.bool)},
         ... }, [B])
         >>> out = loss(batch)
         >>> out["loss_qvalue"].backward()
         >>> updater.step()
+        >>> batch["td_error"].shape  # per sample, for a prioritized buffer
+        torch.Size([4])
     """
 
     @dataclass
@@ -116,10 +134,17 @@ class HDPCriticLoss(LazyInKeys, LossModule):
             point_cloud: object point cloud (only if the critic uses one).
             objective_contact: C_t (and ``("next", ·)`` = C'_{t+T_r}).
             action: A_t (and ``("next", ·)`` = A_{t+T_r}).
+            noised_action: the critic-only noised A_t (eq. 431); absent = ``action``.
             reward: read under ``"next"``. Defaults to ``"reward"``.
-            done: read under ``"next"``; 1 − done masks the bootstrap.
+            reached: read under ``"next"``: the macro-transition reached its
+                objective contact (r = R); no bootstrap. Absent = False.
+            terminated: read under ``"next"``: the env terminated; no bootstrap.
+                Absent = False. Truncation (``truncated``) bootstraps.
+            done: TorchRL's done, given to the value estimator only (TD(0) does
+                not read it).
             noise_level: 0 clean, 1 minor, 2 major (eq. 433); absent = clean.
             state_action_value: the critic's output key.
+            priority: where the per-sample TD error is written. Defaults to ``"td_error"``.
             priority_weight: importance weights of a prioritized buffer.
         """
 
@@ -127,15 +152,22 @@ class HDPCriticLoss(LazyInKeys, LossModule):
         point_cloud: NestedKey = "point_cloud"
         objective_contact: NestedKey = "objective_contact"
         action: NestedKey = "action"
+        noised_action: NestedKey = "noised_action"
         reward: NestedKey = "reward"
+        reached: NestedKey = "reached"
+        terminated: NestedKey = "terminated"
         done: NestedKey = "done"
         noise_level: NestedKey = "noise_level"
         state_action_value: NestedKey = "state_action_value"
+        priority: NestedKey = "td_error"
         priority_weight: NestedKey = "priority_weight"
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
-    out_keys = ["loss_qvalue", "q_value", "target_value", "td_error"]
+    _all_out_keys = ("loss_qvalue", "q_value", "target_value", "td_error")
+    default_value_estimator = ValueEstimators.TD0
+    SUPPORTED_VALUE_ESTIMATORS = (ValueEstimators.TD0,)
+    _schedulable_buffers = frozenset({"gamma"})
 
     qvalue_network: TensorDictModuleBase
     qvalue_network_params: TensorDictParams
@@ -196,11 +228,8 @@ class HDPCriticLoss(LazyInKeys, LossModule):
             critics, "qvalue_network", expand_dim=num_qvalue_nets, create_target_params=True
         )
         self._in_keys = None
-        #: set by :class:`~torchrl_hdp.objectives.HDPLoss` for one forward: keep each head's
-        #: observation embedding in :attr:`shared_features` for the actor loss
-        self.share_features = False
-        self.shared_features: tuple | None = None
         self._make_vmap()
+        self.make_value_estimator(self.default_value_estimator)
 
     # ------------------------------------------------------------------ keys
     def _make_vmap(self) -> None:
@@ -228,6 +257,30 @@ class HDPCriticLoss(LazyInKeys, LossModule):
             )
             self._tensor_path = False
 
+    def make_value_estimator(self, value_type: ValueEstimators | None = None, **hyperparams):
+        """TorchRL's TD(0) estimator of the target y (the only one: a sample is one
+        macro-transition, there is no trajectory for TD(λ)). ``gamma=`` sets :attr:`gamma`.
+
+        The estimator is given a view of the batch whose ``terminated`` entry is
+        ``reached | terminated`` (TD(0) has one terminal mask, HDP two reasons not to
+        bootstrap) and the min over the target heads as the next value.
+        """
+        value_type, hp = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
+        if value_type is None:
+            return self
+        hp["gamma"] = float(hp["gamma"])
+        estimator = dispatch_value_estimator(
+            self, value_type, supported=self.SUPPORTED_VALUE_ESTIMATORS,
+            tensor_keys={"reward": "reward", "done": "done", "terminated": "terminated"},
+            value_network=None, **hp,
+        )
+        # γ lives in this loss (one schedulable buffer, one state_dict entry); the estimator
+        # is kept out of the module tree and reads it at each call
+        self._modules.pop("_value_estimator", None)
+        self.__dict__["_value_estimator"] = estimator
+        self.gamma = float(estimator.gamma)
+        return self
+
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         self._set_in_keys()
 
@@ -247,9 +300,9 @@ class HDPCriticLoss(LazyInKeys, LossModule):
             key = getattr(k, role)
             keys.append(key)
             keys.append(("next", *((key,) if isinstance(key, str) else key)))
-        # noise_level is optional (absent = all clean) but listed so that the
-        # no-tensordict call style can pass it
-        keys += [("next", k.reward), ("next", k.done), k.noise_level]
+        # the optional entries are listed so that the no-tensordict call style can pass them
+        keys += [("next", k.reward), ("next", k.reached), ("next", k.terminated),
+                 k.noised_action, k.noise_level]
         self._in_keys = keys
 
     # --------------------------------------------------------------- helpers
@@ -265,7 +318,7 @@ class HDPCriticLoss(LazyInKeys, LossModule):
         """The critic's inputs by role (flat batch), read with the loss keys.
 
         Reads under ``prefix`` (e.g. ``"next"``); ``action`` replaces the action
-        entry (used by :class:`HDPActorLoss` to score Â⁰).
+        entry (the noised copy for Q(O_t, C_t, Ã_t)).
         """
         entries: dict[str, Tensor | None] = {
             "observation": None, "point_cloud": None, "objective_contact": None, "action": None
@@ -301,12 +354,6 @@ class HDPCriticLoss(LazyInKeys, LossModule):
         q = self._vmap_head(feats, inputs["objective_contact"], inputs["action"], params)
         return feats, q.squeeze(-1)
 
-    def _raw_observation(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor | None]:
-        """The observation and point-cloud entries as stored (identity marks the same input)."""
-        k = self.tensor_keys
-        pc = tensordict.get(k.point_cloud, None) if self._use_pc else None
-        return tensordict.get(k.observation), pc
-
     def _check(self, tensordict: TensorDictBase) -> None:
         k = self.tensor_keys
         for prefix in (None, "next"):
@@ -326,39 +373,66 @@ class HDPCriticLoss(LazyInKeys, LossModule):
                         f"entry {key!r} holds {act.shape[-2]} actions: the critic scores "
                         f"T_r={self.T_r} actions from offset {self.action_offset}"
                     )
+        noised = tensordict.get(k.noised_action, None)
+        clean = tensordict.get(k.action)
+        if noised is not None and noised.shape != clean.shape:
+            raise ValueError(f"entry {k.noised_action!r} has shape {tuple(noised.shape)}, "
+                             f"the action {tuple(clean.shape)}")
         check_finite(tensordict, self.in_keys)
+
+    def _terminal(self, tensordict: TensorDictBase, n: int, device: torch.device) -> Tensor:
+        """reached | terminated, (n, 1) bool: no bootstrap (truncation bootstraps)."""
+        k = self.tensor_keys
+        out = torch.zeros(n, 1, dtype=torch.bool, device=device)
+        for key in (k.reached, k.terminated):
+            flag = tensordict.get(self._nested("next", key), None)
+            if flag is not None:
+                out = out | flag.reshape(n, 1).bool()
+        return out
 
     # --------------------------------------------------------------- forward
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Compute ``loss_qvalue`` (eqs. 49, 433) and the Q/target/TD-error metrics."""
+        return self._select_out(self.loss_and_features(tensordict)[0])
+
+    def loss_and_features(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, Tensor | None]:
+        """:meth:`forward`'s output and every head's embedding of O_t (detached, (heads, n, ·);
+        ``None`` for a TensorDict-module critic), which :class:`HDPLoss` hands to the actor
+        loss's Q term on the same batch."""
         k = self.tensor_keys
         if self.check_inputs:
             self._check(tensordict)
         reward = get_entry(tensordict, ("next", k.reward), "HDPCriticLoss")
-        done = get_entry(tensordict, ("next", k.done), "HDPCriticLoss")
-        batch_shape = get_entry(tensordict, k.action, "HDPCriticLoss").shape[:-2]
+        action = get_entry(tensordict, k.action, "HDPCriticLoss")
+        batch_shape = action.shape[:-2]
         n = batch_shape.numel()
-        reward = reward.reshape(n).to(torch.float32)
-        done = done.reshape(n).to(torch.float32)
 
         with torch.no_grad():
             next_q = self.qvalues(
                 self.network_input(tensordict, "next"), self.target_qvalue_network_params
+            ).min(0).values  # min over the target heads (eq. 49)
+            reward = reward.reshape(n, 1).to(next_q.dtype)
+            estimator = self.value_estimator
+            estimator.gamma = self.gamma
+            ek = estimator.tensor_keys
+            terminal = self._terminal(tensordict, n, reward.device)
+            view = TensorDict(
+                {"next": {ek.reward: reward, ek.done: terminal, ek.terminated: terminal}}, [n]
             )
-            target = reward + (1.0 - done) * self.gamma * next_q.min(0).values  # eq. 49
+            # r + γ (1 − d) min_i Q'_i  (eq. 49) through TorchRL's TD(0) estimator
+            target = estimator.value_estimate(view, next_value=next_q.unsqueeze(-1)).squeeze(-1)
             noise_level = tensordict.get(k.noise_level, None)
             if noise_level is not None:
                 major = noise_level.reshape(n) == MAJOR_NOISE
                 target = torch.where(major, torch.zeros_like(target), target)  # eq. 433
 
-        inputs = self.network_input(tensordict)
-        if self.share_features and self._tensor_path:
-            # one embedding per head, kept (detached) for HDPActorLoss's Q term on the same
-            # entries with the same parameters: the critic is frozen there, so the values are
-            # the ones it would compute, without re-running the heads' encoders
+        noised = tensordict.get(k.noised_action, None)  # eq. 431: the critic's copy only
+        inputs = self.network_input(tensordict, action=noised)
+        feats = None
+        if self._tensor_path:
             feats, q = self._features_and_q(inputs, self.qvalue_network_params)
-            self.shared_features = (*self._raw_observation(tensordict), feats.detach())
+            feats = feats.detach()
         else:
             q = self.qvalues(inputs, self.qvalue_network_params)
         loss = distance_loss(q, target.expand_as(q), self.loss_function).sum(0)
@@ -368,12 +442,15 @@ class HDPCriticLoss(LazyInKeys, LossModule):
             weights = weights.reshape(batch_shape)
         loss = self._reduce_loss(loss, tensordict=tensordict, weights=weights)
         q_d = q.detach()
-        return TensorDict(
+        abs_err = (q_d - target).abs()
+        tensordict.set(k.priority, abs_err.max(0).values.reshape(batch_shape))
+        out = TensorDict(
             {
                 "loss_qvalue": loss,
                 "q_value": q_d.mean(),
                 "target_value": target.mean(),
-                "td_error": (q_d - target).abs().mean(),
+                "td_error": abs_err.mean(),
             },
             batch_size=[],
         )
+        return out, feats

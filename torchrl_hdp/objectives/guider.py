@@ -10,12 +10,12 @@ from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
 
-from ._utils import LazyInKeys, check_finite, check_last_dim, get_entry, uses_point_cloud
+from ._utils import LazyInKeys, SelectableOutKeys, check_finite, check_last_dim, get_entry, uses_point_cloud
 
 __all__ = ["GuiderLoss"]
 
 
-class GuiderLoss(LazyInKeys, LossModule):
+class GuiderLoss(LazyInKeys, SelectableOutKeys, LossModule):
     r"""ε-MSE of the Guider's denoiser on the objective contact, eq. 42.
 
     For each sample a diffusion step k ~ U{0, …, K−1} and a noise z ~ N(0, I) are
@@ -81,7 +81,7 @@ class GuiderLoss(LazyInKeys, LossModule):
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
-    out_keys = ["loss_guider"]
+    _all_out_keys = ("loss_guider",)
 
     guider_network: TensorDictModuleBase
     guider_network_params: TensorDictParams
@@ -105,6 +105,9 @@ class GuiderLoss(LazyInKeys, LossModule):
         self.contact_dim = int(guider.contact_dim) if hasattr(guider, "contact_dim") else None
         self.convert_to_functional(guider, "guider_network")
         self._in_keys = None
+
+    def _make_vmap(self) -> None:
+        """Nothing vmapped: one Guider, no ensemble (``set_vmap_randomness`` still works)."""
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         self._set_in_keys()
@@ -153,4 +156,4 @@ class GuiderLoss(LazyInKeys, LossModule):
         if weights is not None:
             weights = weights.reshape(batch_shape)
         loss = self._reduce_loss(loss, tensordict=tensordict, weights=weights)
-        return TensorDict({"loss_guider": loss}, batch_size=[])
+        return self._select_out(TensorDict({"loss_guider": loss}, batch_size=[]))
