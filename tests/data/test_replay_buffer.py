@@ -54,9 +54,15 @@ def test_batch_matches_reference_indexing(storage, tmp_path):
     T_o, T_p, T_r = 2, 6, 3
     eps = [make_episode(n, s, point_cloud=True) for s, n in enumerate([9, 3, 14, 1])]
     rb = make_replay_buffer(
-        eps, T_o=T_o, T_p=T_p, T_r=T_r, batch_size=64, storage=storage,
+        eps,
+        T_o=T_o,
+        T_p=T_p,
+        T_r=T_r,
+        batch_size=64,
+        storage=storage,
         scratch_dir=str(tmp_path / "rb") if storage == "memmap" else None,
-        transforms=[PhasedContacts(**TH)], seed=0,
+        transforms=[PhasedContacts(**TH)],
+        seed=0,
     )
     batch = rb.sample()
     assert batch.shape == (64,)
@@ -69,8 +75,9 @@ def test_batch_matches_reference_indexing(storage, tmp_path):
     assert ("next", "done") not in batch.keys(True)
     assert batch["objective_contact"].shape == batch["next", "objective_contact"].shape == (64, 3)
     labels = [
-        phased_objective_contacts(e["fingers"].numpy(), e["in_contact"].numpy(),
-                                  e["object_pose"].numpy(), **TH)
+        phased_objective_contacts(
+            e["fingers"].numpy(), e["in_contact"].numpy(), e["object_pose"].numpy(), **TH
+        )
         for e in eps
     ]
     for b in range(64):
@@ -85,8 +92,9 @@ def test_batch_matches_reference_indexing(storage, tmp_path):
         torch.testing.assert_close(batch["point_cloud"][b], pc)
         lab = labels[e]
         np.testing.assert_allclose(batch["objective_contact"][b].numpy(), lab.objective_contact[t])
-        np.testing.assert_allclose(batch["next", "objective_contact"][b].numpy(),
-                                   lab.next_objective_contact[t])
+        np.testing.assert_allclose(
+            batch["next", "objective_contact"][b].numpy(), lab.next_objective_contact[t]
+        )
         assert batch["next", "reward"][b, 0].item() == lab.reward[t]
         assert batch["next", "reached"][b, 0].item() == lab.done[t]
     # all anchors are reachable, including episode edges and the 1-step episode
@@ -118,8 +126,9 @@ def test_phased_contacts_transform_splits_episodes():
     rb.extend(both)
     stored = rb[:]
     for e, sl in zip(eps, [slice(0, 10), slice(10, 16)]):
-        lab = phased_objective_contacts(e["fingers"].numpy(), e["in_contact"].numpy(),
-                                        e["object_pose"].numpy(), **TH)
+        lab = phased_objective_contacts(
+            e["fingers"].numpy(), e["in_contact"].numpy(), e["object_pose"].numpy(), **TH
+        )
         np.testing.assert_allclose(stored["objective_contact"][sl].numpy(), lab.objective_contact)
         np.testing.assert_allclose(stored["next", "reward"][sl, 0].numpy(), lab.reward)
     bad = eps[0].exclude("in_contact")
@@ -205,7 +214,9 @@ def test_action_noise_in_replay_buffer():
     eps = [make_episode(12, 0)]
     kw = dict(T_o=2, T_p=4, T_r=3, batch_size=32, storage="tensor", seed=0)
     rb = make_replay_buffer(
-        eps, **kw, transforms=[PhasedContacts(**TH), ActionNoise(tau_n1=-0.1, tau_n2=0.1, seed=1)],
+        eps,
+        **kw,
+        transforms=[PhasedContacts(**TH), ActionNoise(tau_n1=-0.1, tau_n2=0.1, seed=1)],
     )
     clean = make_replay_buffer(eps, **kw, transforms=[PhasedContacts(**TH)])
     s, c = rb.sample(), clean.sample()

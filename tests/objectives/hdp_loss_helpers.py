@@ -11,13 +11,23 @@ OBS, ACT, CON, T_O, T_P, T_R, B = 5, 2, 3, 2, 8, 4, 6
 
 
 def make_guider(**kw) -> Guider:
-    return Guider(OBS, CON, T_O, hidden_dims=(32, 32), step_embed_dim=16,
-                  num_diffusion_steps=10, **kw)
+    return Guider(
+        OBS, CON, T_O, hidden_dims=(32, 32), step_embed_dim=16, num_diffusion_steps=10, **kw
+    )
 
 
 def make_actor(contact_dim: int = CON, **kw) -> Actor:
-    return Actor(OBS, ACT, contact_dim, T_O, T_P, down_dims=(16, 32), step_embed_dim=16,
-                 num_diffusion_steps=5, **kw)
+    return Actor(
+        OBS,
+        ACT,
+        contact_dim,
+        T_O,
+        T_P,
+        down_dims=(16, 32),
+        step_embed_dim=16,
+        num_diffusion_steps=5,
+        **kw,
+    )
 
 
 def make_critic(contact_dim: int = CON, **kw) -> Critic:
@@ -49,5 +59,3 @@ def make_batch(batch: int = B, seed: int = 0, noise_level: bool = True) -> Tenso
     if noise_level:
         td["noise_level"] = torch.arange(batch) % 3
     return td
-
-

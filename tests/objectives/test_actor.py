@@ -74,8 +74,12 @@ def test_q_term_value_oneshot(batch):
     cond = actor.condition(batch["observation"], contact=batch["objective_contact"])
     a0 = actor.schedule.predict_x0(a_k, k, actor.predict_noise(a_k, k, cond)).clamp(-1, 1)
     q = critic_loss.qvalues(
-        {"observation": batch["observation"], "point_cloud": None,
-         "objective_contact": batch["objective_contact"], "action": a0},
+        {
+            "observation": batch["observation"],
+            "point_cloud": None,
+            "objective_contact": batch["objective_contact"],
+            "action": a0,
+        },
         critic_loss.qvalue_network_params.detach(),
     )
     torch.testing.assert_close(out["loss_actor_q"], -0.5 * q[i] / q[j].abs().mean())

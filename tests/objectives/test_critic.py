@@ -35,7 +35,7 @@ def test_target_by_hand():
     # y = r + (1 - d) γ min(Q'_1, Q'_2) = [10, 0.9, 2.9]
     y = torch.tensor([10.0, 0.9, 2.9])
     torch.testing.assert_close(out["target_value"], y.mean())
-    per = ((0.5 - y) ** 2 + (-1.0 - y) ** 2)
+    per = (0.5 - y) ** 2 + (-1.0 - y) ** 2
     torch.testing.assert_close(out["loss_qvalue"], per.mean())
     torch.testing.assert_close(out["q_value"], torch.tensor(-0.25))
     torch.testing.assert_close(out["td_error"], ((0.5 - y).abs() + (-1 - y).abs()).mean() / 2)
@@ -85,8 +85,11 @@ def test_set_keys_and_unknown(batch):
 def test_no_tensordict_call_matches(batch):
     loss = _loss()
     ref = loss(batch)
-    kwargs = {"_".join(k) if isinstance(k, tuple) else k: batch.get(k) for k in loss.in_keys
-              if k in batch.keys(True)}
+    kwargs = {
+        "_".join(k) if isinstance(k, tuple) else k: batch.get(k)
+        for k in loss.in_keys
+        if k in batch.keys(True)
+    }
     vals = loss(**kwargs)
     assert len(vals) == len(loss.out_keys)
     for key, val in zip(loss.out_keys, vals):

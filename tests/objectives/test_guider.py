@@ -40,13 +40,11 @@ def test_no_tensordict_call_matches(batch):
     torch.manual_seed(1)
     ref = loss(batch)["loss_guider"]
     torch.manual_seed(1)
-    val = loss(observation=batch["observation"],
-                  objective_contact=batch["objective_contact"])
+    val = loss(observation=batch["observation"], objective_contact=batch["objective_contact"])
     torch.testing.assert_close(val, ref)
 
 
-@pytest.mark.parametrize("reduction,shape", [(None, ()), ("mean", ()), ("sum", ()),
-                                             ("none", (B,))])
+@pytest.mark.parametrize("reduction,shape", [(None, ()), ("mean", ()), ("sum", ()), ("none", (B,))])
 def test_reduction(batch, reduction, shape):
     guider = make_guider()
     torch.manual_seed(2)

@@ -70,8 +70,7 @@ def test_actor_q_term_reuses_critic_embeddings_exactly(batch, point_cloud):
     torch.manual_seed(0)
     loss = HDPLoss(make_guider(**kw), make_actor(**kw), make_critic(**kw), eta=0.5)
     calls = []
-    loss.critic_loss.qvalue_network.encoder.register_forward_hook(
-        lambda *a: calls.append(1))
+    loss.critic_loss.qvalue_network.encoder.register_forward_hook(lambda *a: calls.append(1))
 
     def run(together: bool):
         loss.zero_grad(set_to_none=True)
@@ -115,8 +114,13 @@ def test_every_trainable_parameter_gets_a_gradient(batch, point_cloud, deactivat
     td = _with_clouds(batch, point_cloud, seed=6)
     kw = {"point_cloud": point_cloud}
     torch.manual_seed(0)
-    loss = HDPLoss(make_guider(**kw), make_actor(**kw), make_critic(**kw), eta=0.5,
-                   deactivate_vmap=deactivate_vmap)
+    loss = HDPLoss(
+        make_guider(**kw),
+        make_actor(**kw),
+        make_critic(**kw),
+        eta=0.5,
+        deactivate_vmap=deactivate_vmap,
+    )
     out = loss(td)
     sum(v for k, v in out.items() if k.startswith("loss_")).backward()
     names = [n for n, p in loss.named_parameters() if p.requires_grad]

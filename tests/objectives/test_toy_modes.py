@@ -38,17 +38,21 @@ class MeanActionCritic(TensorDictModuleBase):
 
 def _train(eta: float, steps: int = 150, batch: int = 64, seed: int = 0) -> float:
     torch.manual_seed(seed)
-    actor = Actor(1, 1, 0, T_o=1, T_p=T_P, down_dims=(16, 32), step_embed_dim=16,
-                  num_diffusion_steps=10)
+    actor = Actor(
+        1, 1, 0, T_o=1, T_p=T_P, down_dims=(16, 32), step_embed_dim=16, num_diffusion_steps=10
+    )
     loss = HDPActorLoss(actor, MeanActionCritic(), eta=eta, denoising="oneshot")
     optim = torch.optim.AdamW(loss.parameters(), lr=2e-3)
     g = torch.Generator().manual_seed(seed)
     for _ in range(steps):
         sign = (torch.rand(batch, generator=g) < 0.5).float() * 2 - 1
-        td = TensorDict({
-            "observation": torch.zeros(batch, 1, 1),
-            "action": (0.5 * sign).view(batch, 1, 1).expand(batch, T_P, 1).clone(),
-        }, [batch])
+        td = TensorDict(
+            {
+                "observation": torch.zeros(batch, 1, 1),
+                "action": (0.5 * sign).view(batch, 1, 1).expand(batch, T_P, 1).clone(),
+            },
+            [batch],
+        )
         out = loss(td)
         optim.zero_grad()
         (out["loss_actor_bc"] + out["loss_actor_q"]).backward()

@@ -24,6 +24,7 @@ LABEL_KEYS: tuple[NestedKey, ...] = (
     ("next", "reached"),
 )
 
+
 def _episode_slices(td: TensorDictBase, episode_key: NestedKey | None) -> list[slice]:
     """Consecutive runs of equal ``episode_key`` values (the whole td if absent)."""
     n = td.shape[0]
@@ -155,12 +156,20 @@ class PhasedContacts(Transform):
         if len(out_keys) != 4:
             raise ValueError(f"out_keys must name 4 entries, got {out_keys!r}")
         self.label_kwargs = dict(
-            T_r=T_r, R=R, tau_l=tau_l, tau_r=tau_r, tau_f=tau_f, scheme=scheme,
-            final_contact=final_contact, quat_order=quat_order,
+            T_r=T_r,
+            R=R,
+            tau_l=tau_l,
+            tau_r=tau_r,
+            tau_f=tau_f,
+            scheme=scheme,
+            final_contact=final_contact,
+            quat_order=quat_order,
         )
         self.keys = dict(
-            fingers_key=fingers_key, in_contact_key=in_contact_key,
-            object_pose_key=object_pose_key, contact_points_key=contact_points_key,
+            fingers_key=fingers_key,
+            in_contact_key=in_contact_key,
+            object_pose_key=object_pose_key,
+            contact_points_key=contact_points_key,
             out_keys=tuple(out_keys),
         )
         self.episode_key = episode_key
@@ -182,9 +191,7 @@ class PhasedContacts(Transform):
         for sl in slices:
             part = tensordict[sl].clone(recurse=False)
             name = f"episode {tensordict.get(self.episode_key)[sl.start].flatten()[0].item()}"
-            parts.append(
-                label_episode(part, episode_name=name, **self.keys, **self.label_kwargs)
-            )
+            parts.append(label_episode(part, episode_name=name, **self.keys, **self.label_kwargs))
         return torch.cat(parts, 0)
 
 
@@ -248,8 +255,9 @@ class ActionNoise(Transform):
         p_clean = default[0] if p_clean is None else p_clean
         p_minor = default[1] if p_minor is None else p_minor
         if not (0 <= p_clean and 0 <= p_minor and p_clean + p_minor <= 1):
-            raise ValueError(f"need p_clean, p_minor >= 0 and p_clean + p_minor <= 1, got "
-                             f"{p_clean}, {p_minor}")
+            raise ValueError(
+                f"need p_clean, p_minor >= 0 and p_clean + p_minor <= 1, got {p_clean}, {p_minor}"
+            )
         tau_n1 = torch.as_tensor(tau_n1, dtype=torch.float32)
         tau_n2 = torch.as_tensor(tau_n2, dtype=torch.float32)
         if (tau_n1 > tau_n2).any():
@@ -257,8 +265,7 @@ class ActionNoise(Transform):
         self.tau_n1, self.tau_n2, self.mu1, self.mu2 = tau_n1, tau_n2, mu1, mu2
         self.reading = reading
         # eq. 431's N(0, μI): μ a std (official) or a variance (paper)
-        self.sigma1, self.sigma2 = (mu1, mu2) if reading == "official" else (
-            mu1 ** 0.5, mu2 ** 0.5)
+        self.sigma1, self.sigma2 = (mu1, mu2) if reading == "official" else (mu1**0.5, mu2**0.5)
         self.p_clean, self.p_minor = p_clean, p_minor
         self.action_key, self.noised_action_key = action_key, noised_action_key
         self.noise_level_key = noise_level_key

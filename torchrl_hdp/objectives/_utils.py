@@ -12,8 +12,15 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key_list
 from torch import Tensor, nn
 
-__all__ = ["LazyInKeys", "SelectableOutKeys", "check_finite", "check_last_dim", "get_entry",
-           "module_key", "uses_point_cloud"]
+__all__ = [
+    "LazyInKeys",
+    "SelectableOutKeys",
+    "check_finite",
+    "check_last_dim",
+    "get_entry",
+    "module_key",
+    "uses_point_cloud",
+]
 
 
 class LazyInKeys:
@@ -61,8 +68,10 @@ class SelectableOutKeys:
         keys = unravel_key_list(list(out_keys))
         unknown = [k for k in keys if k not in self._all_out_keys]
         if unknown:
-            raise ValueError(f"{type(self).__name__} has no output {unknown}; its outputs: "
-                             f"{list(self._all_out_keys)}")
+            raise ValueError(
+                f"{type(self).__name__} has no output {unknown}; its outputs: "
+                f"{list(self._all_out_keys)}"
+            )
         self.__dict__["_selected_out_keys"] = keys
         return self
 

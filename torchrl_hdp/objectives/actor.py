@@ -16,7 +16,14 @@ from torchrl.objectives.common import LossModule
 
 from torchrl_hdp.diffusion import SamplerConfig, sample
 
-from ._utils import LazyInKeys, SelectableOutKeys, check_finite, check_last_dim, get_entry, uses_point_cloud
+from ._utils import (
+    LazyInKeys,
+    SelectableOutKeys,
+    check_finite,
+    check_last_dim,
+    get_entry,
+    uses_point_cloud,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from .critic import HDPCriticLoss
@@ -217,7 +224,7 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
     ):
         """The actor's parameters only: the critic it holds is trained by its own loss."""
         for name, param in super().named_parameters(prefix=prefix, recurse=recurse):
-            if not name[len(prefix) + bool(prefix):].startswith(self._CRITIC_PREFIXES):
+            if not name[len(prefix) + bool(prefix) :].startswith(self._CRITIC_PREFIXES):
                 yield name, param
 
     # ------------------------------------------------------------------ keys
@@ -251,12 +258,16 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
 
     @property
     def shared_critic(self) -> HDPCriticLoss | None:
-        """The held :class:`HDPCriticLoss` (``None`` for a bare critic or none); = ``critic_loss``."""
+        """The held :class:`HDPCriticLoss` (``None`` for a bare critic or none)."""
         return self.critic_loss
 
     # --------------------------------------------------------------- helpers
     def _critic_q(
-        self, a0: Tensor, obs: Tensor, pc: Tensor | None, contact: Tensor | None,
+        self,
+        a0: Tensor,
+        obs: Tensor,
+        pc: Tensor | None,
+        contact: Tensor | None,
         critic_features: Tensor | None = None,
     ) -> Tensor:
         """Q of Â⁰ under every head, (heads, n), with the critic frozen (detached params).
@@ -274,12 +285,18 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
             if critic_features is not None and critic_loss._tensor_path:
                 out = critic_loss._vmap_head(critic_features, use_contact, a0, params)
                 return out.squeeze(-1)
-            inputs = {"observation": obs, "point_cloud": pc if critic_loss._use_pc else None,
-                      "objective_contact": use_contact, "action": a0}
+            inputs = {
+                "observation": obs,
+                "point_cloud": pc if critic_loss._use_pc else None,
+                "objective_contact": use_contact,
+                "action": a0,
+            }
             return critic_loss.qvalues(inputs, params)
         critic = self.critic_network
-        entries = {getattr(critic, "observation_key", "observation"): obs,
-                   getattr(critic, "action_key", "action"): a0}
+        entries = {
+            getattr(critic, "observation_key", "observation"): obs,
+            getattr(critic, "action_key", "action"): a0,
+        }
         if uses_point_cloud(critic):
             entries[getattr(critic, "point_cloud_key", "point_cloud")] = pc
         if int(getattr(critic, "contact_dim", 0)):
@@ -349,10 +366,12 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
             eps = net.predict_noise(a_k, k_t, cond)
             weights = self._maybe_get_priority_weight(tensordict)
             # eq. 44; the plain batch mean is one fused op (forward and backward)
-            fused = (self.reduction == "mean" and weights is None and not any(
-                tensordict.get(m, None) is not None for m in self._loss_mask_keys()))
-            loss_bc = (F.mse_loss(eps, noise) if fused
-                       else (eps - noise).pow(2).mean((-2, -1)))
+            fused = (
+                self.reduction == "mean"
+                and weights is None
+                and not any(tensordict.get(m, None) is not None for m in self._loss_mask_keys())
+            )
+            loss_bc = F.mse_loss(eps, noise) if fused else (eps - noise).pow(2).mean((-2, -1))
 
             q_metric = torch.zeros((), device=a0.device)
             if use_q:
@@ -362,7 +381,10 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
                     with set_exploration_type(ExplorationType.RANDOM):
                         a0_hat = sample(  # eq. 46: full reverse chain, with gradients
                             lambda x, kk: net.predict_noise(x, kk, cond),
-                            a0.shape, schedule, self.sampler, grad=True,
+                            a0.shape,
+                            schedule,
+                            self.sampler,
+                            grad=True,
                         )
                 clip = schedule.clip_sample if self.clip_denoised is None else self.clip_denoised
                 if clip:
@@ -381,17 +403,24 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
             q_metric = q.detach().mean()
         else:  # already in its reduced shape: a scalar, or one zero per sample
             reduced = self.reduction in ("mean", "sum")
-            loss_q = torch.zeros(() if reduced else batch_shape, dtype=loss_bc.dtype,
-                                 device=a0.device)
+            loss_q = torch.zeros(
+                () if reduced else batch_shape, dtype=loss_bc.dtype, device=a0.device
+            )
 
         if weights is not None:
             weights = weights.reshape(batch_shape)
         if not fused:
-            loss_bc = self._reduce_loss(loss_bc.reshape(batch_shape), tensordict=tensordict,
-                                        weights=weights)
+            loss_bc = self._reduce_loss(
+                loss_bc.reshape(batch_shape), tensordict=tensordict, weights=weights
+            )
         if use_q:
-            loss_q = (loss_q.mean() if fused else self._reduce_loss(
-                loss_q.reshape(batch_shape), tensordict=tensordict, weights=weights))
+            loss_q = (
+                loss_q.mean()
+                if fused
+                else self._reduce_loss(
+                    loss_q.reshape(batch_shape), tensordict=tensordict, weights=weights
+                )
+            )
         return TensorDict(
             {
                 "loss_actor_bc": loss_bc,

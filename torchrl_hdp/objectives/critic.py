@@ -241,14 +241,21 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
             # their per-point layers become bmm + a separate bias add, and a looped critic step
             # at B = N = 256 took 0.84 s against 0.94 s vmapped (same values)
             loop_features = self.deactivate_vmap or bool(
-                getattr(getattr(net, "encoder", None), "point_cloud", False))
+                getattr(getattr(net, "encoder", None), "point_cloud", False)
+            )
             self._vmap_features = _vmap_func(
-                net, (None, None, 0), func="features", randomness=self.vmap_randomness,
+                net,
+                (None, None, 0),
+                func="features",
+                randomness=self.vmap_randomness,
                 pseudo_vmap=loop_features,
             )
             self._vmap_head = _vmap_func(
-                net, (0, None, None, 0), func="q_from_features",
-                randomness=self.vmap_randomness, pseudo_vmap=self.deactivate_vmap,
+                net,
+                (0, None, None, 0),
+                func="q_from_features",
+                randomness=self.vmap_randomness,
+                pseudo_vmap=self.deactivate_vmap,
             )
             self._tensor_path = True
         else:  # any TensorDictModule critic: expand the input TensorDict over the heads
@@ -270,9 +277,12 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
             return self
         hp["gamma"] = float(hp["gamma"])
         estimator = dispatch_value_estimator(
-            self, value_type, supported=self.SUPPORTED_VALUE_ESTIMATORS,
+            self,
+            value_type,
+            supported=self.SUPPORTED_VALUE_ESTIMATORS,
             tensor_keys={"reward": "reward", "done": "done", "terminated": "terminated"},
-            value_network=None, **hp,
+            value_network=None,
+            **hp,
         )
         # γ lives in this loss (one schedulable buffer, one state_dict entry); the estimator
         # is kept out of the module tree and reads it at each call
@@ -301,8 +311,13 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
             keys.append(key)
             keys.append(("next", *((key,) if isinstance(key, str) else key)))
         # the optional entries are listed so that the no-tensordict call style can pass them
-        keys += [("next", k.reward), ("next", k.reached), ("next", k.terminated),
-                 k.noised_action, k.noise_level]
+        keys += [
+            ("next", k.reward),
+            ("next", k.reached),
+            ("next", k.terminated),
+            k.noised_action,
+            k.noise_level,
+        ]
         self._in_keys = keys
 
     # --------------------------------------------------------------- helpers
@@ -321,7 +336,10 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
         entry (the noised copy for Q(O_t, C_t, Ã_t)).
         """
         entries: dict[str, Tensor | None] = {
-            "observation": None, "point_cloud": None, "objective_contact": None, "action": None
+            "observation": None,
+            "point_cloud": None,
+            "objective_contact": None,
+            "action": None,
         }
         for role in self._roles():
             if role == "action" and action is not None:
@@ -332,7 +350,7 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
         batch_shape = entries["action"].shape[:-2]
         n = batch_shape.numel()
         return {
-            role: None if v is None else v.reshape(n, *v.shape[len(batch_shape):])
+            role: None if v is None else v.reshape(n, *v.shape[len(batch_shape) :])
             for role, v in entries.items()
         }
 
@@ -359,15 +377,22 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
         for prefix in (None, "next"):
             if self._use_contact and self.contact_dim is not None:
                 key = self._nested(prefix, k.objective_contact)
-                check_last_dim(get_entry(tensordict, key, "HDPCriticLoss"),
-                               int(self.contact_dim), key, "Critic (contact_dim)")
+                check_last_dim(
+                    get_entry(tensordict, key, "HDPCriticLoss"),
+                    int(self.contact_dim),
+                    key,
+                    "Critic (contact_dim)",
+                )
             key = self._nested(prefix, k.action)
             act = get_entry(tensordict, key, "HDPCriticLoss")
             if self.action_dim is not None:
                 check_last_dim(act, int(self.action_dim), key, "Critic (action_dim)")
             if self.T_r is not None and act.ndim >= 2:
-                need = int(self.T_r) if act.shape[-2] == self.T_r else (
-                    int(self.action_offset or 0) + int(self.T_r))
+                need = (
+                    int(self.T_r)
+                    if act.shape[-2] == self.T_r
+                    else (int(self.action_offset or 0) + int(self.T_r))
+                )
                 if act.shape[-2] < need:
                     raise ValueError(
                         f"entry {key!r} holds {act.shape[-2]} actions: the critic scores "
@@ -376,8 +401,10 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
         noised = tensordict.get(k.noised_action, None)
         clean = tensordict.get(k.action)
         if noised is not None and noised.shape != clean.shape:
-            raise ValueError(f"entry {k.noised_action!r} has shape {tuple(noised.shape)}, "
-                             f"the action {tuple(clean.shape)}")
+            raise ValueError(
+                f"entry {k.noised_action!r} has shape {tuple(noised.shape)}, "
+                f"the action {tuple(clean.shape)}"
+            )
         check_finite(tensordict, self.in_keys)
 
     def _terminal(self, tensordict: TensorDictBase, n: int, device: torch.device) -> Tensor:
@@ -409,9 +436,13 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
         n = batch_shape.numel()
 
         with torch.no_grad():
-            next_q = self.qvalues(
-                self.network_input(tensordict, "next"), self.target_qvalue_network_params
-            ).min(0).values  # min over the target heads (eq. 49)
+            next_q = (
+                self.qvalues(
+                    self.network_input(tensordict, "next"), self.target_qvalue_network_params
+                )
+                .min(0)
+                .values
+            )  # min over the target heads (eq. 49)
             reward = reward.reshape(n, 1).to(next_q.dtype)
             estimator = self.value_estimator
             estimator.gamma = self.gamma

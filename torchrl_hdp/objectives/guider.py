@@ -10,7 +10,14 @@ from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
 
-from ._utils import LazyInKeys, SelectableOutKeys, check_finite, check_last_dim, get_entry, uses_point_cloud
+from ._utils import (
+    LazyInKeys,
+    SelectableOutKeys,
+    check_finite,
+    check_last_dim,
+    get_entry,
+    uses_point_cloud,
+)
 
 __all__ = ["GuiderLoss"]
 
@@ -138,9 +145,9 @@ class GuiderLoss(LazyInKeys, SelectableOutKeys, LossModule):
         n = batch_shape.numel()
         # flatten any batch dims: the networks take one flat batch
         contact = contact.reshape(n, contact.shape[-1])
-        obs = obs.reshape(n, *obs.shape[len(batch_shape):])
+        obs = obs.reshape(n, *obs.shape[len(batch_shape) :])
         if pc is not None:
-            pc = pc.reshape(n, *pc.shape[len(batch_shape):])
+            pc = pc.reshape(n, *pc.shape[len(batch_shape) :])
 
         schedule = self.schedule
         k = schedule.sample_timesteps((n,), device=contact.device)  # random k per sample
@@ -148,8 +155,11 @@ class GuiderLoss(LazyInKeys, SelectableOutKeys, LossModule):
         c_k = schedule.add_noise(contact, k, noise, check_range=False)  # eq. 32
         # its own Parameters: the plain swap, as TorchRL's DiffusionBCLoss does
         with self.guider_network_params.to_module(self.guider_network, preserve_module_state=False):
-            cond = self.guider_network.condition(obs, pc) if self._use_pc else (
-                self.guider_network.condition(obs))
+            cond = (
+                self.guider_network.condition(obs, pc)
+                if self._use_pc
+                else (self.guider_network.condition(obs))
+            )
             eps = self.guider_network.predict_noise(c_k, k, cond)
         loss = (eps - noise).pow(2).mean(-1).reshape(batch_shape)  # eq. 42
         weights = self._maybe_get_priority_weight(tensordict)

@@ -129,21 +129,34 @@ class HDPLoss(SelectableOutKeys, LossModule):
         common: dict[str, Any] = {"reduction": reduction, "check_inputs": check_inputs}
         self.guider_loss = GuiderLoss(guider, **common) if guider is not None else None
         self.critic_loss = (
-            HDPCriticLoss(critic, num_qvalue_nets=num_qvalue_nets, gamma=gamma,
-                          deactivate_vmap=deactivate_vmap, **common)
-            if critic is not None else None
+            HDPCriticLoss(
+                critic,
+                num_qvalue_nets=num_qvalue_nets,
+                gamma=gamma,
+                deactivate_vmap=deactivate_vmap,
+                **common,
+            )
+            if critic is not None
+            else None
         )
         self.actor_loss = HDPActorLoss(
-            actor, self.critic_loss, eta=eta, denoising=denoising, T_r=T_r,
-            clip_denoised=clip_denoised, q_norm_eps=q_norm_eps,
-            deactivate_vmap=deactivate_vmap, **common,
+            actor,
+            self.critic_loss,
+            eta=eta,
+            denoising=denoising,
+            T_r=T_r,
+            clip_denoised=clip_denoised,
+            q_norm_eps=q_norm_eps,
+            deactivate_vmap=deactivate_vmap,
+            **common,
         )
         self.target_updater: SoftUpdate | None = None
         if self.critic_loss is not None:
             # TorchRL's target updaters look for target_*_params among the loss's children
             # (read from _modules: the attribute access warns until an updater is bound)
             self.target_qvalue_network_params = self.critic_loss._modules[
-                "target_qvalue_network_params"]
+                "target_qvalue_network_params"
+            ]
             self._has_update_associated = self.critic_loss._has_update_associated
             self.target_updater = SoftUpdate(self, tau=tau)
         self.updaters: list[Any] = [self.target_updater] if self.target_updater else []
@@ -253,9 +266,14 @@ class HDPLoss(SelectableOutKeys, LossModule):
         if "actor" in active:
             a, c = self.actor_loss.tensor_keys, self.critic_loss and self.critic_loss.tensor_keys
             same_obs = c is not None and (a.observation, a.point_cloud) == (
-                c.observation, c.point_cloud)
-            out.update(self.actor_loss._select_out(
-                self.actor_loss.loss_from(tensordict, features if same_obs else None)))
+                c.observation,
+                c.point_cloud,
+            )
+            out.update(
+                self.actor_loss._select_out(
+                    self.actor_loss.loss_from(tensordict, features if same_obs else None)
+                )
+            )
         return self._select_out(out)
 
     def update_targets(self) -> None:
@@ -275,7 +293,7 @@ def _fill_aliases(module: HDPLoss, state_dict: dict, prefix: str, *args) -> None
         return
     src = prefix + "critic_loss."
     for key in [k for k in state_dict if k.startswith(src)]:
-        rest = key[len(src):]
+        rest = key[len(src) :]
         state_dict[prefix + "actor_loss.critic_loss." + rest] = state_dict[key]
         if rest.startswith("target_qvalue_network_params."):
             state_dict[prefix + rest] = state_dict[key]
