@@ -173,3 +173,60 @@ def test_device_option(episodes, tmp_path):
             TrainConfig(device="cuda")
     with pytest.raises(ValueError, match="train.device"):
         TrainConfig(device="gpu0")
+
+
+def _readme_loop() -> str:
+    """The README's "Training with the losses in your own loop" code block."""
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## Training with the losses in your own loop"):]
+    start = section.index("```python\n") + len("```python\n")
+    return section[start : section.index("\n```", start)]
+
+
+def test_readme_loop_takes_the_trainers_steps(episodes, tmp_path):
+    """The README's hand-written TorchRL loop (buffer with PhasedContacts + normaliser +
+    ActionNoise, HDPLoss, three AdamW, SoftUpdate) and the recipes' Trainer give the same
+    per-step losses for a seed, through both phases of the sequential schedule. The loop keeps
+    a constant learning rate, so here the Trainer's cosine is replaced by a constant one; its
+    optimisers are fused AdamW (the README's are not): equal to float rounding."""
+    code = _readme_loop()
+    n_pre, n_all = 3, 6
+    assert "n_pretrain, n_steps = 1000, 2000" in code
+    code = code.replace("n_pretrain, n_steps = 1000, 2000", f"n_pretrain, n_steps = {n_pre}, {n_all}")
+
+    def nets():
+        torch.manual_seed(0)
+        return (Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=5),
+                Actor(20, 2, 3, 2, 16, down_dims=(8, 16)),
+                Critic(20, 2, 3, 2, 8, hidden_dims=(16,)))
+
+    guider, actor, critic = nets()
+    torch.manual_seed(1)
+    scope = {"episodes": episodes, "guider": guider, "actor": actor, "critic": critic}
+    exec(compile(code, "README.md", "exec"), scope)
+    readme = [{k: float(v) for k, v in out.items() if k.startswith("loss_")}
+              for out in scope["history"]]
+
+    guider, actor, critic = nets()
+    torch.manual_seed(1)  # the README builds the loss (twin heads' init) after this
+    norm = Normaliser(n_fingers=1, contact_obs_dims=[18, 19]).fit(episodes)
+    rb = make_replay_buffer(episodes, T_o=2, T_p=16, T_r=8, batch_size=256, seed=0, transforms=[
+        PhasedContacts(T_r=8, R=10.0, tau_l=3.0, tau_r=0.0175, tau_f=7.5), norm,
+        ActionNoise(tau_n1=-0.02, tau_n2=0.02, seed=0)])
+    loss = HDPLoss(guider, actor, critic, eta=1e-3, gamma=0.95)
+    config = TrainConfig(seed=0, pretrain_steps=n_pre, actor_steps=n_all - n_pre, batch_size=256,
+                         warmup_steps=0, out_dir=str(tmp_path), progress=False)
+    trainer = Trainer(loss, rb, config, normaliser=norm)
+    for name, opt in trainer.optimizers.items():
+        trainer.schedulers[name] = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 1.0)
+    steps = []
+    while trainer.step < config.total_steps:
+        logs = trainer.train_step(trainer.rb.sample())
+        trainer.step += 1
+        steps.append({k: v for k, v in logs.items() if k.startswith("loss_")})
+    assert [set(s) for s in steps] == [set(s) for s in readme]
+    assert set(steps[0]) == {"loss_guider", "loss_qvalue"}
+    assert set(steps[-1]) == {"loss_actor_bc", "loss_actor_q"}
+    for mine, theirs in zip(steps, readme):
+        for key in mine:
+            assert mine[key] == pytest.approx(theirs[key], rel=1e-4, abs=1e-6), key
