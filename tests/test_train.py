@@ -191,8 +191,9 @@ def test_readme_loop_takes_the_trainers_steps(episodes, tmp_path):
     optimisers are fused AdamW (the README's are not): equal to float rounding."""
     code = _readme_loop()
     n_pre, n_all = 3, 6
-    assert "n_pretrain, n_steps = 1000, 2000" in code
-    code = code.replace("n_pretrain, n_steps = 1000, 2000", f"n_pretrain, n_steps = {n_pre}, {n_all}")
+    sizes = "n_pretrain, n_steps = 1000, 2000"
+    assert sizes in code
+    code = code.replace(sizes, f"n_pretrain, n_steps = {n_pre}, {n_all}")
 
     def nets():
         torch.manual_seed(0)
