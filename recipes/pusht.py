@@ -94,8 +94,10 @@ def make_data(cfg: DictConfig):
     )
     # minor noise is clipped to half a finger radius, in normalised action units (eq. 431)
     half = 0.5 * t.finger_radius * float(normaliser.act_scale.mean())
-    noise = ActionNoise(tau_n1=-half, tau_n2=half, seed=cfg.train.seed)
-    rb.append_transform(noise)  # writes critic-only entries (noised_action, noise_level)
+    noise = None
+    if cfg.loss.eta > 0:  # a critic to train: its noised copy (critic-only entries, eq. 431)
+        noise = ActionNoise(tau_n1=-half, tau_n2=half, reading=cfg.loss.noise, seed=cfg.train.seed)
+        rb.append_transform(noise)
     return episodes, rb, normaliser, noise
 
 

@@ -229,10 +229,13 @@ def make_data(cfg: DictConfig):
         storage="memmap", scratch_dir=str(scratch), transforms=transforms, seed=cfg.train.seed,
         observation_keys=("observation", "object_pose"),
     )
-    # minor noise is clipped to half a finger radius, in normalised action units (eq. 431)
-    half = 0.5 * t.finger_radius * float(normaliser.act_scale[:3].mean())
-    noise = ActionNoise(tau_n1=-half, tau_n2=half, seed=cfg.train.seed)
-    rb.append_transform(noise)  # writes critic-only entries (noised_action, noise_level)
+    # minor noise is clipped to half a finger radius, per action dimension in that dimension's
+    # normalised units (eq. 431; the authors' per-dimension scale)
+    half = 0.5 * t.finger_radius * normaliser.act_scale.detach().float()
+    noise = None
+    if cfg.loss.eta > 0:  # a critic to train: its noised copy (critic-only entries)
+        noise = ActionNoise(tau_n1=-half, tau_n2=half, reading=cfg.loss.noise, seed=cfg.train.seed)
+        rb.append_transform(noise)
     object_dim = int(raw[0][t.object_key].shape[-1])
     return episodes, rb, normaliser, noise, object_dim
 

@@ -49,6 +49,7 @@ loss:
   denoising: oneshot
   gamma: 0.95
   tau: 0.005
+  noise: official  # eq. 431's action noise: official (50/25/25 %, mu a std) | paper (minor/major 50/50, mu a variance)
 train:
   seed: 0
   schedule: sequential

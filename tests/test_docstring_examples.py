@@ -14,6 +14,11 @@ MODULES = [
     "torchrl_hdp.modules.critic",
     "torchrl_hdp.modules.policy",
     "torchrl_hdp.objectives.ema",
+    "torchrl_hdp.objectives.guider",
+    "torchrl_hdp.objectives.critic",
+    "torchrl_hdp.objectives.actor",
+    "torchrl_hdp.objectives.hdp",
+    "torchrl_hdp.data.transforms",
     "torchrl_hdp.envs.history",
 ]
 

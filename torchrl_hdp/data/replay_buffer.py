@@ -8,7 +8,7 @@ an episode (the current observation):
 * ``next/observation`` the same window ``T_r`` steps later        (B, T_o, ...)
 * ``next/action``      the same window ``T_r`` steps later        (B, T_p, A)
 * ``objective_contact``, ``next/objective_contact``, ``next/reward``,
-  ``next/done`` (and every other stored entry) at the anchor ``t``.
+  ``next/reached`` (and every other stored entry) at the anchor ``t``.
 
 Every frame index is clamped to its own episode: windows never cross an
 episode boundary and the edges repeat the first/last frame (Diffusion
