@@ -396,6 +396,7 @@ def test_vmap_randomness_on_the_guider_is_accepted():
 
 
 # ---------------------------------------------------- value estimator, truncation
+@torch.no_grad()
 def _min_target_q(critic: HDPCriticLoss, td: TensorDict) -> torch.Tensor:
     """min_i Q'_i(O', C', A') by calling the Critic module with each target head in turn."""
     net = critic.qvalue_network

@@ -70,7 +70,7 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
 
     Args:
         actor: the :class:`~torchrl_hdp.modules.Actor`.
-        critic: the :class:`HDPCriticLoss` to share, a Critic module, or
+        critic: the :class:`HDPCriticLoss` to hold (and read), a Critic module, or
             ``None`` (only allowed with ``eta=0``).
 
     Keyword Args:
