@@ -231,3 +231,14 @@ def test_readme_loop_takes_the_trainers_steps(episodes, tmp_path):
     for mine, theirs in zip(steps, readme):
         for key in mine:
             assert mine[key] == pytest.approx(theirs[key], rel=1e-4, abs=1e-6), key
+
+
+def test_trainer_takes_the_buffers_action_noise(episodes, tmp_path):
+    """The critic's noise is the buffer's ActionNoise (its generator goes into checkpoints); a
+    noise the Trainer would apply itself is refused, so the step stays loss(rb.sample())."""
+    trainer = build(episodes, tmp_path)
+    on_buffer = [t for t in trainer.rb._transform if isinstance(t, ActionNoise)]
+    assert trainer.action_noise is on_buffer[0]
+    with pytest.raises(ValueError, match="not a transform of the replay buffer"):
+        Trainer(trainer.loss, trainer.rb, trainer.cfg,
+                action_noise=ActionNoise(tau_n1=-0.1, tau_n2=0.1, seed=0))

@@ -159,8 +159,7 @@ def _buffer_action_noise(replay_buffer: Any, given: ActionNoise | None) -> Actio
     ``given`` must be that transform: noise the Trainer applied itself would make its step
     differ from ``loss(rb.sample())``.
     """
-    transform = getattr(replay_buffer, "_transform", None) or getattr(
-        replay_buffer, "transform", None)
+    transform = getattr(replay_buffer, "_transform", None)
     found = [t for t in getattr(transform, "transforms", [transform]) if isinstance(t, ActionNoise)]
     if given is not None and not any(t is given for t in found):
         raise ValueError(
