@@ -74,8 +74,12 @@ def test_q_term_value_oneshot(batch):
     cond = actor.condition(batch["observation"], contact=batch["objective_contact"])
     a0 = actor.schedule.predict_x0(a_k, k, actor.predict_noise(a_k, k, cond)).clamp(-1, 1)
     q = critic_loss.qvalues(
-        {"observation": batch["observation"], "point_cloud": None,
-         "objective_contact": batch["objective_contact"], "action": a0},
+        {
+            "observation": batch["observation"],
+            "point_cloud": None,
+            "objective_contact": batch["objective_contact"],
+            "action": a0,
+        },
         critic_loss.qvalue_network_params.detach(),
     )
     torch.testing.assert_close(out["loss_actor_q"], -0.5 * q[i] / q[j].abs().mean())
@@ -100,12 +104,15 @@ def test_gradient_isolation(batch):
     assert all(p.grad is None for p in actor.parameters())
 
 
-def test_shares_the_critic_loss_params(batch):
+def test_holds_the_critic_loss_params(batch):
     actor, critic_loss = make_actor(), _critic_loss()
     loss = HDPActorLoss(actor, critic_loss, eta=1.0)
-    assert loss.shared_critic is critic_loss
-    assert not any("qvalue" in k for k in loss.state_dict())
+    assert loss.critic_loss is critic_loss
+    # held as a sub-module (saved with it) but never listed among its parameters
+    qkeys = [k for k in loss.state_dict() if "qvalue" in k]
+    assert qkeys and all(k.startswith("critic_loss.") for k in qkeys)
     ids = {id(p) for p in loss.parameters()}
+    assert ids == {id(p) for p in actor.parameters()}
     assert not ids & {id(p) for p in critic_loss.parameters()}
     torch.manual_seed(0)
     q0 = loss(batch)["q_actor"]
