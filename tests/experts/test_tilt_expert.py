@@ -382,19 +382,67 @@ def test_short_thick_box_is_pushed_low_and_scooped():
     assert max(lows) > 0.10  # carried up the wall
 
 
+def _place_box(env, half: np.ndarray, x: float, gap: float) -> None:
+    """Construct the box's state: size ``half``, flat on the table, a face parallel to the wall
+    ``gap`` from it, centre x ``x``, at rest (its free joint's qpos / qvel, then ``forward``)."""
+    env.set_box_half_size(half)
+    qpos = [x, WALL_FACE_Y - half[1] - gap, TABLE_TOP + half[2], 1.0, 0.0, 0.0, 0.0]
+    env.sim.data.set_joint_qpos(env.box.joints[0], np.array(qpos))
+    env.sim.data.set_joint_qvel(env.box.joints[0], np.zeros(6))
+    env.sim.forward()
+
+
+def _gripper_touches_box(env) -> bool:
+    return any("box_g0" in pair and any(n.startswith("gripper0_") for n in pair)
+               for pair in _contact_names(env))  # fmt: skip
+
+
 def test_box_fallen_back_flat_ends_the_tilt():
-    """Seed 93: the box rises, falls back flat; the tilt stops (and the push starts over) within
-    ~15 steps of the fall instead of tilting on to ``max_steps`` (120), and the retry lifts it."""
-    env = make_robosuite("tilt", seed=93)
-    expert, rec = _run_expert(env, 93)
-    names = rec["phase"]
-    start = names.index("tilt")
-    again = names.index("push", start)  # the retry's push
-    assert max(rec["tilt"][start:again]) > 20.0 and rec["tilt"][again - 1] < 5.0  # up, then flat
-    peak = start + int(np.argmax(rec["tilt"][start:again]))
-    flat = next(k for k in range(peak, again) if rec["tilt"][k] < 5.0)
-    assert again - flat < 25  # (tilting on to max_steps took 65 more steps)
-    assert expert.retries == 1 and any(rec["success"])
+    """A box that rose and fell back flat ends the tilt within a step or two (the tilt's drop from
+    its peak, ``fell``), instead of tilting on to ``max_steps`` (120), and the expert pushes again.
+
+    The fall is constructed, not waited for (which seed's box falls back is chaotic and differs
+    across CPUs): a 12 x 10 x 4.4 cm box is placed 2 cm from the wall, square to it (pushed
+    straight in, it ends flush), the drag raises it, and once it is 20 degrees up it is
+    teleported back flat, at rest, 6 cm beside the fingers (nothing interpenetrates; the drag's
+    x correction moves the fingers 2 mm a step, so they do not reach it before the stall check).
+    Whether the retry then lifts the box is left to the rate tests.
+    """
+    env = make_robosuite("tilt", seed=0)
+    half = np.array([0.06, 0.05, 0.022])
+    raised = 0
+    for seed in (0, 1, 2):
+        seeded_reset(env, seed)  # the robot's initial joint noise of the seed
+        _place_box(env, half, 0.0, 0.02)
+        expert = TiltExpert(tilt_kwargs={"scoop": False})
+        expert.reset(env, seed)
+        names, tilts, fell_at = [], [], None
+        for _ in range(150):
+            env.step(expert.act(env))
+            names.append(PHASE_NAMES[expert.phase[-1]])
+            tilts.append(_tilt_deg(env))
+            if fell_at is None and names[-1] == "tilt" and tilts[-1] > 20.0:
+                fell_at = len(names)  # the index of the first step after the fall
+                site = env.sim.data._data.site("gripper0_right_grip_site").xpos
+                _place_box(env, half, float(site[0]) + 0.06 + half[0], 0.0005)
+                assert _tilt_deg(env) < 0.1 and not _gripper_touches_box(env)
+            if fell_at is not None and names[-1] in PUSH_PHASES:
+                break  # the retry's push has started
+        if fell_at is None:  # the drag did not get it 20 degrees up: no fall to test
+            continue
+        raised += 1
+        first_tilt = names.index("tilt")
+        last_tilt = len(names) - 1 - names[::-1].index("tilt")
+        assert fell_at > first_tilt + 1
+        # the tilt ends within stall_steps (+ 2) of the fall, not at max_steps
+        assert last_tilt - fell_at < expert.tilt_kwargs.get("stall_steps", 15) + 2, names
+        assert names[last_tilt + 1] == "hold"
+        # the box stayed flat, and the expert starts over: push phases after the tilt, once
+        assert max(tilts[fell_at:]) < 5.0
+        assert names[-1] in PUSH_PHASES and "hold" in names[last_tilt:]
+        assert expert.retries == 1 and expert.tilt is None and not expert.upright
+    # raised 3 of 3 when written (~21 degrees after ~20 drag steps); one may miss elsewhere
+    assert raised >= 2
 
 
 def test_thinnest_box_gets_the_steeper_pinch():
