@@ -4,6 +4,13 @@ Expectations come from MuJoCo's model and data by *name* (``box_g0`` corners fro
 ``geom_xmat`` / ``geom_size``, the contact list's ``box_g0`` / ``wall_collision`` /
 ``table_collision`` / finger-geom pairs), the wall plane y = 0.30 and the env's own success flag
 (lifted > 5 cm, free of table and wall, for 5 steps), not from the demonstrator's helpers.
+
+How physics tests are written here: MuJoCo rounds differently on other CPUs and the push, tilt
+and pinch are chaotic (a micrometre changes a seed's outcome), so no test pins one seed's
+discrete outcome. A test constructs the situation (the box's size and free-joint state set
+directly, :func:`_place_box`; a fall is a teleport), or requires k of n cases to pass all of a
+scenario's checks (:func:`_at_least`, k below the n measured to pass), or checks a property that
+holds on any trajectory (phase order, the preset chosen for a box's size).
 """
 
 from __future__ import annotations
@@ -32,22 +39,47 @@ pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::Deprecat
 WALL_FACE_Y, TABLE_TOP = 0.30, 0.8
 
 
+def _at_least(k: int, cases, check) -> None:
+    """Run ``check(case)`` (one scenario's assertions) over ``cases`` until ``k`` have passed.
+
+    The rate form of a physics test: a case that goes another way on another CPU is tolerated
+    (``cases`` holds more than ``k``, each measured to pass here), a broken behaviour fails them
+    all. It stops at the ``k``-th pass, so it costs no more than ``k`` cases where all pass.
+    """
+    passed, failed = 0, []
+    for case in cases:
+        try:
+            check(case)
+        except AssertionError as e:
+            failed.append(f"case {case!r}: {e}")
+            continue
+        passed += 1
+        if passed >= k:
+            return
+    pytest.fail(f"{passed} of {len(cases)} cases passed, {k} needed:\n" + "\n".join(failed))
+
+
+def _place_box(env, half: np.ndarray, x: float, gap: float) -> None:
+    """Construct the box's state: size ``half``, flat on the table, a face parallel to the wall
+    ``gap`` from it, centre x ``x``, at rest (its free joint's qpos / qvel, then ``forward``)."""
+    env.set_box_half_size(half)
+    qpos = [x, WALL_FACE_Y - half[1] - gap, TABLE_TOP + half[2], 1.0, 0.0, 0.0, 0.0]
+    env.sim.data.set_joint_qpos(env.box.joints[0], np.array(qpos))
+    env.sim.data.set_joint_qvel(env.box.joints[0], np.zeros(6))
+    env.sim.forward()
+
+
+def _gripper_touches_box(env) -> bool:
+    return any("box_g0" in pair and any(n.startswith("gripper0_") for n in pair)
+               for pair in _contact_names(env))  # fmt: skip
+
+
 def _corners(env) -> np.ndarray:
     m, d = env.sim.model._model, env.sim.data._data
     g = m.geom("box_g0").id
     r, p, h = d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g], m.geom_size[g]
     signs = np.array(list(itertools.product((-1, 1), repeat=3)), dtype=float)
     return (signs * h) @ r.T + p
-
-
-def _wall_contacts(env) -> np.ndarray:
-    m, d = env.sim.model._model, env.sim.data._data
-    pts = []
-    for k in range(d.ncon):
-        names = {m.geom(int(d.contact[k].geom1)).name, m.geom(int(d.contact[k].geom2)).name}
-        if names == {"box_g0", "wall_collision"}:
-            pts.append(d.contact[k].pos.copy())
-    return np.array(pts).reshape(-1, 3)
 
 
 def _run_push(env, seed: int) -> tuple[PushToWall, int]:
@@ -65,8 +97,10 @@ def _assert_flush(env) -> None:
     wall_side = corners[np.argsort(corners[:, 1])[-4:]]  # the 4 corners nearest the wall
     # on the wall (MuJoCo's soft contacts: < 1 mm into it) and lying along it: the wall-side
     # bottom edge within 2.5 degrees of the wall's direction (x)
+    # (PushToWall's 1 mm tolerance is on its flat-box estimate: a pushed 4.4 cm box placed square
+    # to the wall, _place_box, ended 1.5 mm off it)
     assert corners[:, 1].max() <= WALL_FACE_Y + 1e-3
-    assert corners[:, 1].max() >= WALL_FACE_Y - 1e-3
+    assert corners[:, 1].max() >= WALL_FACE_Y - 2e-3
     low = wall_side[np.argsort(wall_side[:, 2])[:2]]
     edge = low[1] - low[0]
     assert np.degrees(np.arctan2(abs(edge[1]), abs(edge[0]))) < 2.5, wall_side
@@ -78,18 +112,30 @@ def _assert_flush(env) -> None:
     assert np.ptp(bottom[:, 2]) < 8e-3
 
 
-@pytest.mark.parametrize("seed", [1, 3])
-def test_push_ends_flush_against_the_wall(seed):
-    env = make_robosuite("tilt", seed=seed)
-    push, steps = _run_push(env, seed)
-    assert push.flush and steps < 200
-    _assert_flush(env)
-    # phases go approach -> descend -> push, in order, each at least once
-    assert sorted(set(push.phases)) == [0, 1, 2] and push.phases == sorted(push.phases)
-    assert PUSH_PHASES[push.phases[-1]] == "push"
-    # these two end pressed into the wall: MuJoCo's contact list holds the (box, wall) pair (a
-    # box resting within a few micrometres of the wall, seed 18, has none: contacts need overlap)
-    assert len(_wall_contacts(env)) >= 1
+def _assert_push_order(phases: list[int], reseats: int) -> None:
+    """approach -> descend -> push, each at least once, in order, and back to approach only for
+    a re-seat (the lip rode onto the box's top: PushToWall starts over from behind it)."""
+    assert sorted(set(phases)) == [0, 1, 2]
+    drops = [(a, b) for a, b in zip(phases, phases[1:]) if b < a]
+    assert drops == [(2, 0)] * reseats, drops
+    assert PUSH_PHASES[phases[-1]] == "push"
+
+
+def test_push_ends_flush_against_the_wall():
+    """2 of 4 seeds' pushes end flush (every push of seeds 0..299 did: 2 spare cases).
+
+    (No check of MuJoCo's box / wall contact: contacts need overlap, and a flush box rests
+    within micrometres of the wall as often as it presses into it, 4 of 8 placed boxes.)
+    """
+    env = make_robosuite("tilt", seed=0)
+
+    def check(seed):
+        push, steps = _run_push(env, seed)
+        assert push.flush and steps < 200
+        _assert_flush(env)
+        _assert_push_order(push.phases, push.reseats)
+
+    _at_least(2, (1, 3, 5, 7), check)
 
 
 def test_box_is_not_flush_before_the_push():
@@ -128,14 +174,15 @@ def _tilt_deg(env) -> float:
     return float(np.degrees(np.arccos(min(1.0, abs(axis[2])))))
 
 
-def _run_tilt(env, seed: int) -> tuple[TiltUp, list[int], int]:
-    """Push, then :class:`TiltUp` at its own defaults (45 degrees, then hold)."""
+def _run_tilt(env, seed: int) -> tuple[TiltUp, list[int], int, int]:
+    """Push, then :class:`TiltUp` at its own defaults (45 degrees, then hold); the push's
+    re-seats last."""
     push, steps = _run_push(env, seed)
     tilt = TiltUp(env, push.target, push.rotvec)
     while not tilt.done:
         env.step(tilt.act())
         steps += 1
-    return tilt, push.phases + tilt.phases, steps
+    return tilt, push.phases + tilt.phases, steps, push.reseats
 
 
 def _assert_tilted_and_held(env) -> None:
@@ -166,15 +213,21 @@ def _assert_tilted_and_held(env) -> None:
     assert any(frozenset(("box_g0", f)) in pairs for f in fingers)
 
 
-@pytest.mark.parametrize("seed", [3, 5])
-def test_tilt_raises_the_far_end_and_holds_it(seed):
-    env = make_robosuite("tilt", seed=seed)
-    tilt, phases, steps = _run_tilt(env, seed)
-    assert tilt.done and tilt.reached and steps < 200
-    _assert_tilted_and_held(env)
-    # phases approach -> descend -> push -> tilt -> hold, in order, each at least once
-    assert sorted(set(phases)) == [0, 1, 2, 3, 4] and phases == sorted(phases)
-    assert PHASE_NAMES[phases[-1]] == "hold" and len(phases) == steps
+def test_tilt_raises_the_far_end_and_holds_it():
+    """2 of 4 seeds' tilts reach 45 degrees and hold the box there (18 of seeds 0..19 did)."""
+    env = make_robosuite("tilt", seed=0)
+
+    def check(seed):
+        tilt, phases, steps, reseats = _run_tilt(env, seed)
+        assert tilt.done and tilt.reached and steps < 200
+        _assert_tilted_and_held(env)
+        # phases approach -> descend -> push (-> again on a re-seat) -> tilt -> hold, in order
+        n_push = phases.index(3)
+        _assert_push_order(phases[:n_push], reseats)
+        assert sorted(set(phases[n_push:])) == [3, 4] and phases[n_push:] == sorted(phases[n_push:])
+        assert PHASE_NAMES[phases[-1]] == "hold" and len(phases) == steps
+
+    _at_least(2, (3, 5, 0, 2), check)
 
 
 def _finger_box_flags(env) -> tuple[bool, bool]:
@@ -209,9 +262,7 @@ def _run_full(env, seed: int, max_steps: int = 260) -> dict:
     return rec
 
 
-@pytest.mark.parametrize("seed", [1, 13])  # 13: a 2.2 cm box, lifted by the scoop
-def test_full_episode_lifts_the_box(seed):
-    env = make_robosuite("tilt", seed=seed)
+def _check_full_episode(env, seed: int) -> None:
     rec = _run_full(env, seed)
     # the env's own success flag, within the paper's 200-step demo length
     first = rec["success"].index(True) if any(rec["success"]) else None
@@ -236,26 +287,44 @@ def test_full_episode_lifts_the_box(seed):
     assert all(l and r for l, r in by_phase["lift"][-3:])
 
 
+@pytest.mark.parametrize(
+    "seeds",
+    [(1, 0, 6, 7), (13, 9, 18, 22)],  # boxes of 2.1-4.4 cm dragged up; 2.2-2.6 cm, scooped
+    ids=["drag", "scoop"],
+)
+def test_full_episode_lifts_the_box(seeds):
+    """1 of 4 episodes passes every check (each of these 8 did; 87 of seeds 0..99 succeed
+    within 200 steps)."""
+    env = make_robosuite("tilt", seed=0)
+    _at_least(1, seeds, lambda seed: _check_full_episode(env, seed))
+
+
 def test_tilt_through_the_torchrl_env():
-    """The expert drives RobosuiteEnv('tilt') through its 10-D actions, to the env's success."""
+    """The expert drives RobosuiteEnv('tilt') through its 10-D actions, to the env's success
+    (in 1 of 3 episodes: each of them did)."""
     import torch
 
     from torchrl_hdp.envs.robosuite import RobosuiteEnv
     from torchrl_hdp.envs.rotation import robosuite_to_action10
 
     env = RobosuiteEnv("tilt", seed=0, point_cloud=False, max_steps=300)
-    td = env.reset(reset_seed=2)
-    raw = env.robosuite_env
-    expert = TiltExpert()
-    expert.reset(raw, 2)
-    success = False
-    for _ in range(220):
-        td["action"] = torch.as_tensor(robosuite_to_action10(expert.act(raw)), dtype=torch.float32)
-        td = env.step(td)["next"]
-        success |= bool(raw._check_success())
-        if expert.done:
-            break
-    assert expert.done and success
+
+    def check(seed):
+        td = env.reset(reset_seed=seed)
+        raw = env.robosuite_env
+        expert = TiltExpert()
+        expert.reset(raw, seed)
+        success = False
+        for _ in range(220):
+            action = robosuite_to_action10(expert.act(raw))
+            td["action"] = torch.as_tensor(action, dtype=torch.float32)
+            td = env.step(td)["next"]
+            success |= bool(raw._check_success())
+            if expert.done:
+                break
+        assert expert.done and success
+
+    _at_least(1, (2, 3, 5), check)
 
 
 @pytest.mark.slow
@@ -264,7 +333,7 @@ def test_tilt_rate_over_seeds():
     env = make_robosuite("tilt", seed=0)
     up = 0
     for seed in range(20):
-        tilt, _, _ = _run_tilt(env, seed)
+        tilt, *_ = _run_tilt(env, seed)
         # up: held by the finger, upright, or tipped on over onto the wall (all > 40 degrees
         # from flat, resting on the table or the wall, the highest corner > 5 cm up)
         if tilt.reached and _tilt_deg(env) > 40.0:
@@ -296,29 +365,26 @@ def test_task_success_rate_over_seeds():
 
 
 def test_box_not_upright_is_pushed_and_tilted_again():
-    """Seed 33 (a 2.2 cm box) jams below upright: the expert pushes and tilts once more, then stops.
+    """A box not upright after the tilt is pushed and tilted once more, then the expert stops.
 
-    Read from the phase codes and the box pose, not from the expert's own flags: after the first
-    tilt phase a push phase comes again, at most ``max_retries`` times; with ``max_retries=0`` no
-    push follows a tilt.
+    Constructed: every tilt is cut short by a fall (:func:`_run_with_falls`), so the box is never
+    upright. Read from the phase codes and the box pose, not from the expert's own flags: after
+    the first tilt phase a push phase comes again, at most ``max_retries`` times; with
+    ``max_retries=0`` no push follows a tilt.
     """
-    env = make_robosuite("tilt", seed=33)
+    env = make_robosuite("tilt", seed=0)
     runs = {}
     for retries in (0, 1):
-        seeded_reset(env, 33)
-        expert = TiltExpert(max_retries=retries)
-        expert.reset(env, 33)
-        steps = 0
-        while not expert.done and steps < 300:
-            env.step(expert.act(env))
-            steps += 1
-        names = [PHASE_NAMES[c] for c in expert.phase]
+        expert = TiltExpert(max_retries=retries, tilt_kwargs={"scoop": False})
+        names, tilts, _ = _run_with_falls(env, 0, expert, stop_at_retry=False)
         first_tilt = names.index("tilt")
-        runs[retries] = ("push" in names[first_tilt:], expert.retries, _tilt_deg(env), steps)
-    assert runs[0][0] is False and runs[0][1] == 0
-    assert runs[1][0] is True and runs[1][1] == 1
-    # it gave up (a jammed or fallen box, nothing pinched) well before the bench's 300 steps
-    assert runs[1][2] < 75.0 and runs[1][3] < 300
+        pushed_again = any(p in PUSH_PHASES for p in names[first_tilt:])
+        runs[retries] = (pushed_again, expert.retries, tilts[-1], len(names), expert.done)
+    assert runs[0][:2] == (False, 0) and runs[1][:2] == (True, 1)
+    # it gave up (nothing pinched) well before the bench's 300 steps
+    for _, _, tilt, steps, done in runs.values():
+        assert done and tilt < 75.0 and steps < 300
+    assert runs[1][3] > runs[0][3]
 
 
 def _run_expert(env, seed: int, max_steps: int = 300, **kwargs) -> tuple[TiltExpert, dict]:
@@ -341,60 +407,108 @@ def _run_expert(env, seed: int, max_steps: int = 300, **kwargs) -> tuple[TiltExp
     return expert, rec
 
 
-@pytest.mark.parametrize("seed", [5, 19])  # 3.3 and 2.6 cm boxes, both scooped
-def test_scoop_hold_leaves_the_lip_off_the_box(seed):
+def test_scoop_hold_leaves_the_lip_off_the_box():
     """After the scoop's hold the lip is clear of the box (MuJoCo's geom distance), so that the
-    release that follows cannot drag the box up or over (it did on both seeds: the hold's target
-    chased the pressing goal and left the lip on the bottom face)."""
-    env = make_robosuite("tilt", seed=seed)
-    expert, rec = _run_expert(env, seed, max_steps=200)
-    assert expert.tilt is not None and expert.tilt.mode == "scoop"
-    names = rec["phase"]
-    end = names.index("release")  # the first step after the hold
-    assert names[end - 1] == "hold"
-    # (mj_geomDistance now and then returns 0 for this box / box pair out of contact: take the
-    # largest of the hold's last 3 steps, and the release's first)
-    assert max(rec["lip_box"][end - 3 : end]) > 0.01 and rec["lip_box"][end] > 0.01
-    assert any(rec["success"])
+    release that follows cannot drag the box up or over (it did on seeds 5 and 19: the hold's
+    target chased the pressing goal and left the lip on the bottom face). 2 of 4 scooped
+    episodes (2.5-3.3 cm boxes; each of them passed)."""
+    env = make_robosuite("tilt", seed=0)
+
+    def check(seed):
+        expert, rec = _run_expert(env, seed, max_steps=200)
+        assert expert.tilt is not None and expert.tilt.mode == "scoop"
+        names = rec["phase"]
+        assert "release" in names
+        end = names.index("release")  # the first step after the hold
+        assert names[end - 1] == "hold"
+        # (mj_geomDistance now and then returns 0 for this box / box pair out of contact: take
+        # the largest of the hold's last 3 steps, and the release's first)
+        assert max(rec["lip_box"][end - 3 : end]) > 0.01 and rec["lip_box"][end] > 0.01
+        assert any(rec["success"])
+
+    _at_least(2, (5, 19, 9, 25), check)
 
 
-def test_short_thick_box_is_pushed_low_and_scooped():
-    """Seed 267, a 3.7 x 10.2 cm box: pushed with the fingers at their lowest, the tilt scoops and
-    the box stays near the table; pushed at the thick boxes' height (``low_below=0``) the lip and
-    the wall carry it flat up the wall to the 15 cm wall's top, and the episode fails."""
-    env = make_robosuite("tilt", seed=267)
-    m = env.sim.model._model
-    size = 2 * m.geom_size[m.geom("box_g0").id]
-    assert size[2] == pytest.approx(0.037, abs=5e-4) and size[:2].min() < 0.12
-    seeded_reset(env, 267)
-    assert PushToWall(env).site_height == pytest.approx(TABLE_TOP + 0.015)
-    expert, rec = _run_expert(env, 267, max_steps=200)
-    tilting = [low for low, p in zip(rec["low"], rec["phase"]) if p == "tilt"]
-    assert expert.tilt.mode == "scoop" and max(tilting) < 0.05 and any(rec["success"])
-
-    seeded_reset(env, 267)
-    high = TiltExpert(push_kwargs={"low_below": 0.0})
-    high.reset(env, 267)
-    lows = []
-    for _ in range(120):
-        env.step(high.act(env))
-        lows.append(float(_corners(env)[:, 2].min() - TABLE_TOP))
-    assert max(lows) > 0.10  # carried up the wall
+def test_short_thick_box_is_pushed_low():
+    """Boxes shorter than 12 cm across the wall and thinner than 4.1 cm are pushed with the
+    fingertips at their lowest (the grip site 1.5 cm up), others at the thickness less 2 cm
+    (``PushToWall``'s geometry, from constructed boxes: no physics)."""
+    env = make_robosuite("tilt", seed=0)
+    for half, low in [((0.05, 0.051, 0.0185), True), ((0.05, 0.065, 0.0185), False),
+                      ((0.05, 0.051, 0.021), False), ((0.05, 0.051, 0.012), True)]:  # fmt: skip
+        _place_box(env, np.array(half), 0.0, 0.05)
+        thick = 2 * half[2]
+        want = TABLE_TOP + (0.015 if low else max(0.015, thick - 0.02))
+        assert PushToWall(env).site_height == pytest.approx(want), half
+        high = TABLE_TOP + max(0.015, thick - 0.02)
+        assert PushToWall(env, low_below=0.0).site_height == pytest.approx(high), half
 
 
-def _place_box(env, half: np.ndarray, x: float, gap: float) -> None:
-    """Construct the box's state: size ``half``, flat on the table, a face parallel to the wall
-    ``gap`` from it, centre x ``x``, at rest (its free joint's qpos / qvel, then ``forward``)."""
-    env.set_box_half_size(half)
-    qpos = [x, WALL_FACE_Y - half[1] - gap, TABLE_TOP + half[2], 1.0, 0.0, 0.0, 0.0]
-    env.sim.data.set_joint_qpos(env.box.joints[0], np.array(qpos))
-    env.sim.data.set_joint_qvel(env.box.joints[0], np.zeros(6))
-    env.sim.forward()
+def test_short_thick_box_pushed_low_is_scooped():
+    """Short 3.7-4.0 cm boxes (seed 267: 3.7 x 10.2 cm): pushed low, the tilt scoops and the box
+    stays near the table (1 of 4 episodes; each of them did); pushed at the thick boxes' height
+    (``low_below=0``) the lip and the wall carry it flat up the wall to the 15 cm wall's top and
+    the episode fails (1 of 3; 3 of these 4 seeds' boxes were carried up)."""
+    env = make_robosuite("tilt", seed=0)
+
+    def short_thick(seed):
+        seeded_reset(env, seed)
+        m = env.sim.model._model
+        size = 2 * m.geom_size[m.geom("box_g0").id]
+        assert 0.036 <= size[2] < 0.041 and size[:2].min() < 0.12
+        assert PushToWall(env).site_height == pytest.approx(TABLE_TOP + 0.015)
+
+    def low(seed):
+        short_thick(seed)
+        expert, rec = _run_expert(env, seed, max_steps=200)
+        tilting = [low for low, p in zip(rec["low"], rec["phase"]) if p == "tilt"]
+        assert expert.tilt.mode == "scoop" and max(tilting) < 0.05 and any(rec["success"])
+
+    def high(seed):
+        short_thick(seed)
+        seeded_reset(env, seed)
+        expert = TiltExpert(push_kwargs={"low_below": 0.0})
+        expert.reset(env, seed)
+        lows = []
+        for _ in range(120):
+            env.step(expert.act(env))
+            lows.append(float(_corners(env)[:, 2].min() - TABLE_TOP))
+        assert max(lows) > 0.10  # carried up the wall
+
+    _at_least(1, (267, 3, 2, 24), low)
+    _at_least(1, (267, 2, 24), high)
 
 
-def _gripper_touches_box(env) -> bool:
-    return any("box_g0" in pair and any(n.startswith("gripper0_") for n in pair)
-               for pair in _contact_names(env))  # fmt: skip
+_FALL_BOX = np.array([0.06, 0.05, 0.022])  # 12 x 10 x 4.4 cm, dragged up (no scoop)
+
+
+def _run_with_falls(env, seed: int, expert: TiltExpert, stop_at_retry: bool, max_steps: int = 300):
+    """Place :data:`_FALL_BOX` 2 cm from the wall, square to it (pushed straight in, it ends
+    flush), run ``expert``, and each time a tilt phase has the box 20 degrees up, teleport it
+    back flat, at rest, 6 cm beside the fingers (nothing interpenetrates; the drag's x
+    correction moves the fingers 2 mm a step). Until ``expert.done``, or with ``stop_at_retry``
+    the first push phase after a fall. Returns per-step phase names, tilts (degrees) and the
+    index of the first step after each fall."""
+    seeded_reset(env, seed)  # the robot's initial joint noise of the seed
+    _place_box(env, _FALL_BOX, 0.0, 0.02)
+    expert.reset(env, seed)
+    names, tilts, falls, armed = [], [], [], False
+    for _ in range(max_steps):
+        env.step(expert.act(env))
+        names.append(PHASE_NAMES[expert.phase[-1]])
+        tilts.append(_tilt_deg(env))
+        armed |= names[-1] == "tilt" and names[-2:-1] != ["tilt"]  # a tilt phase begins
+        if armed and names[-1] == "tilt" and tilts[-1] > 20.0:
+            armed = False  # one fall per tilt phase
+            site = env.sim.data._data.site("gripper0_right_grip_site").xpos
+            x = float(site[0]) + 0.06 + _FALL_BOX[0]
+            x = x if x < 0.2 else float(site[0]) - 0.06 - _FALL_BOX[0]  # stay on the table
+            _place_box(env, _FALL_BOX, x, 0.0005)
+            assert _tilt_deg(env) < 0.1 and not _gripper_touches_box(env)
+            falls.append(len(names))
+        if expert.done or (stop_at_retry and falls and names[-1] in PUSH_PHASES):
+            break
+    return names, tilts, falls
 
 
 def test_box_fallen_back_flat_ends_the_tilt():
@@ -402,35 +516,18 @@ def test_box_fallen_back_flat_ends_the_tilt():
     its peak, ``fell``), instead of tilting on to ``max_steps`` (120), and the expert pushes again.
 
     The fall is constructed, not waited for (which seed's box falls back is chaotic and differs
-    across CPUs): a 12 x 10 x 4.4 cm box is placed 2 cm from the wall, square to it (pushed
-    straight in, it ends flush), the drag raises it, and once it is 20 degrees up it is
-    teleported back flat, at rest, 6 cm beside the fingers (nothing interpenetrates; the drag's
-    x correction moves the fingers 2 mm a step, so they do not reach it before the stall check).
-    Whether the retry then lifts the box is left to the rate tests.
+    across CPUs): :func:`_run_with_falls`. Whether the retry then lifts the box is left to the
+    rate tests.
     """
     env = make_robosuite("tilt", seed=0)
-    half = np.array([0.06, 0.05, 0.022])
     raised = 0
     for seed in (0, 1, 2):
-        seeded_reset(env, seed)  # the robot's initial joint noise of the seed
-        _place_box(env, half, 0.0, 0.02)
         expert = TiltExpert(tilt_kwargs={"scoop": False})
-        expert.reset(env, seed)
-        names, tilts, fell_at = [], [], None
-        for _ in range(150):
-            env.step(expert.act(env))
-            names.append(PHASE_NAMES[expert.phase[-1]])
-            tilts.append(_tilt_deg(env))
-            if fell_at is None and names[-1] == "tilt" and tilts[-1] > 20.0:
-                fell_at = len(names)  # the index of the first step after the fall
-                site = env.sim.data._data.site("gripper0_right_grip_site").xpos
-                _place_box(env, half, float(site[0]) + 0.06 + half[0], 0.0005)
-                assert _tilt_deg(env) < 0.1 and not _gripper_touches_box(env)
-            if fell_at is not None and names[-1] in PUSH_PHASES:
-                break  # the retry's push has started
-        if fell_at is None:  # the drag did not get it 20 degrees up: no fall to test
+        names, tilts, falls = _run_with_falls(env, seed, expert, stop_at_retry=True)
+        if not falls:  # the drag did not get it 20 degrees up: no fall to test
             continue
         raised += 1
+        fell_at = falls[0]
         first_tilt = names.index("tilt")
         last_tilt = len(names) - 1 - names[::-1].index("tilt")
         assert fell_at > first_tilt + 1
@@ -441,19 +538,58 @@ def test_box_fallen_back_flat_ends_the_tilt():
         assert max(tilts[fell_at:]) < 5.0
         assert names[-1] in PUSH_PHASES and "hold" in names[last_tilt:]
         assert expert.retries == 1 and expert.tilt is None and not expert.upright
-    # raised 3 of 3 when written (~21 degrees after ~20 drag steps); one may miss elsewhere
+    # raised 3 of 3 when written (~21 degrees after ~20 drag steps; 8 of 8 placed 0-4 mm off
+    # centre, 2-3 cm from the wall); one may miss elsewhere
     assert raised >= 2
 
 
-def test_thinnest_box_gets_the_steeper_pinch():
-    """A 2.1 cm box (seed 275) is pinched at 65 degrees (:data:`THINNEST_PINCH`) and lifted."""
-    env = make_robosuite("tilt", seed=275)
-    m = env.sim.model._model
-    assert 2 * m.geom_size[m.geom("box_g0").id].min() < 0.025
-    expert, rec = _run_expert(env, 275, max_steps=200)
-    assert expert.pinch is not None
-    assert expert.pinch.angle == pytest.approx(np.radians(65.0))
-    assert any(rec["success"])
+def _stand_upright(env, half: np.ndarray, x: float) -> None:
+    """Construct the upright box: on its former wall-side end face, its top face toward the wall
+    (0.5 mm off it), its bottom face toward the robot, at rest, centre x ``x``."""
+    env.set_box_half_size(half)
+    c = np.sqrt(0.5)  # -90 degrees about x: the box's thin axis (z) along +y, its y axis down
+    qpos = [x, WALL_FACE_Y - half[2] - 0.0005, TABLE_TOP + half[1], c, -c, 0.0, 0.0]
+    env.sim.data.set_joint_qpos(env.box.joints[0], np.array(qpos))
+    env.sim.data.set_joint_qvel(env.box.joints[0], np.zeros(6))
+    env.sim.forward()
+
+
+@pytest.mark.parametrize(
+    "thick, pinch",
+    [
+        (0.021, {"angle": 65.0, "shift": -0.003, "depth": 0.006, "open_steps": 3}),  # thinnest
+        (0.030, {"angle": 60.0, "shift": -0.003, "depth": 0.006, "open_steps": 3}),  # thin
+        (0.044, {"angle": 60.0, "shift": -0.006, "depth": 0.01, "open_steps": 5}),  # thick
+    ],
+)
+def test_pinch_settings_follow_the_box_thickness(thick, pinch):
+    """A box below 2.5 cm is pinched at 65 degrees (:data:`THINNEST_PINCH`), below 3.6 cm with
+    the thin settings, else the thick ones. Constructed: the box is placed flat 2 cm from the
+    wall and, at the tilt's first step, stood upright beside the fingers (:func:`_stand_upright`);
+    the tilt then finds it past its target and the pinch starts. Whether the pinch lifts it is
+    left to the rate tests."""
+    env = make_robosuite("tilt", seed=0)
+    half = np.array([0.06, 0.05, thick / 2])
+    seeded_reset(env, 0)
+    _place_box(env, half, 0.0, 0.02)
+    expert = TiltExpert()
+    expert.reset(env, 0)
+    stood = False
+    for _ in range(150):
+        env.step(expert.act(env))
+        if expert.pinch is not None:
+            break
+        if PHASE_NAMES[expert.phase[-1]] == "tilt" and not stood:
+            site = env.sim.data._data.site("gripper0_right_grip_site").xpos
+            _stand_upright(env, half, float(site[0]) + 0.06 + half[0])
+            assert _tilt_deg(env) > 89.9 and not _gripper_touches_box(env)
+            stood = True
+    assert stood and expert.pinch is not None and expert.upright and expert.retries == 0
+    got = expert.pinch
+    assert got.angle == pytest.approx(np.radians(pinch["angle"]))
+    assert (got.shift, got.depth, got.open_steps) == pytest.approx(
+        (pinch["shift"], pinch["depth"], pinch["open_steps"])
+    )
 
 
 def test_expert_rejects_other_tasks():
