@@ -1,4 +1,10 @@
-"""recipes/tilt.py: Tilt's per-episode object clouds and the recipe's config."""
+"""recipes/tilt.py: Tilt's per-episode object clouds and the recipe's config.
+
+How physics tests are written here: MuJoCo rounds differently on other CPUs and a Tilt episode is
+chaotic, so no test pins one seed's outcome: a situation is constructed (here the env's success
+flag forced on during the tilt), or the check holds for any trajectory (a demo's success is its
+last step; the phases a successful demo passes through).
+"""
 
 import sys
 from pathlib import Path
@@ -131,29 +137,35 @@ def test_smoke_run_trains_on_tilt_demos(tmp_path):
 
 
 def test_tilt_demo_ends_at_the_pinch_lift_not_a_lip_lift():
-    """Seed 56, a 4.5 cm box, pushed low as the thinner short boxes are (``low_thinner=1``): the
-    scoop's lip alone carries it > 5 cm up, free of table and wall (the env's success flag is on
-    there), in the tilt. The demo goes on and, if it succeeds, ends in the pinch's ``close`` /
-    ``lift``, not in the tilt."""
+    """Now and then the scoop's lip alone carries a box > 5 cm up, free of table and wall, in the
+    tilt (2 of seeds 0..99; seed 56 with ``low_thinner=1`` did here), and the env's success flag
+    is on there. The demo must go on and, if it succeeds, end in the pinch's ``close`` / ``lift``.
+
+    Constructed: the env's success flag is forced on in every tilt and hold step (which box the
+    lip carries up is chaotic and differs across CPUs)."""
     from robomimic_dataset import run_demo
 
-    from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset
+    from torchrl_hdp.envs.robosuite_sim import make_robosuite
     from torchrl_hdp.experts.tilt import PHASE_NAMES, TiltExpert
 
-    all_low = {"push_kwargs": {"low_thinner": 1.0}}
-    env = make_robosuite("tilt", seed=56, horizon=320)
-    seeded_reset(env, 56)
-    expert = TiltExpert(**all_low)
-    expert.reset(env, 56)
-    flag_in_tilt = False
-    for _ in range(150):
-        env.step(expert.act(env))
-        name = PHASE_NAMES[expert.phase[-1]]
-        flag_in_tilt |= bool(env._check_success()) and name in ("tilt", "hold")
-    assert flag_in_tilt  # the case this guards against happens here
+    env = make_robosuite("tilt", seed=0, horizon=320)
+    expert = TiltExpert()
+    real = env._check_success
+    forced = []
 
-    ep, success = run_demo(env, TiltExpert(**all_low), 56, 300)
+    def lip_lift_success() -> bool:  # the flag as a lip lift in the tilt would set it
+        in_tilt = bool(expert.phase) and PHASE_NAMES[expert.phase[-1]] in ("tilt", "hold")
+        forced.append(in_tilt)
+        return in_tilt or bool(real())
+
+    env._check_success = lip_lift_success
+    try:
+        ep, success = run_demo(env, expert, 0, 300)
+    finally:
+        env._check_success = real
+    assert any(forced)  # the flag was on during the tilt
     names = [PHASE_NAMES[int(c)] for c in ep["expert_phase"]]
+    assert "tilt" in names
     pinch = names.index("release") if "release" in names else len(names)
     assert not any(ep["success"][:pinch])  # no success counted before the pinch
     if success:

@@ -3,6 +3,10 @@
 The files are written here in robomimic's layout from a live scripted demonstration (states
 before each action, absolute actions, low-dim ``obs/object``), so the expected values come from
 the live simulation and from MuJoCo directly, not from the converter.
+
+How physics tests are written here: MuJoCo rounds differently on other CPUs, so nothing pins one
+seed's outcome: the live demo is the first successful one of a few seeds (every Can seed of 100
+succeeded), and the checks compare a replay with the live run on the same machine.
 """
 
 from __future__ import annotations
@@ -30,32 +34,47 @@ HELD = {"lift", "transport"}  # expert phases in which both pads hold the can
 
 def _env_args(env_name: str = "PickPlaceCan", control_delta: bool = False, robots=("Panda",)):
     # robomimic's env_args as robosuite <= 1.4 wrote them
-    return json.dumps({"env_name": env_name, "type": 1, "env_kwargs": {
-        "robots": list(robots), "controller_configs": {"type": "OSC_POSE",
-                                                       "control_delta": control_delta}}})
+    return json.dumps(
+        {
+            "env_name": env_name,
+            "type": 1,
+            "env_kwargs": {
+                "robots": list(robots),
+                "controller_configs": {"type": "OSC_POSE", "control_delta": control_delta},
+            },
+        }
+    )
 
 
 @pytest.fixture(scope="module")
 def live_demo():
     """A scripted Can demonstration: states before each action, actions, phases, object obs."""
     env = make_robosuite("can", seed=0, horizon=400)
-    obs = seeded_reset(env, 3)
     expert = RobosuiteExpert("can", mode="proficient", seed=0)
-    expert.reset(env, 3)
-    states, actions, objects = [], [], []
-    for _ in range(300):
-        states.append(env.sim.get_state().flatten())
-        objects.append(np.array(obs["object-state"]))
-        a = expert.act(env)
-        actions.append(a)
-        obs, _, _, _ = env.step(a)
+    for seed in (3, 4, 5):  # the first that succeeds (seed 3 here; 100 of 100 seeds do)
+        obs = seeded_reset(env, seed)
+        expert.reset(env, seed)
+        states, actions, objects = [], [], []
+        for _ in range(300):
+            states.append(env.sim.get_state().flatten())
+            objects.append(np.array(obs["object-state"]))
+            a = expert.act(env)
+            actions.append(a)
+            obs, _, _, _ = env.step(a)
+            if env._check_success():
+                break
         if env._check_success():
             break
-    assert env._check_success(), "the proficient demonstrator should solve seed 3"
+    assert env._check_success(), "the proficient demonstrator solved none of seeds 3, 4, 5"
     phases = [PHASE_NAMES[p] for p in expert.phase]
     model = env.sim.model._model
-    return {"states": np.array(states), "actions": np.array(actions), "object": np.array(objects),
-            "phases": phases, "model": model}
+    return {
+        "states": np.array(states),
+        "actions": np.array(actions),
+        "object": np.array(objects),
+        "phases": phases,
+        "model": model,
+    }
 
 
 def _write(path, demo, *, env_args: str | None, actions=None, states=None) -> None:
@@ -75,7 +94,7 @@ def _write(path, demo, *, env_args: str | None, actions=None, states=None) -> No
 def _mujoco_kinematics(model, state: np.ndarray) -> mujoco.MjData:
     """MuJoCo's own kinematics of ``state`` (independent of the env and the converter)."""
     data = mujoco.MjData(model)
-    data.qpos[:] = state[1:1 + model.nq]
+    data.qpos[:] = state[1 : 1 + model.nq]
     mujoco.mj_kinematics(model, data)
     return data
 
@@ -122,11 +141,15 @@ def test_absolute_file_matches_the_live_demo(live_demo, tmp_path):
     # actions pass through; action10 is the same target
     np.testing.assert_allclose(ep["action"].numpy(), live_demo["actions"], atol=1e-6)
     back = action10_to_robosuite(ep["action10"].double()).numpy()
-    np.testing.assert_allclose(back[:, [0, 1, 2, 6]], live_demo["actions"][:, [0, 1, 2, 6]],
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        back[:, [0, 1, 2, 6]], live_demo["actions"][:, [0, 1, 2, 6]], atol=1e-5
+    )
     # rotation vectors at pi are equal up to sign: compare the rotations
-    np.testing.assert_allclose(axis_angle_to_matrix(back[:, 3:6]),
-                               axis_angle_to_matrix(live_demo["actions"][:, 3:6]), atol=1e-5)
+    np.testing.assert_allclose(
+        axis_angle_to_matrix(back[:, 3:6]),
+        axis_angle_to_matrix(live_demo["actions"][:, 3:6]),
+        atol=1e-5,
+    )
     assert bool(ep["success"][-1]) and not bool(ep["success"][0])
     assert np.load(tmp_path / "out" / "object_points.npy").shape == (128, 3)
 
@@ -143,8 +166,11 @@ def test_delta_to_absolute_drives_the_same_physics(live_demo):
     site = abs_env.robots[0].eef_site_id["right"]
     base = abs_env.sim.model.site_name2id("robot0_right_center")
     for env in (delta_env, abs_env):  # robosuite's very first step initialises the controller
-        env.step(np.zeros(7) if env is delta_env else np.concatenate(
-            [env.sim.data.site_xpos[site], [np.pi, 0.0, 0.0, -1.0]]))
+        env.step(
+            np.zeros(7)
+            if env is delta_env
+            else np.concatenate([env.sim.data.site_xpos[site], [np.pi, 0.0, 0.0, -1.0]])
+        )
     worst = 0.0
     for t in rng.choice(len(live_demo["states"]), 6, replace=False):
         s = live_demo["states"][t]
@@ -180,8 +206,9 @@ def test_delta_file_converts_to_absolute_targets(live_demo, tmp_path):
     convert_robomimic_hdf5(path, tmp_path / "out", n_points=16, log=None)
     (ep,) = load_dataset(tmp_path / "out")
     # a zero delta targets the grip site's own position: observation[:3]
-    np.testing.assert_allclose(ep["action"][:, :3].numpy(), ep["eef_pose"][:, :3].numpy(),
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        ep["action"][:, :3].numpy(), ep["eef_pose"][:, :3].numpy(), atol=1e-6
+    )
     np.testing.assert_array_equal(ep["action"][:, 6].numpy(), deltas[:, 6])
 
 
