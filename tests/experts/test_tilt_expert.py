@@ -122,7 +122,7 @@ def _assert_push_order(phases: list[int], reseats: int) -> None:
 
 
 def test_push_ends_flush_against_the_wall():
-    """2 of 4 seeds' pushes end flush (every push of seeds 0..299 did: 2 spare cases).
+    """2 of 4 seeds' pushes end flush (100 of 100 in benchmarks/results/tilt.md; 2 spare cases).
 
     (No check of MuJoCo's box / wall contact: contacts need overlap, and a flush box rests
     within micrometres of the wall as often as it presses into it, 4 of 8 placed boxes.)
@@ -289,7 +289,7 @@ def _check_full_episode(env, seed: int) -> None:
 
 @pytest.mark.parametrize(
     "seeds",
-    [(1, 0, 6, 7), (13, 9, 18, 22)],  # boxes of 2.1-4.4 cm dragged up; 2.2-2.6 cm, scooped
+    [(1, 0, 6, 7), (13, 9, 18, 22)],  # boxes of 2.1-4.4 cm dragged up; 2.0-2.5 cm, scooped
     ids=["drag", "scoop"],
 )
 def test_full_episode_lifts_the_box(seeds):
@@ -538,8 +538,8 @@ def test_box_fallen_back_flat_ends_the_tilt():
         assert max(tilts[fell_at:]) < 5.0
         assert names[-1] in PUSH_PHASES and "hold" in names[last_tilt:]
         assert expert.retries == 1 and expert.tilt is None and not expert.upright
-    # raised 3 of 3 when written (~21 degrees after ~20 drag steps; 8 of 8 placed 0-4 mm off
-    # centre, 2-3 cm from the wall); one may miss elsewhere
+    # raised 3 of 3 when written (~21 degrees after ~20 drag steps; 8 of 8 placed up to 4 mm off
+    # centre, 2-2.1 cm from the wall); one may miss elsewhere
     assert raised >= 2
 
 
