@@ -214,7 +214,9 @@ def _assert_tilted_and_held(env) -> None:
 
 
 def test_tilt_raises_the_far_end_and_holds_it():
-    """2 of 4 seeds' tilts reach 45 degrees and hold the box there (18 of seeds 0..19 did)."""
+    """2 of 7 seeds' tilts reach 45 degrees and hold the box there (18 of seeds 0..19 reach it;
+    these 7 pass every check here; the first 4 passed 30 of 36 runs from starts perturbed by
+    1e-6 to 1e-4, the end state's finger and arena contacts being what varies)."""
     env = make_robosuite("tilt", seed=0)
 
     def check(seed):
@@ -227,7 +229,7 @@ def test_tilt_raises_the_far_end_and_holds_it():
         assert sorted(set(phases[n_push:])) == [3, 4] and phases[n_push:] == sorted(phases[n_push:])
         assert PHASE_NAMES[phases[-1]] == "hold" and len(phases) == steps
 
-    _at_least(2, (3, 5, 0, 2), check)
+    _at_least(2, (3, 5, 0, 2, 1, 6, 7), check)
 
 
 def _finger_box_flags(env) -> tuple[bool, bool]:
@@ -301,7 +303,7 @@ def test_full_episode_lifts_the_box(seeds):
 
 def test_tilt_through_the_torchrl_env():
     """The expert drives RobosuiteEnv('tilt') through its 10-D actions, to the env's success
-    (in 1 of 3 episodes: each of them did)."""
+    (in 1 of 4 episodes: each of them did)."""
     import torch
 
     from torchrl_hdp.envs.robosuite import RobosuiteEnv
@@ -324,7 +326,7 @@ def test_tilt_through_the_torchrl_env():
                 break
         assert expert.done and success
 
-    _at_least(1, (2, 3, 5), check)
+    _at_least(1, (2, 3, 5, 9), check)
 
 
 @pytest.mark.slow
@@ -410,8 +412,9 @@ def _run_expert(env, seed: int, max_steps: int = 300, **kwargs) -> tuple[TiltExp
 def test_scoop_hold_leaves_the_lip_off_the_box():
     """After the scoop's hold the lip is clear of the box (MuJoCo's geom distance), so that the
     release that follows cannot drag the box up or over (it did on seeds 5 and 19: the hold's
-    target chased the pressing goal and left the lip on the bottom face). 2 of 4 scooped
-    episodes (2.5-3.3 cm boxes; each of them passed)."""
+    target chased the pressing goal and left the lip on the bottom face). 2 of 7 scooped
+    episodes (2.5-3.6 cm boxes; each of them passed; from starts perturbed by 1e-4, seed 19's
+    tilt once did not scoop and once its lip stayed on the box)."""
     env = make_robosuite("tilt", seed=0)
 
     def check(seed):
@@ -426,7 +429,7 @@ def test_scoop_hold_leaves_the_lip_off_the_box():
         assert max(rec["lip_box"][end - 3 : end]) > 0.01 and rec["lip_box"][end] > 0.01
         assert any(rec["success"])
 
-    _at_least(2, (5, 19, 9, 25), check)
+    _at_least(2, (5, 19, 9, 25, 30, 38, 41), check)
 
 
 def test_short_thick_box_is_pushed_low():
@@ -447,8 +450,8 @@ def test_short_thick_box_is_pushed_low():
 def test_short_thick_box_pushed_low_is_scooped():
     """Short 3.7-4.0 cm boxes (seed 267: 3.7 x 10.2 cm): pushed low, the tilt scoops and the box
     stays near the table (1 of 4 episodes; each of them did); pushed at the thick boxes' height
-    (``low_below=0``) the lip and the wall carry it flat up the wall to the 15 cm wall's top and
-    the episode fails (1 of 3; 3 of these 4 seeds' boxes were carried up)."""
+    (``low_below=0``) the lip and the wall carry it flat up the wall toward the 15 cm wall's top
+    and the episode fails (1 of 4; each of these was carried up, seed 3's box was not)."""
     env = make_robosuite("tilt", seed=0)
 
     def short_thick(seed):
@@ -473,10 +476,12 @@ def test_short_thick_box_pushed_low_is_scooped():
         for _ in range(120):
             env.step(expert.act(env))
             lows.append(float(_corners(env)[:, 2].min() - TABLE_TOP))
-        assert max(lows) > 0.10  # carried up the wall
+        # carried up the wall: off the table by more than the low push ever lifts it (5 cm);
+        # 10-15 cm here, 5.6-9.8 cm from starts perturbed by 1e-4
+        assert max(lows) > 0.05
 
     _at_least(1, (267, 3, 2, 24), low)
-    _at_least(1, (267, 2, 24), high)
+    _at_least(1, (267, 2, 24, 32), high)
 
 
 _FALL_BOX = np.array([0.06, 0.05, 0.022])  # 12 x 10 x 4.4 cm, dragged up (no scoop)
