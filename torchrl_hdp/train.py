@@ -16,7 +16,6 @@ import dataclasses
 import math
 import os
 import random
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,11 +28,23 @@ from torch import nn
 from torchrl.record.loggers import Logger, get_logger
 from tqdm.auto import tqdm
 
+from ._io import atomic_path, remove_stale_tmp
 from .data import ActionNoise, Normaliser
+from .data.episodes import describe_dataset_change
 from .objectives import HDPLoss
 from .objectives.ema import PowerEMA
 
-__all__ = ["TrainConfig", "Trainer", "cosine_with_warmup", "atomic_save", "resolve_device"]
+__all__ = [
+    "CheckpointError",
+    "TrainConfig",
+    "Trainer",
+    "atomic_save",
+    "check_signature",
+    "cosine_with_warmup",
+    "nonfinite_tensors",
+    "read_checkpoint",
+    "resolve_device",
+]
 
 
 @dataclass
@@ -127,20 +138,113 @@ def cosine_with_warmup(
 
 
 def atomic_save(obj: Any, path: str | os.PathLike) -> None:
-    """``torch.save`` to a temporary file in the same folder, then rename over ``path``."""
+    """``torch.save`` through :func:`torchrl_hdp._io.atomic_path`: never a half-written file."""
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used: damaged, not ours, or of another run."""
+
+
+_CHECKPOINT_KEYS = ("step", "config", "loss", "emas", "optimizers", "schedulers", "rng")
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """Load a :class:`Trainer` checkpoint onto the CPU, or raise :class:`CheckpointError`.
+
+    The error names the file, what is wrong with it and what to do: a truncated or corrupt
+    file, or a file that is not a torchrl_hdp checkpoint, is never reported as a bare
+    ``EOFError`` / ``UnpicklingError`` / ``KeyError``.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> bad = pathlib.Path(tempfile.mkdtemp()) / "last.pt"
+        >>> _ = bad.write_bytes(b"PK")
+        >>> try:
+        ...     read_checkpoint(bad)
+        ... except CheckpointError as err:
+        ...     print(str(err).split(":")[0])
+        cannot read the checkpoint ....../last.pt
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    remedy = (f"move it away (or delete it) to start this run over, or restore a good copy "
+              f"of {path.name}")
     try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        state = torch.load(path, weights_only=False, map_location="cpu")
+    except FileNotFoundError:
         raise
+    except Exception as err:  # EOFError, UnpicklingError, RuntimeError (zip), ...
+        raise CheckpointError(
+            f"cannot read the checkpoint {path}: {type(err).__name__}: {err}. The file is "
+            f"damaged or not a torch checkpoint; {remedy}"
+        ) from err
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{path} is not a torchrl_hdp checkpoint (it holds a "
+                              f"{type(state).__name__}, expected a dict); {remedy}")
+    missing = [k for k in _CHECKPOINT_KEYS if k not in state]
+    if missing:
+        raise CheckpointError(f"{path} is not a torchrl_hdp Trainer checkpoint: it lacks "
+                              f"{missing} (has {sorted(state)[:10]}); {remedy}")
+    return state
+
+
+def nonfinite_tensors(state: Any, prefix: str = "") -> list[str]:
+    """Names of the floating-point tensors in a (nested) state dict with a NaN or an inf.
+
+    Example:
+        >>> nonfinite_tensors({"a": {"w": torch.tensor([1.0, float("nan")])}, "b": torch.ones(2)})
+        ['a.w']
+    """
+    bad: list[str] = []
+    if isinstance(state, torch.Tensor):
+        if state.is_floating_point() and not bool(torch.isfinite(state).all()):
+            bad.append(prefix.rstrip("."))
+    elif isinstance(state, dict):
+        for k, v in state.items():
+            bad += nonfinite_tensors(v, f"{prefix}{k}.")
+    elif isinstance(state, (list, tuple)):
+        for i, v in enumerate(state):
+            bad += nonfinite_tensors(v, f"{prefix}{i}.")
+    return bad
+
+
+def check_signature(saved: dict[str, Any], current: dict[str, Any], *,
+                    dataset: bool = True) -> None:
+    """Raise :class:`CheckpointError` when a checkpoint's signature is not this run's.
+
+    A signature is ``TrainConfig.extra``: the recipe puts its task, model and loss sections
+    there, and the :func:`~torchrl_hdp.data.episodes.dataset_identity` of its episodes under
+    ``"dataset"``. The error names the keys that differ, or what changed in the dataset.
+    ``dataset=False`` compares the configuration only (a check before the data is loaded).
+
+    Example:
+        >>> check_signature({"model": {"width": 8}}, {"model": {"width": 8}})
+        >>> try:
+        ...     check_signature({"model": {"width": 8}}, {"model": {"width": 16}})
+        ... except CheckpointError as err:
+        ...     print(str(err)[:60])
+        the checkpoint was written with another configuration (1 key
+    """
+    saved, current = dict(saved), dict(current)
+    saved_ds, current_ds = saved.pop("dataset", None), current.pop("dataset", None)
+    flat_saved, flat_current = _flatten(saved), _flatten(current)
+    diff = sorted(k for k in set(flat_saved) | set(flat_current)
+                  if flat_saved.get(k) != flat_current.get(k))
+    if diff:
+        shown = ", ".join(f"{k}: {flat_saved.get(k)!r} -> {flat_current.get(k)!r}"
+                          for k in diff[:8])
+        raise CheckpointError(
+            f"the checkpoint was written with another configuration ({len(diff)} keys "
+            f"differ: {shown}); use another out_dir or the same config"
+        )
+    if dataset and (saved_ds is not None or current_ds is not None):
+        change = describe_dataset_change(saved_ds, current_ds)
+        if change is not None:
+            raise CheckpointError(
+                f"the checkpoint was trained on another dataset: {change}; use another "
+                f"out_dir, or the dataset the run started with"
+            )
 
 
 def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -220,6 +324,7 @@ class Trainer:
         self.eval_fn = eval_fn
         self.out_dir = Path(config.out_dir)
         self.step = 0
+        self._saved_step: int | None = None
         self.eval_history: list[dict[str, float]] = []
         torch.manual_seed(config.seed)
         np.random.seed(config.seed)
@@ -296,19 +401,12 @@ class Trainer:
         there) must match, and so must every parameter shape: nothing is
         loaded partially.
         """
-        saved = _flatten(state["config"].get("extra", {}))
-        current = _flatten(self.cfg.extra)
-        diff = sorted(k for k in set(saved) | set(current) if saved.get(k) != current.get(k))
-        if diff:
-            shown = ", ".join(f"{k}: {saved.get(k)!r} -> {current.get(k)!r}" for k in diff[:8])
-            raise ValueError(
-                f"the checkpoint was written with another configuration ({len(diff)} keys "
-                f"differ: {shown}); use another out_dir or the same config"
-            )
+        self.check_signature(state)
         try:
             self.loss.load_state_dict(state["loss"])
         except RuntimeError as err:
-            raise ValueError(f"the checkpoint's networks do not fit this model: {err}") from err
+            raise CheckpointError(
+                f"the checkpoint's networks do not fit this model: {err}") from err
         for k, v in state["emas"].items():
             self.emas[k].load_state_dict(v)
         for k, v in state["optimizers"].items():
@@ -325,19 +423,86 @@ class Trainer:
         self.eval_history = list(state.get("eval_history", []))
         self.step = int(state["step"])
 
-    def save_checkpoint(self) -> Path:
+    def check_signature(self, state: dict[str, Any]) -> None:
+        """Refuse (:class:`CheckpointError`) a checkpoint of another configuration or dataset.
+
+        See :func:`check_signature`; ``config.extra`` is this trainer's signature.
+        """
+        check_signature(state["config"].get("extra", {}), self.cfg.extra)
+
+    def _last_good(self) -> str:
+        """Where a stopped run can restart from: an existing checkpoint, or none yet."""
         path = self.out_dir / self.checkpoint_name
-        atomic_save(self.state_dict(), path)
+        if path.exists() and self._saved_step is not None:
+            return (f"The last good checkpoint is {path} (step {self._saved_step}); the same "
+                    f"command resumes from it (lower the learning rate first)")
+        if path.exists():
+            return f"{path} holds an earlier run's checkpoint; this run saved none"
+        return (f"No checkpoint was written yet (train.ckpt_every={self.cfg.ckpt_every}): "
+                f"rerunning starts over")
+
+    def save_checkpoint(self) -> Path:
+        """Write ``out_dir/last.pt`` atomically, unless a weight is NaN/inf.
+
+        Non-finite weights (a diverged step whose loss was still finite) raise
+        ``FloatingPointError`` naming the tensors and the last good checkpoint, which is kept.
+        """
+        path = self.out_dir / self.checkpoint_name
+        state = self.state_dict()
+        bad = nonfinite_tensors({"loss": state["loss"], "emas": state["emas"]})
+        if bad:
+            shown = ", ".join(bad[:5]) + (f" and {len(bad) - 5} more" if len(bad) > 5 else "")
+            raise FloatingPointError(
+                f"{len(bad)} weight tensors are NaN or inf after step {self.step} ({shown}); "
+                f"training stopped and nothing was saved. " + self._last_good()
+            )
+        atomic_save(state, path)
+        self._saved_step = self.step
         return path
 
-    def maybe_resume(self) -> bool:
-        """Load ``out_dir/last.pt`` if it exists; True when a run was resumed."""
+    def maybe_resume(self, state: dict[str, Any] | None = None) -> bool:
+        """Load ``out_dir/last.pt`` if it exists (or ``state``, already read); True if resumed.
+
+        A damaged file or a checkpoint of another configuration raises
+        :class:`CheckpointError` naming the file and the remedy; nothing is loaded then.
+        Stale temporary files of a killed run are removed.
+        """
         path = self.out_dir / self.checkpoint_name
-        if not path.exists():
+        remove_stale_tmp(self.out_dir)
+        if state is None and path.exists():
+            # onto the CPU first: a checkpoint written on a GPU resumes on a CPU-only machine
+            state = read_checkpoint(path)
+        if state is None:
+            self._trim_csv_logs(0)
             return False
-        # onto the CPU first: a checkpoint written on a GPU resumes on a CPU-only machine
-        self.load_state_dict(torch.load(path, weights_only=False, map_location="cpu"))
+        try:
+            self.load_state_dict(state)
+        except CheckpointError as err:
+            raise CheckpointError(f"{path}: {err}") from None
+        self._saved_step = self.step
+        self._trim_csv_logs(self.step)
         return True
+
+    def _trim_csv_logs(self, step: int) -> None:
+        """Drop the CSV rows logged after ``step`` (a killed run's rows past its checkpoint).
+
+        The resumed run logs those steps again, so without this they would appear twice.
+        """
+        if self.cfg.logger != "csv":
+            return
+        for f in sorted((self.out_dir / "logs").rglob("*.csv")):
+            lines = f.read_text().splitlines(keepends=True)
+            keep = []
+            for line in lines:
+                try:
+                    row_step = int(float(line.split(",", 1)[0]))
+                except ValueError:
+                    continue  # a torn line
+                if row_step <= step and line.endswith("\n"):
+                    keep.append(line)
+            if len(keep) != len(lines):
+                with atomic_path(f) as tmp:
+                    tmp.write_text("".join(keep))
 
     # ------------------------------------------------------------------ training
     def train_step(self, batch: TensorDictBase) -> dict[str, float]:
@@ -358,8 +523,8 @@ class Trainer:
         for name, value in logs.items():
             if not math.isfinite(value):
                 raise FloatingPointError(
-                    f"{name} is {value} at step {self.step}; training stopped, the last good "
-                    f"checkpoint is {self.out_dir / self.checkpoint_name}"
+                    f"{name} is {value} at step {self.step}; training stopped. "
+                    + self._last_good()
                 )
         for name, value in losses.items():
             opt = self.optimizers[name]

@@ -109,8 +109,19 @@ class HDPWindowSampler(Sampler):
         return {"ends": self.ends, "generator": self.generator.get_state()}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        self.ends = state_dict["ends"]
-        self.starts = torch.cat([self.ends.new_zeros(1), self.ends[:-1]])
+        """Restore the generator; the episode boundaries must be this sampler's own.
+
+        The boundaries come from the data this sampler was built on; restoring other ones
+        would sample windows across episodes or never reach new ones, so they are an error.
+        """
+        saved = torch.as_tensor(state_dict["ends"])
+        if not torch.equal(saved, self.ends):
+            lengths = torch.diff(saved, prepend=saved.new_zeros(1))
+            raise ValueError(
+                f"the saved sampler is of another dataset: {saved.numel()} episodes, "
+                f"{int(saved[-1])} steps (lengths {lengths.tolist()[:8]}...), this one has "
+                f"{self.ends.numel()} episodes, {self.n_steps} steps"
+            )
         self.generator.set_state(state_dict["generator"])
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import statistics
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from .._io import atomic_path
 from ..envs.history import observation_history
 
 __all__ = ["TEST_SEED_START", "evaluate", "protocol_summary", "test_seeds", "write_json"]
@@ -128,11 +128,8 @@ def protocol_summary(histories: Sequence[Sequence[float]], last: int = 10) -> di
 
 
 def write_json(obj: Any, path: str | os.PathLike) -> Path:
-    """Write JSON atomically (temp file in the same folder, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2)
-    os.replace(tmp, path)
+    """Write JSON atomically (temp file in the same folder, fsynced, then renamed; mode 0644)."""
+    path = Path(os.path.expanduser(path))
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=2))
     return path

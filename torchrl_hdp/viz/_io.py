@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from .._io import atomic_path
 
 __all__ = ["atomic_path", "contact_points", "default_block_polygons", "read_scalar_csvs"]
 
@@ -43,45 +43,6 @@ def contact_points(contact: np.ndarray) -> np.ndarray:
         pts, flags = c[: 2 * n].reshape(n, 2), c[2 * n:]
     keep = np.isfinite(pts).all(-1) & ((flags > 0.5) if flags.size == len(pts) else True)
     return pts[keep]
-
-
-@contextmanager
-def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
-    """Yield a temporary path next to ``path``; on success it is renamed onto ``path``.
-
-    A reader never sees a half-written file, and a failure leaves no temp file behind.
-
-    Example:
-        >>> import tempfile, pathlib
-        >>> out = pathlib.Path(tempfile.mkdtemp()) / "a.txt"
-        >>> with atomic_path(out) as tmp:
-        ...     _ = tmp.write_text("hi")
-        >>> out.read_text()
-        'hi'
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix + ".tmp")
-    os.close(fd)
-    tmp_path = Path(tmp)
-    os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
-    try:
-        yield tmp_path
-        os.replace(tmp_path, path)
-    finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
-
-
-def _umask() -> int:
-    """The process umask, read without changing it (``os.umask`` would, racing other threads)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return int(line.split()[1], 8)
-    except OSError:  # no /proc (not Linux): the usual default
-        return 0o022
-    return 0o022
 
 
 def read_scalar_csvs(csv_dir: str | os.PathLike) -> dict[str, tuple[np.ndarray, np.ndarray]]:
