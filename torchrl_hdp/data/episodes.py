@@ -4,19 +4,28 @@ Layout::
 
     root/
       meta.json                      task, thresholds, keys (free-form JSON dict)
-      episodes/episode_000000/       TensorDict.memmap of one episode, batch (N,)
+      episodes/episode_000000/       TensorDict.memmap of one episode, batch (N,), and
+                                     checksum.json: blake2b of each *.memmap file at creation
       episodes/episode_000001/
       episodes/.tmp-episode_000002-<uuid>/   an interrupted write: skipped on load
 
 Each episode is written to a temporary directory and renamed into place
 (``os.rename`` is atomic on one filesystem), so a crash never leaves a
 half-written ``episode_*`` directory; ``meta.json`` is replaced the same way.
+
+Integrity: on load, each ``*.memmap`` file's size is checked against the shape and dtype in
+its TensorDict ``meta.json`` *before* it is mapped (tensordict would otherwise grow a cut file
+back with zeros), and its bytes against ``checksum.json``. A damaged episode is an error that
+names the episode, the file and how to regenerate it. Hashing costs about 10 ms for a
+100-episode Push-T dataset (see README), so it runs on every load.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import re
 import shutil
 import uuid
 import warnings
@@ -27,16 +36,168 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from .._io import atomic_path
+
 __all__ = [
     "write_episode",
     "write_meta",
     "load_meta",
     "load_dataset",
+    "remove_incomplete_writes",
+    "dataset_identity",
+    "describe_dataset_change",
+    "verify_episode",
     "validate_episode",
     "pad_episode",
 ]
 
 _TMP = ".tmp-"
+CHECKSUM_FILE = "checksum.json"
+_EPISODE_DIR = re.compile(r"episode_(\d+)")
+_CHUNK = 1 << 20
+
+
+def _file_digest(path: Path) -> str:
+    h = hashlib.blake2b(digest_size=16)
+    with open(path, "rb") as fh:
+        while chunk := fh.read(_CHUNK):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _memmap_files(folder: Path) -> dict[str, tuple[Path, int | None]]:
+    """``{relative key path: (file, expected bytes)}`` from tensordict's ``meta.json`` files.
+
+    ``expected`` is ``None`` where the layout gives no size (nested tensors).
+    """
+    out: dict[str, tuple[Path, int | None]] = {}
+    for meta_path in sorted(folder.rglob("meta.json")):
+        try:
+            meta = json.loads(meta_path.read_text())
+        except (OSError, ValueError) as err:
+            raise ValueError(f"{meta_path}: unreadable tensordict layout ({err})") from err
+        for key, entry in meta.items():
+            if not isinstance(entry, dict) or "dtype" not in entry or "shape" not in entry:
+                continue
+            file = meta_path.parent / f"{key}.memmap"
+            size = None
+            if not entry.get("is_nested", False):
+                dtype = getattr(torch, str(entry["dtype"]).removeprefix("torch."))
+                n = 1
+                for d in entry["shape"]:
+                    n *= int(d)
+                size = n * torch.empty((), dtype=dtype).element_size()
+            out[file.relative_to(folder).as_posix()] = (file, size)
+    return out
+
+
+def _write_checksums(folder: Path) -> None:
+    files = {rel: _file_digest(f) for rel, (f, _) in _memmap_files(folder).items()}
+    body = {"algorithm": "blake2b-128", "files": files}
+    (folder / CHECKSUM_FILE).write_text(json.dumps(body, indent=1, sort_keys=True))
+
+
+def verify_episode(folder: str | os.PathLike, name: str = "episode", *,
+                   checksum: bool = True) -> None:
+    """Check an episode folder's files before it is loaded; ``ValueError`` names what is wrong.
+
+    Every ``*.memmap`` file must exist and have the size its shape and dtype give (tensordict
+    would grow a cut file back with zeros); with ``checksum`` its bytes must match the
+    ``checksum.json`` written at creation (an episode written before checksums existed has
+    none and is only size-checked).
+
+    Example:
+        >>> import tempfile, torch
+        >>> from tensordict import TensorDict
+        >>> path = write_episode(tempfile.mkdtemp(), 0, TensorDict(a=torch.ones(3), batch_size=[3]))
+        >>> verify_episode(path)
+    """
+    folder = Path(folder)
+    remedy = (f"the episode is damaged: restore {folder} from a copy, or delete that folder and "
+              f"rerun the command that wrote the dataset (it writes only missing episodes)")
+    if not (folder / "meta.json").exists():
+        raise ValueError(f"{name}: {folder} has no meta.json (not a memmapped episode); {remedy}")
+    files = _memmap_files(folder)
+    for file, size in files.values():
+        if not file.exists():
+            raise ValueError(f"{name}: {file} is missing; {remedy}")
+        actual = file.stat().st_size
+        if size is not None and actual != size:
+            raise ValueError(f"{name}: {file} has {actual} bytes, its shape and dtype in "
+                             f"{file.parent / 'meta.json'} need {size}; {remedy}")
+    sums_path = folder / CHECKSUM_FILE
+    if not checksum or not sums_path.exists():
+        return
+    try:
+        sums = json.loads(sums_path.read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"{name}: {sums_path} is unreadable ({err}); {remedy}") from err
+    for rel, want in sums.items():
+        if rel not in files:
+            raise ValueError(f"{name}: {sums_path} lists {rel}, which the episode lacks; {remedy}")
+        got = _file_digest(files[rel][0])
+        if got != want:
+            raise ValueError(f"{name}: {files[rel][0]} does not match its checksum in "
+                             f"{sums_path} (blake2b {got} != {want}); {remedy}")
+
+
+def dataset_identity(episodes: list[TensorDictBase]) -> dict[str, Any]:
+    """What identifies a dataset in a checkpoint: episode count, lengths and content digests.
+
+    A content digest is a blake2b over every entry's bytes (keys sorted), so it is the same
+    for an episode in RAM and on disk. :func:`describe_dataset_change` names the difference
+    between two identities.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> ident = dataset_identity([TensorDict(a=torch.zeros(3), batch_size=[3])])
+        >>> ident["episodes"], ident["lengths"]
+        (1, [3])
+    """
+    lengths, digests = [], []
+    for ep in episodes:
+        h = hashlib.blake2b(digest_size=8)
+        for key in sorted(ep.keys(include_nested=True, leaves_only=True), key=str):
+            value = ep.get(key)
+            if not isinstance(value, torch.Tensor):
+                continue
+            h.update(str(key).encode())
+            h.update(str(value.dtype).encode() + str(tuple(value.shape)).encode())
+            h.update(value.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes())
+        lengths.append(int(ep.shape[0]))
+        digests.append(h.hexdigest())
+    return {"episodes": len(lengths), "steps": sum(lengths), "lengths": lengths,
+            "checksums": digests}
+
+
+def describe_dataset_change(saved: Mapping[str, Any] | None,
+                            current: Mapping[str, Any] | None) -> str | None:
+    """``None`` when two :func:`dataset_identity` values agree, else a sentence naming the change.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> a = dataset_identity([TensorDict(x=torch.zeros(3), batch_size=[3])])
+        >>> b = dataset_identity([TensorDict(x=torch.zeros(4), batch_size=[4])])
+        >>> describe_dataset_change(a, b)
+        'episode 0 has 4 steps, it had 3'
+    """
+    if saved == current:
+        return None
+    if saved is None or current is None:
+        return ("the checkpoint has no dataset identity (written before datasets were part of "
+                "the signature)" if saved is None else "this run has no dataset identity")
+    if saved["episodes"] != current["episodes"]:
+        return (f"the dataset has {current['episodes']} episodes ({current['steps']} steps), "
+                f"it had {saved['episodes']} ({saved['steps']} steps)")
+    for e, (a, b) in enumerate(zip(saved["lengths"], current["lengths"])):
+        if a != b:
+            return f"episode {e} has {b} steps, it had {a}"
+    for e, (a, b) in enumerate(zip(saved["checksums"], current["checksums"])):
+        if a != b:
+            return f"episode {e}'s content differs (digest {b}, it was {a})"
+    return "the dataset identity differs"
 
 
 def _as_td(td: TensorDictBase | Mapping[str, Any], name: str) -> TensorDictBase:
@@ -89,12 +250,8 @@ def pad_episode(td: TensorDictBase, length: int) -> TensorDictBase:
 
 
 def _atomic_json(path: Path, obj: dict) -> None:
-    tmp = path.with_name(f"{_TMP}{path.name}-{uuid.uuid4().hex}")
-    with open(tmp, "w") as fh:
-        json.dump(obj, fh, indent=2, sort_keys=True)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True))
 
 
 def write_meta(root: str | os.PathLike, meta: Mapping[str, Any]) -> None:
@@ -116,8 +273,15 @@ def load_meta(root: str | os.PathLike) -> dict:
     path = Path(root) / "meta.json"
     if not path.exists():
         return {}
-    with open(path) as fh:
-        return json.load(fh)
+    try:
+        with open(path) as fh:
+            meta = json.load(fh)
+    except ValueError as err:
+        raise ValueError(f"{path} is not valid JSON ({err}); restore it or delete the dataset "
+                         f"folder {path.parent} to write it again") from err
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path} holds a {type(meta).__name__}, expected a JSON object")
+    return meta
 
 
 def write_episode(
@@ -155,6 +319,7 @@ def write_episode(
     tmp = episodes / f"{_TMP}{final.name}-{uuid.uuid4().hex}"
     try:
         td.detach().cpu().memmap(prefix=str(tmp), copy_existing=True)
+        _write_checksums(tmp)
         if final.exists():
             trash = episodes / f"{_TMP}old-{final.name}-{uuid.uuid4().hex}"
             os.rename(final, trash)
@@ -170,12 +335,40 @@ def write_episode(
     return final
 
 
+def remove_incomplete_writes(root: str | os.PathLike) -> list[Path]:
+    """Delete the temporary folders and files interrupted writes left under ``root``.
+
+    Call it only while holding the dataset's lock (no live writer can own them then).
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> root = pathlib.Path(tempfile.mkdtemp())
+        >>> (root / "episodes" / ".tmp-x").mkdir(parents=True)
+        >>> [p.name for p in remove_incomplete_writes(root)]
+        ['.tmp-x']
+    """
+    root = Path(root)
+    removed = []
+    for folder in (root, root / "episodes"):
+        if not folder.is_dir():
+            continue
+        for p in sorted(folder.iterdir()):
+            if p.name.startswith(_TMP) or (p.name.startswith(".") and p.name.endswith(".tmp")):
+                if p.is_dir():
+                    shutil.rmtree(p, ignore_errors=True)
+                else:
+                    p.unlink(missing_ok=True)
+                removed.append(p)
+    return removed
+
+
 def load_dataset(
     root: str | os.PathLike,
     *,
     min_length: int = 1,
     on_short: str = "pad",
     required_keys: tuple = (),
+    verify: bool = True,
 ) -> list[TensorDict]:
     """Load every complete episode under ``root/episodes`` in index order.
 
@@ -185,6 +378,10 @@ def load_dataset(
     Episodes shorter than ``min_length`` (e.g. the horizon) are padded by
     repeating the last frame with a warning (``on_short="pad"``) or rejected
     (``on_short="reject"``).
+
+    Before an episode is mapped, its files are checked (:func:`verify_episode`: sizes from
+    its layout, and with ``verify`` the checksums written at creation), and anything in
+    ``episodes/`` that is not an ``episode_NNNNNN`` folder is an error naming it.
 
     Example:
         >>> import tempfile, torch
@@ -200,13 +397,25 @@ def load_dataset(
     if not episodes.is_dir():
         raise FileNotFoundError(f"no episodes directory under {root}")
     out = []
+    seen: dict[int, str] = {}
     for path in sorted(episodes.iterdir()):
         if path.name.startswith(_TMP):
             warnings.warn(f"skipping incomplete episode write {path.name}", stacklevel=2)
             continue
-        if not path.name.startswith("episode_"):
+        if path.name.startswith("."):  # hidden files: the lock, editors' leftovers
             continue
-        name = f"episode {int(path.name.split('_')[1])}"
+        match = _EPISODE_DIR.fullmatch(path.name)
+        if match is None or not path.is_dir():
+            raise ValueError(
+                f"{path}: unexpected entry in {episodes}; it holds only episode folders named "
+                f"episode_NNNNNN (e.g. episode_000001). Move it out of the dataset"
+            )
+        name = f"episode {int(match.group(1))}"
+        if int(match.group(1)) in seen:
+            raise ValueError(f"{path}: a second folder for {name} ({seen[int(match.group(1))]}); "
+                             "keep one of them")
+        seen[int(match.group(1))] = path.name
+        verify_episode(path, name, checksum=verify)
         try:
             td = TensorDict.load_memmap(str(path))
         except Exception as err:

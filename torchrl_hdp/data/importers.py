@@ -37,6 +37,11 @@ def pusht_observation(td: TensorDictBase) -> torch.Tensor:
         >>> pusht_observation(td).shape
         torch.Size([3, 20])
     """
+    missing = [k for k in ("keypoint", "state") if k not in td.keys()]
+    if missing:
+        raise KeyError(f"pusht_observation needs {missing} (Diffusion Policy's Push-T zarr: "
+                       f"data/keypoint (N, 9, 2) and data/state (N, 5)); this data has "
+                       f"{sorted(map(str, td.keys()))}")
     kp = td.get("keypoint")
     return torch.cat([kp.reshape(kp.shape[0], -1), td.get("state")[:, :2]], -1).float()
 
@@ -148,6 +153,9 @@ def import_robomimic_hdf5(
     source = str(path)
     if not os.path.exists(source):
         raise FileNotFoundError(f"{source}: no such HDF5 file")
+    if not h5py.is_hdf5(source):
+        raise ValueError(f"{source}: not an HDF5 file (expected robomimic's layout "
+                         f"data/demo_i/{{actions, obs, ...}})")
     episodes = []
     with h5py.File(source, "r") as f:
         if "data" not in f:

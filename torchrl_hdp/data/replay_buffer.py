@@ -187,6 +187,17 @@ class HDPWindows(Transform):
         return tensordict
 
 
+def _check_dtypes(ep: TensorDictBase, e: int, keys: Sequence[NestedKey]) -> None:
+    """Observations and actions are floating point: an integer one names the episode and key."""
+    present = ep.keys(include_nested=True, leaves_only=True)
+    for key in keys:
+        if key in present and not ep.get(key).is_floating_point():
+            raise TypeError(
+                f"episode {e}: {key!r} is {ep.get(key).dtype}; observations and actions must be "
+                f"floating point (convert them with .float() when importing the data)"
+            )
+
+
 def make_replay_buffer(
     episodes: Sequence[TensorDictBase],
     *,
@@ -245,6 +256,7 @@ def make_replay_buffer(
             raise ValueError(f"episode {e}: expected a TensorDict with batch (N,), got {type(ep)} "
                              f"{getattr(ep, 'shape', None)}")
         lengths.append(ep.shape[0])
+        _check_dtypes(ep, e, [*observation_keys, *action_keys])
     total = sum(lengths)
     if storage == "memmap":
         if scratch_dir is None:

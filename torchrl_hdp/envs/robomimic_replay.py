@@ -56,6 +56,7 @@ __all__ = [
     "convert_robomimic_hdf5",
     "delta_to_absolute",
     "label_robomimic_demo",
+    "check_hdf5",
     "read_env_args",
 ]
 
@@ -98,6 +99,24 @@ def delta_to_absolute(
     return np.concatenate([pos, np.asarray(matrix_to_axis_angle(goal)), a[6:7]])
 
 
+def check_hdf5(path: str | os.PathLike) -> None:
+    """``FileNotFoundError`` / ``ValueError`` naming ``path`` unless it is a readable HDF5 file.
+
+    Example:
+        >>> check_hdf5("nope.hdf5")
+        Traceback (most recent call last):
+        ...
+        FileNotFoundError: nope.hdf5: no such file (expected a robomimic HDF5 file)
+    """
+    import h5py
+
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{path}: no such file (expected a robomimic HDF5 file)")
+    if not h5py.is_hdf5(path):
+        raise ValueError(f"{path}: not an HDF5 file (expected a robomimic HDF5 file with "
+                         f"data/demo_i/{{states, actions, obs}})")
+
+
 def read_env_args(path: str | os.PathLike) -> dict[str, Any]:
     """``{"task", "absolute", "env_name", "robots"}`` from a robomimic file's ``env_args``.
 
@@ -116,6 +135,7 @@ def read_env_args(path: str | os.PathLike) -> dict[str, Any]:
     import h5py
 
     out: dict[str, Any] = {"task": None, "absolute": None, "env_name": None, "robots": None}
+    check_hdf5(path)
     with h5py.File(path, "r") as f:
         raw = f["data"].attrs.get("env_args") if "data" in f else None
     if raw is None:
@@ -234,7 +254,8 @@ def convert_robomimic_hdf5(
     from torchrl_hdp.envs.robosuite_sim import sample_object_points
 
     source = str(path)
-    info = read_env_args(source) if os.path.exists(source) else {}
+    check_hdf5(source)
+    info = read_env_args(source)
     task = task or info.get("task")
     absolute = info.get("absolute") if absolute is None else absolute
     if task is None:
