@@ -83,6 +83,10 @@ def as_prompts(
         # a list of rows, possibly mixed: [x, y] rows and [x, y, flag] rows
         if not prompts or any(isinstance(r, numbers.Number) for r in prompts):
             raise ValueError(f"a prompt must be {form}, or a list of such rows; got {prompts!r}")
+        for r in prompts:  # rows are flat: a list of lists of rows is not K prompts
+            if isinstance(r, (list, tuple)) and any(not isinstance(v, numbers.Number) for v in r):
+                raise ValueError(f"a prompt must be {form}, or a list of such rows (2 levels); "
+                                 f"got a deeper nesting {prompts!r}")
         return torch.cat([as_prompts(r, n_fingers=F, dim=D, workspace=workspace,
                                      default_flag=default_flag) for r in prompts])
     try:
@@ -170,8 +174,9 @@ class PromptQueue(TensorDictModuleBase):
         changed_key: NestedKey = "prompt_changed",
     ) -> None:
         super().__init__()
-        if tau_f <= 0:
-            raise ValueError(f"tau_f must be > 0, got {tau_f}")
+        if not (isinstance(tau_f, numbers.Real) and math.isfinite(tau_f) and tau_f > 0):
+            raise ValueError(f"tau_f must be a finite number > 0 (a distance in env units), "
+                             f"got {tau_f!r}")
         if workspace is not None and len(workspace) != dim:
             raise ValueError(f"workspace needs one (lo, hi) per coordinate ({dim}), "
                              f"got {workspace}")

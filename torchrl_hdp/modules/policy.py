@@ -122,6 +122,7 @@ class HDPPolicy(TensorDictModuleBase):
             if prompt is not None:
                 check_trailing(prompt, self.prompt_key, (actor.contact_dim,), "HDPPolicy")
                 use = torch.isfinite(prompt).all(-1, keepdim=True)
+                _check_prompt_rows(prompt, use)
                 contact = torch.where(use, prompt.to(contact.dtype), contact)
             tensordict.set(actor.contact_key, contact)
         batch, plan = actor.sample_from(tensordict)
@@ -144,4 +145,15 @@ class HDPPolicy(TensorDictModuleBase):
         return ChunkExecutor(
             self, n_steps=self.T_a, action_keys=[action_key], chunk_keys=[self.chunk_key],
             init_key=init_key,
+        )
+
+
+def _check_prompt_rows(prompt: torch.Tensor, use: torch.Tensor) -> None:
+    """A prompt row is all finite (a prompt) or all NaN (none); a mix is an error naming it."""
+    partial = ~use.squeeze(-1) & torch.isfinite(prompt).any(-1)
+    if bool(partial.any()):
+        idx = tuple(int(i) for i in partial.nonzero()[0])
+        raise ValueError(
+            f"prompt row {idx} is partly NaN ({prompt[idx].tolist()}): a row is either a full "
+            f"contact (finite numbers) or all NaN (no prompt: the Guider's contact is used)"
         )
