@@ -10,18 +10,56 @@ from __future__ import annotations
 
 import argparse
 import copy
+import math
+import os
+import sys
 from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from torchrl_hdp import HDPPolicy
+from torchrl_hdp._io import DirectoryBusy, DirectoryLock, atomic_path, remove_stale_tmp
 from torchrl_hdp.data import ActionNoise, Normaliser
+from torchrl_hdp.data.episodes import dataset_identity
 from torchrl_hdp.eval import EnvPolicy
 from torchrl_hdp.objectives import HDPLoss
-from torchrl_hdp.train import TrainConfig, Trainer
+from torchrl_hdp.train import (
+    CheckpointError,
+    TrainConfig,
+    Trainer,
+    check_signature,
+    read_checkpoint,
+)
 
-__all__ = ["load_config", "parse_cli", "make_planner", "make_trainer"]
+__all__ = ["load_config", "parse_cli", "make_planner", "make_trainer", "start_run",
+           "validate_config"]
+
+#: the checkpoint's configuration signature (the dataset's identity is added by make_trainer)
+SIGNATURE_SECTIONS = ["task", "model", "loss"]
+
+# Ranges by leaf name, checked after the types (which the YAML defaults give). A key absent
+# here only has its type checked. (kind, description): "pos" > 0, "nonneg" >= 0, "unit" in
+# [0, 1], "nonempty" a non-empty string, or a tuple of allowed strings.
+_RANGES: dict[str, Any] = {
+    **dict.fromkeys(["batch_size", "log_every", "ckpt_every", "n_seeds", "num_envs", "T_o",
+                     "T_p", "T_a", "T_r", "max_steps", "n_demos", "n_res_blocks",
+                     "guider_steps", "actor_steps@model", "n_points", "point_embed_dim",
+                     "workers", "n_fingers", "contact_dim", "obs_dim", "action_dim",
+                     "down_dims", "guider_hidden", "critic_hidden"], "pos"),
+    **dict.fromkeys(["pretrain_steps", "actor_steps", "eval_every", "warmup_steps",
+                     "n_rendered", "periodic_seeds", "eta", "weight_decay", "actor_epochs",
+                     "rendered_points", "R", "tau_l", "tau_r_deg", "tau_f", "finger_radius",
+                     "seed"], "nonneg"),
+    **dict.fromkeys(["lr_guider", "lr_critic", "lr_actor"], "pos"),
+    **dict.fromkeys(["gamma", "tau@loss", "ema_power"], "unit"),
+    **dict.fromkeys(["out_dir", "root"], "nonempty"),
+    "denoising": ("oneshot", "iterative"),
+    "schedule": ("sequential", "joint"),
+    "contact_scheme": ("phased", "nearest", "none"),
+}
+_RANGE_TEXT = {"pos": "> 0", "nonneg": ">= 0", "unit": "in [0, 1]", "nonempty": "(non-empty)"}
 
 
 def load_config(yaml_path: str | Path, preset: str, overrides: list[str]) -> DictConfig:
@@ -36,6 +74,7 @@ def load_config(yaml_path: str | Path, preset: str, overrides: list[str]) -> Dic
     """
     base = OmegaConf.load(yaml_path)
     presets = base.pop("presets")
+    defaults = copy.deepcopy(base)
     if preset not in presets:
         raise SystemExit(f"unknown preset {preset!r}; valid presets: {sorted(presets)}")
     OmegaConf.set_struct(base, True)
@@ -52,7 +91,109 @@ def load_config(yaml_path: str | Path, preset: str, overrides: list[str]) -> Dic
                 raise SystemExit(f"unknown config key {key!r} (from {name}); valid keys "
                                  f"{'in ' + repr(section) if section else 'at the top'}: {valid}")
         base = OmegaConf.merge(base, layer)
+    validate_config(base, defaults)
+    for key in _leaf_keys(defaults):  # paths: ``~`` is the user's home, as in a shell
+        value = OmegaConf.select(base, key)
+        if key.rpartition(".")[2] in ("out_dir", "root") and str(value).startswith("~"):
+            OmegaConf.update(base, key, os.path.expanduser(value))
     return base
+
+
+def _type_name(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true or false"
+    if isinstance(value, int):
+        return "an integer"
+    if isinstance(value, float):
+        return "a number"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, (list, ListConfig)):
+        inner = _type_name(value[0]).removeprefix("an ").removeprefix("a ") if len(value) else ""
+        return f"a list of {inner}s" if inner else "a list"
+    return type(value).__name__
+
+
+def _expected(default: Any, kind: Any) -> str:
+    """``"an integer > 0"``, ``"a list of integers > 0, like [128, 256]"``, ``"one of [...]"``."""
+    if isinstance(kind, tuple):
+        return f"one of {list(kind)}"
+    text = _type_name(default) if default is not None else ""
+    if kind is not None:
+        text = f"{text} {_RANGE_TEXT[kind]}".strip()
+    if isinstance(default, (list, ListConfig)) and len(default):
+        text += f", like {list(default)}"
+    return text
+
+
+def _type_ok(value: Any, default: Any) -> bool:
+    if default is None or value is None:
+        return True  # a nullable entry (``null`` means "derived"); the recipe checks it
+    if isinstance(default, bool):
+        return isinstance(value, bool)
+    if isinstance(default, int):
+        return isinstance(value, int) and not isinstance(value, bool)
+    if isinstance(default, float):
+        return (isinstance(value, (int, float)) and not isinstance(value, bool)
+                and math.isfinite(value))
+    if isinstance(default, str):
+        return isinstance(value, str)
+    if isinstance(default, (list, ListConfig)):
+        return isinstance(value, (list, ListConfig)) and (
+            not len(default) or all(_type_ok(v, default[0]) for v in value))
+    return True
+
+
+def _range_ok(kind: Any, value: Any) -> bool:
+    if value is None:
+        return kind != "nonempty"  # null means "derived" (e.g. data.n_demos), never a path
+    values = list(value) if isinstance(value, (list, ListConfig)) else [value]
+    if isinstance(kind, tuple):
+        return all(v in kind for v in values)
+    if kind == "nonempty":
+        return all(isinstance(v, str) and v.strip() != "" for v in values)
+    if isinstance(value, (list, ListConfig)) and not values:
+        return False
+    test = {"pos": lambda v: v > 0, "nonneg": lambda v: v >= 0, "unit": lambda v: 0 <= v <= 1}
+    return all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)
+                             and math.isfinite(v) and test[kind](v)) for v in values)
+
+
+def validate_config(cfg: DictConfig, defaults: DictConfig) -> None:
+    """Check every leaf's type (the YAML default's) and range before any work starts.
+
+    Raises ``SystemExit`` listing every bad key with its value and the expected form, e.g.
+    ``train.batch_size='abc': expected an integer > 0``. Cross-key rules (the executed
+    actions ``T_a`` fit in the predicted chunk) are checked too.
+
+    Example:
+        >>> d = OmegaConf.create({"train": {"batch_size": 8, "out_dir": "x"}})
+        >>> validate_config(OmegaConf.create({"train": {"batch_size": 0, "out_dir": "y"}}), d)
+        Traceback (most recent call last):
+        ...
+        SystemExit: invalid configuration (1 key): train.batch_size=0: expected an integer > 0
+    """
+    problems = []
+    for key in _leaf_keys(defaults):
+        default = OmegaConf.select(defaults, key)
+        value = OmegaConf.select(cfg, key)
+        section, _, leaf = key.rpartition(".")
+        top = key.split(".", 1)[0]
+        kind = _RANGES.get(f"{leaf}@{top}", _RANGES.get(leaf))
+        if leaf == "actor_steps" and top == "model":
+            kind = _RANGES["actor_steps@model"]
+        if not _type_ok(value, default) or (kind is not None and not _range_ok(kind, value)):
+            problems.append(f"{key}={value!r}: expected {_expected(default, kind)}")
+    t = cfg.get("task")
+    horizons = [t.get(k) for k in ("T_o", "T_p", "T_a")] if t is not None else []
+    if horizons and all(isinstance(h, int) and not isinstance(h, bool) for h in horizons):
+        if not 1 <= t.T_a <= t.T_p - t.T_o + 1:
+            problems.append(f"task.T_a={t.T_a}: the executed actions must fit in the predicted "
+                            f"chunk after the observed steps, expected 1 <= T_a <= "
+                            f"T_p - T_o + 1 = {t.T_p - t.T_o + 1}")
+    if problems:
+        raise SystemExit(f"invalid configuration ({len(problems)} key"
+                         f"{'s' if len(problems) > 1 else ''}): " + "; ".join(problems))
 
 
 def _leaf_keys(cfg: DictConfig, prefix: str = "") -> list[str]:
@@ -113,28 +254,76 @@ def make_planner(
                      observation_keys=observation_keys)
 
 
+def _signature(cfg: DictConfig) -> dict[str, Any]:
+    return OmegaConf.to_container(OmegaConf.masked_copy(cfg, SIGNATURE_SECTIONS), resolve=True)
+
+
+def start_run(cfg: DictConfig) -> tuple[DirectoryLock, dict[str, Any] | None]:
+    """Lock ``train.out_dir`` and read its checkpoint, before any data or model is built.
+
+    Returns the held lock and the checkpoint to resume (``None`` for a new run). Another
+    live run in the same folder, a damaged ``last.pt`` or one of another configuration is a
+    ``SystemExit`` naming the holder, the file or the keys that differ; nothing in the folder
+    is changed then (``config.yaml`` is written by :func:`make_trainer`, once the resume is
+    accepted). Stale temporary files of a killed run are removed.
+
+    Example:
+        >>> start_run.__name__
+        'start_run'
+    """
+    out = Path(cfg.train.out_dir)
+    lock = DirectoryLock(out, "output directory (train.out_dir)")
+    try:
+        lock.acquire()
+    except DirectoryBusy as err:
+        raise SystemExit(str(err)) from None
+    remove_stale_tmp(out)
+    path = out / Trainer.checkpoint_name
+    state = None
+    if path.exists():
+        try:
+            state = read_checkpoint(path)
+            check_signature(state["config"].get("extra", {}), _signature(cfg), dataset=False)
+        except CheckpointError as err:
+            lock.release()
+            raise SystemExit(f"{path}: {err}") from None
+    return lock, state
+
+
 def make_trainer(
     cfg: DictConfig, loss: HDPLoss, replay_buffer, normaliser: Normaliser,
     action_noise: ActionNoise | None, eval_fn: Callable[[Trainer, int], dict[str, float]] | None,
-    train_section: Mapping | None = None,
+    train_section: Mapping | None = None, *, episodes: list | None = None,
+    state: dict[str, Any] | None = None,
 ) -> Trainer:
     """The :class:`~torchrl_hdp.train.Trainer` of ``cfg.train``, resumed from its ``last.pt``.
 
-    The ``task``, ``model`` and ``loss`` sections are the checkpoint's signature: a checkpoint
-    written with other values is refused (see ``Trainer.load_state_dict``).
+    The ``task``, ``model`` and ``loss`` sections, and the identity of ``episodes`` (count,
+    lengths, content digests), are the checkpoint's signature: a checkpoint written with other
+    values or another dataset is refused (``SystemExit`` naming the difference; see
+    ``Trainer.load_state_dict``). ``state`` is the checkpoint :func:`start_run` read.
+    ``config.yaml`` is written (atomically) only once the resume is accepted.
     ``train_section`` replaces ``cfg.train`` (a recipe that resolves some entries itself).
 
     Example:
         >>> make_trainer.__name__
         'make_trainer'
     """
-    signature = OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["task", "model", "loss"]),
-                                       resolve=True)
+    signature = _signature(cfg)
+    if episodes is not None:
+        signature["dataset"] = dataset_identity(episodes)
     section = (dict(train_section) if train_section is not None
                else OmegaConf.to_container(cfg.train, resolve=True))
     trainer = Trainer(loss, replay_buffer, TrainConfig(**section, extra=signature),
                       normaliser=normaliser, action_noise=action_noise, eval_fn=eval_fn)
-    if trainer.maybe_resume():
+    try:
+        resumed = trainer.maybe_resume(state)
+    except CheckpointError as err:
+        raise SystemExit(str(err)) from None
+    if resumed:
         print(f"resumed from {Path(section['out_dir']) / Trainer.checkpoint_name} "
               f"at step {trainer.step}")
+    with atomic_path(Path(section["out_dir"]) / "config.yaml") as tmp:
+        OmegaConf.save(cfg, tmp)
+    sys.stdout.flush()
     return trainer

@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from torchrl_hdp import Actor, Critic, Guider
 from torchrl_hdp.data import (
@@ -47,7 +47,7 @@ from torchrl_hdp.viz import (
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common  # noqa: E402
-from _common import make_planner, make_trainer, parse_cli  # noqa: E402
+from _common import make_planner, make_trainer, parse_cli, start_run  # noqa: E402
 from pusht_dataset import generate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -160,9 +160,16 @@ def visualise(cfg: DictConfig, trainer: Trainer, planner, out: Path) -> None:
 def main(argv: list[str] | None = None) -> dict:
     preset, overrides = parse_cli(argv, __doc__)
     cfg = load_config(preset, overrides)
+    lock, state = start_run(cfg)  # refuses a busy folder or another run's checkpoint up front
+    try:
+        return train_and_evaluate(cfg, preset, state)
+    finally:
+        lock.release()
+
+
+def train_and_evaluate(cfg: DictConfig, preset: str, state: dict | None) -> dict:
+    """Train (or resume from ``state``, the checkpoint :func:`start_run` read) and evaluate."""
     out = Path(cfg.train.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    OmegaConf.save(cfg, out / "config.yaml")
     torch.manual_seed(cfg.train.seed)
 
     t0 = time.perf_counter()
@@ -171,7 +178,8 @@ def main(argv: list[str] | None = None) -> dict:
     loss = HDPLoss(guider, actor, critic, eta=cfg.loss.eta, denoising=cfg.loss.denoising,
                    gamma=cfg.loss.gamma, tau=cfg.loss.tau)
     run_eval, periodic, planner = make_eval(cfg, normaliser)
-    trainer = make_trainer(cfg, loss, rb, normaliser, noise, periodic)
+    trainer = make_trainer(cfg, loss, rb, normaliser, noise, periodic, episodes=episodes,
+                           state=state)
     trainer.fit()
     train_time = time.perf_counter() - t0
 

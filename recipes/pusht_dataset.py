@@ -17,7 +17,9 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
+from torchrl_hdp._io import DirectoryLock, die_with_parent
 from torchrl_hdp.data import load_dataset, load_meta, write_episode, write_meta
+from torchrl_hdp.data.episodes import remove_incomplete_writes
 
 KEEP = ("observation", "action", "agent_pos", "block_pose", "keypoints", "fingers",
         "in_contact", "contact_point", "object_pose", "coverage", "reward", "seed")
@@ -43,7 +45,7 @@ def generate(
     workers: int = 2, max_steps: int = 300, progress: bool = True,
 ) -> list:
     """Make sure ``root`` holds episodes 0 … n−1, writing the missing ones; return them all."""
-    root = Path(root)
+    root = Path(root).expanduser()
     if 1000 * seed + n > 100_000:
         raise ValueError(f"data seed {seed} with n={n} would overlap the test seeds 100000+")
     meta = {
@@ -51,29 +53,49 @@ def generate(
         "expert": "torchrl_hdp.experts.pusht.PushTExpert", "max_steps": max_steps,
         "keys": list(KEEP), "contact": {"n_fingers": 1, "layout": "[x, y, flag]"},
     }
+    old, missing = _plan(root, n, meta)
+    if old == meta and not missing:  # complete: read only (a read-only dataset works)
+        return load_dataset(root)[:n]
+    # one writer at a time; a second run waits, then finds the episodes written
+    with DirectoryLock(root, "dataset (data.root)").acquire(wait=True, on_wait="Push-T demos"):
+        old, missing = _plan(root, n, meta)
+        remove_incomplete_writes(root)
+        if old != meta:
+            write_meta(root, meta)
+        jobs = [(str(root), i, seed, imperfect, max_steps) for i in missing]
+        if jobs:
+            bar = tqdm(total=len(jobs), disable=not progress, desc=f"Push-T demos -> {root}")
+            if workers > 1 and len(jobs) > 1:
+                ctx = mp.get_context("spawn")
+                with ctx.Pool(min(workers, len(jobs)), initializer=die_with_parent) as pool:
+                    for _ in pool.imap_unordered(_work, jobs):
+                        bar.update(1)
+            else:
+                for job in jobs:
+                    _work(job)
+                    bar.update(1)
+            bar.close()
+    return load_dataset(root)[:n]
+
+
+def _plan(root: Path, n: int, meta: dict) -> tuple[dict | None, list[int]]:
+    """``(meta.json as on disk or None, missing episode indices)``; ``meta`` gets its n_demos.
+
+    A folder of another task or generator setting is a ``SystemExit`` naming the key.
+    """
+    old = None
     if (root / "meta.json").exists():
         # never mix demos of another task or another generator setting into one folder
-        old = load_meta(root)
+        try:
+            old = load_meta(root)
+        except ValueError as err:
+            raise SystemExit(str(err)) from None
         for key in ("task", "data_seed", "imperfect", "max_steps"):
             if old.get(key) != meta[key]:
                 raise SystemExit(f"{root}: meta.json names {key}={old.get(key)!r}, this run "
                                  f"wants {meta[key]!r}; use another data.root")
-        meta["n_demos"] = max(n, int(old.get("n_demos", 0)))
-    write_meta(root, meta)
-    missing = [i for i in range(n) if not _episode_dir(root, i).exists()]
-    jobs = [(str(root), i, seed, imperfect, max_steps) for i in missing]
-    if jobs:
-        bar = tqdm(total=len(jobs), disable=not progress, desc=f"Push-T demos -> {root}")
-        if workers > 1 and len(jobs) > 1:
-            with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
-                for _ in pool.imap_unordered(_work, jobs):
-                    bar.update(1)
-        else:
-            for job in jobs:
-                _work(job)
-                bar.update(1)
-        bar.close()
-    return load_dataset(root)[:n]
+        meta["n_demos"] = max(meta["n_demos"], int(old.get("n_demos", 0)))
+    return old, [i for i in range(n) if not _episode_dir(root, i).exists()]
 
 
 def main() -> None:

@@ -15,15 +15,16 @@ import copy
 import sys
 from pathlib import Path
 
-import torch
 from omegaconf import OmegaConf
 
 from torchrl_hdp import HDPPolicy
 from torchrl_hdp.data import Normaliser
 from torchrl_hdp.eval import EnvPolicy
 from torchrl_hdp.objectives.ema import PowerEMA
+from torchrl_hdp.train import CheckpointError, check_signature, read_checkpoint
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import SIGNATURE_SECTIONS  # noqa: E402
 from pusht import make_modules  # noqa: E402
 
 
@@ -41,8 +42,15 @@ def load_policy(ckpt_dir: str | Path) -> tuple[EnvPolicy, dict]:
             raise SystemExit(f"{ckpt_dir} is not a training run of recipes/pusht.py: no {name} "
                              f"(train one with `python recipes/pusht.py --preset cpu`)")
     cfg = OmegaConf.load(ckpt_dir / "config.yaml")
+    try:
+        state = read_checkpoint(ckpt_dir / "last.pt")
+        # config.yaml must describe the networks in last.pt (the checkpoint's own signature)
+        signature = OmegaConf.to_container(OmegaConf.masked_copy(cfg, SIGNATURE_SECTIONS),
+                                           resolve=True)
+        check_signature(state["config"].get("extra", {}), signature, dataset=False)
+    except CheckpointError as err:
+        raise SystemExit(f"{ckpt_dir / 'last.pt'}: {err}") from None
     guider, actor, _ = make_modules(cfg)
-    state = torch.load(ckpt_dir / "last.pt", weights_only=False, map_location="cpu")
     nets = {"actor": actor, "guider": guider}
     for name, net in nets.items():
         if net is None:

@@ -51,7 +51,7 @@ from torchrl_hdp.train import Trainer
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common  # noqa: E402
-from _common import make_planner, make_trainer, parse_cli  # noqa: E402
+from _common import make_planner, make_trainer, parse_cli, start_run  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 TASKS = ("lift", "can", "square")
@@ -368,9 +368,16 @@ def main(argv: list[str] | None = None, config: str | Path = HERE / "robomimic.y
     """Run the recipe: ``argv`` as on the command line, ``config`` the YAML defaults."""
     preset, overrides = parse_cli(argv, doc, shortcuts=SHORTCUTS)
     cfg = load_config(preset, overrides, config, tasks)
+    lock, state = start_run(cfg)  # refuses a busy folder or another run's checkpoint up front
+    try:
+        return train_and_evaluate(cfg, preset, state)
+    finally:
+        lock.release()
+
+
+def train_and_evaluate(cfg: DictConfig, preset: str, state: dict | None) -> dict:
+    """Train (or resume from ``state``, the checkpoint :func:`start_run` read) and evaluate."""
     out = Path(cfg.train.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    OmegaConf.save(cfg, out / "config.yaml")
     torch.manual_seed(cfg.train.seed)
 
     t0 = time.perf_counter()
@@ -384,7 +391,8 @@ def main(argv: list[str] | None = None, config: str | Path = HERE / "robomimic.y
     if epochs:  # the paper counts the Actor's training in epochs over the dataset
         n_steps = sum(ep.shape[0] for ep in episodes)
         section["actor_steps"] = int(epochs) * math.ceil(n_steps / section["batch_size"])
-    trainer = make_trainer(cfg, loss, rb, normaliser, noise, periodic, train_section=section)
+    trainer = make_trainer(cfg, loss, rb, normaliser, noise, periodic, train_section=section,
+                           episodes=episodes, state=state)
     trainer.fit()
     train_time = time.perf_counter() - t0
 

@@ -51,7 +51,9 @@ from pathlib import Path
 
 import numpy as np
 
+from torchrl_hdp._io import DirectoryLock, die_with_parent
 from torchrl_hdp.data import load_dataset, load_meta, write_episode, write_meta
+from torchrl_hdp.data.episodes import remove_incomplete_writes
 
 # the paper's tasks table: 400 steps (Tilt: 200)
 TASK_MAX_STEPS = {"lift": 400, "can": 400, "square": 400, "tilt": 200}
@@ -299,55 +301,82 @@ def generate(
         "contact": dict(contact_args(task), n_fingers=2,
                         layout="[finger_1 xyz, finger_2 xyz, flag_1, flag_2]"),
     }  # fmt: skip
-    if (root / "meta.json").exists():
-        old = load_meta(root)
-        for key in ("task", "mode", "data_seed", "max_steps"):
-            if old.get(key) != meta[key]:
-                raise SystemExit(f"{root}: meta.json names {key}={old.get(key)!r}, this run "
-                                 f"wants {meta[key]!r}; use another --root")
-        meta["n_demos"] = max(n, int(old.get("n_demos", 0)))
-    write_meta(root, meta)
-    if not per_episode and not (root / "object_points.npy").exists():
-        _save_npy(root / "object_points.npy", _object_points(task, max_steps))
-    done = read_attempts(root)
-    fresh: set[int] = set()  # attempts finished by this call
-    t_start = time.perf_counter()
-    ctx = mp.get_context("spawn")
-    pool = ctx.Pool(workers) if workers > 1 else None
+    old = _check_meta(root, meta)
+    points = root / "object_points.npy"
+    if old == meta and (per_episode or points.exists()) and _complete(read_attempts(root), n,
+                                                                     attempts):
+        return read_attempts(root)  # complete: read only (a read-only dataset works)
+    # one writer at a time; a second run waits, then continues from what the first wrote
+    with DirectoryLock(root, "dataset (data.root)").acquire(wait=True, on_wait="demos"):
+        remove_incomplete_writes(root)
+        if _check_meta(root, meta) != meta:
+            write_meta(root, meta)
+        if not per_episode and not (root / "object_points.npy").exists():
+            _save_npy(root / "object_points.npy", _object_points(task, max_steps))
+        done = read_attempts(root)
+        fresh: set[int] = set()  # attempts finished by this call
+        t_start = time.perf_counter()
+        ctx = mp.get_context("spawn")
+        pool = ctx.Pool(workers, initializer=die_with_parent) if workers > 1 else None
+        try:
+            with open(root / "attempts.jsonl", "a") as log_file:
+                while True:
+                    # attempts run in order: the contiguous prefix of logged attempts is what counts
+                    prefix = 0
+                    while prefix in done:
+                        prefix += 1
+                    ok_prefix = sum(done[k]["success"] for k in range(prefix))
+                    if ok_prefix >= n and prefix >= attempts:
+                        break
+                    rate = max(0.5, ok_prefix / prefix) if prefix else 1.0
+                    want = max(attempts - prefix, math.ceil((n - ok_prefix) / rate), 1)
+                    stop = prefix + min(want, 4 * max(1, workers))
+                    wave = [k for k in range(prefix, stop) if k not in done]
+                    jobs = [(str(root), task, mode, k, base + k, data_seed, max_steps)
+                            for k in wave]
+                    results = pool.imap_unordered(_work, jobs) if pool else map(_work, jobs)
+                    for rec in results:
+                        done[rec["attempt"]] = rec
+                        fresh.add(rec["attempt"])
+                        log_file.write(json.dumps(rec) + "\n")
+                        log_file.flush()
+                        if log is not None:
+                            ok = sum(r["success"] for r in done.values())
+                            log(f"{task}-{mode} attempt {rec['attempt']} seed {rec['seed']}: "
+                                f"{'ok' if rec['success'] else 'FAILED'} {rec['length']} steps "
+                                f"{rec['seconds']:.1f}s  [{ok} ok / {len(done)}]")
+        finally:
+            if pool is not None:
+                pool.terminate()
+                pool.join()
+        _trim(root, done, n, fresh)
+        if log is not None:
+            log(f"{root}: {n} demos kept; this run {time.perf_counter() - t_start:.0f}s")
+        return done
+
+
+def _check_meta(root: Path, meta: dict) -> dict | None:
+    """``root/meta.json`` (None if absent); another task / mode / seed is a ``SystemExit``."""
+    if not (root / "meta.json").exists():
+        return None
     try:
-        with open(root / "attempts.jsonl", "a") as log_file:
-            while True:
-                # attempts run in order: the contiguous prefix of logged attempts is what counts
-                prefix = 0
-                while prefix in done:
-                    prefix += 1
-                ok_prefix = sum(done[k]["success"] for k in range(prefix))
-                if ok_prefix >= n and prefix >= attempts:
-                    break
-                rate = max(0.5, ok_prefix / prefix) if prefix else 1.0
-                want = max(attempts - prefix, math.ceil((n - ok_prefix) / rate), 1)
-                stop = prefix + min(want, 4 * max(1, workers))
-                wave = [k for k in range(prefix, stop) if k not in done]
-                jobs = [(str(root), task, mode, k, base + k, data_seed, max_steps) for k in wave]
-                results = pool.imap_unordered(_work, jobs) if pool else map(_work, jobs)
-                for rec in results:
-                    done[rec["attempt"]] = rec
-                    fresh.add(rec["attempt"])
-                    log_file.write(json.dumps(rec) + "\n")
-                    log_file.flush()
-                    if log is not None:
-                        ok = sum(r["success"] for r in done.values())
-                        log(f"{task}-{mode} attempt {rec['attempt']} seed {rec['seed']}: "
-                            f"{'ok' if rec['success'] else 'FAILED'} {rec['length']} steps "
-                            f"{rec['seconds']:.1f}s  [{ok} ok / {len(done)}]")
-    finally:
-        if pool is not None:
-            pool.terminate()
-            pool.join()
-    _trim(root, done, n, fresh)
-    if log is not None:
-        log(f"{root}: {n} demos kept; this run {time.perf_counter() - t_start:.0f}s")
-    return done
+        old = load_meta(root)
+    except ValueError as err:
+        raise SystemExit(str(err)) from None
+    for key in ("task", "mode", "data_seed", "max_steps"):
+        if old.get(key) != meta[key]:
+            raise SystemExit(f"{root}: meta.json names {key}={old.get(key)!r}, this run "
+                             f"wants {meta[key]!r}; use another --root")
+    meta["n_demos"] = max(meta["n_demos"], int(old.get("n_demos", 0)))
+    return old
+
+
+def _complete(done: dict[int, dict], n: int, attempts: int) -> bool:
+    """Whether the contiguous prefix of logged attempts holds ``n`` successes and ``attempts``."""
+    prefix = 0
+    while prefix in done:
+        prefix += 1
+    return sum(done[k]["success"] for k in range(prefix)) >= n and prefix >= attempts
 
 
 def _trim(root: Path, done: dict[int, dict], n: int, fresh: set[int]) -> None:

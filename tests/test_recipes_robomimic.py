@@ -112,7 +112,7 @@ def test_incompatible_checkpoint_is_refused(smoke, monkeypatch):
 
     cwd, _ = smoke
     monkeypatch.chdir(cwd)
-    with pytest.raises(ValueError, match=r"another configuration \(1 keys differ: "
+    with pytest.raises(SystemExit, match=r"another configuration \(1 keys differ: "
                                          r"model.point_encoder: 'pointnet_hdp' -> 'pointnet2'"):
         robomimic.main(["preset=smoke", "model.point_encoder=pointnet2"])
 
