@@ -45,11 +45,11 @@ SIGNATURE_SECTIONS = ["task", "model", "loss"]
 _RANGES: dict[str, Any] = {
     **dict.fromkeys(["batch_size", "log_every", "ckpt_every", "n_seeds", "num_envs", "T_o",
                      "T_p", "T_a", "T_r", "max_steps", "n_demos", "n_res_blocks",
-                     "guider_steps", "actor_steps@model", "n_points", "point_embed_dim",
+                     "guider_steps", "actor_steps", "actor_epochs", "n_points", "point_embed_dim",
                      "workers", "n_fingers", "contact_dim", "obs_dim", "action_dim",
                      "down_dims", "guider_hidden", "critic_hidden"], "pos"),
-    **dict.fromkeys(["pretrain_steps", "actor_steps", "eval_every", "warmup_steps",
-                     "n_rendered", "periodic_seeds", "eta", "weight_decay", "actor_epochs",
+    **dict.fromkeys(["pretrain_steps", "eval_every", "warmup_steps",
+                     "n_rendered", "periodic_seeds", "eta", "weight_decay",
                      "rendered_points", "R", "tau_l", "tau_r_deg", "tau_f", "finger_radius",
                      "seed"], "nonneg"),
     **dict.fromkeys(["lr_guider", "lr_critic", "lr_actor"], "pos"),
@@ -180,8 +180,6 @@ def validate_config(cfg: DictConfig, defaults: DictConfig) -> None:
         section, _, leaf = key.rpartition(".")
         top = key.split(".", 1)[0]
         kind = _RANGES.get(f"{leaf}@{top}", _RANGES.get(leaf))
-        if leaf == "actor_steps" and top == "model":
-            kind = _RANGES["actor_steps@model"]
         if not _type_ok(value, default) or (kind is not None and not _range_ok(kind, value)):
             problems.append(f"{key}={value!r}: expected {_expected(default, kind)}")
     t = cfg.get("task")

@@ -15,6 +15,8 @@ MODULES = [
     "torchrl_hdp.modules.policy",
     "torchrl_hdp.objectives.ema",
     "torchrl_hdp.envs.history",
+    "torchrl_hdp._io",
+    "torchrl_hdp.train",
 ]
 
 

@@ -27,8 +27,16 @@ pytest.importorskip("pymunk")
 ROOT = Path(__file__).resolve().parents[1]
 RECIPES = ROOT / "recipes"
 # a short smoke run: two demos, 8 steps, one test seed
-FAST = ["preset=smoke", "train.pretrain_steps=4", "train.actor_steps=4", "train.ckpt_every=4",
-        "train.eval_every=0", "eval.n_seeds=1", "eval.num_envs=1", "eval.n_rendered=1"]
+FAST = [
+    "preset=smoke",
+    "train.pretrain_steps=4",
+    "train.actor_steps=4",
+    "train.ckpt_every=4",
+    "train.eval_every=0",
+    "eval.n_seeds=1",
+    "eval.num_envs=1",
+    "eval.n_rendered=1",
+]
 
 
 def _env(home: Path | None = None) -> dict:
@@ -38,10 +46,17 @@ def _env(home: Path | None = None) -> dict:
     return env
 
 
-def run(*args: str, cwd: Path, home: Path | None = None, script: str = "pusht.py",
-        check: bool = True) -> subprocess.CompletedProcess:
-    out = subprocess.run([sys.executable, str(RECIPES / script), *args], cwd=cwd,
-                         env=_env(home), capture_output=True, text=True, timeout=600)
+def run(
+    *args: str, cwd: Path, home: Path | None = None, script: str = "pusht.py", check: bool = True
+) -> subprocess.CompletedProcess:
+    out = subprocess.run(
+        [sys.executable, str(RECIPES / script), *args],
+        cwd=cwd,
+        env=_env(home),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     if check and out.returncode != 0:
         raise AssertionError(out.stdout[-2000:] + out.stderr[-4000:])
     return out
@@ -79,8 +94,9 @@ def test_home_in_paths_is_expanded(tmp_path, monkeypatch):
     sys.path.insert(0, str(RECIPES))
     import _common
 
-    cfg = _common.load_config(RECIPES / "pusht.yaml", "smoke",
-                              ["train.out_dir=~/run", "data.root=~/data"])
+    cfg = _common.load_config(
+        RECIPES / "pusht.yaml", "smoke", ["train.out_dir=~/run", "data.root=~/data"]
+    )
     assert cfg.train.out_dir == str(tmp_path / "run") and cfg.data.root == str(tmp_path / "data")
 
 
@@ -88,8 +104,14 @@ def test_home_in_paths_is_expanded(tmp_path, monkeypatch):
 def test_refused_resume_changes_nothing_in_the_run_folder(trained):
     before = _files(trained / "run")
     config = (trained / "run" / "config.yaml").read_text()
-    out = run(*FAST, f"data.root={trained}/data", f"train.out_dir={trained}/run",
-              "model.down_dims=[8,16]", cwd=trained, check=False)
+    out = run(
+        *FAST,
+        f"data.root={trained}/data",
+        f"train.out_dir={trained}/run",
+        "model.down_dims=[8,16]",
+        cwd=trained,
+        check=False,
+    )
     assert out.returncode != 0
     assert "another configuration (1 keys differ: model.down_dims" in out.stderr
     assert (trained / "run" / "config.yaml").read_text() == config  # the prompt app reads it
@@ -102,8 +124,14 @@ def test_resume_with_a_changed_dataset_is_refused(trained, tmp_path):
 
     shutil.copytree(trained / "run", tmp_path / "run")
     shutil.copytree(trained / "data", tmp_path / "data")
-    out = run(*FAST, f"data.root={tmp_path}/data", f"train.out_dir={tmp_path}/run",
-              "data.n_demos=3", cwd=tmp_path, check=False)
+    out = run(
+        *FAST,
+        f"data.root={tmp_path}/data",
+        f"train.out_dir={tmp_path}/run",
+        "data.n_demos=3",
+        cwd=tmp_path,
+        check=False,
+    )
     assert out.returncode != 0, out.stdout[-1000:]
     assert "resumed from" not in out.stdout
     assert "trained on another dataset: the dataset has 3 episodes" in out.stderr
@@ -117,7 +145,8 @@ BAD = {
     "train.lr_actor=abc": "train.lr_actor='abc': expected a number > 0",
     "train.log_every=0": "train.log_every=0: expected an integer > 0",
     "train.ckpt_every=0": "train.ckpt_every=0: expected an integer > 0",
-    "train.actor_steps=-5": "train.actor_steps=-5: expected an integer >= 0",
+    "train.actor_steps=-5": "train.actor_steps=-5: expected an integer > 0",
+    "train.pretrain_steps=-1": "train.pretrain_steps=-1: expected an integer >= 0",
     "eval.n_seeds=0": "eval.n_seeds=0: expected an integer > 0",
     "train.out_dir=": "train.out_dir=None: expected a string (non-empty)",
     "model.down_dims=8,16": "model.down_dims='8,16': expected a list of integers > 0, like",
@@ -139,8 +168,15 @@ def test_bad_config_value_names_the_key_and_the_expected_form(override):
 
 
 def test_bad_config_is_refused_before_any_work(tmp_path):
-    out = run("preset=smoke", "train.log_every=0", "task.T_a=20", f"data.root={tmp_path}/data",
-              f"train.out_dir={tmp_path}/run", cwd=tmp_path, check=False)
+    out = run(
+        "preset=smoke",
+        "train.log_every=0",
+        "task.T_a=20",
+        f"data.root={tmp_path}/data",
+        f"train.out_dir={tmp_path}/run",
+        cwd=tmp_path,
+        check=False,
+    )
     assert out.returncode != 0
     assert "invalid configuration (2 keys)" in out.stderr
     assert not (tmp_path / "data").exists() and not (tmp_path / "run").exists()
@@ -165,9 +201,14 @@ def _wait_for(predicate, timeout: float = 120.0) -> None:
 @pytest.mark.slow
 def test_two_runs_of_one_command_do_not_race(tmp_path):
     args = [*FAST, f"data.root={tmp_path}/data", f"train.out_dir={tmp_path}/run"]
-    first = subprocess.Popen([sys.executable, str(RECIPES / "pusht.py"), *args], cwd=tmp_path,
-                             env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True)
+    first = subprocess.Popen(
+        [sys.executable, str(RECIPES / "pusht.py"), *args],
+        cwd=tmp_path,
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         _wait_for(lambda: (tmp_path / "run").exists() or first.poll() is not None)
         second = run(*args, cwd=tmp_path, check=False)
@@ -181,14 +222,27 @@ def test_two_runs_of_one_command_do_not_race(tmp_path):
 
 def test_a_busy_output_directory_is_refused_naming_the_holder(tmp_path):
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from torchrl_hdp._io import DirectoryLock; "
-         "lock = DirectoryLock(sys.argv[1], 'output directory').acquire(); "
-         "print('held', flush=True); time.sleep(120)", str(tmp_path / "run")],
-        env=_env(), stdout=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from torchrl_hdp._io import DirectoryLock; "
+            "lock = DirectoryLock(sys.argv[1], 'output directory').acquire(); "
+            "print('held', flush=True); time.sleep(120)",
+            str(tmp_path / "run"),
+        ],
+        env=_env(),
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout.readline().strip() == "held"
-        out = run("preset=smoke", f"data.root={tmp_path}/data", f"train.out_dir={tmp_path}/run",
-                  cwd=tmp_path, check=False)
+        out = run(
+            "preset=smoke",
+            f"data.root={tmp_path}/data",
+            f"train.out_dir={tmp_path}/run",
+            cwd=tmp_path,
+            check=False,
+        )
     finally:
         holder.kill()
         holder.wait()
@@ -199,21 +253,33 @@ def test_a_busy_output_directory_is_refused_naming_the_holder(tmp_path):
 
 def test_two_generations_of_one_dataset_do_not_both_write(tmp_path):
     root = tmp_path / "d"
-    cmd = [sys.executable, str(RECIPES / "pusht_dataset.py"), "--root", str(root), "--n", "8",
-           "--workers", "1", "--max-steps", "120"]
-    procs = [subprocess.Popen(cmd, cwd=tmp_path, env=_env(), stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True)]
-    # the first is writing (it holds the lock, or, without one, has written an episode)
-    _wait_for(lambda: (root / ".lock.owner").exists() or (root / "episodes").exists()
-              or procs[0].poll() is not None)
-    procs.append(subprocess.Popen(cmd, cwd=tmp_path, env=_env(), stdout=subprocess.PIPE,
-                                  stderr=subprocess.PIPE, text=True))
+    cmd = [
+        sys.executable,
+        str(RECIPES / "pusht_dataset.py"),
+        "--root",
+        str(root),
+        "--n",
+        "8",
+        "--workers",
+        "1",
+    ]
+    # started together: one writes, the other waits for its lock, then finds every episode
+    procs = [
+        subprocess.Popen(
+            cmd, cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for _ in range(2)
+    ]
     outs = [p.communicate(timeout=300) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], outs
-    assert f"waiting for pid {procs[0].pid}" in outs[1][1]
-    assert "Push-T demos ->" not in outs[1][1]  # the second wrote nothing: it found them all
-    assert sorted(p.name for p in (tmp_path / "d" / "episodes").iterdir()) == [
-        f"episode_{i:06d}" for i in range(8)]
+    writers = [i for i, (_, err) in enumerate(outs) if "Push-T demos ->" in err]
+    assert len(writers) == 1, outs  # the episodes were generated once, by one process
+    other = 1 - writers[0]
+    if "waiting for" in outs[other][1]:  # they overlapped: the message names the holder
+        assert f"waiting for pid {procs[writers[0]].pid}" in outs[other][1]
+    assert sorted(p.name for p in (root / "episodes").iterdir()) == [
+        f"episode_{i:06d}" for i in range(8)
+    ]
 
 
 # ---------------------------------------------------------------- 8. read-only dataset
@@ -257,12 +323,29 @@ def _alive(pid: int) -> bool:
 def test_generation_workers_end_with_their_killed_parent(tmp_path):
     root = tmp_path / "d"
     parent = subprocess.Popen(
-        [sys.executable, str(RECIPES / "pusht_dataset.py"), "--root", str(root), "--n", "60",
-         "--workers", "2"], cwd=tmp_path, env=_env(), stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL)
+        [
+            sys.executable,
+            str(RECIPES / "pusht_dataset.py"),
+            "--root",
+            str(root),
+            "--n",
+            "60",
+            "--workers",
+            "2",
+        ],
+        cwd=tmp_path,
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
-        _wait_for(lambda: len(list((root / "episodes").glob("episode_*"))) >= 1
-                  if (root / "episodes").exists() else parent.poll() is not None)
+        _wait_for(
+            lambda: (
+                len(list((root / "episodes").glob("episode_*"))) >= 1
+                if (root / "episodes").exists()
+                else parent.poll() is not None
+            )
+        )
         workers = [c for c in _children(parent.pid) if _alive(c)]
         assert workers, "the pool's workers were not found"
     finally:
@@ -275,3 +358,18 @@ def test_generation_workers_end_with_their_killed_parent(tmp_path):
     for w in alive:  # leave nothing behind, whatever the outcome
         os.kill(w, signal.SIGKILL)
     assert alive == [], "workers outlived their parent"
+
+
+# ---------------------------------------------------------------- 9. the robomimic importer
+def test_robomimic_import_names_a_missing_file_and_a_non_hdf5_one(tmp_path):
+    pytest.importorskip("h5py")
+    sys.path.insert(0, str(RECIPES))
+    import robomimic_import
+
+    with pytest.raises(FileNotFoundError, match=r"nope.hdf5: no such file"):
+        robomimic_import.main([str(tmp_path / "nope.hdf5"), "--out", str(tmp_path / "out")])
+    fake = tmp_path / "notes.hdf5"
+    fake.write_text("not an HDF5 file")
+    with pytest.raises(ValueError, match=r"notes.hdf5: not an HDF5 file"):
+        robomimic_import.main([str(fake), "--out", str(tmp_path / "out")])
+    assert not (tmp_path / "out").exists()

@@ -41,24 +41,48 @@ def build(episodes: list, out_dir: Path, extra: dict | None = None, **cfg) -> Tr
     critic = Critic(20, 2, 3, 2, 4, hidden_dims=(16,))
     norm = Normaliser(n_fingers=1, contact_obs_dims=[18, 19]).fit(episodes)
     labeller = PhasedContacts(T_r=4, R=10.0, tau_l=3.0, tau_r=math.radians(1), tau_f=7.5)
-    rb = make_replay_buffer(episodes, T_o=2, T_p=8, T_r=4, batch_size=8, storage="tensor",
-                            seed=3, transforms=[labeller, norm])
-    settings = dict(seed=0, pretrain_steps=4, actor_steps=4, batch_size=8, warmup_steps=0,
-                    log_every=1, ckpt_every=2, out_dir=str(out_dir), progress=False)
+    rb = make_replay_buffer(
+        episodes,
+        T_o=2,
+        T_p=8,
+        T_r=4,
+        batch_size=8,
+        storage="tensor",
+        seed=3,
+        transforms=[labeller, norm],
+    )
+    settings = dict(
+        seed=0,
+        pretrain_steps=4,
+        actor_steps=4,
+        batch_size=8,
+        warmup_steps=0,
+        log_every=1,
+        ckpt_every=2,
+        out_dir=str(out_dir),
+        progress=False,
+    )
     settings.update(cfg)
     config = TrainConfig(**settings, extra=extra or {})
-    return Trainer(HDPLoss(guider, actor, critic, eta=1e-2), rb, config, normaliser=norm,
-                   action_noise=ActionNoise(tau_n1=-0.02, tau_n2=0.02, seed=1))
+    return Trainer(
+        HDPLoss(guider, actor, critic, eta=1e-2),
+        rb,
+        config,
+        normaliser=norm,
+        action_noise=ActionNoise(tau_n1=-0.02, tau_n2=0.02, seed=1),
+    )
 
 
 def _nonfinite(path: Path) -> list[str]:
     state = torch.load(path, weights_only=False)
     tensors = list(state["loss"].items())
     for name, ema in state["emas"].items():
-        tensors += [(f"ema.{name}.{k}", v) for k, v in ema.items()
-                    if isinstance(v, torch.Tensor)]
-    return [k for k, v in tensors
-            if isinstance(v, torch.Tensor) and v.is_floating_point() and not v.isfinite().all()]
+        tensors += [(f"ema.{name}.{k}", v) for k, v in ema.items() if isinstance(v, torch.Tensor)]
+    return [
+        k
+        for k, v in tensors
+        if isinstance(v, torch.Tensor) and v.is_floating_point() and not v.isfinite().all()
+    ]
 
 
 # ---------------------------------------------------------------- 1. the NaN stop
@@ -99,6 +123,18 @@ def test_nan_stop_message_names_no_missing_file(episodes, tmp_path):
     assert "last.pt" not in message and "No checkpoint was written yet" in message
 
 
+def test_a_non_finite_checkpoint_is_not_resumed(episodes, tmp_path):
+    trainer = build(episodes, tmp_path)
+    _steps(trainer, 1)
+    trainer.save_checkpoint()
+    state = torch.load(tmp_path / "last.pt", weights_only=False)
+    name = next(iter(state["loss"]))
+    state["loss"][name].fill_(float("inf"))  # what the old NaN stop could leave behind
+    torch.save(state, tmp_path / "last.pt")
+    with pytest.raises(ValueError, match=r"NaN/inf weight tensors .*move it away"):
+        build(episodes, tmp_path).maybe_resume()
+
+
 # ---------------------------------------------------------------- 3. another dataset
 def _identity(episodes: list) -> dict:
     from torchrl_hdp.data.episodes import dataset_identity
@@ -107,15 +143,23 @@ def _identity(episodes: list) -> dict:
 
 
 def test_resume_with_another_dataset_is_refused(episodes, tmp_path):
-    trainer = build(episodes[:2], tmp_path, extra={"dataset": _identity(episodes[:2])},
-                    pretrain_steps=2, actor_steps=0)
+    trainer = build(
+        episodes[:2],
+        tmp_path,
+        extra={"dataset": _identity(episodes[:2])},
+        pretrain_steps=2,
+        actor_steps=0,
+    )
     trainer.fit()
     grown = build(episodes, tmp_path, extra={"dataset": _identity(episodes)})
     with pytest.raises(ValueError, match="another dataset: the dataset has 3 episodes"):
         grown.maybe_resume()
     # the same episodes in another order: same count and lengths, other content
-    reordered = build([episodes[1], episodes[0]], tmp_path,
-                      extra={"dataset": _identity([episodes[1], episodes[0]])})
+    reordered = build(
+        [episodes[1], episodes[0]],
+        tmp_path,
+        extra={"dataset": _identity([episodes[1], episodes[0]])},
+    )
     with pytest.raises(ValueError, match="episode 0's content differs"):
         reordered.maybe_resume()
 
@@ -167,9 +211,12 @@ def test_resume_removes_temp_files_and_duplicate_log_rows(episodes, tmp_path):
         fh.write("3,0.5\n4,0.")
     stale = tmp_path / ".last.pt.abc123.tmp"
     stale.write_bytes(b"half a checkpoint")
+    (tmp_path / "rerun").mkdir()
+    stale_rrd = tmp_path / "rerun" / ".eval_seed100000.rrd.x1y2.rrd.tmp"
+    stale_rrd.write_bytes(b"half a recording")
     resumed = build(episodes[:2], tmp_path, ckpt_every=2, pretrain_steps=4, actor_steps=0)
     assert resumed.maybe_resume() and resumed.step == 2
-    assert not stale.exists()
+    assert not stale.exists() and not stale_rrd.exists()
     resumed.fit()  # steps 3 and 4 again
     steps = [int(line.split(",")[0]) for line in csv.read_text().splitlines()]
     assert steps == [1, 2, 3, 4]  # each step once, no torn row

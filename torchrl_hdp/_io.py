@@ -21,8 +21,7 @@ from pathlib import Path
 
 from filelock import FileLock, Timeout
 
-__all__ = ["DirectoryLock", "DirectoryBusy", "atomic_path", "die_with_parent",
-           "remove_stale_tmp"]
+__all__ = ["DirectoryLock", "DirectoryBusy", "atomic_path", "die_with_parent", "remove_stale_tmp"]
 
 
 @contextmanager
@@ -71,6 +70,8 @@ def _umask() -> int:
 def remove_stale_tmp(folder: str | os.PathLike) -> list[Path]:
     """Delete the hidden ``.*.tmp`` files :func:`atomic_path` leaves when a process is killed.
 
+    ``folder`` and every folder below it are searched.
+
     Call it only while holding the folder's :class:`DirectoryLock` (no live writer can own
     them then). Returns the removed paths.
 
@@ -84,7 +85,7 @@ def remove_stale_tmp(folder: str | os.PathLike) -> list[Path]:
     if not folder.is_dir():
         return []
     removed = []
-    for p in sorted(folder.glob(".*.tmp")):
+    for p in sorted(folder.rglob(".*.tmp")):
         if p.is_file():
             p.unlink(missing_ok=True)
             removed.append(p)
@@ -143,13 +144,21 @@ class DirectoryLock:
                     f"the {self.what} {self.folder} is in use by {self.holder()}; wait for it "
                     f"to finish or use another {self.what}"
                 ) from None
-            print(f"waiting for {self.holder()}, which holds the {self.what} {self.folder}"
-                  + (f" ({on_wait})" if on_wait else ""), file=sys.stderr, flush=True)
+            print(
+                f"waiting for {self.holder()}, which holds the {self.what} {self.folder}"
+                + (f" ({on_wait})" if on_wait else ""),
+                file=sys.stderr,
+                flush=True,
+            )
             lock = FileLock(str(self.folder / ".lock"), timeout=-1)
             lock.acquire()
         self._lock = lock
-        owner = {"pid": os.getpid(), "host": socket.gethostname(),
-                 "cmd": " ".join(sys.argv) or sys.executable, "since": time.time()}
+        owner = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "cmd": " ".join(sys.argv) or sys.executable,
+            "since": time.time(),
+        }
         with atomic_path(self.owner_file) as tmp:
             tmp.write_text(json.dumps(owner))
         return self

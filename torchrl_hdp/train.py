@@ -475,6 +475,12 @@ class Trainer:
         if state is None:
             self._trim_csv_logs(0)
             return False
+        bad = nonfinite_tensors({"loss": state["loss"], "emas": state["emas"]})
+        if bad:  # written by a version without the finite-weights check
+            raise CheckpointError(
+                f"{path} holds {len(bad)} NaN/inf weight tensors ({', '.join(bad[:3])}): the "
+                f"run it saved had diverged; move it away (or delete it) to start over"
+            )
         try:
             self.load_state_dict(state)
         except CheckpointError as err:

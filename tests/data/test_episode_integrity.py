@@ -21,8 +21,11 @@ from torchrl_hdp.data import load_dataset, load_meta, make_replay_buffer, write_
 
 def _episode(n: int = 40, seed: int = 0) -> TensorDict:
     g = torch.Generator().manual_seed(seed)
-    return TensorDict(observation=torch.rand(n, 20, generator=g) + 1.0,
-                      action=torch.rand(n, 2, generator=g) + 1.0, batch_size=[n])
+    return TensorDict(
+        observation=torch.rand(n, 20, generator=g) + 1.0,
+        action=torch.rand(n, 2, generator=g) + 1.0,
+        batch_size=[n],
+    )
 
 
 @pytest.fixture
@@ -53,8 +56,11 @@ def test_flipped_bytes_inside_a_memmap_are_refused(root):
         byte = fh.read(1)
         fh.seek(100)
         fh.write(bytes([byte[0] ^ 0xFF]))
-    with pytest.raises(ValueError, match=r"episode 2: .*observation.memmap does not match its "
-                                         r"checksum"):
+    with pytest.raises(
+        ValueError,
+        match=r"episode 2: .*observation.memmap does not match its "
+        r"checksum",
+    ):
         load_dataset(root)
 
 

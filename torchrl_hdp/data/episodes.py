@@ -97,8 +97,9 @@ def _write_checksums(folder: Path) -> None:
     (folder / CHECKSUM_FILE).write_text(json.dumps(body, indent=1, sort_keys=True))
 
 
-def verify_episode(folder: str | os.PathLike, name: str = "episode", *,
-                   checksum: bool = True) -> None:
+def verify_episode(
+    folder: str | os.PathLike, name: str = "episode", *, checksum: bool = True
+) -> None:
     """Check an episode folder's files before it is loaded; ``ValueError`` names what is wrong.
 
     Every ``*.memmap`` file must exist and have the size its shape and dtype give (tensordict
@@ -113,8 +114,10 @@ def verify_episode(folder: str | os.PathLike, name: str = "episode", *,
         >>> verify_episode(path)
     """
     folder = Path(folder)
-    remedy = (f"the episode is damaged: restore {folder} from a copy, or delete that folder and "
-              f"rerun the command that wrote the dataset (it writes only missing episodes)")
+    remedy = (
+        f"the episode is damaged: restore {folder} from a copy, or delete that folder and "
+        f"rerun the command that wrote the dataset (it writes only missing episodes)"
+    )
     if not (folder / "meta.json").exists():
         raise ValueError(f"{name}: {folder} has no meta.json (not a memmapped episode); {remedy}")
     files = _memmap_files(folder)
@@ -123,8 +126,10 @@ def verify_episode(folder: str | os.PathLike, name: str = "episode", *,
             raise ValueError(f"{name}: {file} is missing; {remedy}")
         actual = file.stat().st_size
         if size is not None and actual != size:
-            raise ValueError(f"{name}: {file} has {actual} bytes, its shape and dtype in "
-                             f"{file.parent / 'meta.json'} need {size}; {remedy}")
+            raise ValueError(
+                f"{name}: {file} has {actual} bytes, its shape and dtype in "
+                f"{file.parent / 'meta.json'} need {size}; {remedy}"
+            )
     sums_path = folder / CHECKSUM_FILE
     if not checksum or not sums_path.exists():
         return
@@ -137,8 +142,10 @@ def verify_episode(folder: str | os.PathLike, name: str = "episode", *,
             raise ValueError(f"{name}: {sums_path} lists {rel}, which the episode lacks; {remedy}")
         got = _file_digest(files[rel][0])
         if got != want:
-            raise ValueError(f"{name}: {files[rel][0]} does not match its checksum in "
-                             f"{sums_path} (blake2b {got} != {want}); {remedy}")
+            raise ValueError(
+                f"{name}: {files[rel][0]} does not match its checksum in "
+                f"{sums_path} (blake2b {got} != {want}); {remedy}"
+            )
 
 
 def dataset_identity(episodes: list[TensorDictBase]) -> dict[str, Any]:
@@ -167,12 +174,17 @@ def dataset_identity(episodes: list[TensorDictBase]) -> dict[str, Any]:
             h.update(value.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes())
         lengths.append(int(ep.shape[0]))
         digests.append(h.hexdigest())
-    return {"episodes": len(lengths), "steps": sum(lengths), "lengths": lengths,
-            "checksums": digests}
+    return {
+        "episodes": len(lengths),
+        "steps": sum(lengths),
+        "lengths": lengths,
+        "checksums": digests,
+    }
 
 
-def describe_dataset_change(saved: Mapping[str, Any] | None,
-                            current: Mapping[str, Any] | None) -> str | None:
+def describe_dataset_change(
+    saved: Mapping[str, Any] | None, current: Mapping[str, Any] | None
+) -> str | None:
     """``None`` when two :func:`dataset_identity` values agree, else a sentence naming the change.
 
     Example:
@@ -186,11 +198,17 @@ def describe_dataset_change(saved: Mapping[str, Any] | None,
     if saved == current:
         return None
     if saved is None or current is None:
-        return ("the checkpoint has no dataset identity (written before datasets were part of "
-                "the signature)" if saved is None else "this run has no dataset identity")
+        return (
+            "the checkpoint has no dataset identity (written before datasets were part of "
+            "the signature)"
+            if saved is None
+            else "this run has no dataset identity"
+        )
     if saved["episodes"] != current["episodes"]:
-        return (f"the dataset has {current['episodes']} episodes ({current['steps']} steps), "
-                f"it had {saved['episodes']} ({saved['steps']} steps)")
+        return (
+            f"the dataset has {current['episodes']} episodes ({current['steps']} steps), "
+            f"it had {saved['episodes']} ({saved['steps']} steps)"
+        )
     for e, (a, b) in enumerate(zip(saved["lengths"], current["lengths"])):
         if a != b:
             return f"episode {e} has {b} steps, it had {a}"
@@ -277,8 +295,10 @@ def load_meta(root: str | os.PathLike) -> dict:
         with open(path) as fh:
             meta = json.load(fh)
     except ValueError as err:
-        raise ValueError(f"{path} is not valid JSON ({err}); restore it or delete the dataset "
-                         f"folder {path.parent} to write it again") from err
+        raise ValueError(
+            f"{path} is not valid JSON ({err}); restore it or delete the dataset "
+            f"folder {path.parent} to write it again"
+        ) from err
     if not isinstance(meta, dict):
         raise ValueError(f"{path} holds a {type(meta).__name__}, expected a JSON object")
     return meta
@@ -412,8 +432,10 @@ def load_dataset(
             )
         name = f"episode {int(match.group(1))}"
         if int(match.group(1)) in seen:
-            raise ValueError(f"{path}: a second folder for {name} ({seen[int(match.group(1))]}); "
-                             "keep one of them")
+            raise ValueError(
+                f"{path}: a second folder for {name} ({seen[int(match.group(1))]}); "
+                "keep one of them"
+            )
         seen[int(match.group(1))] = path.name
         verify_episode(path, name, checksum=verify)
         try:
