@@ -135,6 +135,25 @@ def test_a_non_finite_checkpoint_is_not_resumed(episodes, tmp_path):
         build(episodes, tmp_path).maybe_resume()
 
 
+# ---------------------------------------------------------------- 5. the library's config
+@pytest.mark.parametrize(
+    "field",
+    [
+        {"batch_size": 0},
+        {"log_every": 0},
+        {"ckpt_every": -1},
+        {"lr_actor": "abc"},
+        {"actor_steps": -2},
+        {"out_dir": ""},
+        {"lr_guider": float("nan")},
+    ],
+)
+def test_train_config_refuses_bad_values(field):
+    name = next(iter(field))
+    with pytest.raises(ValueError, match=rf"invalid TrainConfig: {name}="):
+        TrainConfig(**field)
+
+
 # ---------------------------------------------------------------- 3. another dataset
 def _identity(episodes: list) -> dict:
     from torchrl_hdp.data.episodes import dataset_identity

@@ -82,6 +82,7 @@ class TrainConfig:
         if self.schedule not in ("sequential", "joint"):
             raise ValueError(f"schedule must be 'sequential' or 'joint', got {self.schedule!r}")
         self.betas = tuple(self.betas)  # OmegaConf gives lists
+        _check_fields(self)
         try:
             resolve_device(self.device)
         except (RuntimeError, ValueError) as err:
@@ -94,6 +95,31 @@ class TrainConfig:
     def total_steps(self) -> int:
         pre = self.pretrain_steps if self.schedule == "sequential" else 0
         return pre + self.actor_steps
+
+
+_POSITIVE_INTS = ("batch_size", "log_every", "ckpt_every")
+_NONNEGATIVE_INTS = ("pretrain_steps", "actor_steps", "eval_every", "warmup_steps")
+_POSITIVE_FLOATS = ("lr_guider", "lr_critic", "lr_actor")
+
+
+def _check_fields(cfg: TrainConfig) -> None:
+    """Types and ranges of a :class:`TrainConfig`; ``ValueError`` lists every bad field."""
+    bad = []
+    for name in _POSITIVE_INTS + _NONNEGATIVE_INTS:
+        v = getattr(cfg, name)
+        low = 1 if name in _POSITIVE_INTS else 0
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            bad.append(f"{name}={v!r} (expected an integer >= {low})")
+    for name in _POSITIVE_FLOATS + ("weight_decay",):
+        v = getattr(cfg, name)
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        if not ok or v < 0 or (v == 0 and name != "weight_decay"):
+            bad.append(f"{name}={v!r} (expected a finite number "
+                       f"{'>= 0' if name == 'weight_decay' else '> 0'})")
+    if not isinstance(cfg.out_dir, (str, os.PathLike)) or not str(cfg.out_dir).strip():
+        bad.append(f"out_dir={cfg.out_dir!r} (expected a non-empty path)")
+    if bad:
+        raise ValueError("invalid TrainConfig: " + "; ".join(bad))
 
 
 def resolve_device(name: str) -> torch.device:
