@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from torchrl_hdp._io import DirectoryLock, die_with_parent
+from torchrl_hdp._io import DirectoryLock, atomic_path, die_with_parent
 from torchrl_hdp.data import load_dataset, load_meta, write_episode, write_meta
 from torchrl_hdp.data.episodes import remove_incomplete_writes
 
@@ -202,10 +202,8 @@ def episode_points_path(root: str | Path, k: int) -> Path:
 
 def _save_npy(path: Path, array: np.ndarray) -> None:
     """``np.save`` through a temp file and a rename: never a half-written file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".tmp-{path.stem}-{os.getpid()}.npy")
-    np.save(tmp, array)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.save(fh, array)
 
 
 def _work(job: tuple) -> dict:

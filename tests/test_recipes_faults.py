@@ -373,3 +373,18 @@ def test_robomimic_import_names_a_missing_file_and_a_non_hdf5_one(tmp_path):
     with pytest.raises(ValueError, match=r"notes.hdf5: not an HDF5 file"):
         robomimic_import.main([str(fake), "--out", str(tmp_path / "out")])
     assert not (tmp_path / "out").exists()
+
+
+# ---------------------------------------------------------------- 4. the prompt app's config
+def test_prompt_app_refuses_a_config_that_does_not_describe_the_checkpoint(trained, tmp_path):
+    import shutil
+
+    sys.path.insert(0, str(RECIPES))
+    import pusht_prompt
+
+    shutil.copytree(trained / "run", tmp_path / "run")
+    policy, _ = pusht_prompt.load_policy(tmp_path / "run")  # the run's own config.yaml: fine
+    config = tmp_path / "run" / "config.yaml"
+    config.write_text(config.read_text().replace("- 16\n  - 32\n", "- 8\n  - 16\n", 1))
+    with pytest.raises(SystemExit, match=r"another configuration \(1 keys differ: model.down"):
+        pusht_prompt.load_policy(tmp_path / "run")

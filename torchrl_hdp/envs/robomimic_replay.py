@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from torchrl_hdp._io import atomic_path
 from torchrl_hdp.envs.rotation import (
     axis_angle_to_matrix,
     matrix_to_axis_angle,
@@ -287,9 +288,9 @@ def convert_robomimic_hdf5(
     }  # fmt: skip
     write_meta(root, meta)
     if not (root / "object_points.npy").exists():
-        tmp = root / f".tmp-object_points-{os.getpid()}.npy"
-        np.save(tmp, sample_object_points(env.robosuite_env, n_points, seed=0).astype(np.float32))
-        os.replace(tmp, root / "object_points.npy")
+        points = sample_object_points(env.robosuite_env, n_points, seed=0).astype(np.float32)
+        with atomic_path(root / "object_points.npy") as tmp, open(tmp, "wb") as fh:
+            np.save(fh, points)
     t0 = time.perf_counter()
     for i, (ep, name) in enumerate(zip(episodes, names)):
         if (root / "episodes" / f"episode_{i:06d}").exists():
