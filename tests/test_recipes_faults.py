@@ -351,13 +351,13 @@ def test_generation_workers_end_with_their_killed_parent(tmp_path):
     finally:
         parent.send_signal(signal.SIGKILL)
         parent.wait()
-    t0 = time.monotonic()
-    while any(_alive(w) for w in workers) and time.monotonic() - t0 < 10:
-        time.sleep(0.1)
+    written = sorted((root / "episodes").glob("episode_*"))
+    time.sleep(5)  # an orphaned worker would finish its episode (about a second) and write it
     alive = [w for w in workers if _alive(w)]
     for w in alive:  # leave nothing behind, whatever the outcome
         os.kill(w, signal.SIGKILL)
     assert alive == [], "workers outlived their parent"
+    assert sorted((root / "episodes").glob("episode_*")) == written, "written after the kill"
 
 
 # ---------------------------------------------------------------- 9. the robomimic importer
