@@ -461,7 +461,7 @@ class Trainer:
         path = self.out_dir / self.checkpoint_name
         if path.exists() and self._saved_step is not None:
             return (f"The last good checkpoint is {path} (step {self._saved_step}); the same "
-                    f"command resumes from it (lower the learning rate first)")
+                    f"command resumes from it (with, e.g., a lower learning rate)")
         if path.exists():
             return f"{path} holds an earlier run's checkpoint; this run saved none"
         return (f"No checkpoint was written yet (train.ckpt_every={self.cfg.ckpt_every}): "
