@@ -24,6 +24,8 @@ MODULES = [
     "torchrl_hdp.envs.pusht",
     "torchrl_hdp.envs.pusht_batched",
     "torchrl_hdp.eval.stats",
+    "torchrl_hdp._io",
+    "torchrl_hdp.train",
 ]
 
 

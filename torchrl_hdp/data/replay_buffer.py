@@ -109,8 +109,19 @@ class HDPWindowSampler(Sampler):
         return {"ends": self.ends, "generator": self.generator.get_state()}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        self.ends = state_dict["ends"]
-        self.starts = torch.cat([self.ends.new_zeros(1), self.ends[:-1]])
+        """Restore the generator; the episode boundaries must be this sampler's own.
+
+        The boundaries come from the data this sampler was built on; restoring other ones
+        would sample windows across episodes or never reach new ones, so they are an error.
+        """
+        saved = torch.as_tensor(state_dict["ends"])
+        if not torch.equal(saved, self.ends):
+            lengths = torch.diff(saved, prepend=saved.new_zeros(1))
+            raise ValueError(
+                f"the saved sampler is of another dataset: {saved.numel()} episodes, "
+                f"{int(saved[-1])} steps (lengths {lengths.tolist()[:8]}...), this one has "
+                f"{self.ends.numel()} episodes, {self.n_steps} steps"
+            )
         self.generator.set_state(state_dict["generator"])
 
 
@@ -176,6 +187,17 @@ class HDPWindows(Transform):
         return tensordict
 
 
+def _check_dtypes(ep: TensorDictBase, e: int, keys: Sequence[NestedKey]) -> None:
+    """Observations and actions are floating point: an integer one names the episode and key."""
+    present = ep.keys(include_nested=True, leaves_only=True)
+    for key in keys:
+        if key in present and not ep.get(key).is_floating_point():
+            raise TypeError(
+                f"episode {e}: {key!r} is {ep.get(key).dtype}; observations and actions must be "
+                f"floating point (convert them with .float() when importing the data)"
+            )
+
+
 def make_replay_buffer(
     episodes: Sequence[TensorDictBase],
     *,
@@ -234,6 +256,7 @@ def make_replay_buffer(
             raise ValueError(f"episode {e}: expected a TensorDict with batch (N,), got {type(ep)} "
                              f"{getattr(ep, 'shape', None)}")
         lengths.append(ep.shape[0])
+        _check_dtypes(ep, e, [*observation_keys, *action_keys])
     total = sum(lengths)
     if storage == "memmap":
         if scratch_dir is None:

@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from torchrl_hdp._io import atomic_path
 from torchrl_hdp.envs.rotation import (
     axis_angle_to_matrix,
     matrix_to_axis_angle,
@@ -56,6 +57,7 @@ __all__ = [
     "convert_robomimic_hdf5",
     "delta_to_absolute",
     "label_robomimic_demo",
+    "check_hdf5",
     "read_env_args",
 ]
 
@@ -98,6 +100,24 @@ def delta_to_absolute(
     return np.concatenate([pos, np.asarray(matrix_to_axis_angle(goal)), a[6:7]])
 
 
+def check_hdf5(path: str | os.PathLike) -> None:
+    """``FileNotFoundError`` / ``ValueError`` naming ``path`` unless it is a readable HDF5 file.
+
+    Example:
+        >>> check_hdf5("nope.hdf5")
+        Traceback (most recent call last):
+        ...
+        FileNotFoundError: nope.hdf5: no such file (expected a robomimic HDF5 file)
+    """
+    import h5py
+
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{path}: no such file (expected a robomimic HDF5 file)")
+    if not h5py.is_hdf5(path):
+        raise ValueError(f"{path}: not an HDF5 file (expected a robomimic HDF5 file with "
+                         f"data/demo_i/{{states, actions, obs}})")
+
+
 def read_env_args(path: str | os.PathLike) -> dict[str, Any]:
     """``{"task", "absolute", "env_name", "robots"}`` from a robomimic file's ``env_args``.
 
@@ -116,6 +136,7 @@ def read_env_args(path: str | os.PathLike) -> dict[str, Any]:
     import h5py
 
     out: dict[str, Any] = {"task": None, "absolute": None, "env_name": None, "robots": None}
+    check_hdf5(path)
     with h5py.File(path, "r") as f:
         raw = f["data"].attrs.get("env_args") if "data" in f else None
     if raw is None:
@@ -234,7 +255,8 @@ def convert_robomimic_hdf5(
     from torchrl_hdp.envs.robosuite_sim import sample_object_points
 
     source = str(path)
-    info = read_env_args(source) if os.path.exists(source) else {}
+    check_hdf5(source)
+    info = read_env_args(source)
     task = task or info.get("task")
     absolute = info.get("absolute") if absolute is None else absolute
     if task is None:
@@ -266,9 +288,9 @@ def convert_robomimic_hdf5(
     }  # fmt: skip
     write_meta(root, meta)
     if not (root / "object_points.npy").exists():
-        tmp = root / f".tmp-object_points-{os.getpid()}.npy"
-        np.save(tmp, sample_object_points(env.robosuite_env, n_points, seed=0).astype(np.float32))
-        os.replace(tmp, root / "object_points.npy")
+        points = sample_object_points(env.robosuite_env, n_points, seed=0).astype(np.float32)
+        with atomic_path(root / "object_points.npy") as tmp, open(tmp, "wb") as fh:
+            np.save(fh, points)
     t0 = time.perf_counter()
     for i, (ep, name) in enumerate(zip(episodes, names)):
         if (root / "episodes" / f"episode_{i:06d}").exists():
