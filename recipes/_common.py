@@ -241,11 +241,19 @@ def parse_cli(
     return args.preset or (presets[-1] if presets else default_preset), overrides
 
 
+#: ``model`` keys that only change inference: not part of a checkpoint's signature
+INFERENCE_KEYS = ("round_contacts",)
+
+
 def make_planner(
     trainer: Trainer, normaliser: Normaliser, T_a: int,
-    observation_keys: tuple[str, ...] = ("observation",),
+    observation_keys: tuple[str, ...] = ("observation",), *,
+    round_contacts: bool = True, n_fingers: int | None = None,
 ) -> EnvPolicy:
     """An env-unit policy from copies of the trainer's EMA Guider and Actor.
+
+    ``round_contacts`` / ``n_fingers``: the Guider→Actor hand-off of :class:`HDPPolicy`
+    (``model.round_contacts``, ``task.n_fingers``).
 
     Example:
         >>> make_planner.__name__
@@ -253,12 +261,17 @@ def make_planner(
     """
     guider = trainer.ema_guider
     return EnvPolicy(HDPPolicy(copy.deepcopy(guider) if guider is not None else None,
-                               copy.deepcopy(trainer.ema_actor), T_a=T_a), normaliser,
+                               copy.deepcopy(trainer.ema_actor), T_a=T_a,
+                               round_contacts=round_contacts, n_fingers=n_fingers), normaliser,
                      observation_keys=observation_keys)
 
 
 def _signature(cfg: DictConfig) -> dict[str, Any]:
-    return OmegaConf.to_container(OmegaConf.masked_copy(cfg, SIGNATURE_SECTIONS), resolve=True)
+    signature = OmegaConf.to_container(OmegaConf.masked_copy(cfg, SIGNATURE_SECTIONS),
+                                       resolve=True)
+    for key in INFERENCE_KEYS:  # how the planner is used, not what was trained
+        signature.get("model", {}).pop(key, None)
+    return signature
 
 
 def start_run(cfg: DictConfig) -> tuple[DirectoryLock, dict[str, Any] | None]:
@@ -304,7 +317,8 @@ def make_trainer(
     The ``task``, ``model`` and ``loss`` sections, and the identity of ``episodes`` (count,
     lengths, content digests), are the checkpoint's signature: a checkpoint written with other
     values or another dataset is refused (``SystemExit`` naming the difference; see
-    ``Trainer.load_state_dict``). ``state`` is the checkpoint :func:`start_run` read.
+    ``Trainer.load_state_dict``); the inference-only ``model`` keys (``INFERENCE_KEYS``) are
+    left out of it. ``state`` is the checkpoint :func:`start_run` read.
     ``config.yaml`` is written (atomically) only once the resume is accepted.
     ``train_section`` replaces ``cfg.train`` (a recipe that resolves some entries itself).
 

@@ -125,7 +125,8 @@ def make_eval(cfg: DictConfig, normaliser: Normaliser):
     t, e = cfg.task, cfg.eval
 
     def planner(trainer: Trainer) -> EnvPolicy:
-        return make_planner(trainer, normaliser, t.T_a)
+        return make_planner(trainer, normaliser, t.T_a, n_fingers=t.n_fingers,
+                            round_contacts=cfg.model.round_contacts)
 
     def run(trainer: Trainer, seeds: list[int]) -> dict:
         def make_env(seed: int) -> PushTEnv:

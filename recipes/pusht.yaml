@@ -32,6 +32,8 @@ model:
   guider_steps: 100
   actor_steps: 10
   use_guider: true     # false: no-OC (with eta=0, Diffusion Policy)
+  round_contacts: true # hand-off: Guider flags rounded to 0/1, unflagged positions 0
+                       # (the authors' predict_subgoal); inference only
 loss:
   eta: 0.001
   denoising: oneshot

@@ -61,7 +61,8 @@ def load_policy(ckpt_dir: str | Path) -> tuple[EnvPolicy, dict]:
     t = cfg.task
     normaliser = Normaliser(n_fingers=t.n_fingers, contact_obs_dims=list(t.contact_obs_dims))
     normaliser.load_state_dict(state["normaliser"])
-    planner = HDPPolicy(nets["guider"], nets["actor"], T_a=t.T_a)
+    planner = HDPPolicy(nets["guider"], nets["actor"], T_a=t.T_a, n_fingers=t.n_fingers,
+                        round_contacts=cfg.model.get("round_contacts", True))
     return EnvPolicy(planner, normaliser), OmegaConf.to_container(cfg, resolve=True)
 
 

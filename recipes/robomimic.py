@@ -339,7 +339,8 @@ def make_eval(cfg: DictConfig, normaliser: Normaliser):
     make_env = make_env_fn(cfg)
 
     def planner(trainer: Trainer) -> EnvPolicy:
-        return make_planner(trainer, normaliser, t.T_a)
+        return make_planner(trainer, normaliser, t.T_a, n_fingers=t.n_fingers,
+                            round_contacts=cfg.model.round_contacts)
 
     def run(trainer: Trainer, seeds: list[int]) -> dict:
         return evaluate(planner(trainer).multistep(), make_env, seeds, T_o=t.T_o,

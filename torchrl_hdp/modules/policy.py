@@ -12,7 +12,47 @@ from ._checks import check_trailing
 from .actor import Actor
 from .guider import Guider
 
-__all__ = ["ChunkExecutor", "HDPPolicy"]
+__all__ = ["ChunkExecutor", "HDPPolicy", "contact_layout", "round_contact"]
+
+
+def contact_layout(contact_dim: int, n_fingers: int | None = None) -> tuple[int, int]:
+    """``(F, D)`` of a contact ``[p_1 (D), ..., p_F (D), flag_1, ..., flag_F]``.
+
+    ``n_fingers=None`` knows the two layouts of the paper: 3 = Push-T's
+    ``[x, y, flag]`` and 8 = a parallel gripper's ``[f1 xyz, f2 xyz, flag1, flag2]``.
+
+    >>> contact_layout(3), contact_layout(8), contact_layout(6, n_fingers=2)
+    ((1, 2), (2, 3), (2, 2))
+    """
+    if n_fingers is None:
+        known = {3: 1, 8: 2}
+        if contact_dim not in known:
+            raise ValueError(f"contact_dim={contact_dim} is not Push-T's (3) or a gripper's (8): "
+                             "pass n_fingers")
+        n_fingers = known[contact_dim]
+    d, rem = divmod(contact_dim - n_fingers, n_fingers)
+    if rem or d < 1:
+        raise ValueError(f"contact_dim={contact_dim} does not fit F*D + F with F={n_fingers}")
+    return int(n_fingers), int(d)
+
+
+def round_contact(contact: torch.Tensor, n_fingers: int | None = None) -> torch.Tensor:
+    """The authors' hand-off (``predict_subgoal``): flags rounded to {0, 1}, positions masked.
+
+    Each flag becomes 1 where it is above 0.5, else 0, and each finger's D
+    positions are multiplied by its flag (set to 0 where it is 0). Works in the
+    normalised space: our :class:`~torchrl_hdp.data.Normaliser` leaves unflagged
+    positions at 0 (it maps only flagged fingers), so 0 is what the Actor saw
+    for "no contact".
+
+    >>> round_contact(torch.tensor([[0.25, -0.5, 0.75], [0.25, -0.5, 0.25]])).tolist()
+    [[0.25, -0.5, 1.0], [0.0, 0.0, 0.0]]
+    """
+    f, d = contact_layout(contact.shape[-1], n_fingers)
+    on = contact[..., f * d:] > 0.5
+    pos = contact[..., : f * d]
+    pos = torch.where(on.repeat_interleave(d, dim=-1), pos, torch.zeros_like(pos))
+    return torch.cat([pos, on.to(contact.dtype)], dim=-1)
 
 
 class ChunkExecutor(MultiStepActorWrapper):
@@ -51,7 +91,11 @@ class HDPPolicy(TensorDictModuleBase):
     One call: the Guider predicts C_t into ``guider_contact``; if a ``prompt``
     entry is present, its finite rows replace the Guider's contact (a row of
     NaN means "no prompt for this sample"); the contact actually used is written
-    to ``objective_contact``; the Actor predicts the whole chunk into
+    to ``objective_contact``. With ``round_contacts`` (default) the Guider's
+    sample is handed over the way the Actor saw contacts in training (the
+    authors' ``predict_subgoal``, :func:`round_contact`): flags rounded to
+    {0, 1}, unflagged positions 0; ``guider_contact`` keeps the raw sample and
+    prompts keep their own flags; the Actor predicts the whole chunk into
     ``action_plan`` (*batch, T_p, A), and the T_a actions to execute,
     ``action_plan[..., T_o−1 : T_o−1+T_a, :]`` (Diffusion Policy's indices),
     go to ``action_chunk`` (*batch, T_a, A). With ``guider=None`` (no-OC /
@@ -83,6 +127,8 @@ class HDPPolicy(TensorDictModuleBase):
         guider_contact_key: NestedKey = "guider_contact",
         plan_key: NestedKey = "action_plan",
         chunk_key: NestedKey = "action_chunk",
+        round_contacts: bool = True,
+        n_fingers: int | None = None,
     ) -> None:
         super().__init__()
         if guider is None and actor.contact_dim:
@@ -98,6 +144,10 @@ class HDPPolicy(TensorDictModuleBase):
             )
         self.guider = guider
         self.actor = actor
+        self.round_contacts = bool(round_contacts)
+        self.n_fingers = None
+        if guider is not None and round_contacts:
+            self.n_fingers = contact_layout(guider.contact_dim, n_fingers)[0]
         self.T_a = int(T_a)
         self.prompt_key = prompt_key
         self.guider_contact_key = guider_contact_key
@@ -118,6 +168,8 @@ class HDPPolicy(TensorDictModuleBase):
             batch, contact = self.guider.sample_from(tensordict)
             contact = contact.reshape(*batch, -1)
             tensordict.set(self.guider_contact_key, contact)
+            if self.round_contacts:
+                contact = round_contact(contact, self.n_fingers)
             prompt = tensordict.get(self.prompt_key, None)
             if prompt is not None:
                 check_trailing(prompt, self.prompt_key, (actor.contact_dim,), "HDPPolicy")
