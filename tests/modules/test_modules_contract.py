@@ -7,6 +7,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_hdp import Actor, Critic, Guider, HDPPolicy
 from torchrl_hdp.modules import ObservationEncoder
+from torchrl_hdp.modules.policy import round_contact
 
 OBS, ACT, CON, T_O, T_P = 6, 2, 3, 2, 8
 BATCHES = [(), (1,), (7,), (3, 5)]
@@ -128,7 +129,8 @@ def test_prompt_replaces_the_guider_contact_row_by_row():
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         out = policy(td)
         assert torch.equal(out["objective_contact"][0], prompt[0])
-        assert torch.equal(out["objective_contact"][1], out["guider_contact"][1])
+        # no prompt: the Guider's sample, rounded and masked (the authors' hand-off)
+        assert torch.equal(out["objective_contact"][1], round_contact(out["guider_contact"][1]))
         # the Actor really was conditioned on the prompt: a direct call agrees
         direct = policy.actor(td.clone().set("objective_contact", out["objective_contact"]))
     torch.testing.assert_close(direct["action"], out["action_plan"])
