@@ -37,7 +37,7 @@ from torchrl_hdp.train import (
 )
 
 __all__ = ["load_config", "parse_cli", "make_planner", "make_trainer", "sense_contacts",
-           "start_run", "validate_config"]
+           "signature_of", "start_run", "validate_config"]
 
 #: the checkpoint's configuration signature (the dataset's identity is added by make_trainer)
 SIGNATURE_SECTIONS = ["task", "model", "loss"]
@@ -266,7 +266,17 @@ def make_planner(
                      observation_keys=observation_keys)
 
 
-def _signature(cfg: DictConfig) -> dict[str, Any]:
+def signature_of(cfg: DictConfig) -> dict[str, Any]:
+    """The checkpoint signature of ``cfg``: its task, model and loss sections, without the
+    inference-only keys (the dataset's identity is added by :func:`make_trainer`).
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"task": {"T_o": 2}, "model": {"round_contacts": True},
+        ...                         "loss": {}, "train": {"seed": 0}})
+        >>> signature_of(cfg)
+        {'task': {'T_o': 2}, 'model': {}, 'loss': {}}
+    """
     signature = OmegaConf.to_container(OmegaConf.masked_copy(cfg, SIGNATURE_SECTIONS),
                                        resolve=True)
     for key in INFERENCE_KEYS:  # how the planner is used, not what was trained
@@ -299,7 +309,7 @@ def start_run(cfg: DictConfig) -> tuple[DirectoryLock, dict[str, Any] | None]:
     if path.exists():
         try:
             state = read_checkpoint(path)
-            check_signature(state["config"].get("extra", {}), _signature(cfg), dataset=False)
+            check_signature(state["config"].get("extra", {}), signature_of(cfg), dataset=False)
         except CheckpointError as err:
             lock.release()
             raise SystemExit(f"{path}: {err}") from None
@@ -326,7 +336,7 @@ def make_trainer(
         >>> make_trainer.__name__
         'make_trainer'
     """
-    signature = _signature(cfg)
+    signature = signature_of(cfg)
     if episodes is not None:
         signature["dataset"] = dataset_identity(episodes)
     section = (dict(train_section) if train_section is not None

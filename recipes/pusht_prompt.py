@@ -24,7 +24,7 @@ from torchrl_hdp.objectives.ema import PowerEMA
 from torchrl_hdp.train import CheckpointError, check_signature, read_checkpoint
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import SIGNATURE_SECTIONS  # noqa: E402
+from _common import signature_of  # noqa: E402
 from pusht import make_modules  # noqa: E402
 
 
@@ -45,9 +45,7 @@ def load_policy(ckpt_dir: str | Path) -> tuple[EnvPolicy, dict]:
     try:
         state = read_checkpoint(ckpt_dir / "last.pt")
         # config.yaml must describe the networks in last.pt (the checkpoint's own signature)
-        signature = OmegaConf.to_container(OmegaConf.masked_copy(cfg, SIGNATURE_SECTIONS),
-                                           resolve=True)
-        check_signature(state["config"].get("extra", {}), signature, dataset=False)
+        check_signature(state["config"].get("extra", {}), signature_of(cfg), dataset=False)
     except CheckpointError as err:
         raise SystemExit(f"{ckpt_dir / 'last.pt'}: {err}") from None
     guider, actor, _ = make_modules(cfg)
