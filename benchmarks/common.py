@@ -7,12 +7,13 @@ import os
 import platform
 import statistics
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import torch
+
+from torchrl_hdp._io import atomic_path
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 
@@ -57,10 +58,8 @@ def write_result(name: str, markdown: str) -> Path:
     """Write ``benchmarks/results/<name>.md`` atomically (temp file, then rename)."""
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
     path = RESULTS_DIR / f"{name}.md"
-    fd, tmp = tempfile.mkstemp(dir=RESULTS_DIR, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(markdown)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:  # the library's one atomic write (0644, like any file)
+        tmp.write_text(markdown)
     return path
 
 

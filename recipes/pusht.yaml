@@ -77,7 +77,7 @@ presets:
   cpu:                 # this 2-core CPU: a real but small run (see README for the time)
     data: {n_demos: 100}
     model: {down_dims: [32, 64, 128]}
-    train: {pretrain_steps: 2000, actor_steps: 13000, batch_size: 64, lr_actor: 0.0003,
+    train: {pretrain_steps: 12000, actor_steps: 13000, batch_size: 64, lr_actor: 0.0003,
             log_every: 50, ckpt_every: 500, eval_every: 1300, out_dir: outputs/pusht_cpu}  # 10 checkpoints
   paper:               # the paper's sizes and steps (a GPU job: on a GPU when one is visible)
     train: {device: auto}
