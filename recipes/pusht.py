@@ -39,7 +39,6 @@ from torchrl_hdp.eval import EnvPolicy, evaluate, test_seeds, write_json
 from torchrl_hdp.objectives import HDPLoss
 from torchrl_hdp.train import Trainer
 from torchrl_hdp.viz import (
-    collect_rollouts,
     log_pusht_rollout,
     log_training_curves,
     plot_rollout_grid,
@@ -156,8 +155,9 @@ def visualise(cfg: DictConfig, trainer: Trainer, planner, out: Path) -> None:
     def make_env(seed: int) -> PushTEnv:
         return PushTEnv(seed=seed, max_steps=t.max_steps)
 
-    rollouts = collect_rollouts(planner(trainer).multistep(), make_env, seeds, T_o=t.T_o,
-                                max_steps=t.max_steps)
+    rollouts = evaluate(planner(trainer).multistep(), make_env, seeds, T_o=t.T_o,
+                        max_steps=t.max_steps, num_envs=len(seeds),
+                        return_rollouts=True)["rollouts"]
     for i, seed in enumerate(seeds):
         log_pusht_rollout(rollouts, out / "rerun" / f"eval_seed{seed}.rrd", episode=i,
                           T_o=t.T_o, T_a=t.T_a)

@@ -355,7 +355,7 @@ def make_eval(cfg: DictConfig, normaliser: Normaliser):
 
 def visualise(cfg: DictConfig, trainer: Trainer, planner, make_env, out: Path) -> list[Path]:
     """Training curves (.rrd, PNG) and a few re-rolled test episodes in 3-D (.rrd)."""
-    from torchrl_hdp.viz import collect_rollouts, log_training_curves, plot_training_curves
+    from torchrl_hdp.viz import log_training_curves, plot_training_curves
     from torchrl_hdp.viz.rerun_3d import log_robosuite_rollout
 
     t, e = cfg.task, cfg.eval
@@ -364,8 +364,9 @@ def visualise(cfg: DictConfig, trainer: Trainer, planner, make_env, out: Path) -
     seeds = test_seeds(e.n_rendered)
     if not seeds:  # eval.n_rendered=0: curves only
         return []
-    rollouts = collect_rollouts(planner(trainer).multistep(), make_env, seeds, T_o=t.T_o,
-                                max_steps=t.max_steps)
+    rollouts = evaluate(planner(trainer).multistep(), make_env, seeds, T_o=t.T_o,
+                        max_steps=t.max_steps, num_envs=len(seeds),
+                        return_rollouts=True)["rollouts"]
     return [log_robosuite_rollout(rollouts, out / "rerun" / f"eval_seed{seed}.rrd", episode=i,
                                   T_o=t.T_o, T_a=t.T_a, max_points=e.rendered_points,
                                   application_id=f"torchrl_hdp_{t.name}")

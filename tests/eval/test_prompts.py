@@ -16,6 +16,7 @@ from torchrl_hdp.envs.history import observation_history
 from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.eval import evaluate
 from torchrl_hdp.eval.prompts import PromptedPolicy, PromptQueue, as_prompts
+from torchrl_hdp.modules.policy import round_contact
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from prompt_helpers import START, toy_batch, trained_toy_policy  # noqa: E402
@@ -184,10 +185,11 @@ def test_rollout_goes_through_the_prompts_in_order_then_the_guider_takes_over(to
     late = td["replanned"][0, after:].flatten().nonzero().flatten()
     assert len(late) > 0
     t = after + int(late[0])
-    assert torch.equal(td["objective_contact"][0, t], td["guider_contact"][0, t])
+    # (rounded and masked: the hand-off; in env units as in the normalised space)
+    assert torch.equal(td["objective_contact"][0, t], round_contact(td["guider_contact"][0, t]))
     # env 1 had no prompt: the Guider's contact was used throughout
     assert torch.isnan(td["prompt"][1]).all()
-    assert torch.equal(td["objective_contact"][1], td["guider_contact"][1])
+    assert torch.equal(td["objective_contact"][1], round_contact(td["guider_contact"][1]))
 
 
 def test_a_new_prompt_replans_at_once(toy):

@@ -10,7 +10,6 @@ pytest.importorskip("pymunk")
 
 MODULES = [
     "torchrl_hdp.viz._io",
-    "torchrl_hdp.viz.plan_recorder",
     pytest.param("torchrl_hdp.viz.rerun_log", marks=pytest.mark.skipif(
         importlib.util.find_spec("rerun") is None, reason="rerun-sdk not installed")),
     pytest.param("torchrl_hdp.viz.plots", marks=pytest.mark.skipif(

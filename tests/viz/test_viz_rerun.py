@@ -40,7 +40,7 @@ def _verify(path: Path) -> None:
     assert res.returncode == 0, res.stderr
 
 
-def test_plan_recorder_keeps_fresh_plans_and_carries_them():
+def test_rollout_keeps_fresh_plans_and_carries_them():
     td = tiny_rollout()
     fresh = td["replanned"].squeeze(-1)
     # every T_a steps, all envs together (no env finished in 20 steps)
@@ -189,18 +189,18 @@ def test_concurrent_recordings_do_not_mix(tmp_path):
         assert curves == [f"curves/only_{i}"]
 
 
-def test_plan_recorder_partial_replan_after_auto_reset():
+def test_rollout_partial_replan_after_auto_reset():
     from torchrl_hdp import Actor, Guider, HDPPolicy
     from torchrl_hdp.envs.pusht import PushTEnv
+    from torchrl_hdp.eval import evaluate
     from torchrl_hdp.eval.policy import EnvPolicy
-    from torchrl_hdp.viz import collect_rollouts
 
     torch.manual_seed(0)
     planner = HDPPolicy(Guider(20, 3, T_O, hidden_dims=(8,), num_diffusion_steps=2),
                         Actor(20, 2, 3, T_O, 16, down_dims=(8, 16)), T_a=T_A)
     make = {0: lambda: PushTEnv(seed=0, max_steps=5), 1: lambda: PushTEnv(seed=1)}
-    td = collect_rollouts(EnvPolicy(planner, None).multistep(), lambda s: make[s](), [0, 1],
-                          max_steps=12)
+    td = evaluate(EnvPolicy(planner, None).multistep(), lambda s: make[s](), [0, 1],
+                  max_steps=12, return_rollouts=True)["rollouts"]
     fresh = td["replanned"].squeeze(-1)
     # env 0 is truncated after 5 steps and re-plans at its reset; env 1 keeps its rhythm
     assert fresh[0].nonzero().flatten().tolist() == [0, 5, 10]

@@ -22,12 +22,12 @@ T, T_O, T_P, T_A, N = 20, 2, 16, 8, 50
 
 
 def _rollout() -> TensorDict:
-    """A [2, T] rollout with RobosuiteEnv's keys and the planner's outputs (PlanRecorder's)."""
+    """A [2, T] rollout with RobosuiteEnv's keys and the planner's outputs (ChunkExecutor's)."""
     g = torch.Generator().manual_seed(0)
     plan = torch.rand(2, T, T_P, 10, generator=g)
     replanned = torch.zeros(2, T, 1, dtype=torch.bool)
     replanned[:, ::T_A] = True
-    for t in range(T):  # plans are carried between re-plans, as PlanRecorder writes them
+    for t in range(T):  # plans are carried between re-plans, as ChunkExecutor writes them
         plan[:, t] = plan[:, t - t % T_A]
     contact = torch.rand(2, T, 8, generator=g)
     contact[..., 6:] = torch.tensor([1.0, 0.0])  # only the first finger should be drawn

@@ -18,15 +18,15 @@ SEEDS = (0, 1, 2)
 def _rollout() -> TensorDictBase:
     from torchrl_hdp import Actor, Guider, HDPPolicy
     from torchrl_hdp.envs.pusht import PushTEnv
+    from torchrl_hdp.eval import evaluate
     from torchrl_hdp.eval.policy import EnvPolicy
-    from torchrl_hdp.viz import collect_rollouts
 
     torch.manual_seed(0)
     guider = Guider(20, 3, T_O, hidden_dims=(16,), num_diffusion_steps=3)
     actor = Actor(20, 2, 3, T_O, T_P, down_dims=(8, 16))
     planner = HDPPolicy(guider, actor, T_a=T_A)
-    return collect_rollouts(EnvPolicy(planner, None).multistep(), lambda s: PushTEnv(seed=s),
-                            SEEDS, T_o=T_O, max_steps=N_STEPS)
+    return evaluate(EnvPolicy(planner, None).multistep(), lambda s: PushTEnv(seed=s), SEEDS,
+                    T_o=T_O, max_steps=N_STEPS, return_rollouts=True)["rollouts"]
 
 
 def tiny_rollout() -> TensorDictBase:

@@ -11,7 +11,7 @@ entry (a NaN row = no prompt); this module adds what a person steering a robot n
   to the Actor switches to the next prompt"), and writes the active prompt (NaN when the queue
   is empty: the Guider takes over again). Prompts are validated when they are given.
 * :class:`PromptedPolicy` — queue + :class:`~torchrl_hdp.eval.policy.EnvPolicy`'s
-  receding-horizon executor + :class:`~torchrl_hdp.viz.plan_recorder.PlanRecorder`: a policy
+  receding-horizon executor (which keeps the plan in every step): a policy
   for ``env.rollout`` / :func:`~torchrl_hdp.eval.rollout.evaluate` whose output TensorDict has,
   per step, the active ``prompt``, the Guider's own ``guider_contact``, the
   ``objective_contact`` the Actor used and the ``action_plan``. A new active prompt (pushed,
@@ -41,7 +41,6 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
-from ..viz.plan_recorder import PlanRecorder
 from .policy import EnvPolicy
 
 __all__ = ["PromptQueue", "PromptedPolicy", "as_prompts"]
@@ -346,7 +345,8 @@ class PromptedPolicy(TensorDictModuleBase):
 
     The output TensorDict of each step holds ``action`` plus the queue's keys (``prompt``,
     ``prompts_pending``, ``prompt_reached``, ``prompt_changed``) and, from
-    :class:`~torchrl_hdp.viz.plan_recorder.PlanRecorder`, the plan in force: ``action_plan``,
+    the receding-horizon executor (:class:`~torchrl_hdp.modules.policy.ChunkExecutor`), the
+    plan in force: ``action_plan``,
     ``guider_contact`` (the Guider's own prediction), ``objective_contact`` (what the Actor
     used: the prompt when there is one) and ``replanned``. Use it like any TorchRL policy, in
     ``env.rollout`` or :func:`~torchrl_hdp.eval.rollout.evaluate` (one queue row per env).
@@ -377,10 +377,9 @@ class PromptedPolicy(TensorDictModuleBase):
         self.queue = queue if queue is not None else PromptQueue()
         self.replan_on_change = bool(replan_on_change)
         self.executor = policy.multistep()
-        self.recorder = PlanRecorder(self.executor)
-        self.in_keys = list(dict.fromkeys(list(self.queue.in_keys) + list(self.recorder.in_keys)))
+        self.in_keys = list(dict.fromkeys(list(self.queue.in_keys) + list(self.executor.in_keys)))
         self.out_keys = list(dict.fromkeys(list(self.queue.out_keys)
-                                           + list(self.recorder.out_keys)))
+                                           + list(self.executor.out_keys)))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict = self.queue(tensordict)
@@ -391,4 +390,4 @@ class PromptedPolicy(TensorDictModuleBase):
             # a full counter makes TorchRL's executor re-plan these rows at this step
             tensordict.set(counter_key, torch.where(
                 changed, torch.full_like(counter, self.executor.n_steps), counter))
-        return self.recorder(tensordict)
+        return self.executor(tensordict)

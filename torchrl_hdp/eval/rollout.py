@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -48,6 +49,7 @@ def evaluate(
     success_key: str = "success",
     exploration: ExplorationType = ExplorationType.RANDOM,
     make_batched_env: Callable[[list[int]], EnvBase] | None = None,
+    return_rollouts: bool = False,
 ) -> dict[str, Any]:
     """Roll ``policy`` out once per seed and score each episode.
 
@@ -63,7 +65,12 @@ def evaluate(
     TorchRL's step machinery once for all of them).
 
     Returns a dict with ``per_seed`` (seed, score, success, length), ``score``
-    (mean), ``success_rate``.
+    (mean), ``success_rate``; with ``return_rollouts``, also ``rollouts``: the
+    rollouts themselves, one row per seed (``[len(seeds), max_steps]``), every
+    step carrying the plan in force when ``policy`` is a
+    :class:`~torchrl_hdp.modules.policy.ChunkExecutor` (``action_plan``,
+    ``guider_contact``, ``objective_contact``, ``replanned``) — what
+    :mod:`torchrl_hdp.viz` draws.
 
     Example:
         >>> from torchrl_hdp.envs.pusht import PushTEnv
@@ -74,9 +81,14 @@ def evaluate(
         ...                [0, 1], max_steps=16, num_envs=2)
         >>> len(res["per_seed"]), 0.0 <= res["score"] <= 1.0
         (2, True)
+        >>> res = evaluate(EnvPolicy(planner, None).multistep(), lambda s: PushTEnv(seed=s),
+        ...                [0, 1], max_steps=12, return_rollouts=True)
+        >>> res["rollouts"].shape, res["rollouts"]["action_plan"].shape
+        (torch.Size([2, 12]), torch.Size([2, 12, 16, 2]))
     """
     seeds = list(seeds)
     per_seed: list[dict[str, Any]] = []
+    rollouts: list[TensorDictBase] = []
     for start in range(0, len(seeds), num_envs):
         chunk = seeds[start:start + num_envs]
         if make_batched_env is not None:
@@ -90,6 +102,8 @@ def evaluate(
                 td = env.rollout(max_steps, policy, break_when_any_done=False)
         finally:
             env.close()
+        if return_rollouts:
+            rollouts.append(td)
         reward = td["next", "reward"].reshape(len(chunk), -1)
         done = td["next", "done"].reshape(len(chunk), -1)
         success = td["next", success_key].reshape(len(chunk), -1) if (
@@ -104,11 +118,14 @@ def evaluate(
                 "success": bool(success[i, : first + 1].any()),
                 "length": first + 1,
             })
-    return {
+    result = {
         "per_seed": per_seed,
         "score": statistics.fmean(r["score"] for r in per_seed),
         "success_rate": statistics.fmean(float(r["success"]) for r in per_seed),
     }
+    if return_rollouts:
+        result["rollouts"] = torch.cat(rollouts) if len(rollouts) > 1 else rollouts[0]
+    return result
 
 
 def protocol_summary(histories: Sequence[Sequence[float]], last: int = 10) -> dict[str, float]:

@@ -56,12 +56,21 @@ def round_contact(contact: torch.Tensor, n_fingers: int | None = None) -> torch.
 
 
 class ChunkExecutor(MultiStepActorWrapper):
-    """TorchRL's ``MultiStepActorWrapper`` that also accepts an unbatched TensorDict.
+    """TorchRL's ``MultiStepActorWrapper`` whose rollouts carry the plan in force.
 
-    TorchRL 0.14.1 filters the input with a boolean mask, which gives an
-    unbatched (``batch_size=[]``) TensorDict a batch of one and then rejects
-    its own chunk; here such inputs run with a leading batch of one and the
-    results are written back without it.
+    TorchRL writes back only the action chunk; here every planner output
+    listed in ``plan_keys`` (default: the planner's ``out_keys`` other than the
+    chunk — for :class:`HDPPolicy` ``action_plan``, ``guider_contact``,
+    ``objective_contact``) is written on every step: rows that re-plan get the
+    fresh value, the others keep the value carried from their previous step,
+    the way the chunk itself is carried. ``replanned`` (*batch, 1) marks the
+    steps where a row made a fresh plan (after an env's auto-reset too). A
+    ``prompt`` is the policy's input and stays in the step's TensorDict as
+    given; ``objective_contact`` is the contact the plan used.
+
+    An unbatched (``batch_size=[]``) TensorDict runs with a leading batch of one
+    (TorchRL 0.14.1's boolean mask would reject its own chunk) and the results
+    are written back without it.
 
     Example:
         >>> from tensordict import TensorDict
@@ -70,18 +79,73 @@ class ChunkExecutor(MultiStepActorWrapper):
         >>> planner = HDPPolicy(guider, Actor(20, 2, 3, down_dims=(32, 64)), T_a=4)
         >>> td = TensorDict({"observation": torch.randn(2, 20),
         ...                  "is_init": torch.ones(1, dtype=torch.bool)})
-        >>> planner.multistep()(td)["action"].shape
-        torch.Size([2])
+        >>> out = planner.multistep()(td)
+        >>> out["action"].shape, out["action_plan"].shape, out["replanned"].tolist()
+        (torch.Size([2]), torch.Size([16, 2]), [True])
     """
+
+    def __init__(
+        self,
+        actor: TensorDictModuleBase,
+        n_steps: int | None = None,
+        *,
+        plan_keys: list[NestedKey] | None = None,
+        replanned_key: NestedKey = "replanned",
+        **kwargs,
+    ) -> None:
+        super().__init__(actor, n_steps, **kwargs)
+        if plan_keys is None:
+            chunk = set(self.chunk_keys) | set(self.action_keys)
+            plan_keys = [k for k in actor.out_keys if k not in chunk]
+        self.plan_keys = list(plan_keys)
+        self.replanned_key = replanned_key
+
+    @property
+    def out_keys(self) -> list[NestedKey]:
+        keys = list(super().out_keys)
+        return keys + [k for k in [*self.plan_keys, self.replanned_key] if k not in keys]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if tensordict.batch_dims:
-            return super().forward(tensordict)
-        batched = super().forward(tensordict.unsqueeze(0).to_tensordict())
+            return self._forward_batched(tensordict)
+        batched = self._forward_batched(tensordict.unsqueeze(0).to_tensordict())
         for key, value in batched.items(True, True):
             if key == self.init_key:
                 continue
             tensordict.set(key, value.squeeze(0))
+        return tensordict
+
+    def _forward_batched(self, tensordict: TensorDictBase) -> TensorDictBase:
+        outputs: list[TensorDictBase] = []
+        handle = self.actor.register_forward_hook(lambda _m, _a, out: outputs.append(out))
+        try:
+            tensordict = super().forward(tensordict)
+        finally:
+            handle.remove()
+        shape = tensordict.shape
+        # TorchRL resets the counter of the rows it re-plans, then counts this step
+        fresh = (tensordict.get(self.counter_key) == 1).reshape(shape)
+        tensordict.set(self.replanned_key, fresh.reshape(*shape, 1))
+        if not outputs:
+            return tensordict
+        out = outputs[-1]
+        for key in self.plan_keys:
+            value = out.get(key, None)
+            if value is None:
+                continue
+            value = value.reshape(-1, *value.shape[out.batch_dims:])
+            if value.shape[0] != int(fresh.sum()):
+                raise RuntimeError(f"ChunkExecutor: the planner returned {value.shape[0]} rows "
+                                   f"of {key!r} but {int(fresh.sum())} rows re-planned")
+            full = tensordict.get(key, None)
+            if full is None or full.shape != (*shape, *value.shape[1:]):
+                fill = float("nan") if value.is_floating_point() else 0
+                full = torch.full((*shape, *value.shape[1:]), fill, dtype=value.dtype,
+                                  device=value.device)
+            else:
+                full = full.clone()
+            full[fresh] = value.to(full.device)
+            tensordict.set(key, full)
         return tensordict
 
 
@@ -105,7 +169,9 @@ class HDPPolicy(TensorDictModuleBase):
     :class:`~torchrl.modules.MultiStepActorWrapper`: it plans once every T_a
     steps and feeds ``action`` one step at a time (the env needs an
     ``InitTracker`` transform, and a ``CatFrames(T_o, dim=-2)`` on the
-    observation keys for the history). Use the EMA weights for inference.
+    observation keys for the history); every step of the rollout carries the
+    plan in force (``action_plan``, ``guider_contact``, ``objective_contact``,
+    ``replanned``). Use the EMA weights for inference.
 
     Example:
         >>> from tensordict import TensorDict

@@ -5,20 +5,18 @@
   robosuite tasks in 3-D;
 * :func:`plot_training_curves` / :func:`plot_rollout_grid` (:mod:`.plots`): PNGs
   (matplotlib, imported on first use);
-* :class:`PlanRecorder` / :func:`collect_rollouts` (:mod:`.plan_recorder`): rollouts that keep
-  the planner's predicted chunk and contacts, which TorchRL's ``MultiStepActorWrapper`` drops.
+
+Rollouts to draw come from :func:`torchrl_hdp.eval.evaluate` (``return_rollouts=True``): the
+receding-horizon executor (:class:`~torchrl_hdp.modules.policy.ChunkExecutor`) writes the plan in
+force and the contacts on every step.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from .plan_recorder import PlanRecorder, collect_rollouts
-
 __all__ = [
     "ENTITY_PATHS",
-    "PlanRecorder",
-    "collect_rollouts",
     "log_pusht_rollout",
     "log_robosuite_rollout",
     "log_training_curves",

@@ -161,7 +161,8 @@ def plot_rollout_grid(
     Each panel (world pixels, y down as the env renders): the goal T's outline (green, dashed),
     the block at the start (faint) and at the end (solid), the agent's trail (blue, start
     circle hollow, end filled), the objective contacts of every plan (orange crosses; present
-    when the rollout was collected with :class:`~torchrl_hdp.viz.plan_recorder.PlanRecorder`),
+    when the rollout was made with ``policy.multistep()``, e.g. ``evaluate(...,
+    return_rollouts=True)``),
     and the episode's score (max reward up to its first ``done``) in the title.
 
     Args:

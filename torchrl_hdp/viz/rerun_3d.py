@@ -119,8 +119,8 @@ def log_robosuite_rollout(
             (``(N, 3)`` or a window ``(T_o, N, 3)``), ``object_pose``, ``in_contact``,
             ``action``, ``action_plan``, ``action_chunk``, ``guider_contact``,
             ``objective_contact``, ``replanned``/``counter`` and ``("next", "reward" |
-            "success")`` (use :func:`~torchrl_hdp.viz.plan_recorder.collect_rollouts` so the
-            planner's outputs are kept). Missing optional entries are skipped. Actions are
+            "success")`` (e.g. ``evaluate(..., return_rollouts=True)["rollouts"]``: the
+            executor keeps the planner's outputs). Missing optional entries are skipped. Actions are
             absolute: their first 3 entries are target positions in the world frame.
         path: the ``.rrd`` file to write (folders are created; written atomically).
         episode: which env of a batched rollout.

@@ -33,7 +33,7 @@ Everything but the static entities is on the ``step`` sequence timeline, one row
 ``0 … T-1``. Step ``t`` shows the state the policy observed (``agent_pos``/``block_pose`` at
 ``t``), the plan in force at ``t`` and the reward/coverage that followed (``("next", …)``).
 Per-plan entities are logged on the steps where a fresh plan was made (the ``replanned`` flag
-of :class:`~torchrl_hdp.viz.plan_recorder.PlanRecorder`, else the executor's ``counter == 1``,
+written by :class:`~torchrl_hdp.modules.policy.ChunkExecutor`, else ``counter == 1``,
 else every ``T_a`` steps) and persist in the viewer until the next plan.
 
 Training curves (:func:`log_training_curves`): one ``curves/<name>`` ``Scalars`` entity per
@@ -196,8 +196,9 @@ def log_pusht_rollout(
             ``agent_pos``, ``block_pose`` and ``("next", "reward" | "coverage")``; optionally
             ``action``, ``action_plan``, ``action_chunk``, ``guider_contact``,
             ``objective_contact`` (``[x, y, flag]``), ``prompt``, ``replanned``/``counter``
-            (use :class:`~torchrl_hdp.viz.plan_recorder.PlanRecorder` so the planner's outputs
-            are in the rollout). Missing optional entries are skipped.
+            (a rollout of ``policy.multistep()`` carries the planner's outputs, e.g.
+            ``evaluate(..., return_rollouts=True)["rollouts"]``). Missing optional entries
+            are skipped.
         path: the ``.rrd`` file to write (folders are created; written atomically).
         episode: which env of a batched rollout.
         block_polygons_fn: ``pose -> [polygon (K, 2), ...]`` in world coordinates; default
