@@ -51,7 +51,9 @@ def _check_every_step_holds_the_plan(td) -> None:
 def test_env_rollout_of_multistep_carries_the_plan_on_every_step():
     env = TransformedEnv(PushTEnv(seed=0), observation_history(T_O))
     with torch.no_grad():
-        td = env.rollout(20, _planner().multistep(), break_when_any_done=False)
+        td = env.rollout(
+            20, _planner().multistep(require_normalised=False), break_when_any_done=False
+        )
     _check_every_step_holds_the_plan(td.unsqueeze(0))
     assert td["replanned"].squeeze(-1).nonzero().flatten().tolist() == [0, 8, 16]
 

@@ -23,7 +23,9 @@ def test_multistep_rollout_executes_t_a_actions_per_plan():
     chunks = []
     planner.register_forward_hook(lambda m, args, out: chunks.append(out["action_chunk"].clone()))
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
-        rollout = env.rollout(20, planner.multistep(), break_when_any_done=False)
+        # an untrained planner: no normaliser to speak of
+        rollout = env.rollout(20, planner.multistep(require_normalised=False),
+                              break_when_any_done=False)
     assert rollout["observation"].shape == (20, T_o, 20)
     # 20 steps with T_a = 8: plans at steps 0, 8 and 16
     assert len(chunks) == 3

@@ -7,9 +7,14 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.envs.transforms import Transform
+from torchrl.data import Categorical, Composite
+from torchrl.envs.transforms import ActionScaling, Compose, ObservationNorm, Transform
 
-__all__ = ["Normaliser"]
+__all__ = ["NORMALISED_KEY", "NormalisedMarker", "Normaliser"]
+
+#: the entry (*batch, 1) bool that :meth:`Normaliser.env_transforms` writes on reset and step;
+#: ``HDPPolicy.multistep()`` refuses a TensorDict without it (raw env units would be garbage)
+NORMALISED_KEY = "normalised"
 
 
 def _affine(x: torch.Tensor, eps: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -36,6 +41,7 @@ class Normaliser(Transform):
     xy dims for Push-T), applied only where the finger's flag is 1 so that "no
     contact" stays 0; with ``contact_obs_dims=None`` contacts are left as is.
     ``inv`` is the identity so that writing to a buffer never de-normalises.
+    :meth:`env_transforms` gives the same maps as TorchRL env transforms.
 
     Keyword Args:
         observation_keys, action_keys, contact_keys: entries to normalise.
@@ -126,6 +132,44 @@ class Normaliser(Transform):
         """Inverse of :meth:`normalise_action` (policy output -> env action)."""
         return (x - self.act_shift) / self.act_scale + self.act_lo
 
+    def env_transforms(
+        self,
+        observation_keys: Sequence[NestedKey] = ("observation",),
+        action_key: NestedKey = "action",
+    ) -> Compose:
+        """This normaliser as TorchRL env transforms, for ``TransformedEnv(env, ...)``.
+
+        ``ObservationNorm`` maps ``observation_keys`` on reset and step (and
+        their specs), ``ActionScaling`` maps the policy's normalised
+        ``action_key`` back to env units on the way in (the env's action spec
+        becomes the normalised one), and :class:`NormalisedMarker` writes
+        ``normalised`` so a policy can tell. Put them before
+        ``observation_history(T_o)``; then ``policy.multistep()`` runs in
+        ``env.rollout`` and TorchRL's collectors with no wrapper.
+
+        Example:
+            >>> from tensordict import TensorDict
+            >>> from torchrl.envs import TransformedEnv
+            >>> from torchrl_hdp.envs.pusht import PushTEnv
+            >>> episode = PushTEnv(seed=0).rollout(20)
+            >>> norm = Normaliser().fit(episode)
+            >>> env = TransformedEnv(PushTEnv(seed=0), norm.env_transforms())
+            >>> td = env.reset()
+            >>> bool(td["normalised"]), bool(td["observation"].abs().max() <= 1 + 1e-5)
+            (True, True)
+        """
+        if not (self.obs_lo.numel() and self.act_lo.numel()):
+            raise RuntimeError("env_transforms needs a Normaliser fitted on observations and "
+                               "actions")
+        obs = ObservationNorm(loc=(self.obs_shift - self.obs_lo * self.obs_scale).clone(),
+                              scale=self.obs_scale.clone(), in_keys=list(observation_keys),
+                              standard_normal=False)
+        # env action = (a_n - shift) / scale + lo = a_n * (1 / scale) + (lo - shift / scale)
+        act = ActionScaling(in_keys_inv=[action_key], in_keys=[],
+                            loc=(self.act_lo - self.act_shift / self.act_scale).clone(),
+                            scale=(1.0 / self.act_scale).clone())
+        return Compose(obs, act, NormalisedMarker())
+
     def _contact_maps(self, width: int):
         f = self.n_fingers
         d, rem = divmod(width - f, f)
@@ -189,3 +233,46 @@ class Normaliser(Transform):
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         return tensordict
+
+
+class NormalisedMarker(Transform):
+    """Writes ``normalised = True`` (*batch, 1) on reset and step, and puts it in the spec.
+
+    Part of :meth:`Normaliser.env_transforms`: the receding-horizon executor of
+    an :class:`~torchrl_hdp.HDPPolicy` (which plans in the normalised space)
+    checks for it, so a policy on an env in raw units fails instead of sending
+    actions in [-1, 1] to a 512 px workspace.
+
+    Example:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_hdp.envs.pusht import PushTEnv
+        >>> env = TransformedEnv(PushTEnv(seed=0), NormalisedMarker())
+        >>> env.rollout(2)["next", "normalised"].flatten().tolist()
+        [True, True]
+    """
+
+    def __init__(self, key: NestedKey = NORMALISED_KEY) -> None:
+        super().__init__(in_keys=[], out_keys=[key])
+        self.key = key
+
+    def _mark(self, tensordict: TensorDictBase) -> TensorDictBase:
+        device = tensordict.device if tensordict.device is not None else torch.device("cpu")
+        tensordict.set(self.key, torch.ones((*tensordict.batch_size, 1), dtype=torch.bool,
+                                            device=device))
+        return tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._mark(next_tensordict)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self._mark(tensordict)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
+        return self._mark(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        observation_spec[self.key] = Categorical(
+            2, shape=(*observation_spec.shape, 1), dtype=torch.bool,
+            device=observation_spec.device,
+        )
+        return observation_spec

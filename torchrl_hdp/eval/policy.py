@@ -7,6 +7,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from ..data import Normaliser
+from ..data.normaliser import NORMALISED_KEY
 from ..modules import HDPPolicy
 from ..modules.policy import ChunkExecutor
 
@@ -21,7 +22,9 @@ class EnvPolicy(TensorDictModuleBase):
     ``action_plan``/``action_chunk`` (and the objective/Guider contacts, and a
     ``prompt`` given in env units) are mapped back to the environment's units.
     A planner on another device (a GPU) gets its input moved there and its
-    output moved back to the observation's device.
+    output moved back to the observation's device. An env that already
+    normalises (:meth:`~torchrl_hdp.data.Normaliser.env_transforms`) is an
+    error here: use ``planner.multistep()`` on it directly.
 
     Example:
         >>> import torch
@@ -51,6 +54,10 @@ class EnvPolicy(TensorDictModuleBase):
         self.T_a = planner.T_a
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        flag = tensordict.get(NORMALISED_KEY, None)
+        if self.normaliser is not None and flag is not None and bool(flag.any()):
+            raise RuntimeError("EnvPolicy normalises raw env units, but this env already "
+                               "normalises (Normaliser.env_transforms): use planner.multistep()")
         p = self.planner
         keys = [k for k in p.in_keys if k in tensordict.keys(True)]
         if p.prompt_key in tensordict.keys(True):

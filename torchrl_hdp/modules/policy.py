@@ -8,6 +8,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.modules.tensordict_module.actors import MultiStepActorWrapper
 
+from ..data.normaliser import NORMALISED_KEY
 from ._checks import check_trailing
 from .actor import Actor
 from .guider import Guider
@@ -68,6 +69,11 @@ class ChunkExecutor(MultiStepActorWrapper):
     ``prompt`` is the policy's input and stays in the step's TensorDict as
     given; ``objective_contact`` is the contact the plan used.
 
+    With ``required_key`` (``HDPPolicy.multistep()``: ``normalised``, which
+    :meth:`~torchrl_hdp.data.Normaliser.env_transforms` writes), a TensorDict
+    without that entry set is an error: the planner works in the normalised
+    space, and raw env units in and out would be garbage.
+
     An unbatched (``batch_size=[]``) TensorDict runs with a leading batch of one
     (TorchRL 0.14.1's boolean mask would reject its own chunk) and the results
     are written back without it.
@@ -77,8 +83,8 @@ class ChunkExecutor(MultiStepActorWrapper):
         >>> from torchrl_hdp import Actor, Guider, HDPPolicy
         >>> guider = Guider(20, 3, hidden_dims=(32,), num_diffusion_steps=5)
         >>> planner = HDPPolicy(guider, Actor(20, 2, 3, down_dims=(32, 64)), T_a=4)
-        >>> td = TensorDict({"observation": torch.randn(2, 20),
-        ...                  "is_init": torch.ones(1, dtype=torch.bool)})
+        >>> flag = torch.ones(1, dtype=torch.bool)
+        >>> td = TensorDict(observation=torch.randn(2, 20), normalised=flag, is_init=flag)
         >>> out = planner.multistep()(td)
         >>> out["action"].shape, out["action_plan"].shape, out["replanned"].tolist()
         (torch.Size([2]), torch.Size([16, 2]), [True])
@@ -91,9 +97,11 @@ class ChunkExecutor(MultiStepActorWrapper):
         *,
         plan_keys: list[NestedKey] | None = None,
         replanned_key: NestedKey = "replanned",
+        required_key: NestedKey | None = None,
         **kwargs,
     ) -> None:
         super().__init__(actor, n_steps, **kwargs)
+        self.required_key = required_key
         if plan_keys is None:
             chunk = set(self.chunk_keys) | set(self.action_keys)
             plan_keys = [k for k in actor.out_keys if k not in chunk]
@@ -106,6 +114,17 @@ class ChunkExecutor(MultiStepActorWrapper):
         return keys + [k for k in [*self.plan_keys, self.replanned_key] if k not in keys]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.required_key is not None:
+            flag = tensordict.get(self.required_key, None)
+            if flag is None or not bool(flag.all()):
+                raise RuntimeError(
+                    f"this policy plans in the normalised space but the TensorDict has no "
+                    f"{self.required_key!r} = True entry: the env is in raw units. Wrap it in "
+                    f"TransformedEnv(env, Compose(normaliser.env_transforms(), "
+                    f"observation_history(T_o))), or use EnvPolicy(planner, normaliser), or "
+                    f"multistep(require_normalised=False) if the env already speaks the "
+                    f"normalised units"
+                )
         if tensordict.batch_dims:
             return self._forward_batched(tensordict)
         batched = self._forward_batched(tensordict.unsqueeze(0).to_tensordict())
@@ -251,9 +270,14 @@ class HDPPolicy(TensorDictModuleBase):
         return tensordict
 
     def multistep(
-        self, action_key: NestedKey = "action", init_key: NestedKey = "is_init"
+        self, action_key: NestedKey = "action", init_key: NestedKey = "is_init", *,
+        require_normalised: bool = True,
     ) -> ChunkExecutor:
         """This planner inside TorchRL's receding-horizon executor (T_a actions per plan).
+
+        The env must normalise (``TransformedEnv(env, Compose(normaliser.env_transforms(),
+        observation_history(T_o)))``): a TensorDict without the ``normalised``
+        entry is an error unless ``require_normalised=False``.
 
         >>> guider = Guider(20, 3, hidden_dims=(32,), num_diffusion_steps=5)
         >>> policy = HDPPolicy(guider, Actor(20, 2, 3, down_dims=(32, 64)), T_a=4)
@@ -262,7 +286,7 @@ class HDPPolicy(TensorDictModuleBase):
         """
         return ChunkExecutor(
             self, n_steps=self.T_a, action_keys=[action_key], chunk_keys=[self.chunk_key],
-            init_key=init_key,
+            init_key=init_key, required_key=NORMALISED_KEY if require_normalised else None,
         )
 
 
