@@ -26,6 +26,8 @@ MODULES = [
     "torchrl_hdp.eval.stats",
     "torchrl_hdp._io",
     "torchrl_hdp.train",
+    "torchrl_hdp.eval.policy",
+    "torchrl_hdp.eval.rollout",
 ]
 
 
