@@ -378,6 +378,9 @@ class PushTEnv(EnvBase):
             truncated=Categorical(2, shape=(1,), dtype=torch.bool),
             shape=(),
         )
+        # a reset input, so that batched envs (ParallelEnv's shared buffers) pass it on; the
+        # reset output holds NaN = "no state requested", which auto-resets carry harmlessly
+        self.state_spec = Composite(reset_state=Unbounded(shape=(5,), dtype=f32), shape=())
 
     # ------------------------------------------------------------------ seeding / state
     @property
@@ -411,6 +414,8 @@ class PushTEnv(EnvBase):
                 state = tensordict.get("reset_state")
             if seed is None and "reset_seed" in tensordict.keys():
                 seed = tensordict.get("reset_seed")
+        if state is not None and torch.isnan(torch.as_tensor(state)).all():
+            state = None  # the NaN a previous reset returned (see the state spec)
         if state is not None:
             state = given_reset_state(state, self.reset_state_convention)
             convention = self.reset_state_convention
@@ -423,7 +428,9 @@ class PushTEnv(EnvBase):
         self.sim.reset_to(state, convention)
         self._ep.step_count = 0
         self._ep.last_action = None
-        return self._observe(self.sim.coverage())
+        out = self._observe(self.sim.coverage())
+        out.set("reset_state", torch.full((5,), float("nan"), device=out.device))
+        return out
 
     def set_state(self, agent_pos: Sequence[float], block_pose: Sequence[float]) -> TensorDictBase:
         """Teleport the agent and the block (velocities zeroed) within the current episode.
