@@ -15,11 +15,26 @@ episode boundary and the edges repeat the first/last frame (Diffusion
 Policy's padding), the same continuation the contact labels assume. Anchors
 are drawn uniformly over all steps of all episodes.
 
-Why not ``SliceSampler``: its ``span``/``pad_output`` options truncate or pad
-with zeros; they cannot repeat edge frames, and the obs/action/next windows
-overlap. :class:`HDPWindowSampler` therefore samples anchors and returns a
-``(B, W)`` index of clamped frame indices (W = T_r + max(T_o, T_p)); the
-:class:`HDPWindows` transform slices that window into the tuple.
+The sampler and TorchRL's ``SliceSampler``. :class:`HDPWindowSampler` *is* a
+``SliceSampler`` (slices of W = T_r + max(T_o, T_p) frames): it finds the
+episodes the way TorchRL does (``traj_key``, default ``"episode"``, or given
+``episode_lengths``) but draws its own slices, for three reasons:
+
+* TorchRL's slices start inside the episode and stop at its end
+  (``strict_length``), or are padded with zeros (``pad_output``) or spanned;
+  none repeats the edge frames, so the first T_o - 1 and last steps of an
+  episode are never anchors with full windows. Ours draws anchors uniformly
+  over all steps and clamps each frame to the episode.
+* TorchRL returns a flat ``(B * W,)`` index and per-frame info, and
+  ``TensorDictReplayBuffer.sample`` writes that info into the sample *after*
+  the buffer's transforms run. :class:`HDPWindows` turns ``(B * W,)`` frames
+  into ``(B,)`` tuples, so a plain ``SliceSampler`` + ``HDPWindows`` as a
+  buffer transform fails ("Failed to set the metadata ... shape mismatch");
+  it works only outside the buffer (``HDPWindows(...)(rb.sample().reshape(-1, W))``).
+  Ours returns a ``(B, W)`` index, so the info (``index``, ``(B, W)``) fits
+  the ``(B,)`` tuples and ``HDPWindows`` runs as a buffer transform.
+* ``batch_size`` counts tuples (B), not frames (B * W) as ``SliceSampler``'s
+  does: the buffer's samples are macro-transitions.
 """
 
 from __future__ import annotations
@@ -36,44 +51,57 @@ from torchrl.data import (
     LazyTensorStorage,
     TensorDictReplayBuffer,
 )
-from torchrl.data.replay_buffers.samplers import Sampler
+from torchrl.data.replay_buffers.samplers import SliceSampler
 from torchrl.envs.transforms import Transform
 
 __all__ = ["HDPWindowSampler", "HDPWindows", "make_replay_buffer"]
 
 
-class HDPWindowSampler(Sampler):
-    """Sample anchors uniformly and return their clamped ``(B, W)`` frame indices.
+class HDPWindowSampler(SliceSampler):
+    """A ``SliceSampler`` of HDP windows: uniform anchors, ``(B, W)`` clamped frame indices.
 
     Args:
         episode_lengths: length of each episode, in storage order (episode ``e``
-            occupies ``[sum(len[:e]), sum(len[:e+1]))``).
+            occupies ``[sum(len[:e]), sum(len[:e+1]))``); ``None``: find the
+            episodes in the storage through ``traj_key``, as ``SliceSampler`` does.
 
     Keyword Args:
         T_o, T_p, T_r: observation, prediction and Q-learning horizons.
+        traj_key: the storage's episode-id entry (used when ``episode_lengths`` is None).
         seed: seed of the sampler's ``torch.Generator``.
+
+    ``sample(storage, B)`` returns the ``(B, W)`` frame indices of B anchors
+    drawn uniformly over all stored steps (see the module docstring for why
+    this is not ``SliceSampler.sample``).
 
     Example:
         >>> s = HDPWindowSampler([3, 4], T_o=2, T_p=3, T_r=1, seed=0)
         >>> idx, _ = s.sample(None, 5)
         >>> idx.shape
         torch.Size([5, 4])
+        >>> s.windows(torch.tensor([0, 3])).tolist()  # edges repeat the first frame
+        [[0, 0, 1, 2], [3, 3, 4, 5]]
     """
 
     def __init__(
-        self, episode_lengths: Sequence[int], *, T_o: int, T_p: int, T_r: int,
-        seed: int | None = None,
+        self, episode_lengths: Sequence[int] | None = None, *, T_o: int, T_p: int, T_r: int,
+        traj_key: NestedKey = "episode", seed: int | None = None,
     ) -> None:
-        lengths = torch.as_tensor(list(episode_lengths), dtype=torch.long)
-        if lengths.numel() == 0 or (lengths < 1).any():
-            raise ValueError(f"need at least one episode, all of length >= 1, got {lengths}")
         for name, v in (("T_o", T_o), ("T_p", T_p), ("T_r", T_r)):
             if int(v) != v or v < 1:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
-        self.ends = torch.cumsum(lengths, 0)
-        self.starts = self.ends - lengths
+        width = int(T_r) + max(int(T_o), int(T_p))
+        super().__init__(slice_len=width, traj_key=traj_key, strict_length=False)
+        self._fixed = episode_lengths is not None
+        self.ends = self.starts = None
+        if self._fixed:
+            lengths = torch.as_tensor(list(episode_lengths), dtype=torch.long)
+            if lengths.numel() == 0 or (lengths < 1).any():
+                raise ValueError(f"need at least one episode, all of length >= 1, got {lengths}")
+            self.ends = torch.cumsum(lengths, 0)
+            self.starts = self.ends - lengths
         self.T_o, self.T_p, self.T_r = int(T_o), int(T_p), int(T_r)
-        self.width = self.T_r + max(self.T_o, self.T_p)
+        self.width = width
         self.offsets = torch.arange(self.width) - (self.T_o - 1)
         self.generator = torch.Generator()
         self.generator.manual_seed(int(seed) if seed is not None else torch.seed())
@@ -88,13 +116,39 @@ class HDPWindowSampler(Sampler):
         lo, hi = self.starts[ep, None], self.ends[ep, None] - 1
         return torch.minimum(torch.maximum(anchors[:, None] + self.offsets, lo), hi)
 
+    def _episodes_from_storage(self, storage) -> None:
+        # SliceSampler's own episode discovery; episodes are contiguous in storage order
+        start, stop, lengths = self._get_stop_and_length(storage)
+        start = start[:, 0]
+        if (stop[:, 0] - start + 1 != lengths).any():
+            raise RuntimeError("HDPWindowSampler needs each episode stored contiguously "
+                               "(an episode wraps around the storage's end)")
+        order = torch.argsort(start)
+        self.starts, self.ends = start[order].long(), (start + lengths)[order].long()
+        if (self.starts[1:] != self.ends[:-1]).any() or self.starts[0] != 0:
+            raise RuntimeError("HDPWindowSampler needs the episodes to tile the storage")
+
     def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:
+        if self.ends is None:
+            if storage is None:
+                raise RuntimeError("HDPWindowSampler without episode_lengths needs a storage")
+            self._episodes_from_storage(storage)
         if storage is not None and len(storage) < self.n_steps:
             raise RuntimeError(
                 f"storage holds {len(storage)} steps, the sampler expects {self.n_steps}"
             )
         anchors = torch.randint(self.n_steps, (batch_size,), generator=self.generator)
         return self.windows(anchors), {}
+
+    def extend(self, index: torch.Tensor) -> None:
+        super().extend(index)
+        if not self._fixed:
+            self.ends = self.starts = None  # found again in the storage at the next sample
+
+    def add(self, index: torch.Tensor) -> None:
+        super().add(index)
+        if not self._fixed:
+            self.ends = self.starts = None
 
     def _empty(self) -> None:
         """Nothing to clear: the sampler keeps no per-sample state besides its generator."""
@@ -113,13 +167,20 @@ class HDPWindowSampler(Sampler):
 
         The boundaries come from the data this sampler was built on; restoring other ones
         would sample windows across episodes or never reach new ones, so they are an error.
+        A sampler that finds its episodes in the storage and has not looked yet adopts the
+        saved ones (found again after the next write).
         """
-        saved = torch.as_tensor(state_dict["ends"])
-        if not torch.equal(saved, self.ends):
-            lengths = torch.diff(saved, prepend=saved.new_zeros(1))
+        saved = state_dict["ends"]
+        saved = None if saved is None else torch.as_tensor(saved)
+        if self.ends is None:
+            self.ends = saved
+            self.starts = None if saved is None else torch.cat([saved.new_zeros(1), saved[:-1]])
+        elif saved is None or not torch.equal(saved, self.ends):
+            other = "no episodes" if saved is None else (
+                f"{saved.numel()} episodes, {int(saved[-1])} steps (lengths "
+                f"{torch.diff(saved, prepend=saved.new_zeros(1)).tolist()[:8]}...)")
             raise ValueError(
-                f"the saved sampler is of another dataset: {saved.numel()} episodes, "
-                f"{int(saved[-1])} steps (lengths {lengths.tolist()[:8]}...), this one has "
+                f"the saved sampler is of another dataset: {other}, this one has "
                 f"{self.ends.numel()} episodes, {self.n_steps} steps"
             )
         self.generator.set_state(state_dict["generator"])
@@ -129,7 +190,9 @@ class HDPWindows(Transform):
     """Slice sampled ``(B, W)`` frame windows into HDP tuples of batch ``(B,)``.
 
     Runs at sample time (``forward``); ``inv`` is the identity. See the module
-    docstring for the index arithmetic.
+    docstring for the index arithmetic. A flat ``(B * W,)`` batch (TorchRL's
+    ``SliceSampler`` with ``slice_len=W``, W = T_r + max(T_o, T_p)) is read as
+    B slices of W frames (outside the buffer: see the module docstring).
 
     Keyword Args:
         T_o, T_p, T_r: horizons.
@@ -164,9 +227,14 @@ class HDPWindows(Transform):
         return self._call(tensordict)
 
     def _call(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if tensordict.batch_dims != 2:
-            raise ValueError(f"HDPWindows expects a (B, W) window batch, got {tensordict.shape}")
         T_o, T_p, T_r = self.T_o, self.T_p, self.T_r
+        width = T_r + max(T_o, T_p)
+        if tensordict.batch_dims == 1 and tensordict.shape[0] % width == 0:
+            # a SliceSampler's flat (B * W,) slices of W consecutive frames
+            tensordict = tensordict.reshape(-1, width)
+        if tensordict.batch_dims != 2 or tensordict.shape[1] < width:
+            raise ValueError(f"HDPWindows expects a (B, W >= {width}) window batch or "
+                             f"(B * {width},) slices, got {tensordict.shape}")
         out = tensordict[:, T_o - 1].clone(recurse=False)  # anchor entries
         keys = tensordict.keys(include_nested=True, leaves_only=True)
         for key, horizon in [(k, T_o) for k in self.observation_keys] + [
