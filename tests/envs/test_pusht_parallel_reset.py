@@ -26,8 +26,12 @@ def test_reset_state_is_in_the_state_spec():
     env = PushTEnv(seed=0)
     assert "reset_state" in env.state_spec.keys()
     assert env.state_spec["reset_state"].shape == (5,)
-    # a reset returns NaN: "no state requested", so a carried value never forces a state
-    assert torch.isnan(env.reset()["reset_state"]).all()
+    # every output carries zeros, "no state requested" (the agent cannot be at (0, 0)), so a
+    # carried value never forces a state; episodes keep the same keys at every step
+    td = env.reset()
+    assert not td["reset_state"].any()
+    out = env.rollout(3)
+    assert not out["next", "reset_state"].any() and not out["reset_state"].any()
 
 
 @pytest.mark.parametrize("cls", [ParallelEnv, SerialEnv])

@@ -37,7 +37,8 @@ and the following resets seeds ``s + 1, s + 2, ...``. Seeded resets reproduce th
 evaluation's physical initial state (its draws applied in its order: position, then angle; see
 :func:`~torchrl_hdp.envs.pusht_sim.reference_pose`). A reset can instead be given a state, as the
 reference's ``reset_to_state``: a TensorDict entry ``"reset_state"`` (5,) =
-``[agent_x, agent_y, block_x, block_y, theta]`` (works through ``SerialEnv``/``ParallelEnv``), or
+``[agent_x, agent_y, block_x, block_y, theta]`` (in the state spec, so it works through
+``SerialEnv``/``ParallelEnv``; every output carries zeros there, meaning "none"), or
 ``env.reset(reset_state=...)`` on a single env; ``"reset_seed"`` (or ``reset_seed=``) picks a seed.
 How a given state is read is the env's ``reset_state_convention``: ``"pose"`` (default) puts the
 block exactly at the given pose, as an observation or a dataset records it (replaying data);
@@ -378,8 +379,9 @@ class PushTEnv(EnvBase):
             truncated=Categorical(2, shape=(1,), dtype=torch.bool),
             shape=(),
         )
-        # a reset input, so that batched envs (ParallelEnv's shared buffers) pass it on; the
-        # reset output holds NaN = "no state requested", which auto-resets carry harmlessly
+        # a reset input, so that batched envs (ParallelEnv's shared buffers) pass it on; every
+        # output holds zeros = "no state requested" (the agent cannot be at (0, 0)), which
+        # auto-resets carry harmlessly
         self.state_spec = Composite(reset_state=Unbounded(shape=(5,), dtype=f32), shape=())
 
     # ------------------------------------------------------------------ seeding / state
@@ -401,6 +403,7 @@ class PushTEnv(EnvBase):
         """Build the output TensorDict; ``extra = (reward, terminated, truncated)`` after a step."""
         f, bools, self._ep.last_contact = observation_arrays(self.sim, cov, extra)
         out = split_observation(f, bools, with_reward=extra is not None)
+        out["reset_state"] = torch.zeros(5)
         dev = self._ep.device
         if dev is not None and dev.type != "cpu":
             out = {k: v.to(dev) for k, v in out.items()}
@@ -414,8 +417,8 @@ class PushTEnv(EnvBase):
                 state = tensordict.get("reset_state")
             if seed is None and "reset_seed" in tensordict.keys():
                 seed = tensordict.get("reset_seed")
-        if state is not None and torch.isnan(torch.as_tensor(state)).all():
-            state = None  # the NaN a previous reset returned (see the state spec)
+        if state is not None and not torch.as_tensor(state).any():
+            state = None  # the zeros every output carries (see the state spec)
         if state is not None:
             state = given_reset_state(state, self.reset_state_convention)
             convention = self.reset_state_convention
@@ -428,9 +431,7 @@ class PushTEnv(EnvBase):
         self.sim.reset_to(state, convention)
         self._ep.step_count = 0
         self._ep.last_action = None
-        out = self._observe(self.sim.coverage())
-        out.set("reset_state", torch.full((5,), float("nan"), device=out.device))
-        return out
+        return self._observe(self.sim.coverage())
 
     def set_state(self, agent_pos: Sequence[float], block_pose: Sequence[float]) -> TensorDictBase:
         """Teleport the agent and the block (velocities zeroed) within the current episode.
