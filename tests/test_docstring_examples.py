@@ -28,6 +28,7 @@ MODULES = [
     "torchrl_hdp.train",
     "torchrl_hdp.eval.policy",
     "torchrl_hdp.eval.rollout",
+    "torchrl_hdp.trainers",
 ]
 
 

@@ -1,0 +1,101 @@
+"""An offline ``torchrl.trainers.Trainer`` run of 20 steps with what the library provides."""
+
+import math
+
+import pytest
+import torch
+from torchrl.objectives import SoftUpdate
+from torchrl.record.loggers import CSVLogger
+
+from torchrl_hdp import Actor, Critic, Guider
+from torchrl_hdp.data import Normaliser, PhasedContacts, make_replay_buffer
+from torchrl_hdp.objectives import HDPLoss
+from torchrl_hdp.objectives.ema import PowerEMA
+from torchrl_hdp.trainers import OfflineCollector, make_offline_trainer
+
+pytest.importorskip("pymunk")
+from torchrl_hdp.experts.pusht import PushTExpert  # noqa: E402
+
+
+def _copy(module: torch.nn.Module) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in module.parameters()]
+
+
+def _moved(before: list[torch.Tensor], module: torch.nn.Module) -> bool:
+    return all(not torch.equal(a, b) for a, b in zip(before, module.parameters()))
+
+
+def test_offline_collector_counts_rounds_and_resumes():
+    c = OfflineCollector(3)
+    it = iter(c)
+    next(it)
+    state = c.state_dict()
+    d = OfflineCollector(3)
+    d.load_state_dict(state)
+    # both continue after the first round, then are exhausted
+    assert len(list(d)) == 2 and len(list(c)) == 2 and len(list(c)) == 0
+    with pytest.raises(ValueError):
+        OfflineCollector(0)
+
+
+@pytest.mark.parametrize("steps_per_round", [1, 5])
+def test_torchrl_trainer_runs_20_offline_steps(tmp_path, steps_per_round):
+    torch.manual_seed(0)
+    expert = PushTExpert(seed=0)
+    keep = ("observation", "action", "fingers", "in_contact", "object_pose")
+    episodes = [expert.run_episode(seed=s, max_steps=30).select(*keep) for s in (0, 1)]
+    norm = Normaliser(n_fingers=1, contact_obs_dims=[18, 19]).fit(episodes)
+    labeller = PhasedContacts(T_r=4, R=10.0, tau_l=3.0, tau_r=math.radians(1), tau_f=7.5)
+    rb = make_replay_buffer(
+        episodes,
+        T_o=2,
+        T_p=8,
+        T_r=4,
+        batch_size=8,
+        storage="tensor",
+        seed=3,
+        transforms=[labeller, norm],
+    )
+    guider = Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=5)
+    actor = Actor(20, 2, 3, 2, 8, down_dims=(8, 16))
+    loss = HDPLoss(guider, actor, Critic(20, 2, 3, 2, 4, hidden_dims=(16,)), eta=1e-2)
+    critic = loss.critic_loss
+    # one parameter group per network: the paper's learning rates
+    optimizer = torch.optim.AdamW(
+        [
+            {"params": list(loss.guider_loss.parameters()), "lr": 1e-3},
+            {"params": list(critic.parameters()), "lr": 1e-3},
+            {"params": list(actor.parameters()), "lr": 1e-4},
+        ],
+        weight_decay=1e-6,
+        betas=(0.95, 0.999),
+    )
+    emas = [PowerEMA(guider), PowerEMA(actor)]
+    targets = {k: v.detach().clone() for k, v in critic.named_buffers() if "target" in k}
+    assert targets, "the critic loss keeps target parameters"
+    before = {"guider": _copy(guider), "actor": _copy(actor)}
+    logger = CSVLogger("hdp", log_dir=str(tmp_path))
+    trainer = make_offline_trainer(
+        loss,
+        rb,
+        optimizer,
+        total_steps=20,
+        steps_per_round=steps_per_round,
+        updaters=[SoftUpdate(critic, tau=0.005), *emas],
+        logger=logger,
+        log_interval=0,
+    )
+    trainer.train()
+    assert trainer._optim_count == 20
+    assert _moved(before["guider"], guider) and _moved(before["actor"], actor)
+    # SoftUpdate stepped after each optimiser step: the targets moved, but only a little
+    moved = {k: v for k, v in critic.named_buffers() if k in targets}
+    assert all(not torch.equal(moved[k], targets[k]) for k in targets)
+    # the EMAs were stepped after each optimiser step
+    assert [int(e.num_updates) for e in emas] == [20, 20]
+    # the loss entries were logged once per round, finite
+    scalars = tmp_path / "hdp" / "scalars"
+    for name in ("loss_guider", "loss_qvalue"):
+        rows = (scalars / f"{name}.csv").read_text().strip().splitlines()
+        assert len(rows) == 20 // steps_per_round, name
+        assert all(math.isfinite(float(r.split(",")[-1])) for r in rows)
