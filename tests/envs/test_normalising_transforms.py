@@ -85,6 +85,12 @@ def test_policy_multistep_on_a_normalised_env_rollout_carries_the_plan():
     assert ((env_action >= LO - 1e-3) & (env_action <= HI + 1e-3)).all()
 
 
+def test_the_buffer_normaliser_refuses_to_be_an_env_transform():
+    # it would normalise step outputs only, and send actions in [-1, 1] to the env
+    with pytest.raises(RuntimeError, match="env_transforms"):
+        TransformedEnv(PushTEnv(seed=0), _normaliser()).reset()
+
+
 def test_a_policy_on_a_raw_env_is_an_error_not_garbage():
     env = TransformedEnv(PushTEnv(seed=0), observation_history(T_O))
     with pytest.raises(RuntimeError, match="normalised"):

@@ -228,6 +228,12 @@ class Normaliser(Transform):
                 tensordict.set(k, self.denormalise_action(tensordict.get(k)))
         return tensordict
 
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
+        # only an env calls _reset: as an env transform this one would leave reset outputs and
+        # actions in raw units; env_transforms() is the env-side version
+        raise RuntimeError("Normaliser is the replay buffer's transform; in an env use "
+                           "TransformedEnv(env, normaliser.env_transforms())")
+
     def inv(self, tensordict: TensorDictBase) -> TensorDictBase:
         return tensordict
 
