@@ -6,6 +6,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.envs import ParallelEnv, SerialEnv
+from torchrl.envs.utils import check_env_specs
 
 pytest.importorskip("pymunk")
 from torchrl_hdp.envs.pusht import PushTEnv  # noqa: E402
@@ -25,6 +26,10 @@ def _single_reset(**kwargs) -> TensorDict:
 def test_reset_state_is_in_the_state_spec():
     env = PushTEnv(seed=0)
     assert "reset_state" in env.state_spec.keys()
+    for batched in (SerialEnv, ParallelEnv):  # specs and data agree, batched too
+        b = batched(2, functools.partial(PushTEnv, seed=0))
+        check_env_specs(b, seed=0)
+        b.close()
     assert env.state_spec["reset_state"].shape == (5,)
     # every output carries zeros, "no state requested" (the agent cannot be at (0, 0)), so a
     # carried value never forces a state; episodes keep the same keys at every step

@@ -381,8 +381,10 @@ class PushTEnv(EnvBase):
         )
         # a reset input, so that batched envs (ParallelEnv's shared buffers) pass it on; every
         # output holds zeros = "no state requested" (the agent cannot be at (0, 0)), which
-        # auto-resets carry harmlessly
+        # auto-resets carry harmlessly. Observed too, as TorchRL's own envs do with their state
+        # entries, so that SerialEnv/ParallelEnv outputs match their specs
         self.state_spec = Composite(reset_state=Unbounded(shape=(5,), dtype=f32), shape=())
+        self.observation_spec["reset_state"] = Unbounded(shape=(5,), dtype=f32)
 
     # ------------------------------------------------------------------ seeding / state
     @property

@@ -120,7 +120,9 @@ class BatchedPushTEnv(EnvBase):
         ]
         self.max_steps = int(max_steps)
         one = self.envs[0]
-        self.observation_spec = one.observation_spec.expand(n)
+        spec = one.observation_spec.clone()
+        del spec["reset_state"]  # read from the reset input here, never written
+        self.observation_spec = spec.expand(n)
         self.action_spec = one.action_spec.expand(n, *one.action_spec.shape)
         self.reward_spec = one.reward_spec.expand(n, *one.reward_spec.shape)
         self.done_spec = one.done_spec.expand(n)
