@@ -8,7 +8,7 @@ from torchrl.objectives import SoftUpdate
 from torchrl.record.loggers import CSVLogger
 
 from torchrl_hdp import Actor, Critic, Guider
-from torchrl_hdp.data import Normaliser, PhasedContacts, make_replay_buffer
+from torchrl_hdp.data import ActionNoise, Normaliser, PhasedContacts, make_replay_buffer
 from torchrl_hdp.objectives import HDPLoss
 from torchrl_hdp.objectives.ema import PowerEMA
 from torchrl_hdp.trainers import OfflineCollector, make_offline_trainer
@@ -38,14 +38,14 @@ def test_offline_collector_counts_rounds_and_resumes():
         OfflineCollector(0)
 
 
-@pytest.mark.parametrize("steps_per_round", [1, 5])
-def test_torchrl_trainer_runs_20_offline_steps(tmp_path, steps_per_round):
+def _setup():
     torch.manual_seed(0)
     expert = PushTExpert(seed=0)
     keep = ("observation", "action", "fingers", "in_contact", "object_pose")
     episodes = [expert.run_episode(seed=s, max_steps=30).select(*keep) for s in (0, 1)]
     norm = Normaliser(n_fingers=1, contact_obs_dims=[18, 19]).fit(episodes)
     labeller = PhasedContacts(T_r=4, R=10.0, tau_l=3.0, tau_r=math.radians(1), tau_f=7.5)
+    noise = ActionNoise(tau_n1=-0.02, tau_n2=0.02, seed=1)
     rb = make_replay_buffer(
         episodes,
         T_o=2,
@@ -54,26 +54,35 @@ def test_torchrl_trainer_runs_20_offline_steps(tmp_path, steps_per_round):
         batch_size=8,
         storage="tensor",
         seed=3,
-        transforms=[labeller, norm],
+        transforms=[labeller, norm, noise],
     )
     guider = Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=5)
     actor = Actor(20, 2, 3, 2, 8, down_dims=(8, 16))
     loss = HDPLoss(guider, actor, Critic(20, 2, 3, 2, 4, hidden_dims=(16,)), eta=1e-2)
-    critic = loss.critic_loss
     # one parameter group per network: the paper's learning rates
     optimizer = torch.optim.AdamW(
         [
             {"params": list(loss.guider_loss.parameters()), "lr": 1e-3},
-            {"params": list(critic.parameters()), "lr": 1e-3},
-            {"params": list(actor.parameters()), "lr": 1e-4},
+            {"params": list(loss.critic_loss.parameters()), "lr": 1e-3},
+            {"params": list(loss.actor_loss.parameters()), "lr": 1e-4},
         ],
         weight_decay=1e-6,
         betas=(0.95, 0.999),
     )
+    return rb, loss, optimizer, guider, actor
+
+
+def _targets(loss) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in loss.target_qvalue_network_params.items(True, True)}
+
+
+@pytest.mark.parametrize("steps_per_round", [1, 5])
+def test_torchrl_trainer_runs_20_offline_steps(tmp_path, steps_per_round):
+    rb, loss, optimizer, guider, actor = _setup()
+    critic = loss.critic_loss
     emas = [PowerEMA(guider), PowerEMA(actor)]
-    targets = {k: v.detach().clone() for k, v in critic.named_buffers() if "target" in k}
-    assert targets, "the critic loss keeps target parameters"
-    before = {"guider": _copy(guider), "actor": _copy(actor)}
+    targets = _targets(loss)
+    before = {n: _copy(m) for n, m in (("guider", guider), ("actor", actor), ("critic", critic))}
     logger = CSVLogger("hdp", log_dir=str(tmp_path))
     trainer = make_offline_trainer(
         loss,
@@ -81,21 +90,63 @@ def test_torchrl_trainer_runs_20_offline_steps(tmp_path, steps_per_round):
         optimizer,
         total_steps=20,
         steps_per_round=steps_per_round,
-        updaters=[SoftUpdate(critic, tau=0.005), *emas],
+        updaters=[SoftUpdate(loss, tau=0.005), *emas],
         logger=logger,
         log_interval=0,
     )
     trainer.train()
     assert trainer._optim_count == 20
-    assert _moved(before["guider"], guider) and _moved(before["actor"], actor)
-    # SoftUpdate stepped after each optimiser step: the targets moved, but only a little
-    moved = {k: v for k, v in critic.named_buffers() if k in targets}
-    assert all(not torch.equal(moved[k], targets[k]) for k in targets)
+    for name, module in (("guider", guider), ("actor", actor), ("critic", critic)):
+        assert _moved(before[name], module), name
+    # SoftUpdate stepped after each optimiser step: every target moved
+    after = _targets(loss)
+    assert all(not torch.equal(after[k], targets[k]) for k in targets)
     # the EMAs were stepped after each optimiser step
     assert [int(e.num_updates) for e in emas] == [20, 20]
     # the loss entries were logged once per round, finite
     scalars = tmp_path / "hdp" / "scalars"
-    for name in ("loss_guider", "loss_qvalue"):
+    for name in ("loss_guider", "loss_qvalue", "loss_actor_bc"):
         rows = (scalars / f"{name}.csv").read_text().strip().splitlines()
         assert len(rows) == 20 // steps_per_round, name
         assert all(math.isfinite(float(r.split(",")[-1])) for r in rows)
+
+
+def test_the_papers_schedule_is_two_runs_with_parts():
+    rb, loss, optimizer, guider, actor = _setup()
+    critic = loss.critic_loss
+    start = {n: _copy(m) for n, m in (("guider", guider), ("actor", actor), ("critic", critic))}
+    updater = SoftUpdate(loss, tau=0.005)
+    make_offline_trainer(
+        loss, rb, optimizer, total_steps=10, parts=("guider", "critic"), updaters=[updater]
+    ).train()
+    # Guider + Critic trained, the Actor untouched
+    assert _moved(start["guider"], guider) and _moved(start["critic"], critic)
+    assert all(torch.equal(a, b) for a, b in zip(start["actor"], actor.parameters()))
+    mid = {n: _copy(m) for n, m in (("guider", guider), ("critic", critic))}
+    make_offline_trainer(loss, rb, optimizer, total_steps=10, parts=("actor",)).train()
+    # then the Actor against the frozen Critic; the Guider and the Critic untouched
+    assert _moved(start["actor"], actor)
+    for name, module in (("guider", guider), ("critic", critic)):
+        assert all(torch.equal(a, b) for a, b in zip(mid[name], module.parameters())), name
+
+
+def test_the_readme_snippet_runs():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text[text.index("### In TorchRL's own `torchrl.trainers.Trainer`") :]
+    start = section.index("```python\n") + len("```python\n")
+    code = section[start : section.index("\n```", start)]
+    assert code.count("total_steps=1000") == 2
+    rb, loss, _, guider, actor = _setup()
+    scope = {
+        "torch": torch,
+        "SoftUpdate": SoftUpdate,
+        "rb": rb,
+        "loss": loss,
+        "guider": guider,
+        "actor": actor,
+        "adamw": {"betas": (0.95, 0.999), "weight_decay": 1e-6},
+    }
+    exec(compile(code.replace("total_steps=1000", "total_steps=3"), "README.md", "exec"), scope)
+    assert int(scope["ema_guider"].num_updates) == 3 and int(scope["ema_actor"].num_updates) == 3

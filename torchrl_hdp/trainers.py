@@ -8,10 +8,10 @@ batch per round and counts it as one frame), and :func:`make_offline_trainer`
 wires TorchRL's own hooks: ``ReplayBufferTrainer.sample`` (each step's batch,
 and ``td_error`` priorities after the loss when the sampler is prioritized),
 the optimiser over every ``loss_*`` entry, and the target / EMA updaters after
-each optimiser step. It trains the three parts jointly on each batch (the
-recipes' ``schedule="joint"``); :class:`~torchrl_hdp.train.Trainer` is the
-recipes' loop (the paper's sequential schedule, checkpoints, resume, cosine
-warm-up).
+each optimiser step. ``parts`` selects the parts of ``HDPLoss`` a run trains,
+so the paper's schedule (Guider + Critic first, then the Actor against the
+frozen Critic) is two runs; :class:`~torchrl_hdp.train.Trainer` is the
+recipes' loop (the same step, plus checkpoints, resume, cosine warm-up).
 """
 
 from __future__ import annotations
@@ -27,6 +27,18 @@ from torchrl.record.loggers import Logger
 from torchrl.trainers import ReplayBufferTrainer, Trainer
 
 __all__ = ["OfflineCollector", "make_offline_trainer"]
+
+
+class _Parts(nn.Module):
+    """``loss(batch, parts=parts)`` as a module (the Trainer saves its loss's state_dict)."""
+
+    def __init__(self, loss: nn.Module, parts: tuple[str, ...]) -> None:
+        super().__init__()
+        self.loss = loss
+        self.parts = parts
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self.loss(tensordict, parts=self.parts)
 
 
 class OfflineCollector:
@@ -83,6 +95,7 @@ def make_offline_trainer(
     *,
     total_steps: int,
     steps_per_round: int = 1,
+    parts: Sequence[str] | None = None,
     updaters: Sequence[Any] = (),
     logger: Logger | None = None,
     log_interval: int = 100,
@@ -100,6 +113,8 @@ def make_offline_trainer(
     each network's gradient to its own objective), then steps each of
     ``updaters`` (``SoftUpdate`` of the critic targets, the ``PowerEMA`` of
     the inference weights: anything with ``.step()``, or a callable).
+    ``parts`` (e.g. ``("guider", "critic")`` then ``("actor",)``) is passed to
+    ``HDPLoss``: only those parts run and train.
     ``logger`` gets the mean of each loss entry every ``log_interval`` steps.
 
     Example:
@@ -116,8 +131,7 @@ def make_offline_trainer(
         ...     "next": {"observation": torch.randn(B, 2, 5),
         ...              "objective_contact": torch.randn(B, 3),
         ...              "action": torch.rand(B, 8, 2) * 2 - 1, "reward": torch.zeros(B, 1),
-        ...              "done": torch.zeros(B, 1, dtype=torch.bool),
-        ...              "terminated": torch.zeros(B, 1, dtype=torch.bool)}}, [B])
+        ...              "reached": torch.zeros(B, 1, dtype=torch.bool)}}, [B])
         >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(B), batch_size=4)
         >>> _ = rb.extend(data)
         >>> loss = HDPLoss(Guider(5, 3, hidden_dims=(16,), num_diffusion_steps=4),
@@ -125,7 +139,7 @@ def make_offline_trainer(
         ...                Critic(5, 2, 3, T_r=4, hidden_dims=(16,)))
         >>> trainer = make_offline_trainer(
         ...     loss, rb, torch.optim.AdamW(loss.parameters(), lr=1e-4), total_steps=3,
-        ...     updaters=[SoftUpdate(loss.critic_loss, tau=0.005)])
+        ...     updaters=[SoftUpdate(loss, tau=0.005)])
         >>> trainer.train()
         >>> trainer._optim_count
         3
@@ -145,7 +159,7 @@ def make_offline_trainer(
             total_frames=n_rounds,
             frame_skip=1,
             optim_steps_per_batch=int(steps_per_round),
-            loss_module=loss,
+            loss_module=loss if parts is None else _Parts(loss, tuple(parts)),
             optimizer=optimizer,
             logger=logger,
             clip_grad_norm=clip_norm is not None,
