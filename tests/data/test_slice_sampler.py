@@ -103,3 +103,15 @@ def test_make_replay_buffer_sampler_state_round_trip():
     first = rb.sample()["observation"]
     rb.sampler.load_state_dict(state)
     torch.testing.assert_close(rb.sample()["observation"], first)
+
+
+def test_state_of_a_sampler_that_finds_its_episodes():
+    found = HDPWindowSampler(T_o=T_O, T_p=T_P, T_r=T_R, seed=0)
+    _buffer(found, 4, HDPWindows(T_o=T_O, T_p=T_P, T_r=T_R)).sample()
+    state = found.state_dict()
+    fresh = HDPWindowSampler(T_o=T_O, T_p=T_P, T_r=T_R, seed=5)
+    fresh.load_state_dict(state)  # not looked yet: adopts the saved boundaries
+    assert fresh.ends.tolist() == [3, 8] and fresh.starts.tolist() == [0, 3]
+    torch.testing.assert_close(fresh.sample(None, 4)[0], found.sample(None, 4)[0])
+    with pytest.raises(ValueError, match="another dataset"):
+        HDPWindowSampler([8], T_o=T_O, T_p=T_P, T_r=T_R).load_state_dict(state)
