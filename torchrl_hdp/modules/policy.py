@@ -8,6 +8,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.modules.tensordict_module.actors import MultiStepActorWrapper
 
+from ..data.normaliser import NORMALISED_KEY
 from ._checks import check_trailing
 from .actor import Actor
 from .guider import Guider
@@ -56,32 +57,114 @@ def round_contact(contact: torch.Tensor, n_fingers: int | None = None) -> torch.
 
 
 class ChunkExecutor(MultiStepActorWrapper):
-    """TorchRL's ``MultiStepActorWrapper`` that also accepts an unbatched TensorDict.
+    """TorchRL's ``MultiStepActorWrapper`` whose rollouts carry the plan in force.
 
-    TorchRL 0.14.1 filters the input with a boolean mask, which gives an
-    unbatched (``batch_size=[]``) TensorDict a batch of one and then rejects
-    its own chunk; here such inputs run with a leading batch of one and the
-    results are written back without it.
+    TorchRL writes back only the action chunk; here every planner output
+    listed in ``plan_keys`` (default: the planner's ``out_keys`` other than the
+    chunk — for :class:`HDPPolicy` ``action_plan``, ``guider_contact``,
+    ``objective_contact``) is written on every step: rows that re-plan get the
+    fresh value, the others keep the value carried from their previous step,
+    the way the chunk itself is carried. ``replanned`` (*batch, 1) marks the
+    steps where a row made a fresh plan (after an env's auto-reset too). A
+    ``prompt`` is the policy's input and stays in the step's TensorDict as
+    given; ``objective_contact`` is the contact the plan used.
+
+    With ``required_key`` (``HDPPolicy.multistep()``: ``normalised``, which
+    :meth:`~torchrl_hdp.data.Normaliser.env_transforms` writes), a TensorDict
+    without that entry set is an error: the planner works in the normalised
+    space, and raw env units in and out would be garbage.
+
+    An unbatched (``batch_size=[]``) TensorDict runs with a leading batch of one
+    (TorchRL 0.14.1's boolean mask would reject its own chunk) and the results
+    are written back without it.
 
     Example:
         >>> from tensordict import TensorDict
         >>> from torchrl_hdp import Actor, Guider, HDPPolicy
         >>> guider = Guider(20, 3, hidden_dims=(32,), num_diffusion_steps=5)
         >>> planner = HDPPolicy(guider, Actor(20, 2, 3, down_dims=(32, 64)), T_a=4)
-        >>> td = TensorDict({"observation": torch.randn(2, 20),
-        ...                  "is_init": torch.ones(1, dtype=torch.bool)})
-        >>> planner.multistep()(td)["action"].shape
-        torch.Size([2])
+        >>> flag = torch.ones(1, dtype=torch.bool)
+        >>> td = TensorDict(observation=torch.randn(2, 20), normalised=flag, is_init=flag)
+        >>> out = planner.multistep()(td)
+        >>> out["action"].shape, out["action_plan"].shape, out["replanned"].tolist()
+        (torch.Size([2]), torch.Size([16, 2]), [True])
     """
 
+    def __init__(
+        self,
+        actor: TensorDictModuleBase,
+        n_steps: int | None = None,
+        *,
+        plan_keys: list[NestedKey] | None = None,
+        replanned_key: NestedKey = "replanned",
+        required_key: NestedKey | None = None,
+        **kwargs,
+    ) -> None:
+        super().__init__(actor, n_steps, **kwargs)
+        self.required_key = required_key
+        if plan_keys is None:
+            chunk = set(self.chunk_keys) | set(self.action_keys)
+            plan_keys = [k for k in actor.out_keys if k not in chunk]
+        self.plan_keys = list(plan_keys)
+        self.replanned_key = replanned_key
+
+    @property
+    def out_keys(self) -> list[NestedKey]:
+        keys = list(super().out_keys)
+        return keys + [k for k in [*self.plan_keys, self.replanned_key] if k not in keys]
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.required_key is not None:
+            flag = tensordict.get(self.required_key, None)
+            if flag is None or not bool(flag.all()):
+                raise RuntimeError(
+                    f"this policy plans in the normalised space but the TensorDict has no "
+                    f"{self.required_key!r} = True entry: the env is in raw units. Wrap it in "
+                    f"TransformedEnv(env, Compose(normaliser.env_transforms(), "
+                    f"observation_history(T_o))), or use EnvPolicy(planner, normaliser), or "
+                    f"multistep(require_normalised=False) if the env already speaks the "
+                    f"normalised units"
+                )
         if tensordict.batch_dims:
-            return super().forward(tensordict)
-        batched = super().forward(tensordict.unsqueeze(0).to_tensordict())
+            return self._forward_batched(tensordict)
+        batched = self._forward_batched(tensordict.unsqueeze(0).to_tensordict())
         for key, value in batched.items(True, True):
             if key == self.init_key:
                 continue
             tensordict.set(key, value.squeeze(0))
+        return tensordict
+
+    def _forward_batched(self, tensordict: TensorDictBase) -> TensorDictBase:
+        outputs: list[TensorDictBase] = []
+        handle = self.actor.register_forward_hook(lambda _m, _a, out: outputs.append(out))
+        try:
+            tensordict = super().forward(tensordict)
+        finally:
+            handle.remove()
+        shape = tensordict.shape
+        # TorchRL resets the counter of the rows it re-plans, then counts this step
+        fresh = (tensordict.get(self.counter_key) == 1).reshape(shape)
+        tensordict.set(self.replanned_key, fresh.reshape(*shape, 1))
+        if not outputs:
+            return tensordict
+        out = outputs[-1]
+        for key in self.plan_keys:
+            value = out.get(key, None)
+            if value is None:
+                continue
+            value = value.reshape(-1, *value.shape[out.batch_dims:])
+            if value.shape[0] != int(fresh.sum()):
+                raise RuntimeError(f"ChunkExecutor: the planner returned {value.shape[0]} rows "
+                                   f"of {key!r} but {int(fresh.sum())} rows re-planned")
+            full = tensordict.get(key, None)
+            if full is None or full.shape != (*shape, *value.shape[1:]):
+                fill = float("nan") if value.is_floating_point() else 0
+                full = torch.full((*shape, *value.shape[1:]), fill, dtype=value.dtype,
+                                  device=value.device)
+            else:
+                full = full.clone()
+            full[fresh] = value.to(full.device)
+            tensordict.set(key, full)
         return tensordict
 
 
@@ -105,7 +188,9 @@ class HDPPolicy(TensorDictModuleBase):
     :class:`~torchrl.modules.MultiStepActorWrapper`: it plans once every T_a
     steps and feeds ``action`` one step at a time (the env needs an
     ``InitTracker`` transform, and a ``CatFrames(T_o, dim=-2)`` on the
-    observation keys for the history). Use the EMA weights for inference.
+    observation keys for the history); every step of the rollout carries the
+    plan in force (``action_plan``, ``guider_contact``, ``objective_contact``,
+    ``replanned``). Use the EMA weights for inference.
 
     Example:
         >>> from tensordict import TensorDict
@@ -185,9 +270,14 @@ class HDPPolicy(TensorDictModuleBase):
         return tensordict
 
     def multistep(
-        self, action_key: NestedKey = "action", init_key: NestedKey = "is_init"
+        self, action_key: NestedKey = "action", init_key: NestedKey = "is_init", *,
+        require_normalised: bool = True,
     ) -> ChunkExecutor:
         """This planner inside TorchRL's receding-horizon executor (T_a actions per plan).
+
+        The env must normalise (``TransformedEnv(env, Compose(normaliser.env_transforms(),
+        observation_history(T_o)))``): a TensorDict without the ``normalised``
+        entry is an error unless ``require_normalised=False``.
 
         >>> guider = Guider(20, 3, hidden_dims=(32,), num_diffusion_steps=5)
         >>> policy = HDPPolicy(guider, Actor(20, 2, 3, down_dims=(32, 64)), T_a=4)
@@ -196,7 +286,7 @@ class HDPPolicy(TensorDictModuleBase):
         """
         return ChunkExecutor(
             self, n_steps=self.T_a, action_keys=[action_key], chunk_keys=[self.chunk_key],
-            init_key=init_key,
+            init_key=init_key, required_key=NORMALISED_KEY if require_normalised else None,
         )
 
 
