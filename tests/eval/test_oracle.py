@@ -57,6 +57,18 @@ def test_the_oracle_plans_once_per_chunk():
     assert len(oracle.contacts) == 3  # plans at steps 0, 4 and 8 (T_a = 4)
 
 
+def test_every_step_of_a_rollout_carries_the_oracle_contact_in_force():
+    oracle = PushTOracle(EnvPolicy(_planner(), None), n_candidates=16)
+    env = TransformedEnv(PushTEnv(), observation_history(2))
+    start = env.reset(reset_state=[60.0, 60.0, 256.0, 280.0, 0.7])
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        td = env.rollout(9, oracle.multistep(), auto_reset=False, tensordict=start)
+    for step in range(9):  # the plan of step 4k holds for steps 4k .. 4k + 3
+        expected = torch.tensor(oracle.contacts[step // 4])
+        torch.testing.assert_close(td["objective_contact"][step], expected)
+    assert not torch.allclose(td["guider_contact"][0], td["objective_contact"][0])
+
+
 def test_a_planner_without_a_guider_is_refused():
     with pytest.raises(ValueError, match="Guider"):
         PushTOracle(EnvPolicy(_planner(with_guider=False), None))
