@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from physics_helpers import at_least as _at_least  # noqa: E402
 
 from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.envs.pusht_sim import GOAL_POSE, PushTSim
@@ -51,22 +52,6 @@ class _StartAt(PushTEnv):
     def reset(self, tensordict=None, **kwargs):
         kwargs.setdefault("reset_state", self._start)
         return super().reset(tensordict, **kwargs)
-
-
-def _at_least(k: int, cases, check) -> None:
-    """Run ``check(case)`` (one episode's assertions) over ``cases`` until ``k`` have passed;
-    fail if fewer do. Stops at the ``k``-th pass: no slower than ``k`` cases where all pass."""
-    passed, failed = 0, []
-    for case in cases:
-        try:
-            check(case)
-        except AssertionError as e:
-            failed.append(f"case {case!r}: {e}")
-            continue
-        passed += 1
-        if passed >= k:
-            return
-    pytest.fail(f"{passed} of {len(cases)} cases passed, {k} needed:\n" + "\n".join(failed))
 
 
 def test_constructed_start_is_the_reset_state() -> None:

@@ -17,6 +17,8 @@ import pytest
 
 pytest.importorskip("robosuite")
 
+from physics_helpers import at_least as _at_least  # noqa: E402
+
 from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset  # noqa: E402
 from torchrl_hdp.experts.robosuite import (  # noqa: E402
     MISOPERATIONS,
@@ -41,22 +43,6 @@ def _recipe():
 @pytest.fixture(scope="module")
 def lift_env():
     return make_robosuite("lift", seed=0, horizon=500)
-
-
-def _at_least(k: int, cases, check) -> None:
-    """Run ``check(case)`` (one episode's assertions) over ``cases`` until ``k`` have passed;
-    fail if fewer do. Stops at the ``k``-th pass: no slower than ``k`` cases where all pass."""
-    passed, failed = 0, []
-    for case in cases:
-        try:
-            check(case)
-        except AssertionError as e:
-            failed.append(f"case {case!r}: {e}")
-            continue
-        passed += 1
-        if passed >= k:
-            return
-    pytest.fail(f"{passed} of {len(cases)} cases passed, {k} needed:\n" + "\n".join(failed))
 
 
 def _rollout(env, expert: RobosuiteExpert, seed: int, max_steps: int):

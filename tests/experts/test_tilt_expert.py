@@ -23,6 +23,8 @@ import pytest
 pytest.importorskip("robosuite")
 mujoco = pytest.importorskip("mujoco")
 
+from physics_helpers import at_least as _at_least  # noqa: E402
+
 from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset  # noqa: E402
 from torchrl_hdp.experts import tilt as tilt_expert  # noqa: E402
 from torchrl_hdp.experts.tilt import (  # noqa: E402
@@ -37,26 +39,6 @@ from torchrl_hdp.experts.tilt import (  # noqa: E402
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::DeprecationWarning")
 
 WALL_FACE_Y, TABLE_TOP = 0.30, 0.8
-
-
-def _at_least(k: int, cases, check) -> None:
-    """Run ``check(case)`` (one scenario's assertions) over ``cases`` until ``k`` have passed.
-
-    The rate form of a physics test: a case that goes another way on another CPU is tolerated
-    (``cases`` holds more than ``k``, each measured to pass here), a broken behaviour fails them
-    all. It stops at the ``k``-th pass, so it costs no more than ``k`` cases where all pass.
-    """
-    passed, failed = 0, []
-    for case in cases:
-        try:
-            check(case)
-        except AssertionError as e:
-            failed.append(f"case {case!r}: {e}")
-            continue
-        passed += 1
-        if passed >= k:
-            return
-    pytest.fail(f"{passed} of {len(cases)} cases passed, {k} needed:\n" + "\n".join(failed))
 
 
 def _place_box(env, half: np.ndarray, x: float, gap: float) -> None:
