@@ -7,8 +7,10 @@ Usage::
 
 Each ``RUN`` is a ``recipes/pusht.py`` HDP run (``config.yaml`` + ``last.pt``; EMA weights). The
 gap between the two scores is what the Guider's contacts cost; the oracle's score is the upper
-bound of the hand-off. Raw results go to ``outputs/bench_oracle/*.json``, the table to
-``benchmarks/results/oracle.md`` (rebuilt from every raw result present).
+bound of the hand-off. The same checkpoint is also scored with the Guider's sample handed over
+raw (``round_contacts=False``): what the authors' rounding and masking change. Raw results go to
+``outputs/bench_oracle/*.json``, the table to ``benchmarks/results/oracle.md`` (rebuilt from
+every raw result present).
 """
 
 from __future__ import annotations
@@ -40,9 +42,11 @@ def score(run: Path, n_seeds: int, seed: int) -> dict:
     t = cfg["task"]
     seeds = test_seeds(n_seeds)
     out = {"run": str(run), "seeds": seeds}
-    for name in ("guider", "oracle"):
+    for name in ("guider", "raw", "oracle"):
         torch.manual_seed(seed)
-        actor = (policy if name == "guider" else PushTOracle(policy, seed=seed)).multistep()
+        # raw: the Guider's sample handed over as sampled (no rounding, no masking)
+        policy.planner.round_contacts = name != "raw"
+        actor = (PushTOracle(policy, seed=seed) if name == "oracle" else policy).multistep()
         t0 = time.perf_counter()
         res = evaluate(actor, lambda s: PushTEnv(seed=s, max_steps=t["max_steps"]), seeds,
                        T_o=t["T_o"], max_steps=t["max_steps"], num_envs=10)
@@ -55,16 +59,21 @@ def score(run: Path, n_seeds: int, seed: int) -> dict:
 def report() -> str:
     rows = [json.loads(p.read_text()) for p in sorted(RAW.glob("*.json"))]
     md = header("Oracle contacts (Push-T)")
-    md += ("| run | test seeds | Guider | oracle | oracle − Guider (± s.e.) | sign test p |\n"
-           "|---|---|---|---|---|---|\n")
-    for r in rows:
-        c = paired_comparison([r["oracle"]], [r["guider"]])
-        md += (f"| {r['run']} | {len(r['seeds'])} | {c['mean_b']:.3f} | {c['mean_a']:.3f} | "
-               f"{c['mean_diff']:+.3f} ± {c['se']:.3f} | {c['sign_p']:.3g} |\n")
+    md += ("*Guider*: the Guider's sample rounded and masked (the authors' hand-off, the "
+           "default); *raw*: handed over as sampled; *oracle*: the demonstrator's next contact.\n\n"
+           "| run | test seeds | Guider | raw | oracle | oracle − Guider (± s.e., sign p) | "
+           "Guider − raw (± s.e., sign p) |\n|---|---|---|---|---|---|---|\n")
+    groups = [(r["run"], [r]) for r in rows]
     if len(rows) > 1:
-        c = paired_comparison([r["oracle"] for r in rows], [r["guider"] for r in rows])
-        md += (f"| pooled ({len(rows)} runs) | {c['n']} pairs | {c['mean_b']:.3f} | "
-               f"{c['mean_a']:.3f} | {c['mean_diff']:+.3f} ± {c['se']:.3f} | {c['sign_p']:.3g} |\n")
+        groups.append((f"pooled ({len(rows)} runs)", rows))
+    for name, rs in groups:
+        if not all("raw" in r for r in rs):
+            continue
+        o = paired_comparison([r["oracle"] for r in rs], [r["guider"] for r in rs])
+        g = paired_comparison([r["guider"] for r in rs], [r["raw"] for r in rs])
+        md += (f"| {name} | {o['n']} | {o['mean_b']:.3f} | {g['mean_b']:.3f} | {o['mean_a']:.3f} "
+               f"| {o['mean_diff']:+.3f} ± {o['se']:.3f}, {o['sign_p']:.3g} | "
+               f"{g['mean_diff']:+.3f} ± {g['se']:.3f}, {g['sign_p']:.3g} |\n")
     return md
 
 

@@ -39,6 +39,7 @@ ARMS: dict[str, tuple[str, list[str]]] = {
     "pusht_hdp_eta0": ("pusht.py", ["loss.eta=0"]),
     "pusht_hdp_nearest": ("pusht.py", ["task.contact_scheme=nearest"]),
     "pusht_hdp_distance": ("pusht.py", ["task.contact_sensing=distance"]),
+    "pusht_hdp_paper_noise": ("pusht.py", ["loss.noise=paper"]),
     "can_hdp": ("robomimic.py", ["task.name=can", "data.dataset=ph", "data.n_demos=100",
                                  "train.eval_every=800"]),
     "can_dp": ("robomimic.py", ["task.name=can", "data.dataset=ph", "data.n_demos=100",
@@ -46,7 +47,8 @@ ARMS: dict[str, tuple[str, list[str]]] = {
 }
 #: the paired comparisons of the report: (A, B)
 PAIRS = [("pusht_hdp", "pusht_dp"), ("can_hdp", "can_dp"), ("pusht_hdp_eta0", "pusht_hdp"),
-         ("pusht_hdp_nearest", "pusht_hdp"), ("pusht_hdp_distance", "pusht_hdp")]
+         ("pusht_hdp_nearest", "pusht_hdp"), ("pusht_hdp_distance", "pusht_hdp"),
+         ("pusht_hdp_paper_noise", "pusht_hdp")]
 
 
 def command(arm: str, seed: int) -> list[str]:
