@@ -4,10 +4,13 @@ Usage::
 
     python benchmarks/study.py list                   # the arms and their commands
     OMP_NUM_THREADS=1 python benchmarks/study.py run pusht_dp   # one arm, all its seeds
+    python benchmarks/study.py keep pusht_dp          # commit-able copies of finished runs
     python benchmarks/study.py report                 # benchmarks/results/study.md + plot
 
 Each arm is a recipe run per training seed under ``outputs/study/<arm>_seed<k>`` (re-running a
-command resumes from its ``last.pt``; a finished seed is only re-evaluated). The protocol is the
+command resumes from its ``last.pt``); a finished run's ``eval.json`` and ``config.yaml`` are
+copied to ``benchmarks/results/study_runs/`` (committed: ``outputs/`` does not outlive the
+machine), and ``run`` skips the seeds kept there. The protocol is the
 paper's: 50-seed evaluations at 10 checkpoints of the Actor's training (max and mean of the
 last 10) and a final 50-seed evaluation, whose per-test-seed scores are compared paired
 (HDP seed k against Diffusion Policy seed k on the same test seeds, pooled over k):
@@ -26,10 +29,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from benchmarks.common import header, write_result  # noqa: E402
+from torchrl_hdp._io import atomic_path  # noqa: E402
 from torchrl_hdp.eval import protocol_summary  # noqa: E402
 from torchrl_hdp.eval.stats import paired_comparison  # noqa: E402
 
 OUT = ROOT / "outputs" / "study"
+#: finished runs' eval.json + config.yaml, committed: outputs/ does not outlive a machine
+KEPT = ROOT / "benchmarks" / "results" / "study_runs"
 SEEDS = (0, 1, 2)
 DP = ["model.use_guider=false", "loss.eta=0"]
 #: arm -> (recipe, overrides); the Push-T `cpu` preset evaluates 50 seeds every 1300 Actor steps
@@ -62,26 +68,46 @@ def run(arm: str, seeds: list[int]) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
     for seed in seeds:
+        if (KEPT / f"{arm}_seed{seed}" / "eval.json").exists():
+            print(f"{arm} seed {seed}: done ({KEPT / f'{arm}_seed{seed}'})", flush=True)
+            continue
         cmd = command(arm, seed)
         print(" ".join(cmd[1:]), flush=True)
         subprocess.run(cmd, check=True, cwd=ROOT, env=env)
+        keep(arm, seed)
+
+
+def keep(arm: str, seed: int) -> Path:
+    """Copy a finished run's eval.json and config.yaml under ``KEPT`` (atomically)."""
+    src, dst = OUT / f"{arm}_seed{seed}", KEPT / f"{arm}_seed{seed}"
+    dst.mkdir(parents=True, exist_ok=True)
+    for name in ("config.yaml", "eval.json"):
+        with atomic_path(dst / name) as tmp:
+            tmp.write_bytes((src / name).read_bytes())
+    return dst
 
 
 def load(arm: str) -> list[dict]:
     """The finished runs of ``arm`` (their eval.json), in seed order."""
     runs = []
     for seed in SEEDS:
-        path = OUT / f"{arm}_seed{seed}" / "eval.json"
+        path = run_dir(arm, seed) / "eval.json"
         if path.exists():
             runs.append({"seed": seed, **json.loads(path.read_text())})
     return runs
+
+
+def run_dir(arm: str, seed: int) -> Path:
+    """Where a finished run's eval.json and config.yaml are: the kept copy, else outputs/."""
+    kept = KEPT / f"{arm}_seed{seed}"
+    return kept if (kept / "eval.json").exists() else OUT / f"{arm}_seed{seed}"
 
 
 def pretrain_steps(arm: str, seed: int) -> int:
     """The Guider + Critic steps before the Actor's of a run (none without Guider and Critic)."""
     from omegaconf import OmegaConf
 
-    cfg = OmegaConf.load(OUT / f"{arm}_seed{seed}" / "config.yaml")
+    cfg = OmegaConf.load(run_dir(arm, seed) / "config.yaml")
     trains_first = cfg.model.use_guider or cfg.loss.eta > 0
     return int(cfg.train.pretrain_steps) if trains_first and cfg.train.schedule == "sequential" \
         else 0
@@ -128,6 +154,9 @@ def report(plot: bool = True) -> str:
         md += (f"| {a} | {b} | {len(common)} | {c['n']} | {c['mean_a']:.3f} | {c['mean_b']:.3f} "
                f"| {c['mean_diff']:+.3f} ± {c['se']:.3f} | {per} | {c['wins']} / {c['ties']} / "
                f"{c['losses']} | {c['sign_p']:.3g} |\n")
+    notes = ROOT / "benchmarks" / "results" / "study_notes.md"
+    if notes.exists():  # what the numbers alone do not say: which code ran, what is missing
+        md += "\n" + notes.read_text()
     if plot:
         path = plot_curves()
         if path is not None:
@@ -182,6 +211,9 @@ def main(argv: list[str] | None = None) -> None:
     p_run = sub.add_parser("run")
     p_run.add_argument("arm", choices=sorted(ARMS))
     p_run.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
+    p_keep = sub.add_parser("keep", help="copy finished runs of outputs/study under KEPT")
+    p_keep.add_argument("arm", choices=sorted(ARMS))
+    p_keep.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
     sub.add_parser("report")
     args = parser.parse_args(argv)
     if args.cmd == "list":
@@ -190,6 +222,10 @@ def main(argv: list[str] | None = None) -> None:
                 "train.seed=0", "train.seed=K").replace("_seed0", "_seedK"))
     elif args.cmd == "run":
         run(args.arm, args.seeds)
+    elif args.cmd == "keep":
+        for seed in args.seeds:
+            if (OUT / f"{args.arm}_seed{seed}" / "eval.json").exists():
+                print(keep(args.arm, seed))
     else:
         md = report()
         print(md)
