@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--fps", type=int, default=10)
     parser.add_argument("--max-steps", type=int, default=None)
     args = parser.parse_args(argv)
-    from torchrl_hdp.envs.pusht_prompt_window import PushTPromptWindow
+    from torchrl_hdp.apps.pusht_prompt_window import PushTPromptWindow
 
     policy, cfg = load_policy(args.ckpt_dir)
     t = cfg["task"]

@@ -7,7 +7,7 @@
 Every stored MuJoCo state is set in robosuite and read back: fingertip pads, per-finger contacts
 and contact points, the object pose, the 13-D proprioception; delta actions become the absolute
 world-frame targets robosuite's OSC_POSE aims at
-(:mod:`torchrl_hdp.envs.robomimic_replay`). The task and the action type come from the file's
+(:mod:`torchrl_hdp.apps.robomimic_convert`). The task and the action type come from the file's
 ``env_args`` unless given. Resumable: demos already written are skipped.
 """
 
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import argparse
 
-from torchrl_hdp.envs.robomimic_replay import convert_robomimic_hdf5
+from torchrl_hdp.apps.robomimic_convert import convert_robomimic_hdf5
 
 
 def main(argv: list[str] | None = None) -> dict:

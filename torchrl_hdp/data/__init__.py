@@ -11,6 +11,7 @@ from .importers import (
     import_diffusion_policy_zarr,
     import_robomimic_hdf5,
     pusht_observation,
+    robomimic_demo_names,
 )
 from .normaliser import Normaliser
 from .replay_buffer import HDPWindows, HDPWindowSampler, make_replay_buffer
@@ -37,6 +38,7 @@ __all__ = [
     "pose_distance",
     "pose_similarity",
     "pusht_observation",
+    "robomimic_demo_names",
     "write_episode",
     "write_meta",
 ]

@@ -22,6 +22,7 @@ from tensordict.utils import NestedKey
 __all__ = [
     "import_diffusion_policy_zarr",
     "import_robomimic_hdf5",
+    "robomimic_demo_names",
     "from_lerobot",
     "pusht_observation",
 ]
@@ -117,6 +118,25 @@ def import_diffusion_policy_zarr(
 def _demo_order(name: str) -> int:
     m = re.search(r"(\d+)$", name)
     return int(m.group(1)) if m else -1
+
+
+def robomimic_demo_names(path: str | os.PathLike) -> list[str]:
+    """The demo groups of a robomimic HDF5 file in the order :func:`import_robomimic_hdf5`
+    returns their episodes (numeric: ``demo_2`` before ``demo_10``).
+
+    Example:
+        >>> import tempfile, h5py, numpy as np
+        >>> p = tempfile.mkdtemp() + "/d.hdf5"
+        >>> with h5py.File(p, "w") as f:
+        ...     for i in (10, 2, 0):
+        ...         f[f"data/demo_{i}/actions"] = np.zeros((1, 7))
+        >>> robomimic_demo_names(p)
+        ['demo_0', 'demo_2', 'demo_10']
+    """
+    import h5py
+
+    with h5py.File(str(path), "r") as f:
+        return sorted(f["data"].keys(), key=_demo_order)
 
 
 def import_robomimic_hdf5(

@@ -10,11 +10,13 @@ from tensordict.utils import NestedKey
 from torchrl.data import Categorical, Composite
 from torchrl.envs.transforms import ActionScaling, Compose, ObservationNorm, Transform
 
+from ..modules.policy import NORMALISED_KEY
+
 __all__ = ["NORMALISED_KEY", "NormalisedMarker", "Normaliser"]
 
-#: the entry (*batch, 1) bool that :meth:`Normaliser.env_transforms` writes on reset and step;
-#: ``HDPPolicy.multistep()`` refuses a TensorDict without it (raw env units would be garbage)
-NORMALISED_KEY = "normalised"
+# NORMALISED_KEY: the entry (*batch, 1) bool that :meth:`Normaliser.env_transforms` writes on
+# reset and step; ``HDPPolicy.multistep()`` (torchrl_hdp.modules, the lower layer, where it is
+# defined) refuses a TensorDict without it
 
 
 def _affine(x: torch.Tensor, eps: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -5,9 +5,9 @@ and low-dim ``obs``, but none of what HDP trains on: the fingertip pads, which o
 object, where, and the object's point cloud. :func:`label_robomimic_demo` sets each stored state
 in a :class:`~torchrl_hdp.envs.robosuite.RobosuiteEnv` (``set_state``: kinematics and the contact
 list recomputed with ``mj_forward``, no dynamics) and reads them back;
-:func:`convert_robomimic_hdf5` writes the whole file as a native dataset that
-``recipes/robomimic.py`` trains on (``data.root=<folder>``), with the same per-step keys as the
-scripted datasets of ``recipes/robomimic_dataset.py``.
+:func:`torchrl_hdp.apps.robomimic_convert.convert_robomimic_hdf5` writes the whole file as a
+native dataset (it needs both this simulator and the dataset writer, so it lives a layer above
+``envs`` and ``data``).
 
 Actions become absolute world-frame targets (the paper's and Diffusion Policy's ``*_abs``
 representation): an absolute file (robosuite ``input_type="absolute"``, robomimic's
@@ -37,14 +37,11 @@ from __future__ import annotations
 
 import json
 import os
-import time
-from collections.abc import Callable, Sequence
-from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from torchrl_hdp._io import atomic_path
 from torchrl_hdp.envs.rotation import (
     axis_angle_to_matrix,
     matrix_to_axis_angle,
@@ -54,7 +51,8 @@ from torchrl_hdp.envs.rotation import (
 
 __all__ = [
     "DELTA_OUTPUT_MAX",
-    "convert_robomimic_hdf5",
+    "KEYS",
+    "TASK_OF_ENV",
     "delta_to_absolute",
     "label_robomimic_demo",
     "check_hdf5",
@@ -66,7 +64,8 @@ DELTA_OUTPUT_MAX = (0.05, 0.05, 0.05, 0.5, 0.5, 0.5)
 #: the per-step keys written (the scripted datasets' keys, less the demonstrator's own)
 KEYS = ("observation", "eef_pose", "gripper_qpos", "object_pose", "object_state", "fingers",
         "in_contact", "contact_point", "action", "action10", "success")
-_TASK_OF_ENV = {"Lift": "lift", "PickPlaceCan": "can", "NutAssemblySquare": "square"}
+#: robomimic env names and the task each one is here
+TASK_OF_ENV = {"Lift": "lift", "PickPlaceCan": "can", "NutAssemblySquare": "square"}
 
 
 def delta_to_absolute(
@@ -147,7 +146,7 @@ def read_env_args(path: str | os.PathLike) -> dict[str, Any]:
         return out
     kwargs = args.get("env_kwargs", {})
     out["env_name"] = args.get("env_name")
-    out["task"] = _TASK_OF_ENV.get(out["env_name"])
+    out["task"] = TASK_OF_ENV.get(out["env_name"])
     robots = kwargs.get("robots")
     out["robots"] = [robots] if isinstance(robots, str) else robots
     ctrl = kwargs.get("controller_configs") or {}
@@ -222,91 +221,3 @@ def label_robomimic_demo(
     out["action10"] = np.asarray(robosuite_to_action10(np.asarray(rows["action"]))).astype(
         np.float32)
     return out
-
-
-def convert_robomimic_hdf5(
-    path: str | os.PathLike,
-    root: str | os.PathLike,
-    *,
-    task: str | None = None,
-    absolute: bool | None = None,
-    mode: str = "proficient",
-    n_demos: int | None = None,
-    n_points: int = 1024,
-    log: Callable[[str], None] | None = print,
-) -> dict[str, Any]:
-    """Write a robomimic HDF5 file as a native HDP dataset in ``root``; returns its ``meta``.
-
-    ``task`` / ``absolute`` default to what the file's ``env_args`` say (an error names what is
-    missing). ``mode`` (``"proficient"`` for ph files, ``"multi_human"`` for mh) is recorded so
-    ``recipes/robomimic.py dataset=ph|mh data.root=<root>`` accepts the folder. Episodes are
-    written atomically; demos already in ``root`` are skipped, so an interrupted conversion
-    resumes. ``root/object_points.npy`` holds ``n_points`` points on the object (object frame).
-
-    Example:
-        >>> convert_robomimic_hdf5.__name__
-        'convert_robomimic_hdf5'
-    """
-    import h5py
-
-    from torchrl_hdp.data import import_robomimic_hdf5, write_episode, write_meta
-    from torchrl_hdp.data.importers import _demo_order
-    from torchrl_hdp.envs.robosuite import RobosuiteEnv
-    from torchrl_hdp.envs.robosuite_sim import sample_object_points
-
-    source = str(path)
-    check_hdf5(source)
-    info = read_env_args(source)
-    task = task or info.get("task")
-    absolute = info.get("absolute") if absolute is None else absolute
-    if task is None:
-        raise ValueError(f"{source}: env_args names env {info.get('env_name')!r}, not one of "
-                         f"{sorted(_TASK_OF_ENV)}; pass task='lift'|'can'|'square'")
-    if absolute is None:
-        raise ValueError(f"{source}: env_args does not say whether the actions are absolute or "
-                         "delta (controller_configs.control_delta); pass absolute=True|False")
-    if mode not in ("proficient", "multi_human"):
-        raise ValueError(f"mode must be 'proficient' or 'multi_human', got {mode!r}")
-    robots = info.get("robots")
-    if robots and list(robots) != ["Panda"]:
-        raise ValueError(f"{source}: recorded with robots {robots}; only a single Panda replays")
-    episodes = import_robomimic_hdf5(source, obs_keys=[], require_states=True)
-    with h5py.File(source, "r") as f:
-        names = sorted(f["data"].keys(), key=_demo_order)  # the importer's order
-    if n_demos is not None:
-        episodes, names = episodes[:n_demos], names[:n_demos]
-    root = Path(root)
-    env = RobosuiteEnv(task, seed=0, point_cloud=False, raw_action=True)
-    env.reset()
-    meta = {
-        "task": task, "mode": mode, "n_demos": len(episodes), "source": "robomimic_hdf5",
-        "source_file": os.path.abspath(source),
-        "source_actions": "absolute" if absolute else "delta", "keys": list(KEYS),
-        "quat_order": "xyzw", "object_points": "object_points.npy",
-        "action": "robosuite OSC_POSE absolute, world frame: pos, axis-angle, gripper (-1 open, "
-        "+1 closed)",
-    }  # fmt: skip
-    write_meta(root, meta)
-    if not (root / "object_points.npy").exists():
-        points = sample_object_points(env.robosuite_env, n_points, seed=0).astype(np.float32)
-        with atomic_path(root / "object_points.npy") as tmp, open(tmp, "wb") as fh:
-            np.save(fh, points)
-    t0 = time.perf_counter()
-    for i, (ep, name) in enumerate(zip(episodes, names)):
-        if (root / "episodes" / f"episode_{i:06d}").exists():
-            continue
-        final = None
-        if "dones" in ep.keys():
-            final = bool(ep["dones"][-1])
-        elif "rewards" in ep.keys():
-            final = bool(ep["rewards"][-1] > 0)
-        rows = label_robomimic_demo(env, ep["states"].numpy(), ep["action"].numpy(),
-                                    absolute=absolute, demo=f"{source}: data/{name}",
-                                    final_success=final)
-        write_episode(root, i, rows, overwrite=True)
-        if log is not None and (i + 1) % 50 == 0:
-            log(f"{root}: {i + 1}/{len(episodes)} demos labelled")
-    env.close()
-    if log is not None:
-        log(f"{root}: {len(episodes)} demos from {source} ({time.perf_counter() - t0:.0f} s)")
-    return meta

@@ -8,12 +8,16 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.modules.tensordict_module.actors import MultiStepActorWrapper
 
-from ..data.normaliser import NORMALISED_KEY
 from ._checks import check_trailing
 from .actor import Actor
 from .guider import Guider
 
-__all__ = ["ChunkExecutor", "HDPPolicy", "contact_layout", "round_contact"]
+__all__ = ["NORMALISED_KEY", "ChunkExecutor", "HDPPolicy", "contact_layout", "round_contact"]
+
+#: the entry (*batch, 1) bool that ``Normaliser.env_transforms`` (``torchrl_hdp.data``) writes on
+#: reset and step; :meth:`HDPPolicy.multistep` refuses a TensorDict without it (raw env units
+#: would be garbage). Defined here, the lower layer, so ``modules`` never imports ``data``.
+NORMALISED_KEY = "normalised"
 
 
 def contact_layout(contact_dim: int, n_fingers: int | None = None) -> tuple[int, int]:

@@ -12,8 +12,8 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 pygame = pytest.importorskip("pygame")
 
+from torchrl_hdp.apps.pusht_teleop import PushTTeleop  # noqa: E402
 from torchrl_hdp.envs.pusht_sim import reference_initial_state  # noqa: E402
-from torchrl_hdp.envs.pusht_teleop import PushTTeleop  # noqa: E402
 
 
 def _motion(x: float, y: float):

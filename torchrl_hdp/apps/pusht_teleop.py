@@ -11,10 +11,10 @@ native format (:func:`torchrl_hdp.data.episodes.write_episode`).
 
 Run::
 
-    python -m torchrl_hdp.envs.pusht_teleop --root outputs/data/pusht_human --n 5 --seed 0
+    python -m torchrl_hdp.apps.pusht_teleop --root outputs/data/pusht_human --n 5 --seed 0
 
 Headless (tests, CI): ``SDL_VIDEODRIVER=dummy`` and scripted mouse events, see
-``tests/envs/test_pusht_teleop.py``.
+``tests/apps/test_pusht_teleop.py``.
 
 Example:
     >>> import os; os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # doctest: +SKIP

@@ -15,7 +15,7 @@ active prompt, the Guider's contact, the contact used, the plan) is kept and wri
 ``.rrd`` (episodes one after another on the ``step`` timeline) by :meth:`PushTPromptWindow.save`.
 
 Run it on a trained checkpoint with ``python recipes/pusht_prompt.py CKPT_DIR``. Headless (tests,
-CI): ``SDL_VIDEODRIVER=dummy`` and scripted events, see ``tests/envs/test_pusht_prompt_window.py``.
+CI): ``SDL_VIDEODRIVER=dummy`` and scripted events, see ``tests/apps/test_pusht_prompt_window.py``.
 
 Example:
     >>> import os; os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # doctest: +SKIP
@@ -36,9 +36,9 @@ from tensordict import TensorDictBase
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
+from torchrl_hdp.apps.pusht_teleop import post_scripted_events
 from torchrl_hdp.envs.history import observation_history
 from torchrl_hdp.envs.pusht import PushTEnv
-from torchrl_hdp.envs.pusht_teleop import post_scripted_events
 
 __all__ = ["PushTPromptWindow"]
 

@@ -1,0 +1,31 @@
+"""The package's layering (DESIGN.md "Where things go") as a test.
+
+``pyproject.toml``'s ``[tool.importlinter]`` contract lists the layers, top first:
+apps → experts, eval, viz, train → data, envs → modules, objectives → diffusion, nets → _io.
+``lint-imports`` builds the import graph (lazy imports inside functions included) and fails
+when a module imports one of a higher layer, or one of an independent sibling.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_no_import_runs_up_a_layer():
+    exe = shutil.which("lint-imports") or str(Path(sys.executable).with_name("lint-imports"))
+    if not Path(exe).exists():
+        pytest.skip("import-linter is not installed (pip install -e '.[dev]')")
+    path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
+    env = {**os.environ, "PYTHONPATH": path}
+    proc = subprocess.run([exe, "--no-cache"], cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "1 kept, 0 broken" in proc.stdout, proc.stdout
