@@ -25,6 +25,7 @@ MODULES = [
     "torchrl_hdp.envs.pusht_batched",
     "torchrl_hdp.eval.stats",
     "torchrl_hdp._io",
+    "torchrl_hdp._rotation",
     "torchrl_hdp.train",
     "torchrl_hdp.eval.policy",
     "torchrl_hdp.eval.rollout",

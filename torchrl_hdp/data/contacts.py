@@ -32,6 +32,8 @@ from typing import Literal
 
 import numpy as np
 
+from torchrl_hdp._rotation import unit_quat_to_matrix
+
 __all__ = [
     "ContactLabels",
     "distance_contacts",
@@ -126,15 +128,7 @@ def _rotations(pose: np.ndarray) -> np.ndarray:
     if pose.shape[-1] == 3:
         c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
         return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-    x, y, z, w = (pose[..., 3 + i] for i in range(4))
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
+    return unit_quat_to_matrix(pose[..., 3:7])  # canonical_pose made them unit
 
 
 def pose_distance(pose_a: np.ndarray, pose_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

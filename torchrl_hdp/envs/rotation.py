@@ -39,6 +39,8 @@ from typing import TypeVar
 import numpy as np
 import torch
 
+from torchrl_hdp._rotation import unit_quat_to_matrix
+
 __all__ = [
     "quat_to_matrix",
     "matrix_to_quat",
@@ -119,14 +121,7 @@ def quat_to_matrix(quat: Array, xp=_Torch) -> Array:
                 [0., 0., 1.]])
     """
     _check_last(quat, 4, "quaternion")
-    q = quat / xp.norm(quat)
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    rows = (
-        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
-    )  # fmt: skip
-    return xp.stack(rows, -1).reshape(*q.shape[:-1], 3, 3)
+    return unit_quat_to_matrix(quat / xp.norm(quat))
 
 
 @_array_api
