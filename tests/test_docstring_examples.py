@@ -26,6 +26,7 @@ MODULES = [
     "torchrl_hdp.eval.stats",
     "torchrl_hdp._io",
     "torchrl_hdp._rotation",
+    "torchrl_hdp._checks",
     "torchrl_hdp.train",
     "torchrl_hdp.eval.policy",
     "torchrl_hdp.eval.rollout",

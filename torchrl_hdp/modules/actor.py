@@ -8,9 +8,9 @@ from tensordict.nn import InteractionType
 from tensordict.utils import NestedKey
 from torch import Tensor
 
+from .._checks import check_trailing, fetch
 from ..diffusion import NoiseSchedule, SamplerConfig
 from ..nets import ConditionalUnet1D
-from ._checks import check_trailing, fetch
 from .base import ConditionalDiffusionModule
 from .encoder import ObservationEncoder
 

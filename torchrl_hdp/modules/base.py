@@ -11,9 +11,9 @@ from tensordict.nn.probabilistic import interaction_type
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
+from .._checks import check_trailing, fetch
 from ..diffusion import NoiseSchedule, SamplerConfig, sample
 from ..diffusion.samplers import ddim_timesteps
-from ._checks import check_trailing, fetch
 from .encoder import ObservationEncoder
 
 __all__ = ["ConditionalDiffusionModule"]

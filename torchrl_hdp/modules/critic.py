@@ -8,8 +8,8 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import Tensor
 
+from .._checks import check_trailing, fetch
 from ..nets import CriticMLP
-from ._checks import check_trailing, fetch
 from .encoder import ObservationEncoder
 
 __all__ = ["Critic"]

@@ -8,7 +8,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.modules.tensordict_module.actors import MultiStepActorWrapper
 
-from ._checks import check_trailing
+from .._checks import check_trailing
 from .actor import Actor
 from .guider import Guider
 

@@ -1,23 +1,18 @@
-"""Helpers shared by the HDP losses: input checks and module introspection.
+"""Helpers shared by the HDP losses: key mixins and module introspection.
 
-Nothing here is public API; the losses document the behaviour.
+The input checks are :mod:`torchrl_hdp._checks` (shared with the modules). Nothing here is
+public API; the losses document the behaviour.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-
-import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key_list
-from torch import Tensor, nn
+from torch import nn
 
 __all__ = [
     "LazyInKeys",
     "SelectableOutKeys",
-    "check_finite",
-    "check_last_dim",
-    "get_entry",
     "module_key",
     "uses_point_cloud",
 ]
@@ -83,45 +78,6 @@ class SelectableOutKeys:
     def _select_out(self, out: TensorDictBase) -> TensorDictBase:
         selected = self.__dict__.get("_selected_out_keys")
         return out if selected is None else out.select(*selected, strict=False)
-
-
-def _key_str(key: NestedKey) -> str:
-    return repr(key) if isinstance(key, tuple) else f"'{key}'"
-
-
-def get_entry(tensordict: TensorDictBase, key: NestedKey, what: str = "loss") -> Tensor:
-    """``tensordict.get(key)`` with an error that names the key and what needs it."""
-    value = tensordict.get(key, None)
-    if value is None:
-        raise KeyError(
-            f"the {what} needs the entry {_key_str(key)}, which the input TensorDict lacks "
-            f"(its keys: {sorted(map(str, tensordict.keys(True, True)))})"
-        )
-    return value
-
-
-def check_finite(tensordict: TensorDictBase, keys: Iterable[NestedKey]) -> None:
-    """Raise ``ValueError`` naming the first key whose floating entry holds NaN or inf."""
-    for key in keys:
-        value = tensordict.get(key, None)
-        if isinstance(value, Tensor) and value.is_floating_point():
-            # a NaN/inf anywhere makes the sum non-finite: one reduction, no bool mask;
-            # only a non-finite sum (or a finite one that overflowed) pays the exact check
-            if not bool(torch.isfinite(value.sum())) and not bool(torch.isfinite(value).all()):
-                n_bad = int((~torch.isfinite(value)).sum())
-                raise ValueError(
-                    f"entry {_key_str(key)} holds {n_bad} non-finite value(s) (NaN or inf); "
-                    "clean the batch or pass check_inputs=False to skip this check"
-                )
-
-
-def check_last_dim(value: Tensor, expected: int, key: NestedKey, what: str) -> None:
-    """Raise ``ValueError`` naming ``key`` when ``value.shape[-1] != expected``."""
-    if value.ndim == 0 or value.shape[-1] != expected:
-        raise ValueError(
-            f"entry {_key_str(key)} has shape {tuple(value.shape)}: the {what} expects a "
-            f"last dimension of {expected}"
-        )
 
 
 def module_key(module: nn.Module, attr: str, default: NestedKey) -> NestedKey:

@@ -16,12 +16,10 @@ from torchrl.objectives.common import LossModule
 
 from torchrl_hdp.diffusion import SamplerConfig, sample
 
+from .._checks import check_finite, check_last_dim, fetch
 from ._utils import (
     LazyInKeys,
     SelectableOutKeys,
-    check_finite,
-    check_last_dim,
-    get_entry,
     uses_point_cloud,
 )
 
@@ -308,7 +306,7 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
 
     def _check(self, tensordict: TensorDictBase) -> None:
         k = self.tensor_keys
-        action = get_entry(tensordict, k.action, "HDPActorLoss")
+        action = fetch(tensordict, k.action, "HDPActorLoss")
         check_last_dim(action, self.action_dim, k.action, "Actor (action_dim)")
         if action.ndim < 2 or action.shape[-2] != self.T_p:
             raise ValueError(
@@ -316,7 +314,7 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
                 f"chunks of T_p={self.T_p} actions"
             )
         if self.contact_dim:
-            contact = get_entry(tensordict, k.objective_contact, "HDPActorLoss")
+            contact = fetch(tensordict, k.objective_contact, "HDPActorLoss")
             check_last_dim(contact, self.contact_dim, k.objective_contact, "Actor (contact_dim)")
         check_finite(tensordict, self.in_keys)
 
@@ -334,19 +332,19 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
         k = self.tensor_keys
         if self.check_inputs:
             self._check(tensordict)
-        action = get_entry(tensordict, k.action, "HDPActorLoss")
+        action = fetch(tensordict, k.action, "HDPActorLoss")
         batch_shape = action.shape[:-2]
         n = batch_shape.numel()
         nb = len(batch_shape)
         a0 = action.reshape(n, *action.shape[nb:])
-        obs = get_entry(tensordict, k.observation, "HDPActorLoss")
+        obs = fetch(tensordict, k.observation, "HDPActorLoss")
         obs = obs.reshape(n, *obs.shape[nb:])
         pc = contact = None
         if self._use_pc:
-            pc = get_entry(tensordict, k.point_cloud, "HDPActorLoss")
+            pc = fetch(tensordict, k.point_cloud, "HDPActorLoss")
             pc = pc.reshape(n, *pc.shape[nb:])
         if self.contact_dim:
-            contact = get_entry(tensordict, k.objective_contact, "HDPActorLoss")
+            contact = fetch(tensordict, k.objective_contact, "HDPActorLoss")
             contact = contact.reshape(n, contact.shape[-1])
 
         schedule = self.schedule

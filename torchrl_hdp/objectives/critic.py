@@ -18,12 +18,10 @@ from torchrl.objectives.utils import (
     distance_loss,
 )
 
+from .._checks import check_finite, check_last_dim, fetch
 from ._utils import (
     LazyInKeys,
     SelectableOutKeys,
-    check_finite,
-    check_last_dim,
-    get_entry,
     module_key,
     uses_point_cloud,
 )
@@ -346,7 +344,7 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
                 entries[role] = action
             else:
                 key = self._nested(prefix, getattr(self.tensor_keys, role))
-                entries[role] = get_entry(tensordict, key, "HDPCriticLoss")
+                entries[role] = fetch(tensordict, key, "HDPCriticLoss")
         batch_shape = entries["action"].shape[:-2]
         n = batch_shape.numel()
         return {
@@ -378,13 +376,13 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
             if self._use_contact and self.contact_dim is not None:
                 key = self._nested(prefix, k.objective_contact)
                 check_last_dim(
-                    get_entry(tensordict, key, "HDPCriticLoss"),
+                    fetch(tensordict, key, "HDPCriticLoss"),
                     int(self.contact_dim),
                     key,
                     "Critic (contact_dim)",
                 )
             key = self._nested(prefix, k.action)
-            act = get_entry(tensordict, key, "HDPCriticLoss")
+            act = fetch(tensordict, key, "HDPCriticLoss")
             if self.action_dim is not None:
                 check_last_dim(act, int(self.action_dim), key, "Critic (action_dim)")
             if self.T_r is not None and act.ndim >= 2:
@@ -430,8 +428,8 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
         k = self.tensor_keys
         if self.check_inputs:
             self._check(tensordict)
-        reward = get_entry(tensordict, ("next", k.reward), "HDPCriticLoss")
-        action = get_entry(tensordict, k.action, "HDPCriticLoss")
+        reward = fetch(tensordict, ("next", k.reward), "HDPCriticLoss")
+        action = fetch(tensordict, k.action, "HDPCriticLoss")
         batch_shape = action.shape[:-2]
         n = batch_shape.numel()
 

@@ -10,12 +10,10 @@ from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
 
+from .._checks import check_finite, check_last_dim, fetch
 from ._utils import (
     LazyInKeys,
     SelectableOutKeys,
-    check_finite,
-    check_last_dim,
-    get_entry,
     uses_point_cloud,
 )
 
@@ -134,9 +132,9 @@ class GuiderLoss(LazyInKeys, SelectableOutKeys, LossModule):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Compute ``loss_guider`` (eq. 42) on a batch of demo tuples."""
         keys = self.tensor_keys
-        contact = get_entry(tensordict, keys.objective_contact, "GuiderLoss")
-        obs = get_entry(tensordict, keys.observation, "GuiderLoss")
-        pc = get_entry(tensordict, keys.point_cloud, "GuiderLoss") if self._use_pc else None
+        contact = fetch(tensordict, keys.objective_contact, "GuiderLoss")
+        obs = fetch(tensordict, keys.observation, "GuiderLoss")
+        pc = fetch(tensordict, keys.point_cloud, "GuiderLoss") if self._use_pc else None
         if self.check_inputs:
             if self.contact_dim is not None:
                 check_last_dim(contact, self.contact_dim, keys.objective_contact, "Guider")
