@@ -465,6 +465,18 @@ class PushTEnv(EnvBase):
         x, y = float(a[0]), float(a[1])
         if not (math.isfinite(x) and math.isfinite(y)):
             raise ValueError(f"PushTEnv action must be finite, got action={a}")
+        cov, reward, truncated = self._advance(x, y, self.max_steps)
+        return self._observe(cov, (reward, cov > SUCCESS_THRESHOLD, truncated))
+
+    def _advance(self, x: float, y: float, max_steps: int) -> tuple[float, float, bool]:
+        """One control step toward the target ``(x, y)``: ``(coverage, reward, truncated)``.
+
+        The step logic of this env and of :class:`~torchrl_hdp.envs.pusht_batched.BatchedPushTEnv`
+        (which calls it on each sub-env): the target is clipped to the workspace, the simulation
+        steps, the reward is ``clip(coverage / SUCCESS_THRESHOLD, 0, 1)`` and the episode is
+        truncated after ``max_steps`` steps (the caller's: the batched env passes its own).
+        ``(x, y)`` must be finite (the callers check).
+        """
         # Targets outside the workspace are clipped to it (documented; the reference does not).
         x = min(max(x, 0.0), float(WINDOW_SIZE))
         y = min(max(y, 0.0), float(WINDOW_SIZE))
@@ -474,8 +486,7 @@ class PushTEnv(EnvBase):
         ep.step_count += 1
         cov = self.sim.coverage()
         reward = min(max(cov / SUCCESS_THRESHOLD, 0.0), 1.0)
-        truncated = ep.step_count >= self.max_steps
-        return self._observe(cov, (reward, cov > SUCCESS_THRESHOLD, truncated))
+        return cov, reward, ep.step_count >= max_steps
 
     # ------------------------------------------------------------------ visualisation
     def block_polygons(self, pose: Sequence[float] | None = None) -> list[np.ndarray]:

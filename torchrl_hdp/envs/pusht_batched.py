@@ -24,7 +24,6 @@ from torchrl_hdp.envs.pusht import PushTEnv, given_reset_state, split_observatio
 from torchrl_hdp.envs.pusht_sim import (
     KEYPOINTS_LOCAL,
     SUCCESS_THRESHOLD,
-    WINDOW_SIZE,
     reference_initial_state,
 )
 
@@ -208,16 +207,8 @@ class BatchedPushTEnv(EnvBase):
             if not (math.isfinite(x) and math.isfinite(y)):
                 raise ValueError(f"BatchedPushTEnv action of sub-env {i} must be finite, "
                                  f"got {[x, y]}")
-        ws = float(WINDOW_SIZE)
-        covs, rewards, truncated = [], [], []
-        for env, (x, y) in zip(self.envs, acts):
-            x, y = min(max(x, 0.0), ws), min(max(y, 0.0), ws)
-            ep = env._ep
-            ep.last_action = (x, y)
-            env.sim.step((x, y))
-            ep.step_count += 1
-            covs.append(env.sim.coverage())
-            rewards.append(min(max(covs[-1] / SUCCESS_THRESHOLD, 0.0), 1.0))
-            truncated.append(ep.step_count >= self.max_steps)
+        # each sub-env steps with the single env's own logic (clip, reward, truncation)
+        steps = [env._advance(x, y, self.max_steps) for env, (x, y) in zip(self.envs, acts)]
+        covs, rewards, truncated = (list(column) for column in zip(*steps))
         self._f[:], self._b[:] = self._gather(list(range(n)), covs, rewards, truncated)
         return self._output(with_reward=True)
