@@ -52,6 +52,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
+from torchrl_hdp._io import atomic_path
 from torchrl_hdp.modules import Actor, Critic, Guider
 from torchrl_hdp.nets import PointNetEncoder
 from torchrl_hdp.objectives import HDPActorLoss, HDPCriticLoss, HDPLoss
@@ -410,9 +411,8 @@ def main() -> None:
     text = "\n".join(lines) + "\n"
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")  # atomic: a killed run leaves the last table intact
-    tmp.write_text(text)
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:  # a killed run leaves the last table intact
+        tmp.write_text(text)
     print(text)
 
 

@@ -42,7 +42,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import platform
 import statistics
 import sys
@@ -53,6 +52,7 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_hdp import Actor, Critic, Guider, HDPPolicy
+from torchrl_hdp._io import atomic_path
 from torchrl_hdp.data import ActionNoise, Normaliser, PhasedContacts, make_replay_buffer
 from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.envs.pusht_batched import BatchedPushTEnv
@@ -217,9 +217,8 @@ def main(argv: list[str] | None = None) -> dict:
     result["total_s"] = time.perf_counter() - t_start
     text = report(result)
     for name, body in (("gpu_check.json", json.dumps(result, indent=1)), ("gpu_check.md", text)):
-        tmp = out / f".{name}.tmp"  # atomic: a killed run leaves no half-written file
-        tmp.write_text(body)
-        os.replace(tmp, out / name)
+        with atomic_path(out / name) as tmp:  # a killed run leaves no half-written file
+            tmp.write_text(body)
     print(text)
     return result
 

@@ -15,11 +15,11 @@ in one run.
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
+
+from torchrl_hdp._io import atomic_path
 
 HERE = Path(__file__).resolve().parent
 ORDER = ["modules", "peers", "objectives", "pointnet", "eval", "scaling", "profiles", "data",
@@ -68,10 +68,8 @@ def collect() -> Path:
         shift = "#" * max(0, 2 - top)
         parts.append("\n".join(shift + x if x.startswith("#") else x for x in lines) + "\n")
     out = HERE / "RESULTS.md"
-    fd, tmp = tempfile.mkstemp(dir=HERE, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write("\n".join(parts))
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:
+        tmp.write_text("\n".join(parts))
     return out
 
 

@@ -197,10 +197,9 @@ def plot_curves() -> Path | None:
     ax.legend(fontsize=7)
     fig.tight_layout()
     path = ROOT / "docs" / "images" / "study_pusht.png"
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 
