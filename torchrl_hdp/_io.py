@@ -10,18 +10,31 @@ from __future__ import annotations
 import ctypes
 import json
 import os
+import shutil
 import signal
 import socket
 import sys
 import tempfile
 import time
+import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 from filelock import FileLock, Timeout
 
-__all__ = ["DirectoryLock", "DirectoryBusy", "atomic_path", "die_with_parent", "remove_stale_tmp"]
+__all__ = [
+    "DirectoryLock",
+    "DirectoryBusy",
+    "TMP_DIR_PREFIX",
+    "atomic_dir",
+    "atomic_path",
+    "die_with_parent",
+    "remove_stale_tmp",
+]
+
+#: the name prefix of the temporary folders :func:`atomic_dir` writes (and swaps out)
+TMP_DIR_PREFIX = ".tmp-"
 
 
 @contextmanager
@@ -54,6 +67,44 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+@contextmanager
+def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary folder path next to ``path``; on success it is renamed onto ``path``.
+
+    The folder version of :func:`atomic_path`: the caller creates and fills the yielded path
+    (``.tmp-<name>-<random>``, not yet created). On success an existing ``path`` is first
+    renamed aside (``.tmp-old-<name>-<random>``), the new folder takes its name, and the old one
+    is deleted, so a reader sees the old folder or the new one, never a mix; a failure deletes
+    the temporary folder and leaves ``path`` as it was. Both temporary names start with
+    :data:`TMP_DIR_PREFIX`, so a reader can skip (and a cleaner remove) what a killed writer left.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> out = pathlib.Path(tempfile.mkdtemp()) / "episode"
+        >>> for text in ("old", "new"):
+        ...     with atomic_dir(out) as tmp:
+        ...         tmp.mkdir()
+        ...         _ = (tmp / "a.txt").write_text(text)
+        >>> (out / "a.txt").read_text(), sorted(p.name for p in out.parent.iterdir())
+        ('new', ['episode'])
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.parent / f"{TMP_DIR_PREFIX}{path.name}-{uuid.uuid4().hex}"
+    try:
+        yield tmp
+        if path.exists():
+            trash = path.parent / f"{TMP_DIR_PREFIX}old-{path.name}-{uuid.uuid4().hex}"
+            os.rename(path, trash)
+            os.rename(tmp, path)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.rename(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 def _umask() -> int:

@@ -27,7 +27,6 @@ import json
 import os
 import re
 import shutil
-import uuid
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
@@ -36,7 +35,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from .._io import atomic_path
+from .._io import TMP_DIR_PREFIX, atomic_dir, atomic_path
 
 __all__ = [
     "write_episode",
@@ -51,7 +50,7 @@ __all__ = [
     "pad_episode",
 ]
 
-_TMP = ".tmp-"
+_TMP = TMP_DIR_PREFIX  # atomic_dir's temporary folders: readers skip them, cleaners remove them
 CHECKSUM_FILE = "checksum.json"
 _EPISODE_DIR = re.compile(r"episode_(\d+)")
 _CHUNK = 1 << 20
@@ -336,20 +335,9 @@ def write_episode(
     final = episodes / f"episode_{int(index):06d}"
     if final.exists() and not overwrite:
         raise FileExistsError(f"{name}: {final} exists (pass overwrite=True)")
-    tmp = episodes / f"{_TMP}{final.name}-{uuid.uuid4().hex}"
-    try:
+    with atomic_dir(final) as tmp:
         td.detach().cpu().memmap(prefix=str(tmp), copy_existing=True)
         _write_checksums(tmp)
-        if final.exists():
-            trash = episodes / f"{_TMP}old-{final.name}-{uuid.uuid4().hex}"
-            os.rename(final, trash)
-            os.rename(tmp, final)
-            shutil.rmtree(trash, ignore_errors=True)
-        else:
-            os.rename(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     if meta is not None:
         write_meta(root, meta)
     return final

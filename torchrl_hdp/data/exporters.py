@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import os
-import shutil
-import uuid
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
+
+from .._io import atomic_dir
 
 __all__ = ["PUSHT_ZARR_KEYS", "export_diffusion_policy_zarr"]
 
@@ -67,9 +67,7 @@ def export_diffusion_policy_zarr(
                 parts.append(value if value.ndim > 2 else value.reshape(value.shape[0], -1))
             arrays[name].append(parts[0] if len(parts) == 1 else np.concatenate(parts, -1))
     ends = np.cumsum([ep.shape[0] for ep in episodes]).astype(np.int64)
-    tmp = path.parent / f".{path.name}.{uuid.uuid4().hex}.tmp"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    try:
+    with atomic_dir(path) as tmp:  # a reader sees the old store or the new one, never a mix
         root = zarr.open_group(str(tmp), mode="w", zarr_format=2)
         data = root.create_group("data")
         for name, chunks in arrays.items():
@@ -77,10 +75,4 @@ def export_diffusion_policy_zarr(
             data.create_array(name, shape=value.shape, dtype=value.dtype)[:] = value
         meta = root.create_group("meta")
         meta.create_array("episode_ends", shape=ends.shape, dtype=ends.dtype)[:] = ends
-        if path.exists():
-            shutil.rmtree(path)
-        os.rename(tmp, path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return path
