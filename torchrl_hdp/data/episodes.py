@@ -10,8 +10,9 @@ Layout::
       episodes/.tmp-episode_000002-<uuid>/   an interrupted write: skipped on load
 
 Each episode is written to a temporary directory and renamed into place
-(``os.rename`` is atomic on one filesystem), so a crash never leaves a
-half-written ``episode_*`` directory; ``meta.json`` is replaced the same way.
+(:func:`torchrl_hdp._io.atomic_dir`; ``os.rename`` is atomic on one filesystem), so a crash
+never leaves a half-written ``episode_*`` directory; ``meta.json`` is replaced file-wise
+(:func:`~torchrl_hdp._io.atomic_path`).
 
 Integrity: on load, each ``*.memmap`` file's size is checked against the shape and dtype in
 its TensorDict ``meta.json`` *before* it is mapped (tensordict would otherwise grow a cut file
