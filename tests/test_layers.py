@@ -15,15 +15,13 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_no_import_runs_up_a_layer():
     exe = shutil.which("lint-imports") or str(Path(sys.executable).with_name("lint-imports"))
-    if not Path(exe).exists():
-        pytest.skip("import-linter is not installed (pip install -e '.[dev]')")
+    # a missing linter fails (CI installs it with the dev extra): a skip would hide a broken layer
+    assert Path(exe).exists(), "import-linter is not installed: pip install -e '.[dev]'"
     path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
     env = {**os.environ, "PYTHONPATH": path}
     proc = subprocess.run([exe, "--no-cache"], cwd=ROOT, env=env, capture_output=True, text=True,
