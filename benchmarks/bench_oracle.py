@@ -23,12 +23,16 @@ from pathlib import Path
 
 import torch
 
+try:
+    from benchmarks.common import header, write_result
+except ImportError:  # run as a script
+    from common import header, write_result
+
 ROOT = Path(__file__).resolve().parents[1]
+# the checkpoint loader lives in the prompt recipe until recipes share a package builder
 sys.path.insert(0, str(ROOT / "recipes"))
-sys.path.insert(0, str(ROOT))
 from pusht_prompt import load_policy  # noqa: E402
 
-from benchmarks.common import header, write_result  # noqa: E402
 from torchrl_hdp.envs.pusht import PushTEnv  # noqa: E402
 from torchrl_hdp.eval import evaluate, test_seeds, write_json  # noqa: E402
 from torchrl_hdp.eval.oracle import PushTOracle  # noqa: E402

@@ -26,12 +26,16 @@ import subprocess
 import sys
 from pathlib import Path
 
+try:
+    from benchmarks.common import header, write_result
+except ImportError:  # run as a script
+    from common import header, write_result
+
+from torchrl_hdp._io import atomic_path
+from torchrl_hdp.eval import protocol_summary
+from torchrl_hdp.eval.stats import paired_comparison
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from benchmarks.common import header, write_result  # noqa: E402
-from torchrl_hdp._io import atomic_path  # noqa: E402
-from torchrl_hdp.eval import protocol_summary  # noqa: E402
-from torchrl_hdp.eval.stats import paired_comparison  # noqa: E402
 
 OUT = ROOT / "outputs" / "study"
 #: finished runs' eval.json + config.yaml, committed: outputs/ does not outlive a machine
