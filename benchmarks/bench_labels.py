@@ -63,16 +63,22 @@ def main(argv: list[str] | None = None) -> str:
     rows = [("collision", 0.0), ("distance", 0.0), ("distance", 3.0), ("distance", 6.0)]
     md = header(f"Push-T contact labels, {len(episodes)} demos")
     md += ("| sensing | margin (px) | scheme | contact fraction | phases / episode | r = R | "
-           "vacuous R |\n|---|---|---|---|---|---|---|\n")
+           "vacuous R | approach unflagged |\n" + "|---" * 8 + "|\n")
     for sensing, margin in rows:
         for scheme in ("phased",):
             s = statistics_for(episodes, cfg, sensing, margin, scheme)
             md += (f"| {sensing} | {margin if sensing == 'distance' else '-'} | {scheme} | "
                    f"{s['contact_fraction']:.3f} | {s['phases_per_episode']:.1f} | "
-                   f"{s['reward_R_fraction']:.3f} | {s['vacuous_R_fraction']:.3f} |\n")
+                   f"{s['reward_R_fraction']:.3f} | {s['vacuous_R_fraction']:.3f} | "
+                   f"{s['approach_unflagged_fraction']:.3f} |\n")
     md += (f"\n{sum(len(e) for e in episodes)} steps. *vacuous R*: tuples whose objective "
            "contact flags no finger (nothing to reach) and that get r = R because \"every flagged "
-           "finger is within tau_f\" holds vacuously (the paper's Algorithm 4 leaves it open).\n")
+           "finger is within tau_f\" holds vacuously (the paper's Algorithm 4 leaves it open). "
+           "*approach unflagged*: of the steps with no contact and a contact later in the "
+           "episode, those whose objective contact flags no finger (the Guider is taught \"no "
+           "contact\" on the way to one). Collision flags a touch after the step's push has moved "
+           "the T, so the touch's subgoal pose differs from the gap's and the gap is not merged "
+           "(Algorithm 3); the distance rule flags it one step earlier.\n")
     print(md)
     if not args.no_write:
         print(write_result("labels", md))

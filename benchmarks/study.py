@@ -5,12 +5,16 @@ Usage::
     python benchmarks/study.py list                   # the arms and their commands
     OMP_NUM_THREADS=1 python benchmarks/study.py run pusht_dp   # one arm, all its seeds
     python benchmarks/study.py keep pusht_dp          # commit-able copies of finished runs
+    OMP_NUM_THREADS=1 python benchmarks/study.py analyse pusht_hdp  # Guider error + oracle
     python benchmarks/study.py report                 # benchmarks/results/study.md + plot
 
 Each arm is a recipe run per training seed under ``outputs/study/<arm>_seed<k>`` (re-running a
 command resumes from its ``last.pt``); a finished run's ``eval.json`` and ``config.yaml`` are
 copied to ``benchmarks/results/study_runs/`` (committed: ``outputs/`` does not outlive the
-machine), and ``run`` skips the seeds kept there. The protocol is the
+machine), and ``run`` skips the seeds kept there. ``analyse`` (run by ``run`` after each Push-T
+HDP seed, while its checkpoint exists) adds ``analysis.json``: the run's Guider scored on
+held-out demos (:func:`guider_error`) and the run scored with oracle contacts
+(``benchmarks/bench_oracle.py``). The protocol is the
 paper's: 50-seed evaluations at 10 checkpoints of the Actor's training (max and mean of the
 last 10) and a final 50-seed evaluation, whose per-test-seed scores are compared paired
 (HDP seed k against Diffusion Policy seed k on the same test seeds, pooled over k):
@@ -79,6 +83,77 @@ def run(arm: str, seeds: list[int]) -> None:
         print(" ".join(cmd[1:]), flush=True)
         subprocess.run(cmd, check=True, cwd=ROOT, env=env)
         keep(arm, seed)
+        if analysable(arm):
+            analyse(arm, seed)
+
+
+#: held-out Push-T demos for the Guider's error: data seed 1 (episode seeds 1000+), none of
+#: them among the training demos (data seed 0: episode seeds 0..n-1)
+HELD_OUT = {"root": ROOT / "outputs" / "data" / "pusht_heldout", "n": 20, "data_seed": 1}
+
+
+def _bench(name: str):
+    """A sibling benchmark module, whether this file runs as a script or as ``benchmarks.study``."""
+    import importlib
+
+    try:
+        return importlib.import_module(f"benchmarks.{name}")
+    except ImportError:
+        return importlib.import_module(name)
+
+
+def analysable(arm: str) -> bool:
+    """Push-T arms with a Guider: their Guider's held-out error and oracle contacts are measured."""
+    return arm.startswith("pusht") and "model.use_guider=false" not in ARMS[arm][1]
+
+
+def guider_error(run: Path, k: int = 8, windows: int = 1024) -> dict[str, float]:
+    """A trained run's EMA Guider on windows of the held-out demos (``HELD_OUT``), labelled by the
+    run's own ``task`` settings (sensing, scheme) and normalised by its normaliser: flag accuracy,
+    median position error (px) of one sample and of the best of ``k``."""
+    import math
+
+    load_policy = _bench("bench_oracle").load_policy  # also puts recipes/ on sys.path
+    from _common import sense_contacts
+    from pusht_dataset import generate
+
+    from torchrl_hdp.data import PhasedContacts, make_replay_buffer
+    from torchrl_hdp.envs.pusht_sim import t_outline_points
+
+    held_out_error = _bench("bench_guider").held_out_error
+    policy, cfg = load_policy(run)
+    t = cfg["task"]
+    episodes = generate(HELD_OUT["root"], HELD_OUT["n"], seed=HELD_OUT["data_seed"],
+                        max_steps=t["max_steps"], progress=False)
+    keep_keys = ("observation", "action", "fingers", "in_contact", "object_pose")
+    episodes = [e.select(*keep_keys) for e in episodes]
+    episodes = sense_contacts(episodes, t["contact_sensing"], t_outline_points(1.0),
+                              radius=t["finger_radius"], margin=t["contact_margin"])
+    labeller = PhasedContacts(T_r=t["T_r"], R=t["R"], tau_l=t["tau_l"],
+                              tau_r=math.radians(t["tau_r_deg"]), tau_f=t["tau_f"],
+                              scheme=t["contact_scheme"])
+    rb = make_replay_buffer(episodes, T_o=t["T_o"], T_p=t["T_p"], T_r=t["T_r"],
+                            batch_size=windows, storage="tensor", seed=12345,
+                            transforms=[labeller, policy.normaliser],
+                            observation_keys=("observation",))
+    return held_out_error(policy.planner.guider, rb.sample(), policy.normaliser, k)
+
+
+def analyse(arm: str, seed: int) -> Path:
+    """``analysis.json`` of a finished Push-T HDP run (its checkpoint must still be in outputs/):
+    the Guider's held-out error and the oracle benchmark's per-test-seed scores."""
+    from torchrl_hdp.eval import write_json
+
+    score = _bench("bench_oracle").score
+
+    src, dst = OUT / f"{arm}_seed{seed}", KEPT / f"{arm}_seed{seed}"
+    out = {"guider": guider_error(src)}
+    print(f"{arm} seed {seed}: Guider held-out {out['guider']}", flush=True)
+    out["oracle"] = score(src, 50, 0)
+    out["oracle"].pop("run")
+    dst.mkdir(parents=True, exist_ok=True)
+    write_json(out, dst / "analysis.json")
+    return dst / "analysis.json"
 
 
 def keep(arm: str, seed: int) -> Path:
@@ -158,6 +233,7 @@ def report(plot: bool = True) -> str:
         md += (f"| {a} | {b} | {len(common)} | {c['n']} | {c['mean_a']:.3f} | {c['mean_b']:.3f} "
                f"| {c['mean_diff']:+.3f} ± {c['se']:.3f} | {per} | {c['wins']} / {c['ties']} / "
                f"{c['losses']} | {c['sign_p']:.3g} |\n")
+    md += analysis_table()
     notes = ROOT / "benchmarks" / "results" / "study_notes.md"
     if notes.exists():  # what the numbers alone do not say: which code ran, what is missing
         md += "\n" + notes.read_text()
@@ -165,6 +241,39 @@ def report(plot: bool = True) -> str:
         path = plot_curves()
         if path is not None:
             md += f"\n![50-seed score against Actor step](../../docs/images/{path.name})\n"
+    return md
+
+
+def analysis_table() -> str:
+    """Per run: final score, the Guider's held-out error, and the oracle benchmark's scores."""
+    rows, pooled = [], {}
+    for arm in ARMS:
+        for seed in SEEDS:
+            path = KEPT / f"{arm}_seed{seed}" / "analysis.json"
+            if not path.exists():
+                continue
+            a = json.loads(path.read_text())
+            final = json.loads((KEPT / f"{arm}_seed{seed}" / "eval.json").read_text())["score"]
+            g, o = a["guider"], a["oracle"]
+            mean = {k: sum(o[k]) / len(o[k]) for k in ("guider", "raw", "oracle")}
+            rows.append(f"| {arm} | {seed} | {final:.3f} | {g['flag_acc']:.3f} "
+                        f"({g['contact_share']:.2f}) | {g['pos_err_median']:.1f} | "
+                        f"{g['pos_err_best_median']:.1f} | {mean['guider']:.3f} | "
+                        f"{mean['raw']:.3f} | {mean['oracle']:.3f} |")
+            pooled.setdefault(arm, []).append(o)
+    if not rows:
+        return ""
+    md = ("\nPer run (``study.py analyse``): the Guider on 1024 windows of 20 held-out demos "
+          "(flag accuracy, with the labels' contact share; median position error in px of one "
+          "sample and of the best of 8), and the same checkpoint re-scored on the 50 test seeds "
+          "with its Guider, the raw hand-off and oracle contacts (`bench_oracle.py`):\n\n"
+          "| arm | seed | final | flag acc. (share) | pos. err. | best of 8 | Guider | raw | "
+          "oracle |\n" + "|---" * 9 + "|\n" + "\n".join(rows) + "\n")
+    md += "\n| arm | runs | oracle − Guider (± s.e.) | sign p |\n|---|---|---|---|\n"
+    for arm, os_ in pooled.items():
+        c = paired_comparison([o["oracle"] for o in os_], [o["guider"] for o in os_])
+        md += (f"| {arm} | {len(os_)} | {c['mean_diff']:+.3f} ± {c['se']:.3f} | "
+               f"{c['sign_p']:.3g} |\n")
     return md
 
 
@@ -217,6 +326,9 @@ def main(argv: list[str] | None = None) -> None:
     p_keep = sub.add_parser("keep", help="copy finished runs of outputs/study under KEPT")
     p_keep.add_argument("arm", choices=sorted(ARMS))
     p_keep.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
+    p_an = sub.add_parser("analyse", help="Guider held-out error + oracle of finished runs")
+    p_an.add_argument("arm", choices=sorted(a for a in ARMS if analysable(a)))
+    p_an.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
     sub.add_parser("report")
     args = parser.parse_args(argv)
     if args.cmd == "list":
@@ -225,6 +337,10 @@ def main(argv: list[str] | None = None) -> None:
                 "train.seed=0", "train.seed=K").replace("_seed0", "_seedK"))
     elif args.cmd == "run":
         run(args.arm, args.seeds)
+    elif args.cmd == "analyse":
+        for seed in args.seeds:
+            if (OUT / f"{args.arm}_seed{seed}" / "last.pt").exists():
+                print(analyse(args.arm, seed))
     elif args.cmd == "keep":
         for seed in args.seeds:
             if (OUT / f"{args.arm}_seed{seed}" / "eval.json").exists():

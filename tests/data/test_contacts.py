@@ -517,3 +517,46 @@ def test_label_statistics_by_hand():
     s = label_statistics([touch], [lab])
     assert s["contact_fraction"] == 0.25 and s["reward_R_fraction"] == 0.5
     assert s["vacuous_R_fraction"] == 0.25 and s["phases_per_episode"] == 2.0
+
+
+def _push_twice(flags_on: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One finger pushes an object along +x twice (steps 3-5 and 10-12 move it 5 units a step),
+    backing off 10 units in between; ``flags_on`` are the steps flagged in contact."""
+    x = np.array([0, 0, 0, 5, 10, 15, 15, 15, 15, 15, 20, 25, 30, 30], float)
+    n = len(x)
+    finger = x - 10.0
+    finger[[2, 3, 4, 5, 9, 10, 11, 12]] = x[[2, 3, 4, 5, 9, 10, 11, 12]] - 1.0  # touching
+    fingers = np.stack([finger, np.zeros(n)], -1)[:, None, :]
+    pose = np.stack([x, np.zeros(n), np.zeros(n)], -1)
+    flags = np.zeros((n, 1), bool)
+    flags[flags_on] = True
+    return fingers, flags, pose
+
+
+def test_touch_sensed_after_the_object_moved_leaves_the_approach_unflagged():
+    """Algorithms 2-4 by hand. Sensed after the push moved the object (a simulator's collision,
+    steps 3-5 and 10-12), the gap's subgoal (pose 15 at step 6) and the next touch's (pose 20 at
+    step 10) differ by 5 > tau_l: no merge, p' stays on the step-6 subgoal through the gap, and
+    steps 6-8 aim at the next step's (absent) contact. Sensed one step earlier, before the object
+    moves (the authors' distance rule: steps 2-5 and 9-12), the touch's pose equals the gap's, the
+    gap merges, and the whole approach aims at the step-10 contact."""
+    from torchrl_hdp.data.contacts import label_statistics
+
+    kw = dict(T_r=2, R=10.0, tau_l=3.0, tau_r=0.1, tau_f=2.0)
+    late = _push_twice([3, 4, 5, 10, 11, 12])
+    lab = phased_objective_contacts(*late, **kw)
+    assert lab.subgoal_steps.tolist() == [3, 6, 10, 13]
+    assert lab.objective_contact[6:9, 2].tolist() == [0.0, 0.0, 0.0]
+    assert lab.objective_contact[9, 2] == 1.0
+    # approach steps 0, 1, 2, 6, 7, 8, 9: three of seven unflagged
+    stats = label_statistics([late[1]], [lab])
+    assert stats["approach_unflagged_fraction"] == pytest.approx(3 / 7)
+
+    early = _push_twice([2, 3, 4, 5, 9, 10, 11, 12])
+    lab = phased_objective_contacts(*early, **kw)
+    assert lab.subgoal_steps.tolist() == [2, 9, 13]
+    # steps 6-8 aim at the step-10 contact (C_o shifted: the contact of step 9 + 1), 1 unit
+    # left of the object, expressed with the object at 15
+    assert lab.objective_contact[6:9].tolist() == [[14.0, 0.0, 1.0]] * 3
+    stats = label_statistics([early[1]], [lab])
+    assert stats["approach_unflagged_fraction"] == 0.0

@@ -527,7 +527,10 @@ def label_statistics(in_contact: list[np.ndarray], labels: list[ContactLabels]) 
     * ``phases_per_episode``: merged subgoals per episode (Algorithm 3's ``P_I``);
     * ``reward_R_fraction``: tuples with ``r = R``;
     * ``vacuous_R_fraction``: tuples whose objective contact has no finger flagged (nothing to
-      reach) and that get ``r = R`` by the vacuous "every flagged finger is within tau_f".
+      reach) and that get ``r = R`` by the vacuous "every flagged finger is within tau_f";
+    * ``approach_unflagged_fraction``: of the approach steps (no finger in contact, a contact
+      later in the episode), those whose objective contact flags no finger: the Guider is taught
+      "no contact" while the demonstrator is on its way to one.
 
     Example:
         >>> import numpy as np
@@ -542,11 +545,17 @@ def label_statistics(in_contact: list[np.ndarray], labels: list[ContactLabels]) 
                          f"{len(labels)}")
     touch = np.concatenate([np.asarray(c, bool).reshape(len(c), -1).any(1) for c in in_contact])
     reward_r = np.concatenate([lab.done for lab in labels])
-    vacuous = []
+    vacuous, approach, approach_unflagged = [], [], []
     for c, lab in zip(in_contact, labels):
-        n_f = np.asarray(c).reshape(len(c), -1).shape[1]  # the flags are the last F entries
+        c = np.asarray(c, bool).reshape(len(c), -1)
+        n_f = c.shape[1]  # the flags are the last F entries
         none_flagged = lab.objective_contact[:, -n_f:].max(axis=1) < 0.5
         vacuous.append(none_flagged & lab.done)
+        touching = c.any(1)
+        later = np.append(np.flip(np.maximum.accumulate(np.flip(touching)))[1:], False)
+        on_the_way = ~touching & later
+        approach.append(on_the_way)
+        approach_unflagged.append(on_the_way & none_flagged)
     return {
         "episodes": len(labels),
         "steps": int(touch.size),
@@ -554,5 +563,7 @@ def label_statistics(in_contact: list[np.ndarray], labels: list[ContactLabels]) 
         "phases_per_episode": float(np.mean([len(lab.subgoal_steps) for lab in labels])),
         "reward_R_fraction": float(reward_r.mean()),
         "vacuous_R_fraction": float(np.concatenate(vacuous).mean()),
+        "approach_unflagged_fraction": float(np.concatenate(approach_unflagged).sum()
+                                             / max(1, np.concatenate(approach).sum())),
     }
 
