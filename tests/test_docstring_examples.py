@@ -31,6 +31,9 @@ MODULES = [
     "torchrl_hdp.eval.policy",
     "torchrl_hdp.eval.rollout",
     "torchrl_hdp.trainers",
+    # the MuJoCo demonstrators' examples run in tests/experts/ (they need robosuite)
+    "torchrl_hdp.experts.base",
+    "torchrl_hdp.experts.pusht",
 ]
 
 

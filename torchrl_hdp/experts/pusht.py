@@ -18,11 +18,17 @@ cutting corners where a straight line stays clear), pushes, and plans again.
 steps), overshoots (a push executed 1.4-2x longer than planned, corrected by the next plans),
 accidental light touches of the T that barely move it, and small action jitter.
 
+The expert is a :class:`~torchrl_hdp.experts.base.ScriptedExpert`: :meth:`PushTExpert.reset`
+after ``env.reset()``, :meth:`PushTExpert.act` every step; :meth:`PushTExpert.run_episode` is
+that loop on a :class:`~torchrl_hdp.envs.pusht.PushTEnv`, returning a TorchRL rollout.
+
 Example:
-    >>> expert = PushTExpert(seed=0)
-    >>> ep = expert.run_episode(seed=0, max_steps=5)
-    >>> ep["action"].shape
-    torch.Size([5, 2])
+    >>> ep = PushTExpert(seed=0).run_episode(seed=0, max_steps=40)
+    >>> sorted({PHASE_NAMES[p] for p in ep["expert_phase"][:, 0].tolist()})  # a clean expert
+    ['approach', 'push']
+    >>> start, end = ep["block_pose"][0].tolist(), ep["next", "block_pose"][-1].tolist()
+    >>> plan_cost(end) < plan_cost(start)  # the pushes bring the T's keypoints nearer the goal
+    True
 """
 
 from __future__ import annotations
@@ -43,11 +49,13 @@ from torchrl_hdp.envs.pusht_sim import (
     AGENT_RADIUS,
     GOAL_POSE,
     KEYPOINTS_LOCAL,
+    SUCCESS_THRESHOLD,
     T_OUTLINE,
     PushTSim,
     pose_to_world,
     t_polygon,
 )
+from torchrl_hdp.experts.base import ScriptedExpert
 
 __all__ = ["PushTExpert", "plan_cost", "PHASE_NAMES"]
 
@@ -70,6 +78,9 @@ def plan_cost(pose: tuple[float, float, float]) -> float:
     Example:
         >>> round(plan_cost(GOAL_POSE), 6)
         0.0
+        >>> x, y, th = GOAL_POSE
+        >>> round(plan_cost((x + 10.0, y, th)), 6)  # shifted 10 px: every keypoint 10 px off
+        10.0
     """
     kp = pose_to_world(KEYPOINTS_LOCAL, pose)
     return float(np.mean(np.hypot(kp[:, 0] - _GOAL_KP[:, 0], kp[:, 1] - _GOAL_KP[:, 1])))
@@ -103,8 +114,13 @@ class _Push:
     cont: bool = False  # continued push: starts from the current state, no travel
 
 
-class PushTExpert:
+class PushTExpert(ScriptedExpert):
     """Sampling-based push planner for Push-T (see the module docstring).
+
+    :meth:`reset` after ``env.reset()`` and :meth:`act` every step on a
+    :class:`~torchrl_hdp.envs.pusht.PushTEnv` (it reads and plans with ``env.sim``); the phase
+    code of every action is in :attr:`phase` (:data:`PHASE_NAMES`); :attr:`done` once the T
+    covers the goal (coverage > 0.95: the env's success).
 
     Args:
         seed: seed of the expert's own random choices (candidate sampling, near-best pick,
@@ -115,10 +131,18 @@ class PushTExpert:
             ``max(0.3 px, near_best * (current cost - best cost))`` of the best.
 
     Example:
-        >>> ep = PushTExpert(seed=1, imperfect=True).run_episode(seed=3, max_steps=4)
-        >>> sorted(ep.keys())[:3]
-        ['action', 'agent_pos', 'block_pose']
+        >>> env = PushTEnv(max_steps=100); _ = env.set_seed(4); _ = env.reset()
+        >>> expert = PushTExpert(seed=1)
+        >>> expert.reset(env, 4)
+        >>> a = expert.act(env)
+        >>> a.shape, expert.phase_name  # first the travel to a pre-push point
+        ((2,), 'approach')
+        >>> expert.reset(env, 4)
+        >>> bool((expert.act(env) == a).all())  # deterministic given both seeds
+        True
     """
+
+    phase_names = PHASE_NAMES
 
     def __init__(
         self,
@@ -132,6 +156,61 @@ class PushTExpert:
         self.n_candidates = int(n_candidates)
         self.near_best = float(near_best)
         self.model = PushTSim()
+        self.phase: list[int] = []
+        self._env: PushTEnv | None = None
+        self._script = None
+
+    # ------------------------------------------------------------------ ScriptedExpert
+    def reset(self, env: PushTEnv, episode_seed: int | None = None) -> None:
+        """Start a new episode on ``env`` (already reset to the start of ``episode_seed``).
+
+        The expert's random choices are seeded by (expert seed, episode seed, imperfect).
+
+        Example:
+            >>> env = PushTEnv(); _ = env.set_seed(0); _ = env.reset()
+            >>> expert = PushTExpert()
+            >>> expert.reset(env, 0)
+            >>> expert.phase, expert.done
+            ([], False)
+        """
+        ep = 0 if episode_seed is None else int(episode_seed)
+        rng = np.random.default_rng([self.seed, ep, int(self.imperfect)])
+        self.phase = []
+        self._env = env
+        self._script = self._actions(env, rng)
+
+    def act(self, env: PushTEnv) -> np.ndarray:
+        """The next agent target ``(x, y)`` in pixels for ``env``'s current state.
+
+        Example:
+            >>> env = PushTEnv(); _ = env.set_seed(0); _ = env.reset()
+            >>> expert = PushTExpert()
+            >>> expert.reset(env, 0)
+            >>> a = expert.act(env)
+            >>> bool(((a >= 0) & (a <= 512)).all()), expert.phase
+            (True, [0])
+        """
+        if self._script is None or env is not self._env:
+            self.reset(env)
+        phase, a = next(self._script)
+        self.phase.append(phase)
+        return np.asarray(a, dtype=np.float64)
+
+    @property
+    def done(self) -> bool:
+        """Whether the T covers the goal (coverage > 0.95): nothing is left to push.
+
+        Example:
+            >>> env = PushTEnv(); _ = env.set_seed(0); _ = env.reset()
+            >>> expert = PushTExpert()
+            >>> expert.reset(env, 0)
+            >>> expert.done
+            False
+            >>> env.sim.reset_to([100.0, 100.0, *GOAL_POSE])  # the T on its goal
+            >>> expert.done
+            True
+        """
+        return self._env is not None and self._env.sim.coverage() > SUCCESS_THRESHOLD
 
     # ------------------------------------------------------------------ planning
     def _sample_candidates(self, rng: np.random.Generator, n: int):
@@ -281,20 +360,19 @@ class PushTExpert:
 
         Example:
             >>> ep = PushTExpert(seed=0).run_episode(seed=2, max_steps=3)
-            >>> ep["next", "coverage"].shape
-            torch.Size([3, 1])
+            >>> ep["next", "coverage"].shape, ep["seed"][:, 0].tolist()
+            (torch.Size([3, 1]), [2, 2, 2])
+            >>> bool((ep["next", "agent_pos"][:-1] == ep["agent_pos"][1:]).all())  # t+1 follows t
+            True
         """
         env = env if env is not None else PushTEnv(max_steps=max_steps)
         env.max_steps = max_steps
-        rng = np.random.default_rng([self.seed, int(seed), int(self.imperfect)])
         env.set_seed(int(seed))
         td = env.reset().exclude("done", "terminated", "truncated")
+        self.reset(env, int(seed))
         steps: list[TensorDictBase] = []
-        actions = self._actions(env, rng)
-        phases: list[int] = []
         while True:
-            phase, a = next(actions)
-            phases.append(phase)
+            a = self.act(env)
             td.set("action", torch.tensor(a, dtype=torch.float32))
             td = env.step(td)
             steps.append(td.clone(False))
@@ -304,7 +382,7 @@ class PushTExpert:
         ep = torch.stack(steps, 0)
         ep.set("reward", ep["next", "reward"].clone())
         ep.set("seed", torch.full((ep.shape[0], 1), int(seed), dtype=torch.int64))
-        ep.set("expert_phase", torch.tensor(phases, dtype=torch.int64).unsqueeze(-1))
+        ep.set("expert_phase", torch.tensor(self.phase, dtype=torch.int64).unsqueeze(-1))
         return ep
 
     def _actions(self, env: PushTEnv, rng: np.random.Generator):
