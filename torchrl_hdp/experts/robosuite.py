@@ -24,10 +24,11 @@ kinds the phased-contact algorithm has to handle:
 
 What was injected is listed in :attr:`RobosuiteExpert.misoperations` as ``(kind, first_step,
 last_step)`` and the phase of every step in :attr:`RobosuiteExpert.phase` (``PHASE_NAMES``).
+The expert is a :class:`~torchrl_hdp.experts.base.ScriptedExpert`.
 
 Example:
     >>> expert = RobosuiteExpert("lift", mode="multi_human", seed=0)
-    >>> expert.task, expert.mode
+    >>> expert.task, expert.mode  # robosuite's name of the task
     ('Lift', 'multi_human')
 """
 
@@ -47,6 +48,7 @@ from torchrl_hdp.envs.robosuite_sim import (
     object_pose,
     sample_object_points,
 )
+from torchrl_hdp.experts.base import ScriptedExpert
 
 __all__ = ["RobosuiteExpert", "OperatorStyle", "PHASE_NAMES", "MISOPERATIONS", "canonical_task"]
 
@@ -77,8 +79,12 @@ def canonical_task(task: str) -> str:
     """robosuite's env name for ``task`` (``"can"`` -> ``"PickPlaceCan"``).
 
     Example:
-        >>> canonical_task("square")
-        'NutAssemblySquare'
+        >>> canonical_task("square"), canonical_task("PickPlaceCan")
+        ('NutAssemblySquare', 'PickPlaceCan')
+        >>> canonical_task("tilt")
+        Traceback (most recent call last):
+        ...
+        ValueError: RobosuiteExpert has no demonstrator for task 'tilt'; expected one of ...
     """
     # the tasks these demonstrators script (Tilt has its own, in experts/tilt.py)
     tasks = {k: TASKS[k] for k in ("lift", "can", "square")}
@@ -125,8 +131,8 @@ class OperatorStyle:
         misoperations: the contact misoperations to inject, in order.
 
     Example:
-        >>> OperatorStyle().speed
-        0.02
+        >>> OperatorStyle().misoperations, OperatorStyle().jitter  # proficient: no misoperation
+        ((), 0.0)
     """
 
     speed: float = 0.02
@@ -143,13 +149,14 @@ class OperatorStyle:
     misoperations: tuple = ()
 
 
-class RobosuiteExpert:
+class RobosuiteExpert(ScriptedExpert):
     """Scripted Lift / Can / Square demonstrator in proficient or multi-human style.
 
     Call :meth:`reset` after each ``env.reset()`` and :meth:`act` every step. The env must be a
     raw robosuite env of the same task with a Panda and an OSC_POSE arm controller in
     ``"absolute"`` input mode (world or base reference frame). Episode ``i`` of an expert with
     seed ``s`` always draws the same style (:meth:`reset` takes the episode's env seed).
+    :attr:`done` once the script has run out (it then holds the last pose, gripper open).
 
     Args:
         task: ``"Lift"``, ``"PickPlaceCan"`` (``"can"``) or ``"NutAssemblySquare"`` (``"square"``).
@@ -157,17 +164,17 @@ class RobosuiteExpert:
         seed: base seed of the style / misoperation draws.
 
     Example:
-        >>> expert = RobosuiteExpert("can", mode="proficient", seed=1)
-        >>> expert.style.speed
-        0.02
         >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset
-        >>> env = make_robosuite("can", seed=0)  # doctest: +SKIP
-        >>> _ = seeded_reset(env, 5); expert.reset(env, 5)  # doctest: +SKIP
-        >>> for _ in range(400):  # doctest: +SKIP
+        >>> env = make_robosuite("lift", seed=0)
+        >>> expert = RobosuiteExpert("lift", seed=1)
+        >>> _ = seeded_reset(env, 5); expert.reset(env, 5)
+        >>> while not expert.done and len(expert.phase) < 300:
         ...     _ = env.step(expert.act(env))
-        ...     if env._check_success():
-        ...         break
+        >>> list(dict.fromkeys(expert.phase_names[p] for p in expert.phase))  # in script order
+        ['approach', 'descend', 'grasp', 'lift', 'retreat']
     """
+
+    phase_names = PHASE_NAMES
 
     def __init__(self, task: str, mode: str = "proficient", seed: int = 0) -> None:
         if mode not in ("proficient", "multi_human"):
@@ -183,6 +190,7 @@ class RobosuiteExpert:
         self._script: Iterator[np.ndarray] | None = None
         self._env = None
         self._t = 0
+        self._finished = False
 
     # ------------------------------------------------------------------ public
 
@@ -190,8 +198,17 @@ class RobosuiteExpert:
         """Start a new episode on ``env`` (already reset); draw the operator style.
 
         Example:
-            >>> RobosuiteExpert("lift").reset.__name__
-            'reset'
+            >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
+            >>> env = make_robosuite("lift", seed=0)
+            >>> expert = RobosuiteExpert("lift", mode="multi_human", seed=3)
+            >>> expert.reset(env, 7)
+            >>> style = expert.style
+            >>> len(style.misoperations) >= 1  # every multi-human episode has one at least
+            True
+            >>> expert.reset(env, 8); expert.style.speed == style.speed  # another operator
+            False
+            >>> expert.reset(env, 7); expert.style.speed == style.speed  # the same episode again
+            True
         """
         if type(env).__name__ != self.task:
             raise ValueError(f"expert for {self.task} got a {type(env).__name__} env")
@@ -207,6 +224,7 @@ class RobosuiteExpert:
         self.retries = 0
         self._env = env
         self._t = 0
+        self._finished = False
         self._site = int(env.robots[0].eef_site_id["right"])
         self._points = None
         self._cmd_pos = self._eef_pos().copy()
@@ -220,18 +238,37 @@ class RobosuiteExpert:
         After the script ends the last pose is held with the gripper open.
 
         Example:
-            >>> RobosuiteExpert("lift").act.__name__
-            'act'
+            >>> from torchrl_hdp.envs.robosuite_sim import eef_pose, make_robosuite
+            >>> env = make_robosuite("lift", seed=0)
+            >>> expert = RobosuiteExpert("lift")
+            >>> expert.reset(env, 0)
+            >>> a = expert.act(env)
+            >>> a.shape, float(a[-1]), expert.phase_name  # position, axis-angle, gripper open
+            ((7,), -1.0, 'approach')
+            >>> step = np.linalg.norm(a[:3] - eef_pose(env)[:3])
+            >>> bool(0 < step <= expert.style.speed + 1e-9)  # a bounded step toward the cube
+            True
         """
         if self._script is None or env is not self._env:
             self.reset(env)
         try:
             phase, action = next(self._script)
         except StopIteration:
+            self._finished = True
             phase, action = _PHASE["retreat"], self._action()
         self.phase.append(phase)
         self._t += 1
         return action
+
+    @property
+    def done(self) -> bool:
+        """Whether the script has run out (the expert then holds its last pose, gripper open).
+
+        Example:
+            >>> RobosuiteExpert("lift").done  # not started
+            False
+        """
+        return self._finished
 
     # ------------------------------------------------------------------ style
 
