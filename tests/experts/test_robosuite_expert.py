@@ -73,7 +73,7 @@ def test_task_names() -> None:
     with pytest.raises(ValueError, match="no demonstrator for task 'door'"):
         canonical_task("door")
     with pytest.raises(ValueError, match="no demonstrator for task 'tilt'"):
-        canonical_task("tilt")  # a registered env, but its demonstrator is experts/tilt.py
+        canonical_task("tilt")  # a registered env, but its demonstrator is experts/tilt/
     with pytest.raises(ValueError, match="mode"):
         RobosuiteExpert("lift", mode="expert")
 

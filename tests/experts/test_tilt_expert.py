@@ -26,7 +26,6 @@ mujoco = pytest.importorskip("mujoco")
 from physics_helpers import at_least as _at_least  # noqa: E402
 
 from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset  # noqa: E402
-from torchrl_hdp.experts import tilt as tilt_expert  # noqa: E402
 from torchrl_hdp.experts.tilt import (  # noqa: E402
     PHASE_NAMES,
     PUSH_PHASES,
@@ -594,8 +593,23 @@ def test_relative_actions_rejected():
         TiltExpert().reset(env)
 
 
-def test_docstring_examples():
+@pytest.mark.parametrize("name", ["", "phases", "geometry", "push", "tilt_up", "pinch", "expert"])
+def test_docstring_examples(name):
+    """Every example of the package's files runs and prints what it says. ``TiltExpert`` is
+    re-homed to the package (its dataset name), so the package's doctests hold its class and
+    property examples and its methods' examples are collected from its class here."""
     import doctest
+    import importlib
 
-    result = doctest.testmod(tilt_expert, optionflags=doctest.ELLIPSIS)
+    module = importlib.import_module("torchrl_hdp.experts.tilt" + (f".{name}" if name else ""))
+    finder = doctest.DocTestFinder()
+    tests = finder.find(module)
+    if name == "expert":
+        for attr, fn in vars(TiltExpert).items():
+            if callable(fn) and fn.__doc__:
+                tests += finder.find(fn, f"TiltExpert.{attr}", module=False, globs=vars(module))
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
+    for test in tests:
+        runner.run(test)
+    result = runner.summarize(verbose=False)
     assert result.attempted > 0 and result.failed == 0

@@ -86,7 +86,7 @@ def canonical_task(task: str) -> str:
         ...
         ValueError: RobosuiteExpert has no demonstrator for task 'tilt'; expected one of ...
     """
-    # the tasks these demonstrators script (Tilt has its own, in experts/tilt.py)
+    # the tasks these demonstrators script (Tilt has its own, in experts/tilt/)
     tasks = {k: TASKS[k] for k in ("lift", "can", "square")}
     if task in tasks.values():
         return task
