@@ -4,9 +4,13 @@ The reference is the module's ``forward`` (nn.Conv1d / ConvTranspose1d / GroupNo
 float64, so agreement to 1e-10 means the same function, not just a close one.
 """
 
+import ast
+from pathlib import Path
+
 import pytest
 import torch
 
+import torchrl_hdp.nets
 from torchrl_hdp.nets import ConditionalUnet1D
 
 F64 = torch.float64
@@ -83,3 +87,19 @@ def test_prepare_errors():
     fn = net.prepare(torch.randn(2, 5, dtype=F64), [0], 10)
     with pytest.raises(ValueError, match="horizon T=6 must be divisible by 4"):
         fn(torch.randn(2, 6, 3, dtype=F64), torch.tensor(0))
+
+
+def test_the_sampling_form_never_imports_the_unet():
+    """unet1d imports unet1d_inference (``prepare``); the reverse, even under TYPE_CHECKING or
+    inside a function, would make the two a cycle. Both share the blocks' module instead."""
+    nets = Path(torchrl_hdp.nets.__file__).parent
+
+    def imported(name: str) -> set[str]:
+        tree = ast.parse((nets / f"{name}.py").read_text())
+        return {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module} | {
+            a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+
+    assert "torchrl_hdp.nets.unet1d_inference" in imported("unet1d")
+    assert "torchrl_hdp.nets.unet1d" not in imported("unet1d_inference")
+    assert not {"torchrl_hdp.nets.unet1d", "torchrl_hdp.nets.unet1d_inference"} & imported(
+        "unet1d_blocks")

@@ -15,106 +15,10 @@ import torch
 from torch import Tensor, nn
 
 from torchrl_hdp.nets.embeddings import DiffusionStepEncoder, as_timestep_batch
+from torchrl_hdp.nets.unet1d_blocks import ConditionalResidualBlock1D, Conv1dBlock
 from torchrl_hdp.nets.unet1d_inference import prepare_unet
 
 __all__ = ["Conv1dBlock", "ConditionalResidualBlock1D", "ConditionalUnet1D"]
-
-
-class Conv1dBlock(nn.Module):
-    """``Conv1d -> GroupNorm -> Mish`` over a ``(B, C, T)`` sequence, length-preserving.
-
-    Args:
-        in_channels: input channels.
-        out_channels: output channels (must be divisible by ``n_groups``).
-        kernel_size: odd kernel size; padding ``kernel_size // 2`` keeps ``T``.
-        n_groups: GroupNorm groups.
-
-    Example:
-        >>> block = Conv1dBlock(4, 16, kernel_size=5, n_groups=8)
-        >>> block(torch.randn(2, 4, 12)).shape
-        torch.Size([2, 16, 12])
-    """
-
-    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, n_groups: int = 8):
-        super().__init__()
-        if kernel_size % 2 != 1:
-            raise ValueError(f"kernel_size must be odd to preserve the horizon, got {kernel_size}")
-        if out_channels % n_groups:
-            raise ValueError(
-                f"out_channels={out_channels} must be divisible by n_groups={n_groups} (GroupNorm)"
-            )
-        self.block = nn.Sequential(
-            nn.Conv1d(in_channels, out_channels, kernel_size, padding=kernel_size // 2),
-            nn.GroupNorm(n_groups, out_channels),
-            nn.Mish(),
-        )
-
-    def forward(self, x: Tensor) -> Tensor:
-        return self.block(x)
-
-
-class ConditionalResidualBlock1D(nn.Module):
-    """Residual block whose middle is modulated by a conditioning vector (FiLM).
-
-    ``h = Conv1dBlock_0(x)``; from ``cond`` a ``Mish -> Linear`` head predicts a
-    per-channel ``scale`` and ``bias`` (``cond_predict_scale=True``, FiLM, Perez et
-    al. 2018) or only a ``bias``; ``h = scale * h + bias``; then
-    ``out = Conv1dBlock_1(h) + residual(x)``, ``residual`` being a 1x1 conv when the
-    channel count changes and the identity otherwise.
-
-    Args:
-        in_channels: channels of ``x``.
-        out_channels: channels of the output.
-        cond_dim: size of ``cond``.
-        kernel_size: temporal kernel of both convolutions.
-        n_groups: GroupNorm groups.
-        cond_predict_scale: predict scale and bias (True) or bias only (False).
-
-    Example:
-        >>> block = ConditionalResidualBlock1D(10, 64, cond_dim=32, kernel_size=5)
-        >>> block(torch.randn(2, 10, 16), torch.randn(2, 32)).shape
-        torch.Size([2, 64, 16])
-    """
-
-    def __init__(
-        self,
-        in_channels: int,
-        out_channels: int,
-        cond_dim: int,
-        kernel_size: int = 5,
-        n_groups: int = 8,
-        cond_predict_scale: bool = True,
-    ) -> None:
-        super().__init__()
-        self.out_channels = out_channels
-        self.cond_predict_scale = cond_predict_scale
-        self.blocks = nn.ModuleList(
-            [
-                Conv1dBlock(in_channels, out_channels, kernel_size, n_groups),
-                Conv1dBlock(out_channels, out_channels, kernel_size, n_groups),
-            ]
-        )
-        film_dim = 2 * out_channels if cond_predict_scale else out_channels
-        self.cond_encoder = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, film_dim))
-        self.residual_conv: nn.Module = (
-            nn.Conv1d(in_channels, out_channels, 1)
-            if in_channels != out_channels
-            else nn.Identity()
-        )
-
-    def film(self, cond: Tensor) -> tuple[Tensor, Tensor]:
-        """Return ``(scale, bias)``, each ``(B, out_channels, 1)``; scale is 1 without FiLM."""
-        emb = self.cond_encoder(cond).unsqueeze(-1)
-        if self.cond_predict_scale:
-            # Layout [scale | bias] along the channel axis.
-            return emb[:, : self.out_channels], emb[:, self.out_channels :]
-        return torch.ones_like(emb), emb
-
-    def forward(self, x: Tensor, cond: Tensor) -> Tensor:
-        h = self.blocks[0](x)
-        scale, bias = self.film(cond)
-        h = self.blocks[1](scale * h + bias)
-        return h + self.residual_conv(x)
 
 
 class ConditionalUnet1D(nn.Module):

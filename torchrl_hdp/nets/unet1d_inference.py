@@ -30,14 +30,14 @@ Example:
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-if TYPE_CHECKING:
-    from torchrl_hdp.nets.unet1d import ConditionalResidualBlock1D, ConditionalUnet1D
+# The blocks, not the UNet: unet1d imports this module (ConditionalUnet1D.prepare), so this one
+# reads the UNet through its attributes and never imports it back.
+from torchrl_hdp.nets.unet1d_blocks import ConditionalResidualBlock1D
 
 __all__ = ["prepare_unet"]
 
@@ -123,9 +123,11 @@ class _Block:
 
 
 def prepare_unet(
-    net: ConditionalUnet1D, global_cond: Tensor | None, steps: Sequence[int], num_steps: int
+    net: nn.Module, global_cond: Tensor | None, steps: Sequence[int], num_steps: int
 ) -> Callable[[Tensor, Tensor], Tensor]:
     """``(x (B, T, A), k (B,)) -> ε̂`` equal to ``net(x, k, global_cond)``, for the steps given.
+
+    ``net`` is a :class:`~torchrl_hdp.nets.unet1d.ConditionalUnet1D`.
 
     ``global_cond`` is fixed for the whole loop (``None`` for an unconditional net); ``steps``
     are the diffusion steps the sampler will query (others are not in the step table);
