@@ -1,4 +1,6 @@
-"""The Tilt demonstrator's phase names: one code per phase, in the order the stages run them.
+"""The Tilt demonstrator's phase names, and what its three stages share (:class:`Stage`).
+
+One code per phase, in the order the stages run them.
 
 Example:
     >>> PHASE_NAMES[0], PHASE_NAMES[len(TILT_PHASES) - 1]  # the first push phase, the last
@@ -7,7 +9,11 @@ Example:
     [3, 4, 5]
 """
 
-__all__ = ["PUSH_PHASES", "PINCH_PHASES", "TILT_PHASES", "PHASE_NAMES"]
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["PUSH_PHASES", "PINCH_PHASES", "TILT_PHASES", "PHASE_NAMES", "Stage"]
 
 #: phase names of :class:`~torchrl_hdp.experts.tilt.PushToWall`, in order
 PUSH_PHASES = ("approach", "descend", "push")
@@ -20,3 +26,40 @@ TILT_PHASES = (*PUSH_PHASES, "tilt", "hold", *PINCH_PHASES)
 PHASE_NAMES = dict(enumerate(TILT_PHASES))
 #: the first phase that grasps the box (``close``; ``lift`` follows)
 CLOSE = TILT_PHASES.index("close")
+
+
+class Stage:
+    """What the push, the tilt and the pinch share: phases and a speed-limited target.
+
+    A stage is called once per control step until :attr:`done`; :attr:`phase` is its current
+    phase code (:data:`TILT_PHASES`), :attr:`phases` the code of every action it returned and
+    :attr:`target` the commanded grip-site position, which :meth:`toward` moves at a bounded
+    speed (the OSC tracks a target that moves smoothly; a jump would slam the arm).
+
+    Example:
+        >>> stage = Stage()
+        >>> stage.phase, stage.target = 3, np.zeros(3)
+        >>> stage.phase_name
+        'tilt'
+        >>> stage.toward(np.array([3.0, 4.0, 0.0]), speed=1.0), stage.target.round(9).tolist()
+        (5.0, [0.6, 0.8, 0.0])
+        >>> stage.toward(np.array([0.6, 0.8, 0.5]), speed=1.0), stage.target.tolist()  # arrives
+        (0.5, [0.6, 0.8, 0.5])
+    """
+
+    phase: int
+    phases: list[int]
+    done: bool
+    target: np.ndarray
+
+    @property
+    def phase_name(self) -> str:
+        """The current phase's name (:data:`TILT_PHASES`)."""
+        return TILT_PHASES[self.phase]
+
+    def toward(self, goal: np.ndarray, speed: float) -> float:
+        """Move :attr:`target` toward ``goal`` by at most ``speed``; the distance before."""
+        step = goal - self.target
+        dist = float(np.linalg.norm(step))
+        self.target = goal.copy() if dist <= speed else self.target + step / dist * speed
+        return dist

@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from torchrl_hdp.envs.robosuite_sim import eef_pose
 from torchrl_hdp.experts.tilt.geometry import box_state, far_end, pinch_frame
-from torchrl_hdp.experts.tilt.phases import TILT_PHASES
+from torchrl_hdp.experts.tilt.phases import Stage
 
 __all__ = ["PinchLift", "THIN_PINCH", "THICK_PINCH", "THINNEST_PINCH"]
 
@@ -46,21 +46,21 @@ THICK_PINCH = {"shift": -0.006}
 THINNEST_PINCH = {**THIN_PINCH, "angle": np.radians(65.0)}
 
 
-class PinchLift:
+class PinchLift(Stage):
     """Grasp the upright box across its exposed top edge and lift it off the table and the wall.
 
     Starts from :class:`~torchrl_hdp.experts.tilt.TiltUp`'s end state with the box tipped up against
     the wall (tilt near 90 degrees: it stands on its former wall-side end, its top face leaning on
     the wall, its bottom face toward the robot, and stays there by itself), the closed fingers on
     its top. Call :meth:`act` until :attr:`done`; every goal is recomputed from the box pose each
-    step. Phases (:data:`TILT_PHASES` codes 5-9): ``release`` (the closed hand rises
-    ``release_rise`` per step and moves 3 mm/step away from the wall, off the box), ``reach`` (the
-    hand turns to :func:`~torchrl_hdp.experts.tilt.pinch_frame` over ``turn_steps`` and moves, half
-    open, to ``standoff`` outside the far edge along the bisector), ``insert`` (along the bisector
-    to ``depth`` inside the edge, at ``approach_speed``), ``close`` (``close_steps`` steps of the
-    closing command: one finger on the top end face, one on the robot-side face), ``lift``
-    (``lift_speed`` up and ``pull`` away from the wall per step for ``lift_steps``, then hold).
-    :attr:`done` after ``hold_steps`` more steps.
+    step. Phases (:data:`~torchrl_hdp.experts.tilt.TILT_PHASES` codes 5-9): ``release`` (the closed
+    hand rises ``release_rise`` per step and moves 3 mm/step away from the wall, off the box),
+    ``reach`` (the hand turns to :func:`~torchrl_hdp.experts.tilt.pinch_frame` over ``turn_steps``
+    and moves, half open, to ``standoff`` outside the far edge along the bisector), ``insert``
+    (along the bisector to ``depth`` inside the edge, at ``approach_speed``), ``close``
+    (``close_steps`` steps of the closing command: one finger on the top end face, one on the
+    robot-side face), ``lift`` (``lift_speed`` up and ``pull`` away from the wall per step for
+    ``lift_steps``, then hold). :attr:`done` after ``hold_steps`` more steps.
 
     Args:
         env: the raw robosuite Tilt env (absolute OSC_POSE actions).
@@ -92,6 +92,7 @@ class PinchLift:
         >>> env = make_robosuite("tilt", seed=0)
         >>> pinch = PinchLift(env, eef_pose(env)[:3], np.zeros(3))
         >>> actions = [pinch.act() for _ in range(10)]
+        >>> from torchrl_hdp.experts.tilt.phases import TILT_PHASES
         >>> [TILT_PHASES[p] for p in pinch.phases[:5]]  # 4 release steps, then the reach
         ['release', 'release', 'release', 'reach', 'reach']
         >>> [float(a[-1]) for a in actions]  # closed, 5 opening steps (half open), then hold
@@ -145,27 +146,9 @@ class PinchLift:
         self.done = False
         self._k = 0  # steps in the current phase
 
-    @property
-    def phase_name(self) -> str:
-        """The current phase's name (:data:`~torchrl_hdp.experts.tilt.PINCH_PHASES`).
-
-        Example:
-            >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
-            >>> env = make_robosuite("tilt", seed=0)
-            >>> PinchLift(env, eef_pose(env)[:3], np.zeros(3)).phase_name
-            'release'
-        """
-        return TILT_PHASES[self.phase]
-
     def _next(self) -> None:
         self.phase += 1
         self._k = 0
-
-    def _toward(self, goal: np.ndarray, speed: float) -> float:
-        step = goal - self.target
-        dist = float(np.linalg.norm(step))
-        self.target = goal.copy() if dist <= speed else self.target + step / dist * speed
-        return dist
 
     def _across(self, goal: np.ndarray, frame: np.ndarray) -> float:
         """Distance of the measured grip site from ``goal`` across the edge (edge axis removed)."""
@@ -201,7 +184,7 @@ class PinchLift:
                     [self.start_rot, Rotation.from_matrix(frame)]))(alpha)  # fmt: skip
                 self.rotvec = rot.as_rotvec()
                 goal = edge - self.standoff * frame[:, 2] + self.shift * frame[:, 0]
-                self._toward(goal, self.speed)
+                self.toward(goal, self.speed)
                 # done on the *measured* grip site (the arm lags its target by centimetres), in
                 # the plane across the edge: along the edge any point of it will do
                 if alpha >= 1.0 and self._across(goal, frame) < self.reach_tol:
@@ -209,7 +192,7 @@ class PinchLift:
             else:
                 self.rotvec = Rotation.from_matrix(frame).as_rotvec()
                 goal = edge + self.depth * frame[:, 2] + self.shift * frame[:, 0]
-                arrived = self._toward(goal, self.approach_speed) <= self.approach_speed
+                arrived = self.toward(goal, self.approach_speed) <= self.approach_speed
                 if arrived and self._across(goal, frame) < self.tol:
                     self._next()
             if self._k >= self.max_phase_steps:

@@ -22,7 +22,8 @@ Example:
     >>> push = PushToWall(env)
     >>> while not push.done:
     ...     _ = env.step(push.act())
-    >>> list(dict.fromkeys(PUSH_PHASES[p] for p in push.phases))  # the phases, in order
+    >>> from torchrl_hdp.experts.tilt.phases import TILT_PHASES
+    >>> list(dict.fromkeys(TILT_PHASES[p] for p in push.phases))  # the phases, in order
     ['approach', 'descend', 'push']
     >>> from torchrl_hdp.envs.tilt import WALL_FACE_Y
     >>> c, rot, half = box_state(env)  # ends with a face on the wall, parallel to it
@@ -47,7 +48,7 @@ from torchrl_hdp.experts.tilt.geometry import (
     lip_geom_id,
     yaw_residual,
 )
-from torchrl_hdp.experts.tilt.phases import PUSH_PHASES
+from torchrl_hdp.experts.tilt.phases import Stage
 
 __all__ = ["PushToWall"]
 
@@ -56,14 +57,14 @@ _MIN_SITE_HEIGHT = 0.015  # the finger meshes reach ~1.1 cm below the grip site
 _LIP_ON_TOP = 0.004  # lip centre this close below the box top (or above): it is on the top face
 
 
-class PushToWall:
+class PushToWall(Stage):
     """Push the box flat against the wall with the closed fingers as a point pusher.
 
     Call :meth:`act` once per control step until :attr:`done`. Done when the box's face is within
     ``tol`` of the wall and its yaw residual is below ``yaw_tol`` (:attr:`flush` true) with the
     fingertip's lip below the box's top (else it re-approaches from behind, :attr:`reseats`), or
     after ``max_push_steps`` push steps (:attr:`flush` false). :attr:`phases` holds the phase index
-    (:data:`PUSH_PHASES`) of every action returned.
+    (:data:`~torchrl_hdp.experts.tilt.PUSH_PHASES`) of every action returned.
 
     Args:
         env: a raw robosuite Tilt env with absolute OSC_POSE actions (``make_robosuite``).
@@ -142,23 +143,6 @@ class PushToWall:
         if length < self.low_below and thick < self.low_thinner:  # lip at the far bottom corner
             self.site_height = TABLE_TOP_Z + _MIN_SITE_HEIGHT
 
-    @property
-    def phase_name(self) -> str:
-        """The current phase's name (:data:`PUSH_PHASES`).
-
-        Example:
-            >>> PUSH_PHASES[0]
-            'approach'
-        """
-        return PUSH_PHASES[self.phase]
-
-    def _toward(self, goal: np.ndarray, speed: float) -> float:
-        """Move the commanded target toward ``goal`` by at most ``speed``; distance before."""
-        step = goal - self.target
-        dist = float(np.linalg.norm(step))
-        self.target = goal.copy() if dist <= speed else self.target + step / dist * speed
-        return dist
-
     def act(self) -> np.ndarray:
         """The next 7-D absolute action ``[x, y, z, axis-angle (3), gripper]``.
 
@@ -171,10 +155,10 @@ class PushToWall:
         near = centre[1] - _ray_y(rot, half)  # the box's boundary below its centre, in -y
         behind = np.array([centre[0], near - self.standoff, 0.0])
         if self.phase == 0:  # above the point behind the box
-            if self._toward(behind + [0.0, 0.0, TABLE_TOP_Z + 0.10], self.speed) < 1e-3:
+            if self.toward(behind + [0.0, 0.0, TABLE_TOP_Z + 0.10], self.speed) < 1e-3:
                 self.phase = 1
         elif self.phase == 1:
-            if self._toward(behind + [0.0, 0.0, self.site_height], self.speed) < 1e-3:
+            if self.toward(behind + [0.0, 0.0, self.site_height], self.speed) < 1e-3:
                 self.phase = 2
         else:  # push: the goal `depth` inside the boundary, re-aimed from the box's pose
             at_wall = centre[1] + _extent_y(rot, half) >= WALL_FACE_Y - self.tol
@@ -182,7 +166,7 @@ class PushToWall:
             if at_wall:  # push the trailing end: turns the box about its corner on the wall
                 axis = int(np.argmax(np.abs(rot[0, :2])))  # box axis nearest world x
                 x -= np.sign(_signed_residual(rot)) * self.turn_offset * half[axis]
-            self._toward(np.array([x, near + self.depth, self.site_height]), self.push_speed)
+            self.toward(np.array([x, near + self.depth, self.site_height]), self.push_speed)
             self._push_steps += 1
             self.flush = bool(at_wall and yaw_residual(rot) < self.yaw_tol)
             self.done = self.flush or self._push_steps >= self.max_push_steps

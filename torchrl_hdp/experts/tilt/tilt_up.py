@@ -28,7 +28,7 @@ Example:
     ('tilt', 0.0)
     >>> while not tilt.done:
     ...     _ = env.step(tilt.act())
-    >>> TILT_PHASES[tilt.phases[-1]], tilt.mode in ("scoop", "plain")  # held after the tilt
+    >>> tilt.phase_name, tilt.mode in ("scoop", "plain")  # held after the tilt
     ('hold', True)
     >>> bool(tilt_angle(box_state(env)[1]) > np.radians(10))  # the far end went up
     True
@@ -42,14 +42,14 @@ from scipy.spatial.transform import Rotation
 from torchrl_hdp.envs.robosuite_sim import eef_pose
 from torchrl_hdp.envs.tilt import LIP_ANGLE, LIP_HALF_SIZE, WALL_FACE_Y
 from torchrl_hdp.experts.tilt.geometry import box_state, far_end, lip_geom_id, tilt_angle
-from torchrl_hdp.experts.tilt.phases import TILT_PHASES
+from torchrl_hdp.experts.tilt.phases import Stage
 
 __all__ = ["TiltUp"]
 
 _LIP_EDGE = np.array([0.0, LIP_HALF_SIZE[1], LIP_HALF_SIZE[2]])  # the wedge's edge, geom frame
 
 
-class TiltUp:
+class TiltUp(Stage):
     """Tilt the pushed box up against the wall by dragging its far face up with the fingers.
 
     Starts from :class:`~torchrl_hdp.experts.tilt.PushToWall`'s end state (closed fingers pointing
@@ -60,7 +60,7 @@ class TiltUp:
     stops pressing and the box settles against the wall (pressing on would fling short thick boxes
     off the table once upright). :attr:`reached` says whether the tilt got to ``target`` within
     ``max_steps`` tilt steps; :attr:`phases` holds 3 (tilt) / 4 (hold) per action
-    (:data:`TILT_PHASES`).
+    (:data:`~torchrl_hdp.experts.tilt.TILT_PHASES`).
 
     **Scoop** (``scoop=True``): once the drag has lifted the far end ``scoop_from``, if the lip's
     outer edge (:data:`~torchrl_hdp.envs.tilt.LIP_POS`, a wedge) is at the far bottom corner
@@ -106,6 +106,7 @@ class TiltUp:
         >>> tilt = TiltUp(env, eef_pose(env)[:3], np.zeros(3), hold_steps=3, max_steps=4)
         >>> for _ in range(7):  # far from the box: it stays flat, the tilt ends at max_steps
         ...     _ = env.step(tilt.act())
+        >>> from torchrl_hdp.experts.tilt.phases import TILT_PHASES
         >>> [TILT_PHASES[p] for p in tilt.phases], tilt.done, tilt.reached  # then 3 more held
         (['tilt', 'tilt', 'tilt', 'hold', 'hold', 'hold', 'hold'], True, False)
     """
@@ -161,18 +162,6 @@ class TiltUp:
         self._steps = 0
         self._held = 0
         self._withdrawing = False  # the scoop's hold, the box past tipping: the lip withdraws
-
-    @property
-    def phase_name(self) -> str:
-        """The current phase's name (``"tilt"`` or ``"hold"``).
-
-        Example:
-            >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
-            >>> env = make_robosuite("tilt", seed=0)
-            >>> TiltUp(env, eef_pose(env)[:3], np.zeros(3)).phase_name
-            'tilt'
-        """
-        return TILT_PHASES[self.phase]
 
     def act(self) -> np.ndarray:
         """The next 7-D absolute action ``[x, y, z, axis-angle (3), gripper]`` (closed).
@@ -285,13 +274,10 @@ class TiltUp:
             # with its top edge on the wall the wall-side bottom edge is at y = wall - t sin(tilt)
             lip[1] += WALL_FACE_Y - thick * np.sin(tilt) - (edge - length * u)[1]
             goal = lip - rot_goal.apply(self._lip_offset)
-            step = goal - self.target
-            dist = float(np.linalg.norm(step))
             # the target keeps up with the box (its far end moves up to ~1 cm/step) + scoop_speed
             prev, self._prev_edge = self._prev_edge, edge
             moved = 0.0 if prev is None else float(np.linalg.norm(edge - prev))
-            speed = self.scoop_speed + moved
-            self.target = goal if dist <= speed else self.target + step / dist * speed
+            self.toward(goal, self.scoop_speed + moved)
             self.rotvec = rot_goal.as_rotvec()
         if self.phase == 4:
             self._held += 1
