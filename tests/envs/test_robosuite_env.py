@@ -473,3 +473,21 @@ def test_bench_robosuite_runs_tiny(tmp_path):
     rows = [r for r in out_md.read_text().splitlines() if r.startswith("| Lift")]
     assert len(rows) == 4  # raw, env, env + cloud, target check
     assert all(float(r.split("|")[3]) > 0 for r in rows[:3])
+
+
+def test_the_model_does_not_depend_on_numpys_global_state():
+    """robosuite draws Lift's cube size while building the model, from numpy's global generator:
+    two builds after different global draws must give the same cube (reproducible demos from
+    worker processes), and the caller's global state is left as it was."""
+    from torchrl_hdp.envs.robosuite_sim import make_robosuite
+
+    sizes = []
+    for state in (1, 2):
+        np.random.seed(state)
+        before = np.random.get_state()[1].copy()
+        env = make_robosuite("lift", seed=0)
+        assert np.array_equal(np.random.get_state()[1], before)
+        m = env.sim.model._model
+        sizes.append(m.geom("cube_g0").size.copy())
+        env.close()
+    assert np.array_equal(sizes[0], sizes[1])

@@ -146,30 +146,38 @@ def make_robosuite(
         arm["input_type"] = "absolute"
         arm["input_ref_frame"] = "world"
     cams = [camera_names] if isinstance(camera_names, str) else list(camera_names)
-    env = robosuite.make(
-        env_name,
-        robots=robot,
-        controller_configs=cfg,
-        has_renderer=False,
-        has_offscreen_renderer=bool(camera),
-        use_camera_obs=bool(camera),
-        use_object_obs=True,
-        camera_names=cams,
-        camera_heights=camera_size,
-        camera_widths=camera_size,
-        reward_shaping=False,
-        control_freq=control_freq,
-        horizon=horizon,
-        ignore_done=True,
-        hard_reset=hard_reset,
-        **kwargs,
-    )
+    # robosuite 1.5.1 draws model parameters at construction from numpy's global generator (e.g.
+    # Lift's cube size): a fixed seed builds the same model in every process, so demos written
+    # by worker processes are reproducible
+    with _numpy_global_seed(MODEL_SEED):
+        env = robosuite.make(
+            env_name,
+            robots=robot,
+            controller_configs=cfg,
+            has_renderer=False,
+            has_offscreen_renderer=bool(camera),
+            use_camera_obs=bool(camera),
+            use_object_obs=True,
+            camera_names=cams,
+            camera_heights=camera_size,
+            camera_widths=camera_size,
+            reward_shaping=False,
+            control_freq=control_freq,
+            horizon=horizon,
+            ignore_done=True,
+            hard_reset=hard_reset,
+            **kwargs,
+        )
     seeded_reset(env, seed)
     if fast_control:
         from torchrl_hdp.envs.robosuite_fast import install_fast_control
 
         install_fast_control(env)
     return env
+
+
+#: numpy's global seed while robosuite builds a model (restored afterwards)
+MODEL_SEED = 0
 
 
 @contextlib.contextmanager
