@@ -185,21 +185,21 @@ def test_periodic_evaluations_count_actor_steps(episodes, tmp_path):
     assert seen == [6, 8]
 
 
-def _readme_loop() -> str:
-    """The README's "Training with the losses in your own loop" code block."""
-    text = (ROOT / "README.md").read_text()
+def _guide_loop() -> str:
+    """The "Training with the losses in your own loop" code block of docs/training_loop.md."""
+    text = (ROOT / "docs" / "training_loop.md").read_text()
     section = text[text.index("## Training with the losses in your own loop"):]
     start = section.index("```python\n") + len("```python\n")
     return section[start : section.index("\n```", start)]
 
 
-def test_readme_loop_takes_the_trainers_steps(episodes, tmp_path):
-    """The README's hand-written TorchRL loop (buffer with PhasedContacts + normaliser +
-    ActionNoise, HDPLoss, three AdamW, SoftUpdate) and the recipes' Trainer give the same
-    per-step losses for a seed, through both phases of the sequential schedule. The loop keeps
-    a constant learning rate, so here the Trainer's cosine is replaced by a constant one; its
-    optimisers are fused AdamW (the README's are not): equal to float rounding."""
-    code = _readme_loop()
+def test_the_guides_own_loop_takes_the_trainers_steps(episodes, tmp_path):
+    """The hand-written TorchRL loop of docs/training_loop.md (buffer with PhasedContacts +
+    normaliser + ActionNoise, HDPLoss, three AdamW, SoftUpdate) and the recipes' Trainer give
+    the same per-step losses for a seed, through both phases of the sequential schedule. The
+    loop keeps a constant learning rate, so here the Trainer's cosine is replaced by a constant
+    one; its optimisers are fused AdamW (the guide's are not): equal to float rounding."""
+    code = _guide_loop()
     n_pre, n_all = 3, 6
     sizes = "n_pretrain, n_steps = 1000, 2000"
     assert sizes in code
@@ -214,12 +214,12 @@ def test_readme_loop_takes_the_trainers_steps(episodes, tmp_path):
     guider, actor, critic = nets()
     torch.manual_seed(1)
     scope = {"episodes": episodes, "guider": guider, "actor": actor, "critic": critic}
-    exec(compile(code, "README.md", "exec"), scope)
-    readme = [{k: float(v) for k, v in out.items() if k.startswith("loss_")}
+    exec(compile(code, "docs/training_loop.md", "exec"), scope)
+    guide = [{k: float(v) for k, v in out.items() if k.startswith("loss_")}
               for out in scope["history"]]
 
     guider, actor, critic = nets()
-    torch.manual_seed(1)  # the README builds the loss (twin heads' init) after this
+    torch.manual_seed(1)  # the guide builds the loss (twin heads' init) after this
     norm = Normaliser(n_fingers=1, contact_obs_dims=[18, 19]).fit(episodes)
     rb = make_replay_buffer(episodes, T_o=2, T_p=16, T_r=8, batch_size=256, seed=0, transforms=[
         PhasedContacts(T_r=8, R=10.0, tau_l=3.0, tau_r=0.0175, tau_f=7.5), norm,
@@ -235,10 +235,10 @@ def test_readme_loop_takes_the_trainers_steps(episodes, tmp_path):
         logs = trainer.train_step(trainer.rb.sample())
         trainer.step += 1
         steps.append({k: v for k, v in logs.items() if k.startswith("loss_")})
-    assert [set(s) for s in steps] == [set(s) for s in readme]
+    assert [set(s) for s in steps] == [set(s) for s in guide]
     assert set(steps[0]) == {"loss_guider", "loss_qvalue"}
     assert set(steps[-1]) == {"loss_actor_bc", "loss_actor_q"}
-    for mine, theirs in zip(steps, readme):
+    for mine, theirs in zip(steps, guide):
         for key in mine:
             assert mine[key] == pytest.approx(theirs[key], rel=1e-4, abs=1e-6), key
 

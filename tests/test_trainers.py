@@ -130,10 +130,10 @@ def test_the_papers_schedule_is_two_runs_with_parts():
         assert all(torch.equal(a, b) for a, b in zip(mid[name], module.parameters())), name
 
 
-def test_the_readme_snippet_runs():
+def test_the_guides_trainer_snippet_runs():
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    text = (Path(__file__).resolve().parents[1] / "docs" / "training_loop.md").read_text()
     section = text[text.index("### In TorchRL's own `torchrl.trainers.Trainer`") :]
     start = section.index("```python\n") + len("```python\n")
     code = section[start : section.index("\n```", start)]
@@ -148,5 +148,6 @@ def test_the_readme_snippet_runs():
         "actor": actor,
         "adamw": {"betas": (0.95, 0.999), "weight_decay": 1e-6},
     }
-    exec(compile(code.replace("total_steps=1000", "total_steps=3"), "README.md", "exec"), scope)
+    code = code.replace("total_steps=1000", "total_steps=3")
+    exec(compile(code, "docs/training_loop.md", "exec"), scope)
     assert int(scope["ema_guider"].num_updates) == 3 and int(scope["ema_actor"].num_updates) == 3
