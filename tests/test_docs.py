@@ -69,6 +69,19 @@ def test_links_and_named_scripts_exist(path):
         assert (ROOT / script).exists(), f"{_name(path)} names missing {script}"
 
 
+def test_ci_runs_the_readmes_set_up_and_test_commands():
+    """.ci/run is what CI runs: the README's install steps, then exactly its test command."""
+    (setup,) = [code for lang, code in _FENCE.findall((ROOT / "README.md").read_text())
+                if lang == "bash" and "pip install" in code]
+    commands = [line for line in setup.splitlines() if line and not line.startswith("#")]
+    install, test = commands
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert test in ci.splitlines()
+    for step in install.split(" && "):
+        if step.startswith("pip install "):  # CI adds -q
+            assert step.replace("pip install ", "pip install -q ") in ci, step
+
+
 # guides whose blocks a test below runs and checks; the others' run in the generic test
 CHECKED = {"README.md", "training_loop.md", "data.md"}
 
