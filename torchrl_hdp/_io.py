@@ -143,6 +143,16 @@ def remove_stale_tmp(folder: str | os.PathLike) -> list[Path]:
     return removed
 
 
+def _torchrun_job() -> str | None:
+    """The id of the ``torchrun`` job of several processes this one belongs to, or None."""
+    run_id = os.environ.get("TORCHELASTIC_RUN_ID")
+    try:
+        world = int(os.environ.get("WORLD_SIZE", "1"))
+    except ValueError:
+        world = 1
+    return run_id if run_id and world > 1 else None
+
+
 class DirectoryBusy(RuntimeError):
     """Another live process holds the :class:`DirectoryLock` of a folder."""
 
@@ -151,8 +161,10 @@ class DirectoryLock:
     """An exclusive ``filelock`` on ``folder/.lock`` that names its holder.
 
     The holder (pid, host, command line, start time) is written to ``folder/.lock.owner`` so a
-    refused process can say who is using the folder. The OS releases the lock when the holder
-    dies (SIGKILL included), so a stale ``.lock`` file never blocks a rerun.
+    refused process can say who is using the folder. The ranks of one ``torchrun`` job share
+    it: a rank refused (``wait=False``) because another rank of its job holds it goes on.
+    The OS releases the lock when the holder dies (SIGKILL included), so a stale ``.lock``
+    file never blocks a rerun.
 
     Args:
         folder: the directory to lock (created if missing).
@@ -190,6 +202,8 @@ class DirectoryLock:
         try:
             lock.acquire()
         except Timeout:
+            if not wait and self._join_own_job():
+                return self
             if not wait:
                 raise DirectoryBusy(
                     f"the {self.what} {self.folder} is in use by {self.holder()}; wait for it "
@@ -209,10 +223,28 @@ class DirectoryLock:
             "host": socket.gethostname(),
             "cmd": " ".join(sys.argv) or sys.executable,
             "since": time.time(),
+            "job": _torchrun_job(),
         }
         with atomic_path(self.owner_file) as tmp:
             tmp.write_text(json.dumps(owner))
         return self
+
+    def _join_own_job(self, patience_s: float = 30.0) -> bool:
+        """True when the holder is another rank of this ``torchrun`` job (the ranks of one job
+        share its folder: rank 0 alone writes there); the holder's record is awaited a while,
+        as the rank that took the lock may not have written it yet."""
+        job = _torchrun_job()
+        if job is None:
+            return False
+        deadline = time.monotonic() + patience_s
+        while True:
+            try:
+                holder_job = json.loads(self.owner_file.read_text()).get("job")
+            except (OSError, ValueError, AttributeError):
+                holder_job = None
+            if holder_job is not None or time.monotonic() > deadline:
+                return holder_job == job
+            time.sleep(0.05)
 
     def release(self) -> None:
         if self._lock is not None:

@@ -8,6 +8,11 @@ gradient steps; a checkpoint holds everything needed to continue exactly
 every RNG, the step counter and the config) and is written atomically, so a
 run killed at any moment restarts from its last checkpoint when the same
 command is run again.
+
+Under ``torchrun`` (``WORLD_SIZE`` > 1 in the environment) the same loop runs on every
+rank with ``DistributedDataParallel`` (see :mod:`torchrl_hdp.distributed` and
+``docs/distributed.md``): ``batch_size`` stays the global batch, each rank computes its
+share of it, rank 0 alone writes, and the checkpoint resumes on any number of ranks.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from torch import nn
 from torchrl.record.loggers import Logger, get_logger
 from tqdm.auto import tqdm
 
+from . import distributed
 from ._io import atomic_path, remove_stale_tmp
 from .data import ActionNoise, Normaliser
 from .data.episodes import describe_dataset_change
@@ -125,15 +131,20 @@ def _check_fields(cfg: TrainConfig) -> None:
 def resolve_device(name: str) -> torch.device:
     """``"auto"`` -> ``cuda`` when a GPU is visible, else ``cpu``; any other name as given.
 
-    A device that this machine lacks is an error here rather than at the first step.
+    Under ``torchrun`` (``WORLD_SIZE`` > 1), ``"auto"`` and ``"cuda"`` mean this rank's
+    GPU, ``cuda:LOCAL_RANK``. A device that this machine lacks is an error here rather
+    than at the first step.
 
     Example:
         >>> resolve_device("cpu")
         device(type='cpu')
     """
+    ctx = distributed.torchrun_env()
     if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        name = "cuda" if torch.cuda.is_available() else "cpu"
     device = torch.device(name)
+    if ctx is not None and device.type == "cuda" and device.index is None:
+        device = torch.device("cuda", ctx.local_rank)  # one GPU per rank
     if device.type == "cuda" and not torch.cuda.is_available():
         raise RuntimeError("CUDA is not available on this machine")
     if device.type == "cuda" and device.index is not None and (
@@ -299,22 +310,30 @@ def _buffer_action_noise(replay_buffer: Any, given: ActionNoise | None) -> Actio
     return given if given is not None else (found[0] if found else None)
 
 
-def _rng_state() -> dict[str, Any]:
+def _rng_state(device: torch.device) -> dict[str, Any]:
     state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
              "python": random.getstate()}
-    if torch.cuda.is_available() and torch.cuda.is_initialized():
+    if device.type == "cuda":
+        # the stream the run draws from, whichever GPU index it has (restored onto the
+        # resuming run's device: rank r of any job resumes the stream of the writer)
+        state["device"] = torch.cuda.get_rng_state(device)
+    if (torch.cuda.is_available() and torch.cuda.is_initialized()
+            and distributed.world_size() == 1):  # a rank must not touch the other GPUs
         state["cuda"] = torch.cuda.get_rng_state_all()
     return state
 
 
-def _set_rng_state(state: dict[str, Any]) -> None:
+def _set_rng_state(state: dict[str, Any], device: torch.device) -> None:
     torch.set_rng_state(state["torch"])
     np.random.set_state(state["numpy"])
     random.setstate(state["python"])
     cuda = state.get("cuda")
     # a run resumed on another machine keeps its CPU streams; the GPU's only where it matches
-    if cuda is not None and torch.cuda.is_available() and len(cuda) == torch.cuda.device_count():
+    if (cuda is not None and torch.cuda.is_available() and distributed.world_size() == 1
+            and len(cuda) == torch.cuda.device_count()):
         torch.cuda.set_rng_state_all(cuda)
+    if device.type == "cuda" and state.get("device") is not None:
+        torch.cuda.set_rng_state(state["device"], device)
 
 
 class Trainer:
@@ -341,6 +360,17 @@ class Trainer:
     is and each sampled batch is moved to the device. Checkpoints load onto
     whatever device the resuming run uses.
 
+    Under ``torchrun`` the trainer joins the job's process group (gloo on CPUs, NCCL on
+    GPUs, :func:`torchrl_hdp.distributed.init_from_env`). The networks a phase trains are
+    stepped through one ``DistributedDataParallel`` module per phase; targets and EMA copies
+    stay local (identical on every rank: the same averaged gradients, the same updates).
+    ``config.batch_size`` is the global batch: the sampler draws the same global indices on
+    every rank and each keeps its share (:class:`~torchrl_hdp.distributed.ShardedSampler`),
+    and the loss's random draws are the global batch's (so N ranks step exactly as one
+    process with the whole batch). Logged losses are averaged over ranks; rank 0 alone
+    writes checkpoints and logs. A checkpoint records its ``world_size`` and resumes on any
+    number of ranks.
+
     Example:
         >>> # see recipes/pusht.py for a complete run
         >>> Trainer.checkpoint_name
@@ -364,11 +394,21 @@ class Trainer:
             # nothing to pretrain (e.g. Diffusion Policy: no Guider, no Critic)
             config = dataclasses.replace(config, pretrain_steps=0)
         self.device = resolve_device(config.device)
+        #: this rank's place in a torchrun job (None: a plain process)
+        self.dist = distributed.init_from_env(self.device)
+        self.world_size = self.dist.world_size if self.dist is not None else 1
+        self.is_main = self.dist is None or self.dist.is_main
+        if config.batch_size % self.world_size:
+            raise ValueError(
+                f"train.batch_size={config.batch_size} is the global batch and must split "
+                f"evenly across the {self.world_size} ranks: use a multiple of {self.world_size}")
         self.loss = loss.to(self.device)
         self.rb = replay_buffer
         self.cfg = config
         self.normaliser = normaliser
         self.action_noise = _buffer_action_noise(replay_buffer, action_noise)
+        self._ddp: dict[tuple[str, ...], nn.Module] = {}
+        self._share_batch()
         self.eval_fn = eval_fn
         self.out_dir = Path(config.out_dir)
         self.step = 0
@@ -403,7 +443,58 @@ class Trainer:
         self.emas["actor"] = PowerEMA(loss.actor_loss.actor_network, c.ema_power, c.ema_max)
         if loss.guider_loss is not None:
             self.emas["guider"] = PowerEMA(loss.guider_loss.guider_network, c.ema_power, c.ema_max)
-        self.logger = logger if logger is not None else self._make_logger()
+        self._sync_from_main()
+        # rank 0 alone logs
+        self.logger = (logger if logger is not None else self._make_logger()) if (
+            self.is_main) else None
+
+    # ------------------------------------------------------------------ distributed
+    def _share_batch(self) -> None:
+        """Each rank keeps its share of the sampler's global batch, and of its action noise."""
+        sampler = self.rb.sampler
+        if isinstance(sampler, distributed.ShardedSampler):  # a buffer reused by a new trainer
+            sampler = sampler.inner
+        if self.dist is not None:
+            sampler = distributed.ShardedSampler(sampler, self.dist.rank, self.world_size)
+        self.rb._sampler = sampler
+        if self.action_noise is not None:
+            self.action_noise.shard = self.dist.shard if self.dist is not None else None
+
+    def _sync_from_main(self) -> None:
+        """Rank 0's weights, targets and EMA copies on every rank (identical from the start)."""
+        if self.dist is None:
+            return
+        tensors = [t for t in self.loss.state_dict(keep_vars=True).values()
+                   if isinstance(t, torch.Tensor)]
+        for ema in self.emas.values():
+            tensors += [t for t in ema.state_dict(keep_vars=True).values()
+                        if isinstance(t, torch.Tensor)]
+        distributed.sync_tensors(tensors)
+
+    def _step_module(self, phase: tuple[str, ...]) -> nn.Module | None:
+        """The DDP module of ``phase`` (built at its first step), or None in a plain process."""
+        if self.dist is None:
+            return None
+        if phase not in self._ddp:
+            params: list[nn.Parameter] = []
+            for name in phase:
+                if name in self.optimizers:
+                    for group in self.optimizers[name].param_groups:
+                        params += [p for p in group["params"] if all(p is not q for q in params)]
+            self._ddp[phase] = distributed.wrap_ddp(self.loss, phase, params, self.device)
+        return self._ddp[phase]
+
+    def _mean_over_ranks(self, logs: dict[str, torch.Tensor]) -> dict[str, float]:
+        """The global batch's value of each logged scalar: the mean of the ranks' values."""
+        if not logs:
+            return {}
+        names = list(logs)
+        values = torch.stack([logs[n].detach().reshape(()).double() for n in names])
+        if self.dist is not None:
+            values = values.to(self.device)
+            torch.distributed.all_reduce(values)
+            values = values / self.world_size
+        return dict(zip(names, values.tolist()))
 
     # ------------------------------------------------------------------ helpers
     def _make_logger(self) -> Logger:
@@ -433,6 +524,7 @@ class Trainer:
         sampler = self.rb.sampler
         return {
             "step": self.step,
+            "world_size": self.world_size,  # the global batch is config.batch_size whatever it is
             "config": dataclasses.asdict(self.cfg),
             "loss": self.loss.state_dict(),
             "emas": {k: v.state_dict() for k, v in self.emas.items()},
@@ -441,7 +533,7 @@ class Trainer:
             "normaliser": None if self.normaliser is None else self.normaliser.state_dict(),
             "sampler": sampler.state_dict() if hasattr(sampler, "state_dict") else None,
             "generators": transforms,
-            "rng": _rng_state(),
+            "rng": _rng_state(self.device),
             "eval_history": self.eval_history,
         }
 
@@ -470,9 +562,11 @@ class Trainer:
             self.rb.sampler.load_state_dict(state["sampler"])
         if "action_noise" in state["generators"] and self.action_noise is not None:
             self.action_noise.generator.set_state(state["generators"]["action_noise"])
-        _set_rng_state(state["rng"])
+        _set_rng_state(state["rng"], self.device)
         self.eval_history = list(state.get("eval_history", []))
         self.step = int(state["step"])
+        #: the number of processes the loaded checkpoint was written by (1 before it was saved)
+        self.resumed_world_size = int(state.get("world_size", 1))
 
     def check_signature(self, state: dict[str, Any]) -> None:
         """Refuse (:class:`CheckpointError`) a checkpoint of another configuration or dataset.
@@ -507,7 +601,8 @@ class Trainer:
                 f"{len(bad)} weight tensors are NaN or inf after step {self.step} ({shown}); "
                 f"training stopped and nothing was saved. " + self._last_good()
             )
-        atomic_save(state, path)
+        if self.is_main:  # every rank holds the same state; one writes it
+            atomic_save(state, path)
         self._saved_step = self.step
         return path
 
@@ -519,10 +614,13 @@ class Trainer:
         Stale temporary files of a killed run are removed.
         """
         path = self.out_dir / self.checkpoint_name
-        remove_stale_tmp(self.out_dir)
+        if self.is_main:
+            remove_stale_tmp(self.out_dir)
         if state is None and path.exists():
             # onto the CPU first: a checkpoint written on a GPU resumes on a CPU-only machine
             state = read_checkpoint(path)
+        if self.dist is not None:
+            state = self._agree_on_state(state)
         if state is None:
             self._trim_csv_logs(0)
             return False
@@ -540,12 +638,24 @@ class Trainer:
         self._trim_csv_logs(self.step)
         return True
 
+    def _agree_on_state(self, state: dict[str, Any] | None) -> dict[str, Any] | None:
+        """Rank 0's checkpoint on every rank.
+
+        Ranks that read the same file (a shared file system) keep their copy; a rank whose
+        copy differs (or that has none: a node without the file) gets rank 0's.
+        """
+        mine = None if state is None else int(state["step"])
+        steps = distributed.all_gather_objects(mine)
+        if all(s == steps[0] for s in steps):
+            return state
+        return distributed.broadcast_object(state if self.is_main else None)
+
     def _trim_csv_logs(self, step: int) -> None:
         """Drop the CSV rows logged after ``step`` (a killed run's rows past its checkpoint).
 
         The resumed run logs those steps again, so without this they would appear twice.
         """
-        if self.cfg.logger != "csv":
+        if self.cfg.logger != "csv" or not self.is_main:
             return
         for f in sorted((self.out_dir / "logs").rglob("*.csv")):
             lines = f.read_text().splitlines(keepends=True)
@@ -566,8 +676,11 @@ class Trainer:
         """One gradient step of every network in the current phase; returns the losses."""
         phase = self._phase(self.step)
         batch = batch.to(self.device)
-        out = self.loss(batch, parts=phase)  # the step: the parts of this phase, once
-        logs: dict[str, float] = {}
+        ddp = self._step_module(phase)
+        # the step: the parts of this phase, once (under DDP: this rank's share of the batch)
+        with distributed.global_batch(self.dist.shard if self.dist is not None else None):
+            out = self.loss(batch, parts=phase) if ddp is None else ddp(batch)
+        scalars: dict[str, torch.Tensor] = {}
         losses: dict[str, torch.Tensor] = {}
         for key, value in out.items():
             name = key if isinstance(key, str) else "/".join(key)
@@ -575,7 +688,8 @@ class Trainer:
                 opt = self.routes[name]
                 losses[opt] = losses[opt] + value if opt in losses else value
             if value.numel() == 1:
-                logs[name] = float(value.detach())
+                scalars[name] = value
+        logs = self._mean_over_ranks(scalars)  # identical on every rank: they stop together
         for name, value in logs.items():
             if not math.isfinite(value):
                 raise FloatingPointError(
@@ -584,7 +698,8 @@ class Trainer:
                 )
         for name in losses:
             self.optimizers[name].zero_grad(set_to_none=True)
-        # one backward: each parameter gets the gradient of its own part only
+        # one backward: each parameter gets the gradient of its own part only (under DDP,
+        # averaged over the ranks as it is computed)
         sum(losses.values()).backward()
         for name in losses:
             self.optimizers[name].step()
@@ -595,29 +710,48 @@ class Trainer:
             self.loss.target_updater.step()
         return logs
 
-    def fit(self) -> list[dict[str, float]]:
-        """Run (or resume) training to ``total_steps``; returns the evaluation history."""
+    def fit(self, stop_at: int | None = None) -> list[dict[str, float]]:
+        """Run (or resume) training to ``total_steps``; returns the evaluation history.
+
+        ``stop_at``: stop after that step instead (saving a checkpoint there), e.g. to go on
+        elsewhere or with another number of ranks; the schedules still span ``total_steps``.
+        Under ``torchrun``, a rank that loses its peers (one was killed) raises
+        :class:`~torchrl_hdp.distributed.DistributedFailure` saying so.
+        """
         cfg = self.cfg
         total = cfg.total_steps
-        bar = tqdm(total=total, initial=self.step, disable=not cfg.progress, desc="HDP")
-        while self.step < total:
-            batch = self.rb.sample()
-            logs = self.train_step(batch)
-            self.step += 1
-            bar.update(1)
-            if self.step % cfg.log_every == 0 or self.step == total:
-                for name, value in logs.items():
-                    self.logger.log_scalar(name, value, step=self.step)
-                bar.set_postfix({k: f"{v:.4g}" for k, v in logs.items() if k.startswith("loss_")})
-            # the protocol's checkpoints are Actor steps: the pretraining has no policy to score
-            actor_step = self.step - (total - cfg.actor_steps)
-            if cfg.eval_every and self.eval_fn is not None and actor_step > 0 and (
-                actor_step % cfg.eval_every == 0 or self.step == total
-            ):
-                self.evaluate()
-            if self.step % cfg.ckpt_every == 0 or self.step == total:
-                self.save_checkpoint()
-        bar.close()
+        end = total if stop_at is None else min(total, int(stop_at))
+        bar = tqdm(total=total, initial=self.step, disable=not cfg.progress or not self.is_main,
+                   desc="HDP")
+        try:
+            while self.step < end:
+                batch = self.rb.sample()
+                logs = self.train_step(batch)
+                self.step += 1
+                bar.update(1)
+                if self.step % cfg.log_every == 0 or self.step == total:
+                    if self.logger is not None:
+                        for name, value in logs.items():
+                            self.logger.log_scalar(name, value, step=self.step)
+                    bar.set_postfix({k: f"{v:.4g}" for k, v in logs.items()
+                                     if k.startswith("loss_")})
+                # the protocol's checkpoints are Actor steps: the pretraining has no policy
+                actor_step = self.step - (total - cfg.actor_steps)
+                if cfg.eval_every and self.eval_fn is not None and actor_step > 0 and (
+                    actor_step % cfg.eval_every == 0 or self.step == total
+                ):
+                    self.evaluate()
+                if self.step % cfg.ckpt_every == 0 or self.step in (total, end):
+                    self.save_checkpoint()
+            distributed.barrier()  # last.pt is on disk when fit returns, on every rank
+        except (RuntimeError, torch.distributed.DistError) as err:
+            if self.dist is None or not _is_collective_failure(err):
+                raise
+            raise distributed.DistributedFailure(
+                distributed.failure_message(err, self.step) + ". " + self._last_good()
+            ) from err
+        finally:
+            bar.close()
         return self.eval_history
 
     def evaluate(self) -> dict[str, float]:
@@ -626,7 +760,16 @@ class Trainer:
             return {}
         result = {"step": float(self.step), **self.eval_fn(self, self.step)}
         for name, value in result.items():
-            if name != "step":
+            if name != "step" and self.logger is not None:
                 self.logger.log_scalar(f"eval/{name}", value, step=self.step)
         self.eval_history.append(result)
         return result
+
+
+def _is_collective_failure(err: BaseException) -> bool:
+    """A lost peer (gloo / NCCL error, closed connection, timeout), not a bug of the step."""
+    if isinstance(err, torch.distributed.DistError):
+        return True
+    text = str(err)
+    return any(s in text for s in ("gloo", "Gloo", "NCCL", "Connection closed", "Connection reset",
+                                   "timed out", "Timed out", "Broken pipe"))

@@ -39,6 +39,7 @@ episodes the way TorchRL does (``traj_key``, default ``"episode"``, or given
 
 from __future__ import annotations
 
+import shutil
 import tempfile
 from collections.abc import Sequence
 from typing import Any
@@ -53,6 +54,8 @@ from torchrl.data import (
 )
 from torchrl.data.replay_buffers.samplers import SliceSampler
 from torchrl.envs.transforms import Transform
+
+from ..distributed import torchrun_env
 
 __all__ = ["HDPWindowSampler", "HDPWindows", "make_replay_buffer"]
 
@@ -296,7 +299,9 @@ def make_replay_buffer(
     Keyword Args:
         T_o, T_p, T_r: horizons. batch_size: samples per ``rb.sample()``.
         storage: ``"memmap"`` (``LazyMemmapStorage`` under ``scratch_dir``, a
-            temporary directory by default) or ``"tensor"`` (in RAM).
+            temporary directory by default) or ``"tensor"`` (in RAM). Under ``torchrun``
+            each rank writes its own copy, in ``<scratch_dir>-rank<RANK>`` (emptied first):
+            the ranks never write one another's files.
         prefetch: batches prefetched by background threads.
         transforms: appended in order; their ``inv`` runs on write (e.g.
             ``PhasedContacts``), their ``forward`` on sample after the tuple is
@@ -329,6 +334,9 @@ def make_replay_buffer(
     if storage == "memmap":
         if scratch_dir is None:
             scratch_dir = tempfile.mkdtemp(prefix="hdp_rb_")
+        elif (job := torchrun_env()) is not None:
+            scratch_dir = f"{str(scratch_dir).rstrip('/')}-rank{job.rank}"
+            shutil.rmtree(scratch_dir, ignore_errors=True)  # this rank's copy of an earlier run
         store = LazyMemmapStorage(total, scratch_dir=scratch_dir)
     elif storage == "tensor":
         store = LazyTensorStorage(total)

@@ -9,6 +9,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
 
+from ..distributed import batch_rand, batch_randn
 from .contacts import phased_objective_contacts
 
 __all__ = ["PhasedContacts", "ActionNoise", "label_episode"]
@@ -271,6 +272,10 @@ class ActionNoise(Transform):
         self.noise_level_key = noise_level_key
         self.generator = torch.Generator()
         self.generator.manual_seed(int(seed) if seed is not None else torch.seed())
+        #: ``(rank, world)``: each sample is rank ``rank``'s share of a global batch ``world``
+        #: times larger, and the noise its rows of that batch's draw (the Trainer sets it
+        #: under DDP); ``None``: the sample is the whole batch
+        self.shard: tuple[int, int] | None = None
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         return self._call(tensordict)
@@ -280,9 +285,11 @@ class ActionNoise(Transform):
         b = tensordict.batch_size[0]
         g = self.generator
         # drawn on the generator's device (CPU), then moved: the same stream on any device
-        u = torch.rand(b, generator=g, device=g.device)
+        # under DDP, this rank's rows of the global batch's draw (see ``shard``)
+        u = batch_rand((b,), generator=g, device=g.device, shard=self.shard)
         level = (u >= self.p_clean).long() + (u >= self.p_clean + self.p_minor).long()
-        z = torch.randn(action.shape, generator=g, dtype=action.dtype, device=g.device)
+        z = batch_randn(action.shape, generator=g, dtype=action.dtype, device=g.device,
+                        shard=self.shard)
         shape = (b,) + (1,) * (action.ndim - 1)
         lv = level.view(shape).to(action.device)
         z = z.to(action.device)

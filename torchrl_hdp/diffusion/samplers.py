@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from ..distributed import batch_randn
 from .schedule import NoiseSchedule
 
 __all__ = ["Denoiser", "SamplerConfig", "ddpm_sample", "ddim_sample", "ddim_timesteps", "sample"]
@@ -23,7 +24,8 @@ Denoiser = Callable[[Tensor, Tensor], Tensor]
 
 
 def _randn(shape: Sequence[int], like: Tensor, generator: torch.Generator | None) -> Tensor:
-    return torch.randn(tuple(shape), generator=generator, device=like.device, dtype=like.dtype)
+    # batch_randn: under a DDP step, this rank's rows of the global batch's draw
+    return batch_randn(shape, generator=generator, device=like.device, dtype=like.dtype)
 
 
 def _init_noise(
@@ -36,8 +38,8 @@ def _init_noise(
         return x_init
     # the schedule's buffers are float64; the sample takes the caller's dtype
     dtype = dtype or torch.get_default_dtype()
-    return torch.randn(
-        tuple(shape), generator=generator, device=schedule.betas.device, dtype=dtype
+    return batch_randn(
+        shape, generator=generator, device=schedule.betas.device, dtype=dtype
     )
 
 

@@ -12,6 +12,8 @@ import math
 import torch
 from torch import Tensor, nn
 
+from ..distributed import batch_randint
+
 __all__ = ["NoiseSchedule", "betas_for"]
 
 _SCHEDULES = ("squaredcos_cap_v2", "linear")
@@ -136,9 +138,13 @@ class NoiseSchedule(nn.Module):
         self, batch_shape: torch.Size | tuple[int, ...], generator: torch.Generator | None = None,
         device: torch.device | str | None = None,
     ) -> Tensor:
-        """Draw one timestep per sample, uniform over ``[0, K)`` (random k of eq. 42/44)."""
-        return torch.randint(
-            0, self.num_steps, tuple(batch_shape), generator=generator,
+        """Draw one timestep per sample, uniform over ``[0, K)`` (random k of eq. 42/44).
+
+        Under :func:`torchrl_hdp.distributed.global_batch`, this rank's rows of the global
+        batch's draw (so N ranks draw what one process draws).
+        """
+        return batch_randint(
+            self.num_steps, tuple(batch_shape), generator=generator,
             device=device if device is not None else self.betas.device,
         )
 

@@ -15,6 +15,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from .. import distributed
 from .._io import atomic_path
 from ..envs.history import observation_history
 
@@ -50,6 +51,7 @@ def evaluate(
     exploration: ExplorationType = ExplorationType.RANDOM,
     make_batched_env: Callable[[list[int]], EnvBase] | None = None,
     return_rollouts: bool = False,
+    split_ranks: bool = True,
 ) -> dict[str, Any]:
     """Roll ``policy`` out once per seed and score each episode.
 
@@ -72,6 +74,12 @@ def evaluate(
     ``guider_contact``, ``objective_contact``, ``replanned``) — what
     :mod:`torchrl_hdp.viz` draws.
 
+    Each batch of ``num_envs`` seeds draws the policy's noise from the global RNG seeded
+    with its first seed (and the caller's RNG is restored after), so a seed's result does
+    not depend on what ran before it. Under ``torchrun`` (a process group running,
+    ``split_ranks``), the batches are dealt out to the ranks in turn and the results
+    gathered on every rank: the same result, seed for seed, as one process.
+
     Example:
         >>> from torchrl_hdp.envs.pusht import PushTEnv
         >>> from torchrl_hdp.eval.policy import EnvPolicy
@@ -87,37 +95,32 @@ def evaluate(
         (torch.Size([2, 12]), torch.Size([2, 12, 16, 2]))
     """
     seeds = list(seeds)
-    per_seed: list[dict[str, Any]] = []
-    rollouts: list[TensorDictBase] = []
-    for start in range(0, len(seeds), num_envs):
-        chunk = seeds[start:start + num_envs]
+    chunks = [seeds[start:start + num_envs] for start in range(0, len(seeds), num_envs)]
+    world, me = (distributed.world_size(), distributed.rank()) if split_ranks else (1, 0)
+    done_here: dict[int, tuple[list[dict[str, Any]], TensorDictBase | None]] = {}
+    for c in range(me, len(chunks), world):  # this rank's batches of seeds
+        chunk = chunks[c]
         if make_batched_env is not None:
             batched = make_batched_env(chunk)
         else:
             fns = [(lambda s=s: make_env(s)) for s in chunk]
             batched = (ParallelEnv if parallel and len(chunk) > 1 else SerialEnv)(len(chunk), fns)
         env = TransformedEnv(batched, observation_history(T_o, observation_keys))
+        devices = [torch.cuda.current_device()] if torch.cuda.is_initialized() else []
         try:
-            with torch.no_grad(), set_exploration_type(exploration):
+            # the batch's own noise stream: the same whichever process runs it, and after what
+            with torch.random.fork_rng(devices=devices), torch.no_grad(), \
+                    set_exploration_type(exploration):
+                torch.manual_seed(chunk[0])
                 td = env.rollout(max_steps, policy, break_when_any_done=False)
         finally:
             env.close()
-        if return_rollouts:
-            rollouts.append(td)
-        reward = td["next", "reward"].reshape(len(chunk), -1)
-        done = td["next", "done"].reshape(len(chunk), -1)
-        success = td["next", success_key].reshape(len(chunk), -1) if (
-            "next", success_key) in td.keys(True) else torch.zeros_like(done)
-        steps = torch.arange(reward.shape[1])
-        for i, seed in enumerate(chunk):
-            # envs auto-reset after done: only the first episode counts
-            first = int(steps[done[i]].min()) if done[i].any() else reward.shape[1] - 1
-            per_seed.append({
-                "seed": seed,
-                "score": float(reward[i, : first + 1].max()),
-                "success": bool(success[i, : first + 1].any()),
-                "length": first + 1,
-            })
+        done_here[c] = (_scores(td, chunk, success_key), td if return_rollouts else None)
+    if world > 1:
+        for part in distributed.all_gather_objects(done_here):
+            done_here.update(part)
+    per_seed = [row for c in range(len(chunks)) for row in done_here[c][0]]
+    rollouts = [done_here[c][1] for c in range(len(chunks))] if return_rollouts else []
     result = {
         "per_seed": per_seed,
         "score": statistics.fmean(r["score"] for r in per_seed),
@@ -126,6 +129,26 @@ def evaluate(
     if return_rollouts:
         result["rollouts"] = torch.cat(rollouts) if len(rollouts) > 1 else rollouts[0]
     return result
+
+
+def _scores(td: TensorDictBase, chunk: list[int], success_key: str) -> list[dict[str, Any]]:
+    """Score, success and length of the first episode of each env of a batched rollout."""
+    reward = td["next", "reward"].reshape(len(chunk), -1)
+    done = td["next", "done"].reshape(len(chunk), -1)
+    success = td["next", success_key].reshape(len(chunk), -1) if (
+        "next", success_key) in td.keys(True) else torch.zeros_like(done)
+    steps = torch.arange(reward.shape[1])
+    rows = []
+    for i, seed in enumerate(chunk):
+        # envs auto-reset after done: only the first episode counts
+        first = int(steps[done[i]].min()) if done[i].any() else reward.shape[1] - 1
+        rows.append({
+            "seed": seed,
+            "score": float(reward[i, : first + 1].max()),
+            "success": bool(success[i, : first + 1].any()),
+            "length": first + 1,
+        })
+    return rows
 
 
 def protocol_summary(histories: Sequence[Sequence[float]], last: int = 10) -> dict[str, float]:
@@ -145,8 +168,13 @@ def protocol_summary(histories: Sequence[Sequence[float]], last: int = 10) -> di
 
 
 def write_json(obj: Any, path: str | os.PathLike) -> Path:
-    """Write JSON atomically (temp file in the same folder, fsynced, then renamed; mode 0644)."""
+    """Write JSON atomically (temp file in the same folder, fsynced, then renamed; mode 0644).
+
+    Under ``torchrun`` only rank 0 writes (every rank gets the path).
+    """
     path = Path(os.path.expanduser(path))
+    if not distributed.is_main():
+        return path
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(obj, indent=2))
     return path

@@ -17,6 +17,7 @@ from torchrl.objectives.common import LossModule
 from torchrl_hdp.diffusion import SamplerConfig, sample
 
 from .._checks import check_finite, check_last_dim, fetch
+from ..distributed import batch_mean, batch_randn_like
 from ._utils import (
     LazyInKeys,
     SelectableOutKeys,
@@ -359,7 +360,7 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
                 kwargs["contact"] = contact
             cond = net.condition(obs, **kwargs)  # observation encoder: once per sample
             k_t = schedule.sample_timesteps((n,), device=a0.device)  # random k per sample
-            noise = torch.randn_like(a0)
+            noise = batch_randn_like(a0)  # this rank's rows of the global batch's ε
             a_k = schedule.add_noise(a0, k_t, noise, check_range=False)  # eq. 32
             eps = net.predict_noise(a_k, k_t, cond)
             weights = self._maybe_get_priority_weight(tensordict)
@@ -396,7 +397,8 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
                 j = (i + 1 + int(torch.randint(heads - 1, (), device="cpu"))) % heads
             else:
                 i = j = 0
-            scale = q[j].abs().mean().detach().clamp_min(self.q_norm_eps)
+            # over the global batch under DDP: every rank scales by the same number
+            scale = batch_mean(q[j].abs().detach()).clamp_min(self.q_norm_eps)
             loss_q = -self.eta * q[i] / scale  # eq. 45
             q_metric = q.detach().mean()
         else:  # already in its reduced shape: a scalar, or one zero per sample

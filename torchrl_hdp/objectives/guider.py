@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
 
 from .._checks import check_finite, check_last_dim, fetch
+from ..distributed import batch_randn_like
 from ._utils import (
     LazyInKeys,
     SelectableOutKeys,
@@ -149,7 +149,7 @@ class GuiderLoss(LazyInKeys, SelectableOutKeys, LossModule):
 
         schedule = self.schedule
         k = schedule.sample_timesteps((n,), device=contact.device)  # random k per sample
-        noise = torch.randn_like(contact)
+        noise = batch_randn_like(contact)  # this rank's rows of the global batch's ε
         c_k = schedule.add_noise(contact, k, noise, check_range=False)  # eq. 32
         # its own Parameters: the plain swap, as TorchRL's DiffusionBCLoss does
         with self.guider_network_params.to_module(self.guider_network, preserve_module_state=False):

@@ -19,6 +19,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
 from tensordict import TensorDictBase
 
+from ..distributed import is_main
 from ._io import (
     AGENT_RADIUS,
     GOAL_POSE,
@@ -33,6 +34,8 @@ __all__ = ["plot_rollout_grid", "plot_training_curves"]
 
 
 def _save_png(fig: Figure, png_path: str | os.PathLike, dpi: float) -> None:
+    if not is_main():  # under torchrun, rank 0 alone writes files
+        return
     FigureCanvasAgg(fig)
     with atomic_path(png_path, suffix=".png") as tmp:
         fig.savefig(tmp, format="png", dpi=dpi)

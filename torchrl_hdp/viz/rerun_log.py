@@ -55,6 +55,7 @@ import rerun.blueprint as rrb
 import torch
 from tensordict import TensorDictBase
 
+from ..distributed import is_main
 from ._io import (
     AGENT_RADIUS,
     GOAL_POSE,
@@ -157,7 +158,18 @@ def _rrd_file(
     path: str | os.PathLike, application_id: str, recording_id: str | None,
     blueprint: rrb.Blueprint,
 ) -> Iterator[rr.RecordingStream]:
-    """A recording saved to ``path`` atomically, flushed and closed even if logging fails."""
+    """A recording saved to ``path`` atomically, flushed and closed even if logging fails.
+
+    Under ``torchrun`` only rank 0 writes the file (the others record into memory).
+    """
+    if not is_main():
+        rec = _recording(application_id, recording_id)
+        rec.memory_recording()
+        try:
+            yield rec
+        finally:
+            _finish(rec)
+        return
     with atomic_path(path, suffix=".rrd") as tmp:
         rec = _recording(application_id, recording_id)
         rec.save(tmp, default_blueprint=blueprint)
