@@ -387,13 +387,14 @@ def wrap_ddp(loss: nn.Module, parts: tuple[str, ...], params: list[nn.Parameter]
     dict, and the backward of its losses averages the gradients of ``params`` over ranks.
 
     Every parameter in ``params`` must get a gradient at every step (those of the networks
-    the phase trains). Parameters are broadcast from rank 0 when it is built.
+    the phase trains). Parameters are broadcast from rank 0 when it is built; the module
+    has no buffers (targets and EMA copies are not in it).
     """
     from torch.nn.parallel import DistributedDataParallel
 
     step = _TrainedStep(loss, parts, params)
     ids = [device.index] if device.type == "cuda" else None
-    return DistributedDataParallel(step, device_ids=ids, broadcast_buffers=False)
+    return DistributedDataParallel(step, device_ids=ids)  # no buffers: nothing else to sync
 
 
 def sync_tensors(tensors: Sequence[Tensor], src: int = 0) -> None:
