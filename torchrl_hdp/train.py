@@ -21,6 +21,7 @@ import dataclasses
 import math
 import os
 import random
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -636,6 +637,10 @@ class Trainer:
             raise CheckpointError(f"{path}: {err}") from None
         self._saved_step = self.step
         self._trim_csv_logs(self.step)
+        if self.is_main and self.resumed_world_size != self.world_size:
+            print(f"{path} was written by {self.resumed_world_size} process(es), resumed on "
+                  f"{self.world_size}: the global batch stays {self.cfg.batch_size}",
+                  file=sys.stderr, flush=True)
         return True
 
     def _agree_on_state(self, state: dict[str, Any] | None) -> dict[str, Any] | None:

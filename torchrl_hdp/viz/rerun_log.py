@@ -160,15 +160,11 @@ def _rrd_file(
 ) -> Iterator[rr.RecordingStream]:
     """A recording saved to ``path`` atomically, flushed and closed even if logging fails.
 
-    Under ``torchrun`` only rank 0 writes the file (the others record into memory).
+    Under ``torchrun`` only rank 0 writes the file (the others log into a disabled recording).
     """
     if not is_main():
-        rec = _recording(application_id, recording_id)
-        rec.memory_recording()
-        try:
-            yield rec
-        finally:
-            _finish(rec)
+        yield rr.RecordingStream(application_id, recording_id=recording_id,
+                                 default_enabled=False)
         return
     with atomic_path(path, suffix=".rrd") as tmp:
         rec = _recording(application_id, recording_id)
