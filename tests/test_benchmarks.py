@@ -156,3 +156,18 @@ def test_bench_compile_quick():
     for row in rows:
         assert float(row.split("|")[2].split()[0]) > 0  # a positive time
         assert float(row.split("|")[4]) < 1e-4  # same output as the plain module
+
+
+@pytest.mark.slow
+def test_bench_ddp_quick():
+    """1 and 2 processes under torchrun: a row each, positive samples/s, nothing written."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_ddp.py"), "--quick"],
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-3000:]
+    rows = [r for r in out.stdout.splitlines() if r.startswith("| 1 | 1 |")
+            or r.startswith("| 2 | 1 |")]
+    assert len(set(rows)) == 2
+    for row in set(rows):
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert float(cells[4].split()[0]) > 0 and float(cells[5].split()[0]) > 0

@@ -27,6 +27,7 @@ MODULES = [
     "torchrl_hdp._io",
     "torchrl_hdp._rotation",
     "torchrl_hdp._checks",
+    "torchrl_hdp.distributed",
     "torchrl_hdp.train",
     "torchrl_hdp.eval.policy",
     "torchrl_hdp.eval.rollout",
