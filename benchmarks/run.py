@@ -22,14 +22,16 @@ from pathlib import Path
 from torchrl_hdp._io import atomic_path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["modules", "peers", "objectives", "pointnet", "eval", "scaling", "ddp", "profiles", "data",
+ORDER = ["modules", "peers", "objectives", "pointnet", "eval", "scaling", "ddp", "profiles",
+         "data",
          "pusht_env", "pusht_expert", "train_pusht", "robosuite_env", "train_robomimic", "tilt",
          "train_tilt"]
 SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
            "objectives": "bench_objectives.py", "pointnet": "bench_pointnet.py",
            "data": "bench_data.py", "pusht_env": "bench_pusht.py",
            "robosuite_env": "bench_robosuite.py", "scaling": "bench_scaling.py",
-           "eval": "bench_eval.py", "ddp": "bench_ddp.py", "profiles": "bench_profiles.py", "tilt": "bench_tilt.py"}
+           "eval": "bench_eval.py", "ddp": "bench_ddp.py", "profiles": "bench_profiles.py",
+           "tilt": "bench_tilt.py"}
 
 
 def targets_table(texts: dict[str, str]) -> str:
