@@ -33,7 +33,7 @@ import torch
 if __package__ in (None, ""):  # run as a script (also by torchrun): the repo root on the path
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import header, machine_line, write_result  # noqa: E402
+from benchmarks.common import header, write_result  # noqa: E402
 
 SIZES = {"full": {"down_dims": (32, 64, 128), "hidden": (256, 256, 256), "T_p": 16, "T_r": 8},
          "quick": {"down_dims": (8, 16), "hidden": (16,), "T_p": 8, "T_r": 4}}
@@ -143,7 +143,8 @@ def main(argv: list[str] | None = None) -> None:
             f"- per job: global batch {args.batch}, {args.steps} timed steps of each phase "
             f"after {args.warmup} warm-up steps, Push-T sizes ({args.size}: Actor down dims "
             f"{SIZES[args.size]['down_dims']}, Guider/Critic MLPs {SIZES[args.size]['hidden']})"
-            f"; torchrun --standalone, gloo on CPU\n- this process: {machine_line()}\n\n"
+            f"; torchrun --standalone, gloo on CPU\n- rows are comparable within one run only: "
+            f"other work on the machine competes with every extra process or thread\n\n"
             "| processes | threads / process | threads | device | Guider + Critic samples/s "
             "(vs first row) | Actor samples/s (vs first row) |\n|---|---|---|---|---|---|\n"
             + "\n".join(rows) + "\n")

@@ -24,7 +24,7 @@ import torch
 from torchrl_hdp import Actor, Critic, Guider, HDPPolicy
 from torchrl_hdp.data import ActionNoise, Normaliser, PhasedContacts, make_replay_buffer
 from torchrl_hdp.envs.pusht import PushTEnv
-from torchrl_hdp.eval import EnvPolicy, evaluate
+from torchrl_hdp.eval import EnvPolicy, evaluate, write_json
 from torchrl_hdp.experts.pusht import PushTExpert
 from torchrl_hdp.objectives import HDPLoss
 from torchrl_hdp.train import TrainConfig, Trainer
@@ -103,6 +103,7 @@ def train(out: Path) -> None:
     other.fit()
     result["from1"] = {"logs": other.logger.rows if main else None, "weights": weights(other)}
     result["eval"] = {n: run_eval(n) for n in (1, 2)}
+    write_json({"rank": trainer.dist.rank}, out / f"written_by_rank{trainer.dist.rank}.json")
     if main:
         torch.save(result, out / "ddp_result.pt")
 

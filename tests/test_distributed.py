@@ -20,6 +20,7 @@ import pytest
 import torch
 
 from torchrl_hdp import distributed
+from torchrl_hdp._io import DirectoryBusy, DirectoryLock
 from torchrl_hdp.distributed import ShardedSampler, batch_mean, batch_randn, global_batch
 
 pytest.importorskip("pymunk")
@@ -77,6 +78,41 @@ def test_outside_torchrun_nothing_changes(monkeypatch):
     monkeypatch.setenv("RANK", "5")
     with pytest.raises(ValueError, match="RANK='5'"):
         distributed.torchrun_env()
+
+
+def test_ranks_of_one_job_share_the_folder_lock(tmp_path, monkeypatch):
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from torchrl_hdp._io import DirectoryLock; "
+         "DirectoryLock(sys.argv[1]).acquire(); print('held', flush=True); time.sleep(60)",
+         str(tmp_path)], env={**_env(), "TORCHELASTIC_RUN_ID": "job-a", "WORLD_SIZE": "2"},
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        monkeypatch.setenv("WORLD_SIZE", "2")
+        monkeypatch.setenv("TORCHELASTIC_RUN_ID", "job-a")  # another rank of the same job
+        DirectoryLock(tmp_path).acquire().release()
+        monkeypatch.setenv("TORCHELASTIC_RUN_ID", "job-b")  # another job
+        with pytest.raises(DirectoryBusy, match="in use by pid"):
+            DirectoryLock(tmp_path).acquire()
+    finally:
+        holder.kill()
+        holder.wait()
+    assert (tmp_path / ".lock.owner").exists()  # the joining rank did not remove the record
+
+
+def test_each_rank_writes_its_own_buffer_copy(tmp_path, monkeypatch):
+    from tensordict import TensorDict
+
+    from torchrl_hdp.data import make_replay_buffer
+
+    ep = TensorDict(observation=torch.randn(6, 5), action=torch.randn(6, 2),
+                    objective_contact=torch.zeros(6, 3), batch_size=[6])
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    monkeypatch.setenv("RANK", "1")
+    rb = make_replay_buffer([ep], T_o=2, T_p=4, T_r=2, batch_size=2, storage="memmap",
+                            scratch_dir=str(tmp_path / "buffer"), seed=0)
+    assert rb.sample()["action"].shape == (2, 4, 2)
+    assert not (tmp_path / "buffer").exists() and any((tmp_path / "buffer-rank1").iterdir())
 
 
 # ----------------------------------------------------------------- 2 ranks vs 1 process
@@ -154,6 +190,13 @@ def test_two_rank_checkpoint_resumes_in_one_process(runs):
     assert trainer.maybe_resume() and trainer.step == 4 and trainer.resumed_world_size == 2
     trainer.fit()
     _close(ddp_worker.weights(trainer), ddp_worker.weights(runs["ref"]), "2 -> 1 process")
+
+
+def test_rank_0_alone_writes(runs):
+    out = runs["out"]
+    assert (out / "written_by_rank0.json").exists()
+    assert not (out / "written_by_rank1.json").exists()
+    assert not list(out.rglob("*.tmp"))
 
 
 def test_distributed_evaluation_equals_one_process_seed_for_seed(runs):
