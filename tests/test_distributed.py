@@ -83,7 +83,7 @@ def test_outside_torchrun_nothing_changes(monkeypatch):
 def test_ranks_of_one_job_share_the_folder_lock(tmp_path, monkeypatch):
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys, time; from torchrl_hdp._io import DirectoryLock; "
-         "DirectoryLock(sys.argv[1]).acquire(); print('held', flush=True); time.sleep(60)",
+         "lock = DirectoryLock(sys.argv[1]).acquire(); print('held', flush=True); time.sleep(60)",
          str(tmp_path)], env={**_env(), "TORCHELASTIC_RUN_ID": "job-a", "WORLD_SIZE": "2"},
         stdout=subprocess.PIPE, text=True)
     try:
@@ -207,6 +207,7 @@ def test_distributed_evaluation_equals_one_process_seed_for_seed(runs):
 
 
 # ----------------------------------------------------------------- a rank killed
+@pytest.mark.slow  # two torchrun jobs of 2 processes: ~40 s on a busy 2-core machine
 def test_killing_a_rank_ends_the_job_and_the_rerun_resumes(tmp_path):
     env = {**_env(), "DDP_WORKER_PAUSE": "0.3"}
     job = subprocess.Popen([*TORCHRUN, str(HERE / "ddp_worker.py"), "long", str(tmp_path)],
