@@ -15,7 +15,7 @@ from .importers import (
 )
 from .normaliser import Normaliser
 from .replay_buffer import HDPWindows, HDPWindowSampler, make_replay_buffer
-from .transforms import ActionNoise, PhasedContacts, label_episode
+from .transforms import ActionNoise, ObjectPointCloud, PhasedContacts, label_episode
 
 __all__ = [
     "PUSHT_ZARR_KEYS",
@@ -25,6 +25,7 @@ __all__ = [
     "HDPWindowSampler",
     "HDPWindows",
     "Normaliser",
+    "ObjectPointCloud",
     "PhasedContacts",
     "from_lerobot",
     "import_diffusion_policy_zarr",

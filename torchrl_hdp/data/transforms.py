@@ -9,9 +9,10 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
 
+from .._rotation import unit_quat_to_matrix
 from .contacts import phased_objective_contacts
 
-__all__ = ["PhasedContacts", "ActionNoise", "label_episode"]
+__all__ = ["PhasedContacts", "ActionNoise", "ObjectPointCloud", "label_episode"]
 
 
 #: Where the contact labels go: C_t, C'_{t+T_r}, reward and reached (DESIGN.md's contract).
@@ -299,4 +300,63 @@ class ActionNoise(Transform):
         return tensordict
 
     def inv(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+
+class ObjectPointCloud(Transform):
+    """Sample-time transform: the object point cloud of every observation frame.
+
+    The dataset stores the cloud once, in the object frame (``object_points.npy``); frame ``t``'s
+    world cloud is ``R(q_t) p + x_t`` with ``object_pose = [x, q (xyzw)]``, the same rigid motion
+    :class:`~torchrl_hdp.envs.robosuite.RobosuiteEnv` applies (point ``i`` is the same material
+    point in every frame, as the modified PointNet's per-point stacking assumes). Writes
+    ``point_cloud`` (B, T_o, N, 3) from ``object_pose`` (B, T_o, 7), and the ``next`` one.
+    ``points`` of shape (E, N, 3) are one cloud per episode (Tilt's box changes size): sample
+    ``b`` takes cloud ``episode[b]`` (the replay buffer's ``episode`` entry, shared by its
+    ``next`` window).
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> t = ObjectPointCloud(torch.tensor([[1.0, 0.0, 0.0]]))
+        >>> pose = torch.tensor([0.0, 0.0, 0.5, 0.0, 0.0, 0.7071068, 0.7071068]).expand(1, 2, 7)
+        >>> cloud = t(TensorDict(object_pose=pose, batch_size=[1]))["point_cloud"]
+        >>> cloud.shape, [round(v, 4) + 0.0 for v in cloud[0, 0, 0].tolist()]
+        (torch.Size([1, 2, 1, 3]), [0.0, 1.0, 0.5])
+    """
+
+    def __init__(self, points: torch.Tensor, pose_key: str = "object_pose",
+                 out_key: str = "point_cloud", episode_key: str = "episode") -> None:
+        super().__init__(in_keys=[pose_key], out_keys=[out_key])
+        points = torch.as_tensor(points, dtype=torch.float32)
+        if points.ndim not in (2, 3) or points.shape[-1] != 3:
+            raise ValueError(f"points must be (N, 3) or (episodes, N, 3), got "
+                             f"{tuple(points.shape)}")
+        self.register_buffer("points", points)
+        self.pose_key, self.out_key, self.episode_key = pose_key, out_key, episode_key
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict)
+
+    def _call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        for prefix in ((), ("next",)):
+            key = (*prefix, self.pose_key)
+            if key not in tensordict.keys(include_nested=True):
+                continue
+            pose = tensordict.get(key)
+            quat = pose[..., 3:7]  # normalised first, as envs.rotation.quat_to_matrix does
+            rot = unit_quat_to_matrix(quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True))
+            if self.points.ndim == 2:
+                cloud = torch.einsum("...ij,nj->...ni", rot, self.points)
+            else:  # (B,) episode ids -> (B, 1, N, 3) clouds, broadcast over the T_o frames
+                episode = tensordict.get(self.episode_key)
+                pts = self.points[episode].reshape(*episode.shape, *[1] * (rot.ndim - 2 -
+                                                   episode.ndim), *self.points.shape[1:])
+                cloud = torch.einsum("...ij,...nj->...ni", rot, pts)
+            tensordict.set((*prefix, self.out_key), cloud + pose[..., None, :3])
+        return tensordict
+
+    def inv(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         return tensordict

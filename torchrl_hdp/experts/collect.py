@@ -1,0 +1,508 @@
+"""Demonstration collection: scripted experts run in their simulators, episodes written to disk.
+
+:func:`collect_demos` is the loop every robosuite dataset goes through (Lift, Can, Square and
+Tilt): attempt ``k`` runs a fresh expert from the initial state of env seed ``base_seed + k``;
+failed attempts (no success within ``max_steps``) are dropped, as robomimic's curators dropped
+failed demos; every attempt is logged to ``root/attempts.jsonl`` (seed, success, length, wall
+seconds, injected misoperations). Attempts run in order until ``n`` demos succeeded (and at
+least ``attempts`` were made); an interrupted run resumes where it stopped (a logged attempt is
+never rerun) and every episode is written atomically. :func:`robosuite_demos` fills in the
+experts, envs and ``meta.json`` of one task; :func:`pusht_demos` writes Push-T's (one episode
+per seed, successful or not: the reference keeps them all).
+
+Per robosuite step (the observation *before* the step's action): ``observation`` (13: eef
+position + quaternion xyzw + the two fingertip-pad centres), ``eef_pose`` (7), ``gripper_qpos``
+(2), ``object_pose`` (7, xyzw), ``object_state``, ``fingers`` (2, 3), ``in_contact`` (2, bool),
+``contact_point`` (2, 3), ``action`` (7: robosuite's absolute pos, axis-angle, gripper),
+``action10`` (10: pos, 6-D rotation, gripper), ``success`` (after the action),
+``expert_phase``, ``seed``; Tilt adds ``object_size`` (3). The object's cloud is stored once in
+the object frame (``root/object_points.npy``, 1024 points), or per episode
+(:func:`episode_points_path`) when the object changes shape (Tilt's box).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import multiprocessing as mp
+import pickle
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from torchrl_hdp._io import DirectoryLock, atomic_path, die_with_parent
+from torchrl_hdp.data import load_dataset, load_meta, write_episode, write_meta
+from torchrl_hdp.data.episodes import remove_incomplete_writes
+
+__all__ = ["KEYS", "N_POINTS", "TASK_MAX_STEPS", "base_seed", "collect_demos", "contact_args",
+           "episode_points_path", "make_expert", "merge_counts", "pusht_demos", "read_attempts",
+           "robosuite_demos", "run_demo"]
+
+#: the paper's tasks table: 400 steps (Tilt: 200)
+TASK_MAX_STEPS = {"lift": 400, "can": 400, "square": 400, "tilt": 200}
+PER_EPISODE_POINTS = ("tilt",)  # tasks whose object changes shape every episode
+N_POINTS = 1024
+# phased-contact thresholds for the 3-D tasks (the paper's table), written to meta.json:
+# similarity 2 cm / 10 deg, reach tau_f = 4 mm (a quarter of the 16 mm end-effector)
+CONTACT = {"T_r": 8, "R": 10.0, "tau_l": 0.02, "tau_r": math.radians(10.0), "tau_f": 0.004}
+TASK_T_R = {"tilt": 2}  # the paper's Tilt row: T_r = 2
+KEYS = ("observation", "eef_pose", "gripper_qpos", "object_pose", "object_state", "fingers",
+        "in_contact", "contact_point", "action", "action10", "success", "expert_phase", "seed")
+TILT_KEYS = (*KEYS, "object_size")
+PUSHT_KEYS = ("observation", "action", "agent_pos", "block_pose", "keypoints", "fingers",
+              "in_contact", "contact_point", "object_pose", "coverage", "reward", "seed")
+
+_WORKER: dict = {}  # a worker's simulator, kept across attempts (building one takes seconds)
+
+
+def contact_args(task: str) -> dict:
+    """The phased-contact thresholds of a robosuite ``task`` (Tilt's T_r is 2).
+
+    Example:
+        >>> contact_args("tilt")["T_r"], contact_args("can")["T_r"]
+        (2, 8)
+    """
+    return dict(CONTACT, T_r=TASK_T_R.get(task, CONTACT["T_r"]))
+
+
+def base_seed(data_seed: int, mode: str) -> int:
+    """First env seed of a dataset: ``1000 * data_seed`` (+ 20000 for multi-human, so ph and mh
+    never share initial states; both stay far below the test seeds 100000+).
+
+    Example:
+        >>> base_seed(0, "multi_human")
+        20000
+    """
+    return 1000 * int(data_seed) + (20000 if mode == "multi_human" else 0)
+
+
+def episode_points_path(root: str | Path, k: int) -> Path:
+    """Where episode ``k``'s own object cloud lives (an object that changes shape).
+
+    Example:
+        >>> episode_points_path("data", 3).as_posix()
+        'data/object_points/episode_000003.npy'
+    """
+    return Path(root) / "object_points" / f"episode_{k:06d}.npy"
+
+
+def make_expert(task: str, mode: str, seed: int):
+    """The demonstrator of a robosuite ``task``: ``TiltExpert`` for Tilt, else
+    ``RobosuiteExpert``.
+
+    Example:
+        >>> type(make_expert("tilt", "proficient", 0)).__name__
+        'TiltExpert'
+    """
+    if task == "tilt":
+        from torchrl_hdp.experts.tilt import TiltExpert
+
+        return TiltExpert(mode=mode, seed=seed)
+    from torchrl_hdp.experts.robosuite import RobosuiteExpert
+
+    return RobosuiteExpert(task, mode=mode, seed=seed)
+
+
+def _robosuite_env(task: str, max_steps: int):
+    from torchrl_hdp.envs.robosuite_sim import make_robosuite
+
+    return make_robosuite(task, seed=0, horizon=max_steps + 10)
+
+
+def _env(make_env: Callable[[], Any]):
+    """This process's simulator of ``make_env`` (built once, then reused by every attempt)."""
+    key = pickle.dumps(make_env)
+    if _WORKER.get("key") != key:
+        _WORKER["env"] = make_env()
+        _WORKER["key"] = key
+    return _WORKER["env"]
+
+
+def run_demo(env, expert, seed: int, max_steps: int) -> tuple[dict, bool]:
+    """One demonstrator episode from env seed ``seed``: ``(per-step arrays, success)``.
+
+    The episode stops at the first step whose action makes the task succeed (robomimic's demos
+    end there too), or after ``max_steps``; ``expert`` is reset here.
+
+    Example:
+        >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite  # doctest: +SKIP
+        >>> ep, ok = run_demo(make_robosuite("lift"), make_expert("lift", "proficient", 0),
+        ...                   seed=0, max_steps=400)  # doctest: +SKIP
+        >>> ok, ep["action10"].shape[1]  # doctest: +SKIP
+        (True, 10)
+    """
+    from torchrl_hdp.envs.robosuite_sim import (
+        contact_geom_ids,
+        contacts_from_data,
+        finger_geom_ids,
+        object_body_id,
+        object_geom_ids,
+        seeded_reset,
+    )
+    from torchrl_hdp.envs.rotation import matrix_to_quat, robosuite_to_action10
+
+    obs = seeded_reset(env, seed)
+    expert.reset(env, seed)
+    d = env.sim.data._data
+    fingers_g, obj_g = finger_geom_ids(env), object_geom_ids(env)
+    touch_g = contact_geom_ids(env)  # the pads; the whole fingers on Tilt
+    body, site = object_body_id(env), env.robots[0].eef_site_id["right"]
+    sized = hasattr(env, "box_size")  # Tilt: the box's size of this episode, every step
+    rows: dict[str, list] = {k: [] for k in (TILT_KEYS if sized else KEYS)}
+    success = False
+    for _ in range(max_steps):
+        flags, points = contacts_from_data(d, touch_g, obj_g)
+        fingers = np.stack([d.geom_xpos[g].mean(0) for g in fingers_g])
+        eef = np.concatenate([d.site_xpos[site], matrix_to_quat(d.site_xmat[site].reshape(3, 3))])
+        w, x, y, z = d.xquat[body]
+        rows["observation"].append(np.concatenate([eef, fingers.reshape(-1)]))
+        rows["eef_pose"].append(eef)
+        rows["gripper_qpos"].append(np.array(obs["robot0_gripper_qpos"]))
+        rows["object_pose"].append(np.array([*d.xpos[body], x, y, z, w]))
+        rows["object_state"].append(np.array(obs["object-state"]))
+        rows["fingers"].append(fingers)
+        rows["in_contact"].append(flags.copy())
+        rows["contact_point"].append(points.copy())
+        if sized:
+            rows["object_size"].append(np.array(env.box_size))
+        action = expert.act(env)
+        rows["action"].append(action)
+        rows["action10"].append(robosuite_to_action10(action))
+        obs, _, _, _ = env.step(action)
+        # TiltExpert: only the pinch's lift counts (not the lip carrying the box in the tilt)
+        success = bool(env._check_success()) and getattr(expert, "grasping", True)
+        rows["success"].append(success)
+        rows["expert_phase"].append(expert.phase[-1])
+        rows["seed"].append(seed)
+        if success:
+            break
+    out = {}
+    for k, v in rows.items():
+        arr = np.asarray(v)
+        out[k] = arr.astype(np.float32) if arr.dtype == np.float64 else arr
+    return out, success
+
+
+def _save_npy(path: Path, array: np.ndarray) -> None:
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.save(fh, array)
+
+
+def _work(job: tuple) -> dict:
+    from torchrl_hdp.envs.robosuite_sim import sample_object_points
+
+    root, expert_fn, env_fn, k, seed, max_steps, per_episode = job
+    env = _env(env_fn)
+    expert = expert_fn()
+    t0 = time.perf_counter()
+    ep, ok = run_demo(env, expert, seed, max_steps)
+    seconds = time.perf_counter() - t0
+    if ok:
+        if per_episode:  # object frame: the size alone fixes it (seeded as a reset)
+            pts = sample_object_points(env, N_POINTS, seed=seed).astype(np.float32)
+            _save_npy(episode_points_path(root, k), pts)
+        write_episode(root, k, ep, overwrite=True)
+    return {"attempt": k, "seed": seed, "success": ok, "length": int(len(ep["action"])),
+            "seconds": round(seconds, 3), "retries": expert.retries,
+            "misoperations": [list(m) for m in expert.misoperations]}
+
+
+def read_attempts(root: str | Path) -> dict[int, dict]:
+    """``attempt -> record`` from ``root/attempts.jsonl`` (a torn last line is ignored).
+
+    Example:
+        >>> import tempfile
+        >>> read_attempts(tempfile.mkdtemp())
+        {}
+    """
+    path = Path(root) / "attempts.jsonl"
+    out: dict[int, dict] = {}
+    if not path.exists():
+        return out
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        out[int(rec["attempt"])] = rec
+    return out
+
+
+def _prefix(done: dict[int, dict]) -> tuple[int, int]:
+    """(length, successes) of the contiguous prefix of logged attempts: what counts."""
+    prefix = 0
+    while prefix in done:
+        prefix += 1
+    return prefix, sum(done[k]["success"] for k in range(prefix))
+
+
+def collect_demos(
+    expert: Callable[[], Any], make_env: Callable[[], Any], n: int, root: str | Path,
+    workers: int = 2, *, meta: dict, attempts: int = 0, first_seed: int = 0,
+    max_steps: int = 400, log: Callable[[str], None] | None = print,
+) -> dict[int, dict]:
+    """Make sure ``root`` holds the first ``n`` successful demos (and ``attempts`` attempts).
+
+    ``expert()`` builds a fresh demonstrator and ``make_env()`` the simulator (both picklable,
+    e.g. ``functools.partial`` of module functions: ``workers > 1`` runs them in spawned
+    processes). ``meta`` is ``meta.json``'s content; a folder whose ``meta.json`` names another
+    ``task`` / ``mode`` / ``data_seed`` / ``max_steps`` is a ``SystemExit`` naming the key.
+    Its ``object_points`` entry says where the object cloud goes (``<k>``: one per episode).
+    ``n = 0``: just make ``attempts`` attempts and keep every successful one. Returns every
+    attempt record (:func:`read_attempts`).
+
+    Example:
+        >>> recs = collect_demos(functools.partial(make_expert, "lift", "proficient", 0),
+        ...                      functools.partial(_robosuite_env, "lift", 400), 1, "d",
+        ...                      1, meta={"task": "lift"})  # doctest: +SKIP
+        >>> sum(r["success"] for r in recs.values())  # doctest: +SKIP
+        1
+    """
+    root = Path(root)
+    per_episode = "<k>" in str(meta.get("object_points", ""))
+    old = _check_meta(root, meta)
+    if old == meta and (per_episode or (root / "object_points.npy").exists()) and _complete(
+            read_attempts(root), n, attempts):
+        return read_attempts(root)  # complete: read only (a read-only dataset works)
+    # one writer at a time; a second run waits, then continues from what the first wrote
+    with DirectoryLock(root, "dataset (data.root)").acquire(wait=True, on_wait="demos"):
+        remove_incomplete_writes(root)
+        if _check_meta(root, meta) != meta:
+            write_meta(root, meta)
+        if not per_episode and not (root / "object_points.npy").exists():
+            from torchrl_hdp.envs.robosuite_sim import sample_object_points
+
+            pts = sample_object_points(_env(make_env), N_POINTS, seed=0).astype(np.float32)
+            _save_npy(root / "object_points.npy", pts)
+        done = read_attempts(root)
+        fresh: set[int] = set()  # attempts finished by this call
+        t_start = time.perf_counter()
+        pool = (mp.get_context("spawn").Pool(workers, initializer=die_with_parent)
+                if workers > 1 else None)
+        try:
+            with open(root / "attempts.jsonl", "a") as log_file:
+                while True:
+                    prefix, ok_prefix = _prefix(done)
+                    if ok_prefix >= n and prefix >= attempts:
+                        break
+                    rate = max(0.5, ok_prefix / prefix) if prefix else 1.0
+                    want = max(attempts - prefix, math.ceil((n - ok_prefix) / rate), 1)
+                    stop = prefix + min(want, 4 * max(1, workers))
+                    jobs = [(str(root), expert, make_env, k, first_seed + k, max_steps,
+                             per_episode) for k in range(prefix, stop) if k not in done]
+                    results = pool.imap_unordered(_work, jobs) if pool else map(_work, jobs)
+                    for rec in results:
+                        done[rec["attempt"]] = rec
+                        fresh.add(rec["attempt"])
+                        log_file.write(json.dumps(rec) + "\n")
+                        log_file.flush()
+                        if log is not None:
+                            ok = sum(r["success"] for r in done.values())
+                            log(f"{meta.get('task')}-{meta.get('mode')} attempt "
+                                f"{rec['attempt']} seed {rec['seed']}: "
+                                f"{'ok' if rec['success'] else 'FAILED'} {rec['length']} steps "
+                                f"{rec['seconds']:.1f}s  [{ok} ok / {len(done)}]")
+        finally:
+            if pool is not None:
+                pool.terminate()
+                pool.join()
+        _trim(root, done, n, fresh)
+        if log is not None:
+            log(f"{root}: {n} demos kept; this run {time.perf_counter() - t_start:.0f}s")
+        return done
+
+
+def robosuite_demos(
+    root: str | Path, task: str, mode: str = "proficient", n: int = 200, *, attempts: int = 0,
+    data_seed: int = 0, workers: int = 2, max_steps: int | None = None,
+    log: Callable[[str], None] | None = print,
+) -> dict[int, dict]:
+    """:func:`collect_demos` for a robosuite ``task`` (lift, can, square, tilt) and ``mode``
+    (``proficient`` | ``multi_human``): its expert, simulator, seeds and ``meta.json``.
+
+    Example:
+        >>> recs = robosuite_demos("d", "lift", n=1, workers=1, log=None)  # doctest: +SKIP
+        >>> sum(r["success"] for r in recs.values())  # doctest: +SKIP
+        1
+    """
+    from torchrl_hdp.experts.robosuite import canonical_task
+
+    task = task.lower()
+    if task not in PER_EPISODE_POINTS:
+        canonical_task(task)
+    if mode not in ("proficient", "multi_human"):
+        raise ValueError(f"mode must be 'proficient' or 'multi_human', got {mode!r}")
+    max_steps = int(max_steps or TASK_MAX_STEPS[task])
+    per_episode = task in PER_EPISODE_POINTS
+    expert = type(make_expert(task, mode, data_seed))  # an unknown mode raises here
+    meta = {
+        "task": task, "mode": mode, "n_demos": n, "data_seed": data_seed, "max_steps": max_steps,
+        "base_seed": base_seed(data_seed, mode), "expert": f"{expert.__module__}.{expert.__name__}",
+        "keys": list(TILT_KEYS if per_episode else KEYS), "action": "robosuite OSC_POSE "
+        "absolute, world frame: pos, axis-angle, gripper (-1 open, +1 closed)",
+        "quat_order": "xyzw",
+        "object_points": "object_points/episode_<k>.npy" if per_episode else "object_points.npy",
+        "contact": dict(contact_args(task), n_fingers=2,
+                        layout="[finger_1 xyz, finger_2 xyz, flag_1, flag_2]"),
+    }  # fmt: skip
+    return collect_demos(functools.partial(make_expert, task, mode, data_seed),
+                         functools.partial(_robosuite_env, task, max_steps), n, root, workers,
+                         meta=meta, attempts=attempts, first_seed=meta["base_seed"],
+                         max_steps=max_steps, log=log)
+
+
+def _check_meta(root: Path, meta: dict) -> dict | None:
+    """``root/meta.json`` (None if absent); another task / mode / seed is a ``SystemExit``."""
+    if not (root / "meta.json").exists():
+        return None
+    try:
+        old = load_meta(root)
+    except ValueError as err:
+        raise SystemExit(str(err)) from None
+    for key in ("task", "mode", "data_seed", "max_steps"):
+        if old.get(key) != meta.get(key):
+            raise SystemExit(f"{root}: meta.json names {key}={old.get(key)!r}, this run "
+                             f"wants {meta.get(key)!r}; use another --root")
+    meta["n_demos"] = max(meta.get("n_demos", 0), int(old.get("n_demos", 0)))
+    return old
+
+
+def _complete(done: dict[int, dict], n: int, attempts: int) -> bool:
+    prefix, ok = _prefix(done)
+    return ok >= n and prefix >= attempts
+
+
+def _trim(root: Path, done: dict[int, dict], n: int, fresh: set[int]) -> None:
+    """Drop this run's surplus episodes (workers overshoot ``n``); never an older one: a call
+    asking for fewer demos than the folder holds keeps them all (readers take the first ``n``)."""
+    if n <= 0:
+        return
+    kept = 0
+    for k in sorted(done):
+        if not done[k]["success"]:
+            continue
+        kept += 1
+        if kept > n and k in fresh:
+            path = root / "episodes" / f"episode_{k:06d}"
+            if path.exists():
+                shutil.rmtree(path)
+            episode_points_path(root, k).unlink(missing_ok=True)
+
+
+def merge_counts(ep, **contact) -> dict:
+    """Subgoal counts of one episode before Merge (Algorithm 2's contact changes) and after.
+
+    ``ep`` holds ``fingers``, ``in_contact`` and ``object_pose``. Returns ``recorded``,
+    ``merged`` (subgoals kept) and ``removed``.
+
+    Example:
+        >>> import numpy as np
+        >>> ep = {"fingers": np.zeros((4, 2, 3)), "in_contact": np.zeros((4, 2), bool),
+        ...       "object_pose": np.tile([0, 0, 0, 0, 0, 0, 1.0], (4, 1))}
+        >>> merge_counts(ep)
+        {'recorded': 0, 'merged': 0, 'removed': 0}
+    """
+    from torchrl_hdp.data.contacts import phased_objective_contacts
+
+    flags = np.asarray(ep["in_contact"]).astype(bool)
+    prev = np.vstack([np.zeros((1, flags.shape[1]), bool), flags[:-1]])
+    recorded = int((flags != prev).any(axis=1).sum())
+    args = dict(CONTACT, **contact)
+    lab = phased_objective_contacts(np.asarray(ep["fingers"]), flags, np.asarray(ep["object_pose"]),
+                                    **args)
+    merged = int(len(lab.subgoal_steps))
+    return {"recorded": recorded, "merged": merged, "removed": recorded - merged}
+
+
+# --------------------------------------------------------------------------------- Push-T
+
+
+def _pusht_work(job: tuple[str, int, int, bool, int]) -> tuple[int, int, float]:
+    from torchrl_hdp.experts.pusht import PushTExpert
+
+    root, i, data_seed, imperfect, max_steps = job
+    ep = PushTExpert(seed=data_seed, imperfect=imperfect).run_episode(
+        seed=1000 * data_seed + i, max_steps=max_steps)
+    ep = ep.select(*PUSHT_KEYS)
+    write_episode(root, i, ep)
+    return i, ep.shape[0], float(ep["reward"].max())
+
+
+def pusht_demos(
+    root: str | Path, n: int = 200, *, seed: int = 0, imperfect: bool = False,
+    workers: int = 2, max_steps: int = 300, progress: bool = True,
+) -> list:
+    """Make sure ``root`` holds Push-T episodes 0 … n−1 (writing the missing ones); return them.
+
+    Episode ``i`` starts from the reference initial state of seed ``1000 * seed + i`` (far from
+    the test seeds 100000+); a given (seed, i) always gives the same episode. A folder of
+    another task or generator setting is a ``SystemExit`` naming the key.
+
+    Example:
+        >>> eps = pusht_demos("outputs/data/pusht_smoke", 2, max_steps=16)  # doctest: +SKIP
+        >>> len(eps), eps[0]["action"].shape[-1]  # doctest: +SKIP
+        (2, 2)
+    """
+    from tqdm.auto import tqdm
+
+    root = Path(root).expanduser()
+    if 1000 * seed + n > 100_000:
+        raise ValueError(f"data seed {seed} with n={n} would overlap the test seeds 100000+")
+    meta = {
+        "task": "pusht", "n_demos": n, "data_seed": seed, "imperfect": imperfect,
+        "expert": "torchrl_hdp.experts.pusht.PushTExpert", "max_steps": max_steps,
+        "keys": list(PUSHT_KEYS), "contact": {"n_fingers": 1, "layout": "[x, y, flag]"},
+        # seeded starts in the reference's order (position, then angle); demos written before
+        # that change have no "reset" entry and started elsewhere
+        "reset": "reference",
+    }
+    old, missing = _pusht_plan(root, n, meta)
+    if old == meta and not missing:  # complete: read only (a read-only dataset works)
+        return load_dataset(root)[:n]
+    # one writer at a time; a second run waits, then finds the episodes written
+    with DirectoryLock(root, "dataset (data.root)").acquire(wait=True, on_wait="Push-T demos"):
+        old, missing = _pusht_plan(root, n, meta)
+        remove_incomplete_writes(root)
+        if old != meta:
+            write_meta(root, meta)
+        jobs = [(str(root), i, seed, imperfect, max_steps) for i in missing]
+        if jobs:
+            bar = tqdm(total=len(jobs), disable=not progress, desc=f"Push-T demos -> {root}")
+            if workers > 1 and len(jobs) > 1:
+                ctx = mp.get_context("spawn")
+                with ctx.Pool(min(workers, len(jobs)), initializer=die_with_parent) as pool:
+                    for _ in pool.imap_unordered(_pusht_work, jobs):
+                        bar.update(1)
+            else:
+                for job in jobs:
+                    _pusht_work(job)
+                    bar.update(1)
+            bar.close()
+    return load_dataset(root)[:n]
+
+
+def _pusht_plan(root: Path, n: int, meta: dict) -> tuple[dict | None, list[int]]:
+    """``(meta.json as on disk or None, missing episode indices)``; ``meta`` gets its n_demos."""
+    old = None
+    if (root / "meta.json").exists():
+        # never mix demos of another task or another generator setting into one folder
+        try:
+            old = load_meta(root)
+        except ValueError as err:
+            raise SystemExit(str(err)) from None
+        for key in ("task", "data_seed", "imperfect", "max_steps", "reset"):
+            if key == "reset" and old.get(key) is None:
+                raise SystemExit(f"{root}: these demos predate the reference's seeded starts "
+                                 f"(meta.json has no 'reset' entry); delete {root} to "
+                                 f"regenerate them, or use another data.root")
+            if old.get(key) != meta[key]:
+                raise SystemExit(f"{root}: meta.json names {key}={old.get(key)!r}, this run "
+                                 f"wants {meta[key]!r}; use another data.root (or delete "
+                                 f"{root} to regenerate it)")
+        meta["n_demos"] = max(meta["n_demos"], int(old.get("n_demos", 0)))
+    return old, [i for i in range(n) if not (root / "episodes" / f"episode_{i:06d}").exists()]
