@@ -1,67 +1,20 @@
 """Steer a trained Push-T policy with prompts, live, in a pygame window.
 
-    python recipes/pusht_prompt.py outputs/pusht_cpu_v2 [--seed 100000] [--rrd FILE]
+    python recipes/pusht_prompt.py outputs/pusht_cpu [--seed 100000] [--rrd FILE]
 
 ``CKPT_DIR`` is a training run of ``recipes/pusht.py`` (its ``config.yaml`` and ``last.pt``; the
-EMA weights are used). Left click: queue a prompt (a cross); right click: clear the queue (the
-Guider takes over); Space: pause; N: next episode; Q/Esc: quit. The whole session is recorded
-to ``CKPT_DIR/rerun/prompt_session.rrd`` (or ``--rrd``); open it with ``rerun FILE``.
+EMA weights are used: :func:`torchrl_hdp.recipe.load_policy`). Left click: queue a prompt (a
+cross); right click: clear the queue (the Guider takes over); Space: pause; N: next episode;
+Q/Esc: quit. The whole session is recorded to ``CKPT_DIR/rerun/prompt_session.rrd`` (or
+``--rrd``); open it with ``rerun FILE``.
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
-import sys
 from pathlib import Path
 
-from omegaconf import OmegaConf
-
-from torchrl_hdp import HDPPolicy
-from torchrl_hdp.data import Normaliser
-from torchrl_hdp.eval import EnvPolicy
-from torchrl_hdp.objectives.ema import PowerEMA
-from torchrl_hdp.train import CheckpointError, check_signature, read_checkpoint
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import signature_of  # noqa: E402
-from pusht import make_modules  # noqa: E402
-
-
-def load_policy(ckpt_dir: str | Path) -> tuple[EnvPolicy, dict]:
-    """The trained planner of a ``recipes/pusht.py`` run (EMA weights, env units) and its config.
-
-    Example:
-        >>> policy, cfg = load_policy("outputs/pusht_cpu_v2")  # doctest: +SKIP
-        >>> cfg["task"]["tau_f"]  # doctest: +SKIP
-        7.5
-    """
-    ckpt_dir = Path(ckpt_dir)
-    for name in ("config.yaml", "last.pt"):
-        if not (ckpt_dir / name).exists():
-            raise SystemExit(f"{ckpt_dir} is not a training run of recipes/pusht.py: no {name} "
-                             f"(train one with `python recipes/pusht.py --preset cpu`)")
-    cfg = OmegaConf.load(ckpt_dir / "config.yaml")
-    try:
-        state = read_checkpoint(ckpt_dir / "last.pt")
-        # config.yaml must describe the networks in last.pt (the checkpoint's own signature)
-        check_signature(state["config"].get("extra", {}), signature_of(cfg), dataset=False)
-    except CheckpointError as err:
-        raise SystemExit(f"{ckpt_dir / 'last.pt'}: {err}") from None
-    guider, actor, _ = make_modules(cfg)
-    nets = {"actor": actor, "guider": guider}
-    for name, net in nets.items():
-        if net is None:
-            continue
-        ema = PowerEMA(net)
-        ema.load_state_dict(state["emas"][name])
-        nets[name] = copy.deepcopy(ema.ema).eval()
-    t = cfg.task
-    normaliser = Normaliser(n_fingers=t.n_fingers, contact_obs_dims=list(t.contact_obs_dims))
-    normaliser.load_state_dict(state["normaliser"])
-    planner = HDPPolicy(nets["guider"], nets["actor"], T_a=t.T_a, n_fingers=t.n_fingers,
-                        round_contacts=cfg.model.get("round_contacts", True))
-    return EnvPolicy(planner, normaliser), OmegaConf.to_container(cfg, resolve=True)
+from torchrl_hdp.recipe import load_policy
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,6 +1,6 @@
 """The paper's report: one recipe run per training seed, then max / mean-of-last-10 scores.
 
-    python recipes/pusht_seeds.py --seeds 0 1 2 [preset=cpu] [section.key=value ...]
+    python recipes/pusht_seeds.py --seeds 0 1 2 [preset=cpu] [method=hdp|dp] [section.key=value ...]
 
 Each seed trains under ``<out_dir>_seed<k>`` (resumable like any run); the
 periodic evaluations are the checkpoints of the protocol, and the final
@@ -11,13 +11,10 @@ periodic evaluations are the checkpoints of the protocol, and the final
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import pusht  # noqa: E402
-
-from torchrl_hdp.eval import protocol_summary, write_json  # noqa: E402
+from torchrl_hdp.eval import protocol_summary, write_json
+from torchrl_hdp.recipe import compose, parse_cli
+from torchrl_hdp.recipe import main as run_recipe
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -25,15 +22,15 @@ def main(argv: list[str] | None = None) -> dict:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--last", type=int, default=10, help="checkpoints averaged at the end")
-    parser.add_argument("overrides", nargs="*")
+    parser.add_argument("overrides", nargs="*", help="method=, preset=, section.key=value")
     args = parser.parse_args(argv)
-    preset = next((o.split("=", 1)[1] for o in args.overrides if o.startswith("preset=")), "cpu")
-    rest = [o for o in args.overrides if not o.startswith("preset=")]
-    base_out = pusht.load_config(preset, rest).train.out_dir
+    task, method, preset, rest = parse_cli(args.overrides, task="pusht", tasks=("pusht",))
+    base_out = compose(task, method, preset, rest).train.out_dir
     histories, finals = [], []
     for seed in args.seeds:
-        result = pusht.main([f"preset={preset}", *rest, f"train.seed={seed}",
-                             f"train.out_dir={base_out}_seed{seed}"])
+        _, result = run_recipe([f"method={method}", f"preset={preset}", *rest,
+                                f"train.seed={seed}", f"train.out_dir={base_out}_seed{seed}"],
+                               task="pusht", tasks=("pusht",))
         histories.append([p["score"] for p in result["periodic"]] + [result["score"]])
         finals.append(result["score"])
     summary = {"preset": preset, "seeds": args.seeds, "histories": histories,

@@ -1,8 +1,6 @@
-"""Train and evaluate HDP on Tilt (robosuite; paper §VII-A-2), end to end.
+"""Train and evaluate HDP (or Diffusion Policy) on Tilt (robosuite; paper §VII-A-2), end to end.
 
-    python recipes/tilt.py --preset smoke|cpu|paper [section.key=value ...]
-
-The same pipeline as ``recipes/robomimic.py`` with ``recipes/tilt.yaml``'s defaults:
+    python recipes/tilt.py [preset=smoke|cpu|paper] [method=hdp|dp] [section.key=value ...]
 
 1. demonstrations: :class:`~torchrl_hdp.experts.tilt.TiltExpert` (push the box to the wall,
    tilt it up, pinch, lift; simulator ground truth), generated where missing and resumable
@@ -10,27 +8,31 @@ The same pipeline as ``recipes/robomimic.py`` with ``recipes/tilt.yaml``'s defau
    episode keeps its own object-frame point cloud and the replay buffer moves that cloud with
    the box pose;
 2. HDP tuples with phased objective contacts (2 fingers), T_o/T_p/T_a/T_r = 2/4/2/2;
-3. Guider + Critic, then the Actor against the frozen Critic (``torchrl_hdp.train.Trainer``);
+3. Guider + Critic, then the Actor against the frozen Critic;
 4. success rate over the 50 test seeds (``RobosuiteEnv("tilt")``, a new box size and pose
    each), ``<out_dir>/eval.json`` and 3-D rerun files of a few test episodes.
 
-``model.use_guider=false loss.eta=0`` is the Diffusion Policy baseline; running the same command
-again resumes from ``<out_dir>/last.pt``.
+The config is ``task/tilt.yaml`` over the robosuite tasks' ``task/_robosuite.yaml``; the
+pipeline is :func:`torchrl_hdp.recipe.run`. Running the same command again resumes from
+``<out_dir>/last.pt``.
 """
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-import robomimic  # noqa: E402
+from torchrl_hdp.recipe import main as run_recipe
 
 
 def main(argv: list[str] | None = None) -> dict:
-    """Run the Tilt recipe (``argv`` as on the command line); returns ``eval.json``'s content."""
-    return robomimic.main(argv, config=HERE / "tilt.yaml", doc=__doc__, tasks=("tilt",))
+    """Run the recipe (``argv`` as on the command line); returns ``eval.json``'s content."""
+    cfg, result = run_recipe(argv, task="tilt", tasks=("tilt",), doc=__doc__)
+    print(f"\n| preset | steps | demos | test seeds | success |\n|---|---|---|---|---|"
+          f"\n| {result['preset']} | {result['steps']} | {result['demos']} | "
+          f"{len(result['per_seed'])} | {result['success_rate']:.2f} |")
+    out = Path(cfg.train.out_dir)
+    print(f"results: {out / 'eval.json'}; logs: {out / 'logs'}; 3-D rollouts: {out / 'rerun'}")
+    return result
 
 
 if __name__ == "__main__":

@@ -1,0 +1,5 @@
+# Diffusion Policy: the Actor alone, no objective contacts, no Critic.
+model:
+  use_guider: false
+loss:
+  eta: 0

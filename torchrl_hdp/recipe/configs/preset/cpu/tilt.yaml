@@ -1,0 +1,1 @@
+train: {out_dir: outputs/tilt_cpu}
