@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import sys
 import time
 from pathlib import Path
 
@@ -33,6 +32,7 @@ from torchrl_hdp import HDPPolicy, SamplerConfig
 from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.envs.pusht_batched import BatchedPushTEnv
 from torchrl_hdp.eval import EnvPolicy, evaluate, test_seeds
+from torchrl_hdp.recipe import compose, load_policy, make_modules
 
 try:
     from benchmarks.common import fmt, header, time_call, write_result
@@ -40,9 +40,6 @@ except ImportError:  # run as a script
     from common import fmt, header, time_call, write_result
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
-from pusht import load_config, make_modules  # noqa: E402
-from pusht_prompt import load_policy  # noqa: E402
 
 # (label, Guider sampler, Actor sampler); None = the module's own (DDPM over all K steps)
 SETTINGS = [
@@ -57,8 +54,8 @@ def build_policy(ckpt: Path, quick: bool) -> tuple[EnvPolicy, bool]:
     """The trained policy of ``ckpt`` if it exists, else the cpu preset's networks untrained."""
     if (ckpt / "last.pt").exists() and not quick:
         return load_policy(ckpt)[0], True
-    cfg = load_config("smoke" if quick else "cpu", [])
-    guider, actor, _ = make_modules(cfg)
+    cfg = compose("pusht", "hdp", "smoke" if quick else "cpu")
+    guider, actor, _ = make_modules(cfg, cfg.task.obs_dim)
     return EnvPolicy(HDPPolicy(guider.eval(), actor.eval(), T_a=cfg.task.T_a), None), False
 
 

@@ -23,7 +23,6 @@ import time
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 try:
@@ -35,13 +34,14 @@ from torchrl_hdp import Guider
 from torchrl_hdp.data import Normaliser, PhasedContacts, load_dataset, make_replay_buffer
 from torchrl_hdp.objectives import GuiderLoss
 from torchrl_hdp.objectives.ema import PowerEMA
+from torchrl_hdp.recipe import compose
 from torchrl_hdp.train import cosine_with_warmup
 
 HERE = Path(__file__).resolve().parent
 
 
 def buffers(root: str, n_train: int, n_held: int, batch: int, held_batch: int, seed: int):
-    cfg = OmegaConf.load(HERE.parent / "recipes" / "pusht.yaml").task
+    cfg = compose("pusht").task
     episodes = load_dataset(root)
     if len(episodes) < n_train + n_held:
         raise SystemExit(f"{root} holds {len(episodes)} demos, need {n_train + n_held}")

@@ -6,7 +6,8 @@ Usage::
     OMP_NUM_THREADS=1 python benchmarks/bench_labels.py [--root outputs/data/pusht] [--n 100]
 
 Reads a Push-T dataset written by ``recipes/pusht_dataset.py`` and the config of
-``recipes/pusht.yaml`` (T_r, R, tau_l, tau_r, tau_f, finger radius); writes
+``torchrl_hdp/recipe/configs/task/pusht.yaml`` (T_r, R, tau_l, tau_r, tau_f, finger radius);
+writes
 ``benchmarks/results/labels.md``.
 """
 
@@ -17,8 +18,6 @@ import math
 import sys
 from pathlib import Path
 
-from omegaconf import OmegaConf
-
 try:
     from benchmarks.common import header, write_result
 except ImportError:  # run as a script
@@ -27,6 +26,7 @@ except ImportError:  # run as a script
 from torchrl_hdp.data import load_dataset
 from torchrl_hdp.data.contacts import distance_contacts, label_statistics, phased_objective_contacts
 from torchrl_hdp.envs.pusht_sim import t_outline_points
+from torchrl_hdp.recipe import compose
 
 HERE = Path(__file__).resolve().parent
 
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--n", type=int, default=100)
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
-    cfg = OmegaConf.load(HERE.parent / "recipes" / "pusht.yaml")
+    cfg = compose("pusht")
     episodes = load_dataset(args.root)[: args.n]
     if len(episodes) < args.n:
         raise SystemExit(f"{args.root} holds {len(episodes)} episodes, --n asks for {args.n}")

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -28,15 +27,13 @@ try:
 except ImportError:  # run as a script
     from common import header, write_result
 
-ROOT = Path(__file__).resolve().parents[1]
-# the checkpoint loader lives in the prompt recipe until recipes share a package builder
-sys.path.insert(0, str(ROOT / "recipes"))
-from pusht_prompt import load_policy  # noqa: E402
+from torchrl_hdp.envs.pusht import PushTEnv
+from torchrl_hdp.eval import evaluate, test_seeds, write_json
+from torchrl_hdp.eval.oracle import PushTOracle
+from torchrl_hdp.eval.stats import paired_comparison
+from torchrl_hdp.recipe import load_policy
 
-from torchrl_hdp.envs.pusht import PushTEnv  # noqa: E402
-from torchrl_hdp.eval import evaluate, test_seeds, write_json  # noqa: E402
-from torchrl_hdp.eval.oracle import PushTOracle  # noqa: E402
-from torchrl_hdp.eval.stats import paired_comparison  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 RAW = ROOT / "outputs" / "bench_oracle"
 

@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -33,18 +32,20 @@ import torch
 from torchrl.envs import SerialEnv, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
-sys.path.insert(0, str(ROOT))
-from pusht_prompt import load_policy  # noqa: E402
+from torchrl_hdp.envs.history import observation_history
+from torchrl_hdp.envs.pusht import PushTEnv
+from torchrl_hdp.envs.pusht_sim import AGENT_RADIUS, pose_to_world
+from torchrl_hdp.eval import evaluate, test_seeds
+from torchrl_hdp.eval.prompts import PromptedPolicy, PromptQueue
+from torchrl_hdp.eval.supervisor import PushTSupervisor
+from torchrl_hdp.recipe import load_policy
 
-from benchmarks.common import header, write_result  # noqa: E402
-from torchrl_hdp.envs.history import observation_history  # noqa: E402
-from torchrl_hdp.envs.pusht import PushTEnv  # noqa: E402
-from torchrl_hdp.envs.pusht_sim import AGENT_RADIUS, pose_to_world  # noqa: E402
-from torchrl_hdp.eval import evaluate, test_seeds  # noqa: E402
-from torchrl_hdp.eval.prompts import PromptedPolicy, PromptQueue  # noqa: E402
-from torchrl_hdp.eval.supervisor import PushTSupervisor  # noqa: E402
+try:
+    from benchmarks.common import header, write_result
+except ImportError:  # run as a script
+    from common import header, write_result
+
+ROOT = Path(__file__).resolve().parents[1]
 
 RAW = ROOT / "outputs" / "bench_prompts"
 PNG = ROOT / "docs" / "images" / "prompt_guidance.png"

@@ -27,21 +27,22 @@ import argparse
 import datetime
 import os
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from torchrl_hdp.envs.robosuite import RobosuiteEnv
+from torchrl_hdp.envs.robosuite_sim import eef_pose, make_robosuite, seeded_reset
+from torchrl_hdp.envs.rotation import quat_to_axis_angle, robosuite_to_action10
 
-from benchmarks.common import machine_line  # noqa: E402
-from torchrl_hdp.envs.robosuite import RobosuiteEnv  # noqa: E402
-from torchrl_hdp.envs.robosuite_sim import eef_pose, make_robosuite, seeded_reset  # noqa: E402
-from torchrl_hdp.envs.rotation import quat_to_axis_angle, robosuite_to_action10  # noqa: E402
+try:
+    from benchmarks.common import machine_line
+except ImportError:  # run as a script
+    from common import machine_line
+
+ROOT = Path(__file__).resolve().parents[1]
 
 TASKS = ("lift", "can", "square")
 TARGET_STEPS_PER_S = 100  # issue 7: >= 100 steps/s state-only

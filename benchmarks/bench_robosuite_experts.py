@@ -18,9 +18,7 @@ the episodes kept there, and writes ``benchmarks/results/robosuite_experts.md``:
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import statistics
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -31,15 +29,6 @@ HERE = Path(__file__).resolve().parent
 DATASETS = [("lift", "ph"), ("lift", "mh"), ("can", "ph"), ("can", "mh"), ("square", "ph"),
             ("square", "mh")]
 TARGET = {"ph": 200, "mh": 300}
-
-
-def _recipe():
-    path = HERE.parent / "recipes" / "robomimic_dataset.py"
-    spec = importlib.util.spec_from_file_location("robomimic_dataset", path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["robomimic_dataset"] = mod
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _misop_removal(ep: dict, subgoals: np.ndarray, misops: list) -> tuple[int, int]:
@@ -60,9 +49,10 @@ def _misop_removal(ep: dict, subgoals: np.ndarray, misops: list) -> tuple[int, i
     return touched, removed
 
 
-def summarise(root: Path, seeds: int, rd) -> dict | None:
+def summarise(root: Path, seeds: int) -> dict | None:
     """Numbers for one dataset folder (None if it has no attempts yet)."""
     from torchrl_hdp.data.contacts import phased_objective_contacts
+    from torchrl_hdp.experts import collect as rd
 
     recs = rd.read_attempts(root)
     if not recs:
@@ -111,10 +101,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=100)
     parser.add_argument("--out", default=None, help="write here instead of benchmarks/results")
     args = parser.parse_args()
-    rd = _recipe()
     rows = {}
     for task, short in DATASETS:
-        res = summarise(Path(args.data) / f"{task}_{short}", args.seeds, rd)
+        res = summarise(Path(args.data) / f"{task}_{short}", args.seeds)
         if res is not None:
             rows[(task, short)] = res
     md = header("Scripted robosuite demonstrators (Lift, Can, Square)")

@@ -41,19 +41,20 @@ OUT = ROOT / "outputs" / "study"
 #: finished runs' eval.json + config.yaml, committed: outputs/ does not outlive a machine
 KEPT = ROOT / "benchmarks" / "results" / "study_runs"
 SEEDS = (0, 1, 2)
-DP = ["model.use_guider=false", "loss.eta=0"]
-#: arm -> (recipe, overrides); the Push-T `cpu` preset evaluates 50 seeds every 1300 Actor steps
+#: arm -> (recipe, arguments); the Push-T `cpu` preset evaluates 50 seeds every 1300 Actor steps.
+#: ``method=dp`` is Diffusion Policy (``model.use_guider=false loss.eta=0``, what the kept runs
+#: of the DP arms were started with)
 ARMS: dict[str, tuple[str, list[str]]] = {
     "pusht_hdp": ("pusht.py", []),
-    "pusht_dp": ("pusht.py", DP),
+    "pusht_dp": ("pusht.py", ["method=dp"]),
     "pusht_hdp_eta0": ("pusht.py", ["loss.eta=0"]),
     "pusht_hdp_nearest": ("pusht.py", ["task.contact_scheme=nearest"]),
     "pusht_hdp_distance": ("pusht.py", ["task.contact_sensing=distance"]),
     "pusht_hdp_paper_noise": ("pusht.py", ["loss.noise=paper"]),
-    "can_hdp": ("robomimic.py", ["task.name=can", "data.dataset=ph", "data.n_demos=100",
+    "can_hdp": ("robomimic.py", ["task=can", "data.dataset=ph", "data.n_demos=100",
                                  "train.eval_every=800"]),
-    "can_dp": ("robomimic.py", ["task.name=can", "data.dataset=ph", "data.n_demos=100",
-                                "train.eval_every=800", *DP]),
+    "can_dp": ("robomimic.py", ["task=can", "method=dp", "data.dataset=ph", "data.n_demos=100",
+                                "train.eval_every=800"]),
 }
 #: the paired comparisons of the report: (A, B)
 PAIRS = [("pusht_hdp", "pusht_dp"), ("can_hdp", "can_dp"), ("pusht_hdp_eta0", "pusht_hdp"),

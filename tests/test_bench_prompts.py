@@ -2,14 +2,12 @@
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import pytest
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 bench = pytest.importorskip("benchmarks.bench_prompts")
 
 

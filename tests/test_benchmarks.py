@@ -119,7 +119,6 @@ def test_bench_scaling_quick():
 
 
 def test_targets_table_collects_rows_with_a_target_and_verdict():
-    sys.path.insert(0, str(ROOT))
     from benchmarks.run import targets_table
 
     text = ("| measurement | value | target | met |\n|---|---|---|---|\n"

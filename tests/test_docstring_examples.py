@@ -31,6 +31,14 @@ MODULES = [
     "torchrl_hdp.eval.policy",
     "torchrl_hdp.eval.rollout",
     "torchrl_hdp.trainers",
+    "torchrl_hdp.recipe",
+    "torchrl_hdp.recipe.config",
+    "torchrl_hdp.recipe.checkpoint",
+    "torchrl_hdp.recipe.parts",
+    "torchrl_hdp.recipe.pusht",
+    "torchrl_hdp.recipe.robosuite",
+    "torchrl_hdp.recipe.run",
+    "torchrl_hdp.experts.collect",
 ]
 
 

@@ -1,8 +1,8 @@
 """The package's layering (DESIGN.md "Where things go") as a test.
 
 ``pyproject.toml``'s ``[tool.importlinter]`` contract lists the layers, top first:
-recipe, apps (independent) → experts, eval, viz, train, trainers → data, envs → modules, objectives → diffusion, nets
-→ the ground floor (_io, _rotation, _checks: they import nothing of the package).
+recipe, apps (independent) → experts, eval, viz, train, trainers → data, envs → modules, objectives
+→ diffusion, nets → the ground floor (_io, _rotation, _checks: they import nothing of the package).
 ``lint-imports`` builds the import graph (lazy imports inside functions included) and fails
 when a module imports one of a higher layer, or one of an independent sibling.
 """

@@ -91,12 +91,9 @@ def test_outputs_get_the_usual_mode(trained):
 
 def test_home_in_paths_is_expanded(tmp_path, monkeypatch):
     monkeypatch.setenv("HOME", str(tmp_path))
-    sys.path.insert(0, str(RECIPES))
-    import _common
+    from torchrl_hdp.recipe import compose
 
-    cfg = _common.load_config(
-        RECIPES / "pusht.yaml", "smoke", ["train.out_dir=~/run", "data.root=~/data"]
-    )
+    cfg = compose("pusht", "hdp", "smoke", ["train.out_dir=~/run", "data.root=~/data"])
     assert cfg.train.out_dir == str(tmp_path / "run") and cfg.data.root == str(tmp_path / "data")
 
 
@@ -159,11 +156,10 @@ BAD = {
 
 @pytest.mark.parametrize("override", sorted(BAD))
 def test_bad_config_value_names_the_key_and_the_expected_form(override):
-    sys.path.insert(0, str(RECIPES))
-    import _common
+    from torchrl_hdp.recipe import compose
 
     with pytest.raises(SystemExit) as info:
-        _common.load_config(RECIPES / "pusht.yaml", "smoke", [override])
+        compose("pusht", "hdp", "smoke", [override])
     assert BAD[override] in str(info.value)
 
 
@@ -183,10 +179,9 @@ def test_bad_config_is_refused_before_any_work(tmp_path):
 
 
 def test_valid_zero_eval_every_means_off():
-    sys.path.insert(0, str(RECIPES))
-    import _common
+    from torchrl_hdp.recipe import compose
 
-    assert _common.load_config(RECIPES / "pusht.yaml", "smoke", ["train.eval_every=0"])
+    assert compose("pusht", "hdp", "smoke", ["train.eval_every=0"]).train.eval_every == 0
 
 
 # ---------------------------------------------------------------- 7. locks
@@ -284,8 +279,7 @@ def test_two_generations_of_one_dataset_do_not_both_write(tmp_path):
 
 # ---------------------------------------------------------------- 8. read-only dataset
 def test_complete_read_only_dataset_is_used_without_writing(tmp_path):
-    sys.path.insert(0, str(RECIPES))
-    from pusht_dataset import generate
+    from torchrl_hdp.experts.collect import pusht_demos as generate
 
     root = tmp_path / "d"
     generate(root, 2, workers=1, max_steps=20, progress=False)
@@ -363,15 +357,14 @@ def test_generation_workers_end_with_their_killed_parent(tmp_path):
 # ---------------------------------------------------------------- 9. the robomimic importer
 def test_robomimic_import_names_a_missing_file_and_a_non_hdf5_one(tmp_path):
     pytest.importorskip("h5py")
-    sys.path.insert(0, str(RECIPES))
-    import robomimic_import
-
-    with pytest.raises(FileNotFoundError, match=r"nope.hdf5: no such file"):
-        robomimic_import.main([str(tmp_path / "nope.hdf5"), "--out", str(tmp_path / "out")])
+    out = run(str(tmp_path / "nope.hdf5"), "--out", str(tmp_path / "out"), cwd=tmp_path,
+              script="robomimic_import.py", check=False)
+    assert out.returncode != 0 and "nope.hdf5: no such file" in out.stderr
     fake = tmp_path / "notes.hdf5"
     fake.write_text("not an HDF5 file")
-    with pytest.raises(ValueError, match=r"notes.hdf5: not an HDF5 file"):
-        robomimic_import.main([str(fake), "--out", str(tmp_path / "out")])
+    out = run(str(fake), "--out", str(tmp_path / "out"), cwd=tmp_path,
+              script="robomimic_import.py", check=False)
+    assert out.returncode != 0 and "notes.hdf5: not an HDF5 file" in out.stderr
     assert not (tmp_path / "out").exists()
 
 
@@ -379,12 +372,11 @@ def test_robomimic_import_names_a_missing_file_and_a_non_hdf5_one(tmp_path):
 def test_prompt_app_refuses_a_config_that_does_not_describe_the_checkpoint(trained, tmp_path):
     import shutil
 
-    sys.path.insert(0, str(RECIPES))
-    import pusht_prompt
+    from torchrl_hdp.recipe import load_policy
 
     shutil.copytree(trained / "run", tmp_path / "run")
-    policy, _ = pusht_prompt.load_policy(tmp_path / "run")  # the run's own config.yaml: fine
+    policy, _ = load_policy(tmp_path / "run")  # the run's own config.yaml: fine
     config = tmp_path / "run" / "config.yaml"
     config.write_text(config.read_text().replace("- 16\n  - 32\n", "- 8\n  - 16\n", 1))
     with pytest.raises(SystemExit, match=r"another configuration \(1 keys differ: model.down"):
-        pusht_prompt.load_policy(tmp_path / "run")
+        load_policy(tmp_path / "run")

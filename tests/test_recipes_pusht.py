@@ -139,9 +139,8 @@ def test_seeds_report_follows_the_protocol(tmp_path):
 def test_config_is_the_papers_pusht_row():
     """The paper's hyper-parameter table, Push-T row: T_o/T_p/T_a/T_r 2/16/8/8, tau_l 3 px,
     tau_r 1 deg, tau_f 7.5 px, SEef 30 px (finger radius 15), R 10; 300 rollout steps."""
-    sys.path.insert(0, str(ROOT / "recipes"))
-    from pusht import load_config
+    from torchrl_hdp.recipe import compose
 
-    t = load_config("cpu", []).task
+    t = compose("pusht", "hdp", "cpu").task
     assert (t.T_o, t.T_p, t.T_a, t.T_r, t.max_steps) == (2, 16, 8, 8, 300)
     assert (t.tau_l, t.tau_r_deg, t.tau_f, 2 * t.finger_radius, t.R) == (3.0, 1.0, 7.5, 30.0, 10.0)

@@ -14,16 +14,15 @@ pytest.importorskip("robosuite")
 pytest.importorskip("rerun")
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "recipes" / "robomimic.py"
-sys.path.insert(0, str(ROOT / "recipes"))
 
 
 @pytest.mark.parametrize("task", ["can", "square"])
 def test_config_is_the_papers_row(task):
     """The paper's hyper-parameter table, Can and Square rows: T_o/T_p/T_a/T_r 2/16/8/8,
     tau_l 0.02 m, tau_r 10 deg, tau_f 0.004 m (a quarter of the 0.016 m end-effector), R 10."""
-    from robomimic import load_config
+    from torchrl_hdp.recipe import compose
 
-    t = load_config("cpu", [f"task.name={task}"]).task
+    t = compose(task, "hdp", "cpu").task
     assert (t.T_o, t.T_p, t.T_a, t.T_r) == (2, 16, 8, 8)
     assert (t.tau_l, t.tau_r_deg, t.tau_f, t.R) == (0.02, 10.0, 0.004, 10.0)
 
@@ -57,7 +56,7 @@ def read_rrd(path: Path) -> dict[str, dict]:
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
     cwd = tmp_path_factory.mktemp("smoke")
-    out = run("preset=smoke", cwd=cwd)
+    out = run("preset=smoke", "task=lift", cwd=cwd)
     return cwd, out
 
 
@@ -99,22 +98,20 @@ def test_smoke_outputs_are_well_formed(smoke):
 
 
 def refused(argv: list[str]) -> str:
-    """The message of the ``SystemExit`` that ``robomimic.main(argv)`` raises (in process)."""
-    import robomimic
+    """The message of the ``SystemExit`` the recipe's ``main(argv)`` raises (in process)."""
+    from torchrl_hdp.recipe import main
 
     with pytest.raises(SystemExit) as err:
-        robomimic.main(argv)
+        main(argv, task="can", tasks=("lift", "can", "square"))
     return str(err.value.code)
 
 
 def test_incompatible_checkpoint_is_refused(smoke, monkeypatch):
-    import robomimic
-
     cwd, _ = smoke
     monkeypatch.chdir(cwd)
-    with pytest.raises(SystemExit, match=r"another configuration \(1 keys differ: "
-                                         r"model.point_encoder: 'pointnet_hdp' -> 'pointnet2'"):
-        robomimic.main(["preset=smoke", "model.point_encoder=pointnet2"])
+    msg = refused(["preset=smoke", "task=lift", "model.point_encoder=pointnet2"])
+    assert ("another configuration (1 keys differ: model.point_encoder: 'pointnet_hdp' -> "
+            "'pointnet2'") in msg
 
 
 def test_unknown_point_encoder_task_and_dataset(tmp_path, monkeypatch):
@@ -127,6 +124,9 @@ def test_unknown_point_encoder_task_and_dataset(tmp_path, monkeypatch):
     assert "unknown dataset 'xx'; valid datasets: ['ph', 'mh']" in msg
     assert "model.use_guider=false needs loss.eta=0" in refused(
         ["preset=smoke", "model.use_guider=false"])
+    assert "model.use_guider=false needs loss.eta=0" in refused(
+        ["preset=smoke", "method=dp", "loss.eta=0.001"])
+    assert "task.name is chosen with task=NAME" in refused(["preset=smoke", "task.name=lift"])
     assert "unknown config key 'model.point_encodr'" in refused(
         ["preset=smoke", "model.point_encodr=none"])
     assert not (tmp_path / "outputs").exists()  # refused before anything was written
@@ -177,9 +177,9 @@ def test_dataset_of_another_task_or_shape_is_refused(tmp_path, monkeypatch):
 
 def test_training_point_cloud_is_the_envs_cloud():
     """The sample-time cloud (stored object-frame points moved by object_pose) is the env's."""
-    from robomimic import ObjectPointCloud
     from tensordict import TensorDict
 
+    from torchrl_hdp.data import ObjectPointCloud
     from torchrl_hdp.envs.robosuite import RobosuiteEnv
 
     env = RobosuiteEnv("lift", seed=3, n_points=32)
@@ -199,10 +199,11 @@ def test_training_point_cloud_is_the_envs_cloud():
 
 
 def test_eval_env_stacks_point_cloud_frames_and_object_state():
-    from robomimic import load_config, make_env_fn
+    from torchrl_hdp.recipe import compose
+    from torchrl_hdp.recipe.robosuite import make_env_fn
 
-    cfg = load_config("smoke", [])
-    env = make_env_fn(cfg)(100000)
+    cfg = compose("lift", "hdp", "smoke")
+    env = make_env_fn(cfg)[0](100000)
     torch.manual_seed(0)
     td = env.rollout(3)
     pc = td["point_cloud"]
@@ -212,8 +213,8 @@ def test_eval_env_stacks_point_cloud_frames_and_object_state():
     torch.testing.assert_close(pc[1, 0], pc[0, 1])
     torch.testing.assert_close(pc[2, 0], pc[1, 1])
     env.close()
-    cfg = load_config("smoke", ["model.point_encoder=none"])
-    env = make_env_fn(cfg)(100000)
+    cfg = compose("lift", "hdp", "smoke", ["model.point_encoder=none"])
+    env = make_env_fn(cfg)[0](100000)
     td = env.reset()
     assert "point_cloud" not in td.keys()
     assert td["observation"].shape == (13 + td["object_state"].shape[-1],)
@@ -224,10 +225,9 @@ def test_eval_env_stacks_point_cloud_frames_and_object_state():
 def test_examples():
     import doctest
 
-    import _common
-    import robomimic
+    from torchrl_hdp.recipe import config, robosuite
 
-    for module in (_common, robomimic):
+    for module in (config, robosuite):
         result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
         assert result.attempted > 0 and result.failed == 0, module.__name__
 

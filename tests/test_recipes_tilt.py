@@ -15,14 +15,13 @@ import torch
 
 pytest.importorskip("robosuite")
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
 
 
 def test_per_episode_clouds_are_the_envs_clouds():
     """Each sample's cloud is its own episode's box (sizes differ), moved by its own pose."""
-    from robomimic import ObjectPointCloud
     from tensordict import TensorDict
 
+    from torchrl_hdp.data import ObjectPointCloud
     from torchrl_hdp.envs.robosuite import RobosuiteEnv
 
     env = RobosuiteEnv("tilt", seed=0, n_points=32)
@@ -49,10 +48,9 @@ def test_per_episode_clouds_are_the_envs_clouds():
 
 
 def test_per_episode_points_missing_file_names_it(tmp_path):
-    from robomimic import load_points
-    from robomimic_dataset import episode_points_path
-
     from torchrl_hdp.data import write_meta
+    from torchrl_hdp.experts.collect import episode_points_path
+    from torchrl_hdp.recipe.robosuite import load_points
 
     write_meta(tmp_path, {"task": "tilt", "object_points": "object_points/episode_<k>.npy"})
     for k in (0, 3):
@@ -70,17 +68,17 @@ def test_per_episode_points_missing_file_names_it(tmp_path):
 
 
 def test_tilt_config_is_the_papers_tilt_row():
-    from robomimic import load_config
+    from torchrl_hdp.recipe import compose, main
 
-    cfg = load_config("cpu", [], ROOT / "recipes" / "tilt.yaml", ("tilt",))
+    cfg = compose("tilt", "hdp", "cpu")
     t = cfg.task
     assert (t.name, t.T_o, t.T_p, t.T_a, t.T_r, t.max_steps) == ("tilt", 2, 4, 2, 2, 200)
     # the paper's hyper-parameter table, Tilt row: tau_l 0.02 m, tau_r 10 deg, tau_f 0.004 m, R 10
     assert (t.tau_l, t.tau_r_deg, t.tau_f, t.R) == (0.02, 10.0, 0.004, 10.0)
     assert cfg.data.n_demos == 100 and cfg.model.n_points == 64
-    assert load_config("paper", [], ROOT / "recipes" / "tilt.yaml", ("tilt",)).data.n_demos == 200
+    assert compose("tilt", "hdp", "paper").data.n_demos == 200
     with pytest.raises(SystemExit, match="unknown task 'can'; valid tasks: \\['tilt'\\]"):
-        load_config("cpu", ["task.name=can"], ROOT / "recipes" / "tilt.yaml", ("tilt",))
+        main(["task=can"], task="tilt", tasks=("tilt",))
 
 
 def test_smoke_run_trains_on_tilt_demos(tmp_path):
@@ -119,7 +117,8 @@ def test_smoke_run_trains_on_tilt_demos(tmp_path):
     # one demo as a rerun recording, read back: the push, tilt and pinch phases and the phased
     # objective contacts (two fingers on the box once it is pinched)
     from rerun.chunk import RrdReader
-    from robomimic_dataset import log_episode_rerun
+
+    from torchrl_hdp.viz.demos import log_episode_rerun
 
     rrd = log_episode_rerun(data, ids[0], tmp_path / "demo.rrd", points=64)
     text, objective = [], []
@@ -143,9 +142,8 @@ def test_tilt_demo_ends_at_the_pinch_lift_not_a_lip_lift():
 
     Constructed: the env's success flag is forced on in every tilt and hold step (which box the
     lip carries up is chaotic and differs across CPUs)."""
-    from robomimic_dataset import run_demo
-
     from torchrl_hdp.envs.robosuite_sim import make_robosuite
+    from torchrl_hdp.experts.collect import run_demo
     from torchrl_hdp.experts.tilt import PHASE_NAMES, TiltExpert
 
     env = make_robosuite("tilt", seed=0, horizon=320)

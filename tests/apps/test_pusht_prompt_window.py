@@ -14,10 +14,9 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 pygame = pytest.importorskip("pygame")
 
-from torchrl_hdp.apps.pusht_prompt_window import PushTPromptWindow  # noqa: E402
+from prompt_helpers import START, trained_toy_policy  # noqa: E402 (tests/eval, see pyproject)
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "eval"))
-from prompt_helpers import START, trained_toy_policy  # noqa: E402
+from torchrl_hdp.apps.pusht_prompt_window import PushTPromptWindow  # noqa: E402
 
 TOY_TAU = 30.0  # the toy planner lands within ~30 px of its contact (see tests/eval)
 

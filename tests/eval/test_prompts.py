@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from prompt_helpers import START, toy_batch, trained_toy_policy
 from tensordict import TensorDict
 from torchrl.envs import SerialEnv, TransformedEnv
 
@@ -17,9 +16,6 @@ from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.eval import evaluate
 from torchrl_hdp.eval.prompts import PromptedPolicy, PromptQueue, as_prompts
 from torchrl_hdp.modules.policy import round_contact
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from prompt_helpers import START, toy_batch, trained_toy_policy  # noqa: E402
 
 NAN = float("nan")
 

@@ -8,8 +8,6 @@ property that holds on any trajectory (layout, determinism on one machine, misop
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +17,7 @@ pytest.importorskip("robosuite")
 
 from physics_helpers import at_least as _at_least  # noqa: E402
 
+from torchrl_hdp.data import load_dataset  # noqa: E402
 from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset  # noqa: E402
 from torchrl_hdp.experts.robosuite import (  # noqa: E402
     MISOPERATIONS,
@@ -28,16 +27,6 @@ from torchrl_hdp.experts.robosuite import (  # noqa: E402
 )
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _recipe():
-    spec = importlib.util.spec_from_file_location(
-        "robomimic_dataset", ROOT / "recipes" / "robomimic_dataset.py"
-    )
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["robomimic_dataset"] = mod
-    spec.loader.exec_module(mod)
-    return mod
 
 
 @pytest.fixture(scope="module")
@@ -131,13 +120,13 @@ def test_rejects_wrong_env(lift_env) -> None:
 
 
 def test_dataset_recipe_writes_and_resumes(tmp_path) -> None:
-    rd = _recipe()
+    from torchrl_hdp.experts import collect as rd
     root = tmp_path / "lift_mh"
     # n=1: attempts go on until one succeeds (the first did, as 100 of 100 do: one attempt)
-    recs = rd.generate(root, "lift", "multi_human", n=1, workers=1, log=None)
+    recs = rd.robosuite_demos(root, "lift", "multi_human", n=1, workers=1, log=None)
     ok = [r for r in recs.values() if r["success"]]
     assert len(ok) == 1 and ok[0]["misoperations"] and max(recs) == len(recs) - 1
-    ep = rd.load_dataset(root)[0]
+    ep = load_dataset(root)[0]
     for key in rd.KEYS:
         assert key in ep.keys(), key
     n = ep.shape[0]
@@ -148,24 +137,24 @@ def test_dataset_recipe_writes_and_resumes(tmp_path) -> None:
     assert counts["recorded"] >= counts["merged"] >= 1
     assert counts["removed"] >= 1  # the injected touch / failed grasp is merged away
     # resume: nothing is rerun
-    again = rd.generate(root, "lift", "multi_human", n=1, workers=1, log=None)
+    again = rd.robosuite_demos(root, "lift", "multi_human", n=1, workers=1, log=None)
     assert again == recs
     assert len((root / "attempts.jsonl").read_text().splitlines()) == len(recs)
     with pytest.raises(SystemExit, match="task"):
-        rd.generate(root, "can", "multi_human", n=1, workers=1, log=None)
+        rd.robosuite_demos(root, "can", "multi_human", n=1, workers=1, log=None)
     # the benchmark's summary of this folder
-    sys.path.insert(0, str(ROOT))
     from benchmarks.bench_robosuite_experts import summarise
 
-    res = summarise(root, 1, rd)
+    res = summarise(root, 1)
     assert res["success_first"] == int(recs[0]["success"]) and res["kept"] == 1
     assert res["recorded"] == counts["recorded"] and res["misop_touched"] >= 1
     # the rerun file names the contact changes Merge removed
     pytest.importorskip("rerun")
-    sys.path.insert(0, str(ROOT / "tests" / "viz"))
     from viz_helpers import read_rrd
 
-    path = rd.log_episode_rerun(root, 0, tmp_path / "ep.rrd", points=64)
+    from torchrl_hdp.viz.demos import log_episode_rerun
+
+    path = log_episode_rerun(root, 0, tmp_path / "ep.rrd", points=64)
     events = read_rrd(path)["events"]["values"]
     text = " ".join(str(v) for col in events.values() for v in col.values())
     assert "REMOVED by Merge" in text and "misoperation" in text
@@ -189,7 +178,7 @@ def test_can_square_succeed(task: str, mode: str) -> None:
 
 def test_trim_drops_only_this_runs_surplus_episodes(tmp_path) -> None:
     """Asking for fewer demos than a folder holds must not delete the older ones."""
-    rd = _recipe()
+    from torchrl_hdp.experts import collect as rd
     for k in range(4):
         (tmp_path / "episodes" / f"episode_{k:06d}").mkdir(parents=True)
     done = {k: {"success": k != 1} for k in range(4)}  # attempt 1 failed: no episode kept

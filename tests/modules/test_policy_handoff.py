@@ -130,16 +130,12 @@ def test_round_contact_matches_the_authors_formula():
 
 
 def test_recipe_config_reaches_the_planner():
-    import sys
-    from pathlib import Path
     from types import SimpleNamespace
 
-    sys.path.insert(0, str(Path(__file__).parents[2] / "recipes"))
-    from _common import INFERENCE_KEYS, load_config, make_planner
+    from torchrl_hdp.recipe import INFERENCE_KEYS, compose, make_planner
 
-    yaml = Path(__file__).parents[2] / "recipes" / "pusht.yaml"
-    assert load_config(yaml, "smoke", []).model.round_contacts is True
-    cfg = load_config(yaml, "smoke", ["model.round_contacts=false"])
+    assert compose("pusht", "hdp", "smoke").model.round_contacts is True
+    cfg = compose("pusht", "hdp", "smoke", ["model.round_contacts=false"])
     planner = _planner(3)
     trainer = SimpleNamespace(ema_guider=planner.guider, ema_actor=planner.actor)
     policy = make_planner(
