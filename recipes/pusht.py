@@ -18,21 +18,12 @@ the same command again resumes from ``<out_dir>/last.pt``.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from torchrl_hdp.recipe import main as run_recipe
 
 
 def main(argv: list[str] | None = None) -> dict:
     """Run the recipe (``argv`` as on the command line); returns ``eval.json``'s content."""
-    cfg, result = run_recipe(argv, task="pusht", tasks=("pusht",), doc=__doc__)
-    print(f"\n| preset | steps | demos | test seeds | score (mean max reward) | success |"
-          f"\n|---|---|---|---|---|---|"
-          f"\n| {result['preset']} | {result['steps']} | {result['demos']} | "
-          f"{len(result['per_seed'])} | {result['score']:.3f} | {result['success_rate']:.2f} |")
-    out = Path(cfg.train.out_dir)
-    print(f"results: {out / 'eval.json'}; logs: {out / 'logs'}")
-    return result
+    return run_recipe(argv, task="pusht", tasks=("pusht",), doc=__doc__)
 
 
 if __name__ == "__main__":

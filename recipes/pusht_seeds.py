@@ -28,9 +28,9 @@ def main(argv: list[str] | None = None) -> dict:
     base_out = compose(task, method, preset, rest).train.out_dir
     histories, finals = [], []
     for seed in args.seeds:
-        _, result = run_recipe([f"method={method}", f"preset={preset}", *rest,
-                                f"train.seed={seed}", f"train.out_dir={base_out}_seed{seed}"],
-                               task="pusht", tasks=("pusht",))
+        result = run_recipe([f"method={method}", f"preset={preset}", *rest, f"train.seed={seed}",
+                             f"train.out_dir={base_out}_seed{seed}"], task="pusht",
+                            tasks=("pusht",))
         histories.append([p["score"] for p in result["periodic"]] + [result["score"]])
         finals.append(result["score"])
     summary = {"preset": preset, "seeds": args.seeds, "histories": histories,

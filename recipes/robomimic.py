@@ -25,22 +25,12 @@ object's low-dim state instead of a point cloud). The task defaults to ``can``; 
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from torchrl_hdp.recipe import main as run_recipe
 
 
 def main(argv: list[str] | None = None) -> dict:
     """Run the recipe (``argv`` as on the command line); returns ``eval.json``'s content."""
-    cfg, result = run_recipe(argv, task="can", tasks=("lift", "can", "square"), doc=__doc__)
-    print(f"\n| preset | task | dataset | point encoder | steps | demos | test seeds | success |"
-          f"\n|---|---|---|---|---|---|---|---|"
-          f"\n| {result['preset']} | {result['task']} | {result['dataset']} | "
-          f"{result['point_encoder']} | {result['steps']} | {result['demos']} | "
-          f"{len(result['per_seed'])} | {result['success_rate']:.2f} |")
-    out = Path(cfg.train.out_dir)
-    print(f"results: {out / 'eval.json'}; logs: {out / 'logs'}; 3-D rollouts: {out / 'rerun'}")
-    return result
+    return run_recipe(argv, task="can", tasks=("lift", "can", "square"), doc=__doc__)
 
 
 if __name__ == "__main__":

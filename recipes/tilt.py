@@ -19,20 +19,12 @@ pipeline is :func:`torchrl_hdp.recipe.run`. Running the same command again resum
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from torchrl_hdp.recipe import main as run_recipe
 
 
 def main(argv: list[str] | None = None) -> dict:
     """Run the recipe (``argv`` as on the command line); returns ``eval.json``'s content."""
-    cfg, result = run_recipe(argv, task="tilt", tasks=("tilt",), doc=__doc__)
-    print(f"\n| preset | steps | demos | test seeds | success |\n|---|---|---|---|---|"
-          f"\n| {result['preset']} | {result['steps']} | {result['demos']} | "
-          f"{len(result['per_seed'])} | {result['success_rate']:.2f} |")
-    out = Path(cfg.train.out_dir)
-    print(f"results: {out / 'eval.json'}; logs: {out / 'logs'}; 3-D rollouts: {out / 'rerun'}")
-    return result
+    return run_recipe(argv, task="tilt", tasks=("tilt",), doc=__doc__)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ MODULES = [
     "torchrl_hdp.recipe.parts",
     "torchrl_hdp.recipe.pusht",
     "torchrl_hdp.recipe.robosuite",
-    "torchrl_hdp.recipe.run",
+    "torchrl_hdp.recipe.pipeline",
     "torchrl_hdp.experts.collect",
 ]
 

@@ -1,5 +1,4 @@
-"""Converting robomimic HDF5 files by replaying their states (torchrl_hdp.apps.robomimic_convert
-over torchrl_hdp.envs.robomimic_replay).
+"""Converting robomimic HDF5 files by replaying their states (torchrl_hdp.apps.robomimic_convert).
 
 The files are written here in robomimic's layout from a live scripted demonstration (states
 before each action, absolute actions, low-dim ``obs/object``), so the expected values come from
@@ -19,9 +18,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from torchrl_hdp.apps.robomimic_convert import convert_robomimic_hdf5
+from torchrl_hdp.apps.robomimic_convert import (
+    convert_robomimic_hdf5,
+    delta_to_absolute,
+    read_env_args,
+)
 from torchrl_hdp.data import load_dataset, load_meta
-from torchrl_hdp.envs.robomimic_replay import delta_to_absolute, read_env_args
 from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset
 from torchrl_hdp.envs.rotation import action10_to_robosuite, axis_angle_to_matrix
 from torchrl_hdp.experts.robosuite import PHASE_NAMES, RobosuiteExpert
@@ -232,8 +234,7 @@ def test_examples():
     import doctest
 
     from torchrl_hdp.apps import robomimic_convert
-    from torchrl_hdp.envs import robomimic_replay
 
-    for module in (robomimic_replay, robomimic_convert):
+    for module in (robomimic_convert,):
         result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
         assert result.attempted > 0 and result.failed == 0, module.__name__

@@ -103,8 +103,8 @@ def test_pusht_observation_without_keypoints_names_what_is_missing():
 
 def test_hdf5_importers_name_a_missing_file_and_a_non_hdf5_one(tmp_path):
     pytest.importorskip("h5py")
+    from torchrl_hdp.apps.robomimic_convert import read_env_args
     from torchrl_hdp.data import import_robomimic_hdf5
-    from torchrl_hdp.envs.robomimic_replay import read_env_args
 
     fake = tmp_path / "fake.hdf5"
     fake.write_text("this is not HDF5")

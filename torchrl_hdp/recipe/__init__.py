@@ -40,9 +40,9 @@ from torchrl_hdp.recipe.parts import (
     sense_contacts,
     visualise,
 )
-from torchrl_hdp.recipe.run import main, run
+from torchrl_hdp.recipe.pipeline import main, run, table
 
 __all__ = ["CONFIG_DIR", "Data", "Evaluation", "INFERENCE_KEYS", "METHODS", "PRESETS", "TASKS",
            "compose", "load_policy", "main", "make_data", "make_eval", "make_loss",
            "make_modules", "make_planner", "make_trainer", "parse_cli", "point_encoder", "run",
-           "sense_contacts", "signature_of", "start_run", "validate_config", "visualise"]
+           "sense_contacts", "signature_of", "start_run", "table", "validate_config", "visualise"]

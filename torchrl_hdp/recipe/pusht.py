@@ -20,6 +20,10 @@ __all__ = ["OBSERVATION_KEYS", "check_dataset", "describe", "load_episodes", "ma
            "noise_bound", "visualise"]
 
 OBSERVATION_KEYS = ("observation",)
+#: the run's line on stdout: (column, eval.json key, format); ``per_seed`` counts the test seeds
+TABLE = (("preset", "preset", ""), ("steps", "steps", ""), ("demos", "demos", ""),
+         ("test seeds", "per_seed", ""), ("score (mean max reward)", "score", ".3f"),
+         ("success", "success_rate", ".2f"))
 
 
 def load_episodes(cfg: DictConfig) -> tuple[list, int, list]:

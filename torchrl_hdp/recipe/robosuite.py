@@ -27,6 +27,10 @@ __all__ = ["DEFAULT_DEMOS", "OBSERVATION_KEYS", "check_dataset", "check_meta", "
            "load_episodes", "load_points", "make_env_fn", "noise_bound", "visualise"]
 
 OBSERVATION_KEYS = ("observation", "object_pose")
+#: the run's line on stdout: (column, eval.json key, format); ``per_seed`` counts the test seeds
+TABLE = (("preset", "preset", ""), ("task", "task", ""), ("dataset", "dataset", ""),
+         ("point encoder", "point_encoder", ""), ("steps", "steps", ""), ("demos", "demos", ""),
+         ("test seeds", "per_seed", ""), ("success", "success_rate", ".2f"))
 DEFAULT_DEMOS = {"ph": 200, "mh": 300}  # the paper's tasks table (data.n_demos: null)
 
 

@@ -14,7 +14,7 @@ from torchrl_hdp.recipe.checkpoint import make_trainer, start_run
 from torchrl_hdp.recipe.config import TASKS, compose, parse_cli
 from torchrl_hdp.recipe.parts import family, make_data, make_eval, make_loss, visualise
 
-__all__ = ["main", "run"]
+__all__ = ["main", "run", "table"]
 
 
 def run(cfg: DictConfig, preset: str = "", state: dict | None = None) -> dict:
@@ -59,16 +59,33 @@ def run(cfg: DictConfig, preset: str = "", state: dict | None = None) -> dict:
     return result
 
 
+def table(result: dict, columns: Sequence[tuple[str, str, str]]) -> str:
+    """A markdown table of ``eval.json``'s numbers: one ``(column, key, format)`` per column
+    (``per_seed`` is shown as its length, the number of test seeds).
+
+    Example:
+        >>> print(table({"preset": "smoke", "per_seed": [{}, {}], "score": 0.1234},
+        ...             [("preset", "preset", ""), ("test seeds", "per_seed", ""),
+        ...              ("score", "score", ".3f")]))
+        | preset | test seeds | score |
+        |---|---|---|
+        | smoke | 2 | 0.123 |
+    """
+    cells = [format(len(result[k]) if k == "per_seed" else result[k], f) for _, k, f in columns]
+    return (f"| {' | '.join(c for c, _, _ in columns)} |\n|{'---|' * len(columns)}\n"
+            f"| {' | '.join(cells)} |")
+
+
 def main(argv: Sequence[str] | None = None, *, task: str, tasks: Sequence[str] = TASKS,
-         doc: str | None = None) -> tuple[DictConfig, dict]:
-    """A recipe's command line -> ``(config, eval.json's content)``.
+         doc: str | None = None) -> dict:
+    """A recipe's command line -> the run -> ``eval.json``'s content (and a table on stdout).
 
     ``argv`` as :func:`~torchrl_hdp.recipe.config.parse_cli` reads it (``task`` when it names
     none; ``tasks`` the ones the recipe runs). ``train.out_dir`` is locked for the run, and a
     checkpoint there of another configuration is refused before any data or model is built.
 
     Example:
-        >>> cfg, result = main(["preset=smoke"], task="pusht")  # doctest: +SKIP
+        >>> result = main(["preset=smoke"], task="pusht")  # doctest: +SKIP
         >>> result["steps"], len(result["per_seed"])  # doctest: +SKIP
         (20, 50)
     """
@@ -76,6 +93,10 @@ def main(argv: Sequence[str] | None = None, *, task: str, tasks: Sequence[str] =
     cfg = compose(task, method, preset, overrides)
     lock, state = start_run(cfg)  # refuses a busy folder or another run's checkpoint up front
     try:
-        return cfg, run(cfg, preset, state)
+        result = run(cfg, preset, state)
     finally:
         lock.release()
+    out = Path(cfg.train.out_dir)
+    print(f"\n{table(result, family(cfg).TABLE)}\nresults: {out / 'eval.json'}; "
+          f"logs: {out / 'logs'}; rollouts: {out / 'rerun'}")
+    return result
