@@ -53,6 +53,7 @@ def summarise(root: Path, seeds: int) -> dict | None:
     """Numbers for one dataset folder (None if it has no attempts yet)."""
     from torchrl_hdp.data.contacts import phased_objective_contacts
     from torchrl_hdp.experts import collect as rd
+    from torchrl_hdp.viz.demos import merge_counts
 
     recs = rd.read_attempts(root)
     if not recs:
@@ -81,7 +82,7 @@ def summarise(root: Path, seeds: int) -> dict | None:
         k = int(path.name.split("_")[1])
         td = TensorDict.load_memmap(str(path))
         ep = {key: td[key].numpy() for key in ("fingers", "in_contact", "object_pose")}
-        counts = rd.merge_counts(ep)
+        counts = merge_counts(ep)
         rec_n += counts["recorded"]
         merged_n += counts["merged"]
         lab = phased_objective_contacts(ep["fingers"], ep["in_contact"].astype(bool),

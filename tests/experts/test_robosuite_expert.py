@@ -121,6 +121,7 @@ def test_rejects_wrong_env(lift_env) -> None:
 
 def test_dataset_recipe_writes_and_resumes(tmp_path) -> None:
     from torchrl_hdp.experts import collect as rd
+    from torchrl_hdp.viz.demos import merge_counts
     root = tmp_path / "lift_mh"
     # n=1: attempts go on until one succeeds (the first did, as 100 of 100 do: one attempt)
     recs = rd.robosuite_demos(root, "lift", "multi_human", n=1, workers=1, log=None)
@@ -133,7 +134,7 @@ def test_dataset_recipe_writes_and_resumes(tmp_path) -> None:
     assert ep["fingers"].shape == (n, 2, 3) and ep["action10"].shape == (n, 10)
     assert bool(ep["success"][-1]) and not bool(ep["success"][:-1].any())
     assert np.load(root / "object_points.npy").shape == (rd.N_POINTS, 3)
-    counts = rd.merge_counts({k: ep[k].numpy() for k in ("fingers", "in_contact", "object_pose")})
+    counts = merge_counts({k: ep[k].numpy() for k in ("fingers", "in_contact", "object_pose")})
     assert counts["recorded"] >= counts["merged"] >= 1
     assert counts["removed"] >= 1  # the injected touch / failed grasp is merged away
     # resume: nothing is rerun

@@ -40,7 +40,7 @@ from torchrl_hdp.data import load_dataset, load_meta, write_episode, write_meta
 from torchrl_hdp.data.episodes import remove_incomplete_writes
 
 __all__ = ["KEYS", "N_POINTS", "TASK_MAX_STEPS", "base_seed", "collect_demos", "contact_args",
-           "episode_points_path", "make_expert", "merge_counts", "pusht_demos", "read_attempts",
+           "episode_points_path", "make_expert", "pusht_demos", "read_attempts",
            "robosuite_demos", "run_demo"]
 
 #: the paper's tasks table: 400 steps (Tilt: 200)
@@ -392,31 +392,6 @@ def _trim(root: Path, done: dict[int, dict], n: int, fresh: set[int]) -> None:
             if path.exists():
                 shutil.rmtree(path)
             episode_points_path(root, k).unlink(missing_ok=True)
-
-
-def merge_counts(ep, **contact) -> dict:
-    """Subgoal counts of one episode before Merge (Algorithm 2's contact changes) and after.
-
-    ``ep`` holds ``fingers``, ``in_contact`` and ``object_pose``. Returns ``recorded``,
-    ``merged`` (subgoals kept) and ``removed``.
-
-    Example:
-        >>> import numpy as np
-        >>> ep = {"fingers": np.zeros((4, 2, 3)), "in_contact": np.zeros((4, 2), bool),
-        ...       "object_pose": np.tile([0, 0, 0, 0, 0, 0, 1.0], (4, 1))}
-        >>> merge_counts(ep)
-        {'recorded': 0, 'merged': 0, 'removed': 0}
-    """
-    from torchrl_hdp.data.contacts import phased_objective_contacts
-
-    flags = np.asarray(ep["in_contact"]).astype(bool)
-    prev = np.vstack([np.zeros((1, flags.shape[1]), bool), flags[:-1]])
-    recorded = int((flags != prev).any(axis=1).sum())
-    args = dict(CONTACT, **contact)
-    lab = phased_objective_contacts(np.asarray(ep["fingers"]), flags, np.asarray(ep["object_pose"]),
-                                    **args)
-    merged = int(len(lab.subgoal_steps))
-    return {"recorded": recorded, "merged": merged, "removed": recorded - merged}
 
 
 # --------------------------------------------------------------------------------- Push-T

@@ -14,13 +14,14 @@ import numpy as np
 from torchrl_hdp._io import atomic_path
 from torchrl_hdp.data import load_meta
 from torchrl_hdp.experts.collect import (
+    CONTACT,
     PER_EPISODE_POINTS,
     contact_args,
     episode_points_path,
     read_attempts,
 )
 
-__all__ = ["log_episode_rerun", "plot_episode_contacts"]
+__all__ = ["log_episode_rerun", "merge_counts", "plot_episode_contacts"]
 
 
 def _dataset_task(root: Path) -> tuple[str, dict[int, str]]:
@@ -30,6 +31,31 @@ def _dataset_task(root: Path) -> tuple[str, dict[int, str]]:
 
     task = str(load_meta(root).get("task", ""))
     return task, (tilt_experts if task == "tilt" else rs_experts).PHASE_NAMES
+
+
+def merge_counts(ep, **contact) -> dict:
+    """Subgoal counts of one episode before Merge (Algorithm 2's contact changes) and after.
+
+    ``ep`` holds ``fingers``, ``in_contact`` and ``object_pose``. Returns ``recorded``,
+    ``merged`` (subgoals kept) and ``removed``.
+
+    Example:
+        >>> import numpy as np
+        >>> ep = {"fingers": np.zeros((4, 2, 3)), "in_contact": np.zeros((4, 2), bool),
+        ...       "object_pose": np.tile([0, 0, 0, 0, 0, 0, 1.0], (4, 1))}
+        >>> merge_counts(ep)
+        {'recorded': 0, 'merged': 0, 'removed': 0}
+    """
+    from torchrl_hdp.data.contacts import phased_objective_contacts
+
+    flags = np.asarray(ep["in_contact"]).astype(bool)
+    prev = np.vstack([np.zeros((1, flags.shape[1]), bool), flags[:-1]])
+    recorded = int((flags != prev).any(axis=1).sum())
+    args = dict(CONTACT, **contact)  # the 3-D tasks' thresholds unless given
+    lab = phased_objective_contacts(np.asarray(ep["fingers"]), flags, np.asarray(ep["object_pose"]),
+                                    **args)
+    merged = int(len(lab.subgoal_steps))
+    return {"recorded": recorded, "merged": merged, "removed": recorded - merged}
 
 
 def log_episode_rerun(
