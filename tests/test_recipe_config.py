@@ -135,3 +135,13 @@ def test_configs_ship_with_the_package():
         "package-data"]["torchrl_hdp.recipe"]
     shipped = {p for pattern in patterns for p in CONFIG_DIR.parent.glob(pattern)}
     assert set(CONFIG_DIR.rglob("*.yaml")) == shipped
+
+
+def test_pusht_signature_keeps_old_checkpoints_resumable():
+    """Push-T runs written before the builder have no task.name in their checkpoint signature;
+    the robosuite tasks always had one (it tells a can checkpoint from a lift one)."""
+    from torchrl_hdp.recipe import signature_of
+
+    assert "name" not in signature_of(compose("pusht"))["task"]
+    assert signature_of(compose("can"))["task"]["name"] == "can"
+    assert "round_contacts" not in signature_of(compose("tilt"))["model"]  # inference only
