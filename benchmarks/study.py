@@ -45,19 +45,20 @@ OUT = ROOT / "outputs" / "study"
 #: finished runs' eval.json + config.yaml, committed: outputs/ does not outlive a machine
 KEPT = ROOT / "benchmarks" / "results" / "study_runs"
 SEEDS = (0, 1, 2)
-DP = ["model.use_guider=false", "loss.eta=0"]
-#: arm -> (recipe, overrides); the Push-T `cpu` preset evaluates 50 seeds every 1300 Actor steps
+#: arm -> (recipe, arguments); the Push-T `cpu` preset evaluates 50 seeds every 1300 Actor steps.
+#: ``method=dp`` is Diffusion Policy (``model.use_guider=false loss.eta=0``, what the kept runs
+#: of the DP arms were started with)
 ARMS: dict[str, tuple[str, list[str]]] = {
     "pusht_hdp": ("pusht.py", []),
-    "pusht_dp": ("pusht.py", DP),
+    "pusht_dp": ("pusht.py", ["method=dp"]),
     "pusht_hdp_eta0": ("pusht.py", ["loss.eta=0"]),
     "pusht_hdp_nearest": ("pusht.py", ["task.contact_scheme=nearest"]),
     "pusht_hdp_distance": ("pusht.py", ["task.contact_sensing=distance"]),
     "pusht_hdp_paper_noise": ("pusht.py", ["loss.noise=paper"]),
-    "can_hdp": ("robomimic.py", ["task.name=can", "data.dataset=ph", "data.n_demos=100",
+    "can_hdp": ("robomimic.py", ["task=can", "data.dataset=ph", "data.n_demos=100",
                                  "train.eval_every=800"]),
-    "can_dp": ("robomimic.py", ["task.name=can", "data.dataset=ph", "data.n_demos=100",
-                                "train.eval_every=800", *DP]),
+    "can_dp": ("robomimic.py", ["task=can", "method=dp", "data.dataset=ph", "data.n_demos=100",
+                                "train.eval_every=800"]),
 }
 #: the paired comparisons of the report: (A, B)
 PAIRS = [("pusht_hdp", "pusht_dp"), ("can_hdp", "can_dp"), ("pusht_hdp_eta0", "pusht_hdp"),
@@ -113,18 +114,17 @@ def guider_error(run: Path, k: int = 8, windows: int = 1024) -> dict[str, float]
     median position error (px) of one sample and of the best of ``k``."""
     import math
 
-    load_policy = _bench("bench_oracle").load_policy  # also puts recipes/ on sys.path
-    from _common import sense_contacts
-    from pusht_dataset import generate
-
     from torchrl_hdp.data import PhasedContacts, make_replay_buffer
     from torchrl_hdp.envs.pusht_sim import t_outline_points
+    from torchrl_hdp.experts.collect import pusht_demos
+    from torchrl_hdp.recipe import load_policy
+    from torchrl_hdp.recipe.parts import sense_contacts
 
     held_out_error = _bench("bench_guider").held_out_error
     policy, cfg = load_policy(run)
     t = cfg["task"]
-    episodes = generate(HELD_OUT["root"], HELD_OUT["n"], seed=HELD_OUT["data_seed"],
-                        max_steps=t["max_steps"], progress=False)
+    episodes = pusht_demos(HELD_OUT["root"], HELD_OUT["n"], seed=HELD_OUT["data_seed"],
+                           max_steps=t["max_steps"], progress=False)
     keep_keys = ("observation", "action", "fingers", "in_contact", "object_pose")
     episodes = [e.select(*keep_keys) for e in episodes]
     episodes = sense_contacts(episodes, t["contact_sensing"], t_outline_points(1.0),

@@ -35,6 +35,14 @@ MODULES = [
     # the MuJoCo demonstrators' examples run in tests/experts/ (they need robosuite)
     "torchrl_hdp.experts.base",
     "torchrl_hdp.experts.pusht",
+    "torchrl_hdp.recipe",
+    "torchrl_hdp.recipe.config",
+    "torchrl_hdp.recipe.checkpoint",
+    "torchrl_hdp.recipe.parts",
+    "torchrl_hdp.recipe.pusht",
+    "torchrl_hdp.recipe.robosuite",
+    "torchrl_hdp.recipe.pipeline",
+    "torchrl_hdp.experts.collect",
 ]
 
 
