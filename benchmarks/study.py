@@ -45,25 +45,25 @@ OUT = ROOT / "outputs" / "study"
 #: finished runs' eval.json + config.yaml, committed: outputs/ does not outlive a machine
 KEPT = ROOT / "benchmarks" / "results" / "study_runs"
 SEEDS = (0, 1, 2)
+DIST = "task.contact_sensing=distance"
+CAN = ["data.dataset=ph", "data.n_demos=100", "train.eval_every=800"]
 #: arm -> (recipe, arguments); the Push-T `cpu` preset evaluates 50 seeds every 1300 Actor steps.
 #: ``method=dp`` is Diffusion Policy (``model.use_guider=false loss.eta=0``, what the kept runs
 #: of the DP arms were started with)
 ARMS: dict[str, tuple[str, list[str]]] = {
-    "pusht_hdp": ("pusht.py", []),
+    "pusht_hdp": ("pusht.py", [DIST]),  # the default sensing since 2026-12-21
     "pusht_dp": ("pusht.py", ["method=dp"]),
-    "pusht_hdp_eta0": ("pusht.py", ["loss.eta=0"]),
-    "pusht_hdp_nearest": ("pusht.py", ["task.contact_scheme=nearest"]),
-    "pusht_hdp_distance": ("pusht.py", ["task.contact_sensing=distance"]),
-    "pusht_hdp_paper_noise": ("pusht.py", ["loss.noise=paper"]),
-    "can_hdp": ("robomimic.py", ["task=can", "data.dataset=ph", "data.n_demos=100",
-                                 "train.eval_every=800"]),
-    "can_dp": ("robomimic.py", ["task=can", "method=dp", "data.dataset=ph", "data.n_demos=100",
-                                "train.eval_every=800"]),
+    "pusht_hdp_collision": ("pusht.py", ["task.contact_sensing=collision"]),  # the old default
+    "pusht_hdp_eta0": ("pusht.py", [DIST, "loss.eta=0"]),
+    "pusht_hdp_nearest": ("pusht.py", [DIST, "task.contact_scheme=nearest"]),
+    "pusht_hdp_paper_noise": ("pusht.py", [DIST, "loss.noise=paper"]),
+    "can_hdp": ("robomimic.py", ["task=can", DIST, *CAN]),
+    "can_dp": ("robomimic.py", ["task=can", "method=dp", *CAN]),
 }
 #: the paired comparisons of the report: (A, B)
-PAIRS = [("pusht_hdp", "pusht_dp"), ("can_hdp", "can_dp"), ("pusht_hdp_eta0", "pusht_hdp"),
-         ("pusht_hdp_nearest", "pusht_hdp"), ("pusht_hdp_distance", "pusht_hdp"),
-         ("pusht_hdp_paper_noise", "pusht_hdp")]
+PAIRS = [("pusht_hdp", "pusht_dp"), ("can_hdp", "can_dp"), ("pusht_hdp", "pusht_hdp_collision"),
+         ("pusht_hdp_collision", "pusht_dp"), ("pusht_hdp_eta0", "pusht_hdp"),
+         ("pusht_hdp_nearest", "pusht_hdp"), ("pusht_hdp_paper_noise", "pusht_hdp")]
 
 
 def command(arm: str, seed: int) -> list[str]:
@@ -105,7 +105,7 @@ def _bench(name: str):
 
 def analysable(arm: str) -> bool:
     """Push-T arms with a Guider: their Guider's held-out error and oracle contacts are measured."""
-    return arm.startswith("pusht") and "model.use_guider=false" not in ARMS[arm][1]
+    return arm.startswith("pusht") and "method=dp" not in ARMS[arm][1]
 
 
 def guider_error(run: Path, k: int = 8, windows: int = 1024) -> dict[str, float]:
@@ -287,7 +287,8 @@ def plot_curves() -> Path | None:
 
     fig, ax = plt.subplots(figsize=(6, 3.5))
     drawn = False
-    for arm in ("pusht_hdp", "pusht_dp", "pusht_hdp_eta0", "pusht_hdp_nearest"):
+    for arm in ("pusht_hdp", "pusht_dp", "pusht_hdp_collision", "pusht_hdp_eta0",
+                "pusht_hdp_nearest"):
         runs = load(arm)
         if not runs:
             continue

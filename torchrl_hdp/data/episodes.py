@@ -17,8 +17,8 @@ never leaves a half-written ``episode_*`` directory; ``meta.json`` is replaced f
 Integrity: on load, each ``*.memmap`` file's size is checked against the shape and dtype in
 its TensorDict ``meta.json`` *before* it is mapped (tensordict would otherwise grow a cut file
 back with zeros), and its bytes against ``checksum.json``. A damaged episode is an error that
-names the episode, the file and how to regenerate it. Hashing costs about 10 ms for a
-100-episode Push-T dataset (see README), so it runs on every load.
+names the episode, the file and how to regenerate it. Loading a 100-episode Push-T dataset,
+hashes included, takes about 0.3 s on a shared 2-core CPU, so the check runs on every load.
 """
 
 from __future__ import annotations

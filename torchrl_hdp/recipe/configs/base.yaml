@@ -10,8 +10,10 @@ task:
   T_r: 8
   R: 10.0
   contact_scheme: phased       # phased | nearest | none (the paper's OC ablation)
-  contact_sensing: collision   # collision (the simulator's contacts) | distance (the authors'
-                               # rule: within finger_radius + contact_margin of the object)
+  contact_sensing: distance    # distance (the authors' rule: within finger_radius +
+                               # contact_margin of the object) | collision (the simulator's
+                               # contacts: flagged after the step's push moved the object, so
+                               # approaches get "no contact"; benchmarks/results/labels.md)
 data:
   seed: 0
 model:

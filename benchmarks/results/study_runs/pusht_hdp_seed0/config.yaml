@@ -17,7 +17,7 @@ task:
   finger_radius: 15.0
   max_steps: 300
   contact_scheme: phased
-  contact_sensing: collision
+  contact_sensing: distance
   contact_margin: 3.0
 data:
   root: outputs/data/pusht
@@ -63,7 +63,7 @@ train:
   ckpt_every: 500
   eval_every: 1300
   logger: csv
-  out_dir: /work/main/outputs/study/pusht_hdp_seed0
+  out_dir: /work/study/outputs/study/pusht_hdp_distance_seed0
   progress: false
   device: cpu
 eval:
