@@ -8,7 +8,9 @@ Usage::
 Each ``RUN`` is a ``recipes/pusht.py`` HDP run (``config.yaml`` + ``last.pt``; EMA weights). The
 gap between the two scores is what the Guider's contacts cost; the oracle's score is the upper
 bound of the hand-off. The same checkpoint is also scored with the Guider's sample handed over
-raw (``round_contacts=False``): what the authors' rounding and masking change. Raw results go to
+raw (``round_contacts=False``): what the authors' rounding and masking change; and with the
+medoid of 8 Guider samples handed over (``guider_samples=8``): a mode instead of one draw.
+Raw results go to
 ``outputs/bench_oracle/*.json``, the table to ``benchmarks/results/oracle.md`` (rebuilt from
 every raw result present).
 """
@@ -43,10 +45,12 @@ def score(run: Path, n_seeds: int, seed: int) -> dict:
     t = cfg["task"]
     seeds = test_seeds(n_seeds)
     out = {"run": str(run), "seeds": seeds}
-    for name in ("guider", "raw", "oracle"):
+    for name in ("guider", "raw", "oracle", "medoid8"):
         torch.manual_seed(seed)
         # raw: the Guider's sample handed over as sampled (no rounding, no masking)
         policy.planner.round_contacts = name != "raw"
+        # medoid8: the medoid of 8 Guider samples (a mode of its distribution, not one draw)
+        policy.planner.guider_samples = 8 if name == "medoid8" else 1
         actor = (PushTOracle(policy, seed=seed) if name == "oracle" else policy).multistep()
         t0 = time.perf_counter()
         res = evaluate(actor, lambda s: PushTEnv(seed=s, max_steps=t["max_steps"]), seeds,

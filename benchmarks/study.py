@@ -255,20 +255,22 @@ def analysis_table() -> str:
             a = json.loads(path.read_text())
             final = json.loads((KEPT / f"{arm}_seed{seed}" / "eval.json").read_text())["score"]
             g, o = a["guider"], a["oracle"]
-            mean = {k: sum(o[k]) / len(o[k]) for k in ("guider", "raw", "oracle")}
+            mean = {k: sum(o[k]) / len(o[k]) if k in o else float("nan")
+                    for k in ("guider", "raw", "oracle", "medoid8")}
             rows.append(f"| {arm} | {seed} | {final:.3f} | {g['flag_acc']:.3f} "
                         f"({g['contact_share']:.2f}) | {g['pos_err_median']:.1f} | "
                         f"{g['pos_err_best_median']:.1f} | {mean['guider']:.3f} | "
-                        f"{mean['raw']:.3f} | {mean['oracle']:.3f} |")
+                        f"{mean['raw']:.3f} | {mean['oracle']:.3f} | {mean['medoid8']:.3f} |")
             pooled.setdefault(arm, []).append(o)
     if not rows:
         return ""
     md = ("\nPer run (``study.py analyse``): the Guider on 1024 windows of 20 held-out demos "
           "(flag accuracy, with the labels' contact share; median position error in px of one "
           "sample and of the best of 8), and the same checkpoint re-scored on the 50 test seeds "
-          "with its Guider, the raw hand-off and oracle contacts (`bench_oracle.py`):\n\n"
+          "with its Guider, the raw hand-off, oracle contacts and the medoid of 8 Guider samples "
+          "(`bench_oracle.py`):\n\n"
           "| arm | seed | final | flag acc. (share) | pos. err. | best of 8 | Guider | raw | "
-          "oracle |\n" + "|---" * 9 + "|\n" + "\n".join(rows) + "\n")
+          "oracle | medoid of 8 |\n" + "|---" * 10 + "|\n" + "\n".join(rows) + "\n")
     md += "\n| arm | runs | oracle − Guider (± s.e.) | sign p |\n|---|---|---|---|\n"
     for arm, os_ in pooled.items():
         c = paired_comparison([o["oracle"] for o in os_], [o["guider"] for o in os_])

@@ -143,3 +143,21 @@ def test_recipe_config_reaches_the_planner():
     )
     assert policy.planner.round_contacts is False
     assert "round_contacts" in INFERENCE_KEYS  # not in a checkpoint's signature: old runs resume
+
+
+def test_guider_samples_hand_over_the_medoid(monkeypatch):
+    """k = 4 samples per observation (rows i * n + j: sample i of observation j). Observation 0:
+    three flagged samples near (0.5, 0.5) and one with flag 0.2 (handed over as (0, 0, 0)); by hand
+    the summed distances are 1.2647, 1.2814, 1.2650, 3.6745: sample 0 is the medoid.
+    Observation 1: samples 1-3 unflagged (all (0, 0, 0) once rounded), sample 0 flagged: the
+    medoid is sample 1, the first of the three identical ones, handed over as (0, 0, 0)."""
+    planner = _planner(3, guider_samples=4)
+    obs0 = [[0.5, 0.5, 1.0], [0.52, 0.5, 1.0], [0.5, 0.48, 1.0], [-0.9, 0.1, 0.2]]
+    obs1 = [[0.3, -0.3, 0.9], [0.1, 0.2, 0.1], [0.4, 0.1, 0.3], [-0.2, 0.6, 0.0]]
+    sample = torch.tensor([row for pair in zip(obs0, obs1) for row in pair])  # (k * n, 3)
+    seen = _with_guider_sample(planner, sample, monkeypatch)
+    out = planner(TensorDict({"observation": torch.zeros(2, 2, 4)}, [2]))
+    assert seen[0].tolist() == [[0.5, 0.5, 1.0], [0.0, 0.0, 0.0]]
+    assert torch.allclose(out["guider_contact"], torch.tensor([[0.5, 0.5, 1.0], [0.1, 0.2, 0.1]]))
+    with pytest.raises(ValueError, match="guider_samples"):
+        _planner(3, guider_samples=0)

@@ -187,6 +187,8 @@ class HDPPolicy(TensorDictModuleBase):
     ``action_plan[..., T_o−1 : T_o−1+T_a, :]`` (Diffusion Policy's indices),
     go to ``action_chunk`` (*batch, T_a, A). With ``guider=None`` (no-OC /
     Diffusion Policy) the Actor is called on the observation alone.
+    ``guider_samples=k`` (default 1, the paper's single draw) hands over the medoid of k
+    Guider samples instead: a mode of the contact distribution (not in the paper).
 
     For an environment, :meth:`multistep` wraps the planner in TorchRL's
     :class:`~torchrl.modules.MultiStepActorWrapper`: it plans once every T_a
@@ -218,8 +220,12 @@ class HDPPolicy(TensorDictModuleBase):
         chunk_key: NestedKey = "action_chunk",
         round_contacts: bool = True,
         n_fingers: int | None = None,
+        guider_samples: int = 1,
     ) -> None:
         super().__init__()
+        if int(guider_samples) < 1:
+            raise ValueError(f"guider_samples must be >= 1, got {guider_samples}")
+        self.guider_samples = int(guider_samples)
         if guider is None and actor.contact_dim:
             raise ValueError("an Actor conditioned on a contact (contact_dim > 0) needs a Guider")
         if guider is not None and guider.contact_dim != actor.contact_dim:
@@ -254,11 +260,9 @@ class HDPPolicy(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         actor = self.actor
         if self.guider is not None:
-            batch, contact = self.guider.sample_from(tensordict)
-            contact = contact.reshape(*batch, -1)
+            contact, handed = self._guider_contact(tensordict)
             tensordict.set(self.guider_contact_key, contact)
-            if self.round_contacts:
-                contact = round_contact(contact, self.n_fingers)
+            contact = handed
             prompt = tensordict.get(self.prompt_key, None)
             if prompt is not None:
                 check_trailing(prompt, self.prompt_key, (actor.contact_dim,), "HDPPolicy")
@@ -272,6 +276,26 @@ class HDPPolicy(TensorDictModuleBase):
         tensordict.set(self.plan_key, plan)
         tensordict.set(self.chunk_key, plan[..., start:start + self.T_a, :])
         return tensordict
+
+    def _guider_contact(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """The Guider's raw sample and the contact handed to the Actor (rounded and masked with
+        ``round_contacts``). With ``guider_samples = k > 1``: k samples per observation and the
+        medoid of their handed-over forms (the one with the least summed distance to the others),
+        a mode of the Guider's distribution rather than one draw."""
+        k = self.guider_samples
+        if k == 1:
+            batch, raw = self.guider.sample_from(tensordict)
+            raw = raw.reshape(*batch, -1)
+            return raw, round_contact(raw, self.n_fingers) if self.round_contacts else raw
+        batch = tensordict.batch_size
+        obs = tensordict.select(*self.guider.in_keys).reshape(-1)
+        n = obs.shape[0]
+        _, raw = self.guider.sample_from(obs.expand(k, n).reshape(k * n))
+        raw = raw.reshape(k, n, -1).transpose(0, 1)  # (n, k, D)
+        handed = round_contact(raw, self.n_fingers) if self.round_contacts else raw
+        pick = torch.cdist(handed, handed).sum(-1).argmin(-1)  # (n,)
+        rows = torch.arange(n, device=raw.device)
+        return raw[rows, pick].reshape(*batch, -1), handed[rows, pick].reshape(*batch, -1)
 
     def multistep(
         self, action_key: NestedKey = "action", init_key: NestedKey = "is_init", *,

@@ -26,6 +26,8 @@ model:
   use_guider: true     # false: no objective contacts (method=dp sets it with loss.eta=0)
   round_contacts: true # hand-off: Guider flags rounded to 0/1, unflagged positions 0
                        # (the authors' predict_subgoal); inference only
+  guider_samples: 1    # >1: hand over the medoid of that many Guider samples (not in the
+                       # paper: a mode instead of one draw); inference only
 loss:
   eta: 0.001           # weight of the Critic's Q in the Actor's loss (eq. 45)
   denoising: oneshot   # oneshot (eq. 47) | iterative (eq. 46)
