@@ -1,29 +1,15 @@
-"""The HDP training loop used by every recipe: schedule, optimisers, EMA, checkpoints, logs.
+"""The HDP training loop used by every recipe: :class:`Trainer`.
 
-The paper's (and the official implementation's) order is ``"sequential"``:
-the Guider and the Critic are trained first, then the Actor against the
-frozen Critic. ``"joint"`` trains all three on every batch. Steps are
-gradient steps; a checkpoint holds everything needed to continue exactly
-(models, EMA copies, critic targets, optimisers, schedulers, normaliser,
-every RNG, the step counter and the config) and is written atomically, so a
-run killed at any moment restarts from its last checkpoint when the same
-command is run again.
-
-Under ``torchrun`` (``WORLD_SIZE`` > 1 in the environment) the same loop runs on every
-rank with ``DistributedDataParallel`` (see :mod:`torchrl_hdp.distributed` and
-``docs/distributed.md``): ``batch_size`` stays the global batch, each rank computes its
-share of it, rank 0 alone writes, and the checkpoint resumes on any number of ranks.
+See :mod:`torchrl_hdp.train` for the schedule, the checkpoints and ``torchrun``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import random
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -34,265 +20,23 @@ from torch import nn
 from torchrl.record.loggers import Logger, get_logger
 from tqdm.auto import tqdm
 
-from . import distributed
-from ._io import atomic_path, remove_stale_tmp
-from .data import ActionNoise, Normaliser
-from .data.episodes import describe_dataset_change
-from .objectives import HDPLoss
-from .objectives.ema import PowerEMA
+from torchrl_hdp import distributed
+from torchrl_hdp._io import atomic_path, remove_stale_tmp
+from torchrl_hdp.data import ActionNoise, Normaliser
+from torchrl_hdp.objectives import HDPLoss
+from torchrl_hdp.objectives.ema import PowerEMA
+from torchrl_hdp.train.checkpoint import (
+    CheckpointError,
+    _rng_state,
+    _set_rng_state,
+    atomic_save,
+    check_signature,
+    nonfinite_tensors,
+    read_checkpoint,
+)
+from torchrl_hdp.train.config import TrainConfig, cosine_with_warmup, resolve_device
 
-__all__ = [
-    "CheckpointError",
-    "TrainConfig",
-    "Trainer",
-    "atomic_save",
-    "check_signature",
-    "cosine_with_warmup",
-    "nonfinite_tensors",
-    "read_checkpoint",
-    "resolve_device",
-]
-
-
-@dataclass
-class TrainConfig:
-    """Hyper-parameters of a training run (defaults: the paper's appendix tables).
-
-    ``pretrain_steps`` Guider + Critic steps, then ``actor_steps`` Actor steps
-    (``schedule="sequential"``); with ``schedule="joint"`` all three train for
-    ``actor_steps`` steps and ``pretrain_steps`` is ignored.
-    """
-
-    seed: int = 0
-    schedule: str = "sequential"
-    pretrain_steps: int = 1000
-    actor_steps: int = 1000
-    batch_size: int = 256
-    lr_guider: float = 1e-3
-    lr_critic: float = 1e-3
-    lr_actor: float = 1e-4
-    weight_decay: float = 1e-6
-    betas: tuple[float, float] = (0.95, 0.999)
-    warmup_steps: int = 500
-    ema_power: float = 0.75
-    ema_max: float = 0.9999
-    log_every: int = 50
-    ckpt_every: int = 500
-    eval_every: int = 0
-    logger: str = "csv"
-    out_dir: str = "outputs/run"
-    progress: bool = True
-    device: str = "cpu"
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.schedule not in ("sequential", "joint"):
-            raise ValueError(f"schedule must be 'sequential' or 'joint', got {self.schedule!r}")
-        self.betas = tuple(self.betas)  # OmegaConf gives lists
-        _check_fields(self)
-        try:
-            resolve_device(self.device)
-        except (RuntimeError, ValueError) as err:
-            raise ValueError(
-                f"train.device must be 'auto', 'cpu' or an available accelerator such as "
-                f"'cuda' / 'cuda:1', got {self.device!r} ({err})"
-            ) from None
-
-    @property
-    def total_steps(self) -> int:
-        pre = self.pretrain_steps if self.schedule == "sequential" else 0
-        return pre + self.actor_steps
-
-
-_POSITIVE_INTS = ("batch_size", "log_every", "ckpt_every")
-_NONNEGATIVE_INTS = ("pretrain_steps", "actor_steps", "eval_every", "warmup_steps")
-_POSITIVE_FLOATS = ("lr_guider", "lr_critic", "lr_actor")
-
-
-def _check_fields(cfg: TrainConfig) -> None:
-    """Types and ranges of a :class:`TrainConfig`; ``ValueError`` lists every bad field."""
-    bad = []
-    for name in _POSITIVE_INTS + _NONNEGATIVE_INTS:
-        v = getattr(cfg, name)
-        low = 1 if name in _POSITIVE_INTS else 0
-        if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            bad.append(f"{name}={v!r} (expected an integer >= {low})")
-    for name in _POSITIVE_FLOATS + ("weight_decay",):
-        v = getattr(cfg, name)
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-        if not ok or v < 0 or (v == 0 and name != "weight_decay"):
-            bad.append(f"{name}={v!r} (expected a finite number "
-                       f"{'>= 0' if name == 'weight_decay' else '> 0'})")
-    if not isinstance(cfg.out_dir, (str, os.PathLike)) or not str(cfg.out_dir).strip():
-        bad.append(f"out_dir={cfg.out_dir!r} (expected a non-empty path)")
-    if bad:
-        raise ValueError("invalid TrainConfig: " + "; ".join(bad))
-
-
-def resolve_device(name: str) -> torch.device:
-    """``"auto"`` -> ``cuda`` when a GPU is visible, else ``cpu``; any other name as given.
-
-    Under ``torchrun`` (``WORLD_SIZE`` > 1), ``"auto"`` and ``"cuda"`` mean this rank's
-    GPU, ``cuda:LOCAL_RANK``. A device that this machine lacks is an error here rather
-    than at the first step.
-
-    Example:
-        >>> resolve_device("cpu")
-        device(type='cpu')
-    """
-    ctx = distributed.torchrun_env()
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    device = torch.device(name)
-    if ctx is not None and device.type == "cuda" and device.index is None:
-        device = torch.device("cuda", ctx.local_rank)  # one GPU per rank
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError("CUDA is not available on this machine")
-    if device.type == "cuda" and device.index is not None and (
-            device.index >= torch.cuda.device_count()):
-        raise RuntimeError(f"there are {torch.cuda.device_count()} CUDA devices")
-    return device
-
-
-def cosine_with_warmup(
-    optimizer: torch.optim.Optimizer, warmup_steps: int, total_steps: int
-) -> torch.optim.lr_scheduler.LambdaLR:
-    """Linear warm-up to the base lr, then a half cosine to 0 (Diffusion Policy's schedule).
-
-    >>> opt = torch.optim.SGD([nn.Parameter(torch.zeros(1))], lr=1.0)
-    >>> sched = cosine_with_warmup(opt, 2, 10)
-    >>> [round(sched.lr_lambdas[0](s), 3) for s in (0, 1, 2, 6, 10)]
-    [0.0, 0.5, 1.0, 0.5, 0.0]
-    """
-    total = max(total_steps, 1)
-
-    def factor(step: int) -> float:
-        if step < warmup_steps:
-            return step / max(1, warmup_steps)
-        progress = (step - warmup_steps) / max(1, total - warmup_steps)
-        return max(0.0, 0.5 * (1.0 + math.cos(math.pi * min(progress, 1.0))))
-
-    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
-
-
-def atomic_save(obj: Any, path: str | os.PathLike) -> None:
-    """``torch.save`` through :func:`torchrl_hdp._io.atomic_path`: never a half-written file."""
-    with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be used: damaged, not ours, or of another run."""
-
-
-_CHECKPOINT_KEYS = ("step", "config", "loss", "emas", "optimizers", "schedulers", "rng")
-
-
-def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """Load a :class:`Trainer` checkpoint onto the CPU, or raise :class:`CheckpointError`.
-
-    The error names the file, what is wrong with it and what to do: a truncated or corrupt
-    file, or a file that is not a torchrl_hdp checkpoint, is never reported as a bare
-    ``EOFError`` / ``UnpicklingError`` / ``KeyError``.
-
-    Example:
-        >>> import tempfile, pathlib
-        >>> bad = pathlib.Path(tempfile.mkdtemp()) / "last.pt"
-        >>> _ = bad.write_bytes(b"PK")
-        >>> try:
-        ...     read_checkpoint(bad)
-        ... except CheckpointError as err:
-        ...     print(str(err).split(":")[0])
-        cannot read the checkpoint ....../last.pt
-    """
-    path = Path(path)
-    remedy = (f"move it away (or delete it) to start this run over, or restore a good copy "
-              f"of {path.name}")
-    try:
-        state = torch.load(path, weights_only=False, map_location="cpu")
-    except FileNotFoundError:
-        raise
-    except Exception as err:  # EOFError, UnpicklingError, RuntimeError (zip), ...
-        raise CheckpointError(
-            f"cannot read the checkpoint {path}: {type(err).__name__}: {err}. The file is "
-            f"damaged or not a torch checkpoint; {remedy}"
-        ) from err
-    if not isinstance(state, dict):
-        raise CheckpointError(f"{path} is not a torchrl_hdp checkpoint (it holds a "
-                              f"{type(state).__name__}, expected a dict); {remedy}")
-    missing = [k for k in _CHECKPOINT_KEYS if k not in state]
-    if missing:
-        raise CheckpointError(f"{path} is not a torchrl_hdp Trainer checkpoint: it lacks "
-                              f"{missing} (has {sorted(state)[:10]}); {remedy}")
-    return state
-
-
-def nonfinite_tensors(state: Any, prefix: str = "") -> list[str]:
-    """Names of the floating-point tensors in a (nested) state dict with a NaN or an inf.
-
-    Example:
-        >>> nonfinite_tensors({"a": {"w": torch.tensor([1.0, float("nan")])}, "b": torch.ones(2)})
-        ['a.w']
-    """
-    bad: list[str] = []
-    if isinstance(state, torch.Tensor):
-        if state.is_floating_point() and not bool(torch.isfinite(state).all()):
-            bad.append(prefix.rstrip("."))
-    elif isinstance(state, dict):
-        for k, v in state.items():
-            bad += nonfinite_tensors(v, f"{prefix}{k}.")
-    elif isinstance(state, (list, tuple)):
-        for i, v in enumerate(state):
-            bad += nonfinite_tensors(v, f"{prefix}{i}.")
-    return bad
-
-
-def check_signature(saved: dict[str, Any], current: dict[str, Any], *,
-                    dataset: bool = True) -> None:
-    """Raise :class:`CheckpointError` when a checkpoint's signature is not this run's.
-
-    A signature is ``TrainConfig.extra``: the recipe puts its task, model and loss sections
-    there, and the :func:`~torchrl_hdp.data.episodes.dataset_identity` of its episodes under
-    ``"dataset"``. The error names the keys that differ, or what changed in the dataset.
-    ``dataset=False`` compares the configuration only (a check before the data is loaded).
-
-    Example:
-        >>> check_signature({"model": {"width": 8}}, {"model": {"width": 8}})
-        >>> try:
-        ...     check_signature({"model": {"width": 8}}, {"model": {"width": 16}})
-        ... except CheckpointError as err:
-        ...     print(str(err)[:60])
-        the checkpoint was written with another configuration (1 key
-    """
-    saved, current = dict(saved), dict(current)
-    saved_ds, current_ds = saved.pop("dataset", None), current.pop("dataset", None)
-    flat_saved, flat_current = _flatten(saved), _flatten(current)
-    diff = sorted(k for k in set(flat_saved) | set(flat_current)
-                  if flat_saved.get(k) != flat_current.get(k))
-    if diff:
-        shown = ", ".join(f"{k}: {flat_saved.get(k)!r} -> {flat_current.get(k)!r}"
-                          for k in diff[:8])
-        raise CheckpointError(
-            f"the checkpoint was written with another configuration ({len(diff)} keys "
-            f"differ: {shown}); use another out_dir or the same config"
-        )
-    if dataset and (saved_ds is not None or current_ds is not None):
-        change = describe_dataset_change(saved_ds, current_ds)
-        if change is not None:
-            raise CheckpointError(
-                f"the checkpoint was trained on another dataset: {change}; use another "
-                f"out_dir, or the dataset the run started with"
-            )
-
-
-def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
+__all__ = ["Trainer"]
 
 
 def _buffer_action_noise(replay_buffer: Any, given: ActionNoise | None) -> ActionNoise | None:
@@ -310,31 +54,6 @@ def _buffer_action_noise(replay_buffer: Any, given: ActionNoise | None) -> Actio
         )
     return given if given is not None else (found[0] if found else None)
 
-
-def _rng_state(device: torch.device) -> dict[str, Any]:
-    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
-             "python": random.getstate()}
-    if device.type == "cuda":
-        # the stream the run draws from, whichever GPU index it has (restored onto the
-        # resuming run's device: rank r of any job resumes the stream of the writer)
-        state["device"] = torch.cuda.get_rng_state(device)
-    if (torch.cuda.is_available() and torch.cuda.is_initialized()
-            and distributed.world_size() == 1):  # a rank must not touch the other GPUs
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
-
-
-def _set_rng_state(state: dict[str, Any], device: torch.device) -> None:
-    torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
-    random.setstate(state["python"])
-    cuda = state.get("cuda")
-    # a run resumed on another machine keeps its CPU streams; the GPU's only where it matches
-    if (cuda is not None and torch.cuda.is_available() and distributed.world_size() == 1
-            and len(cuda) == torch.cuda.device_count()):
-        torch.cuda.set_rng_state_all(cuda)
-    if device.type == "cuda" and state.get("device") is not None:
-        torch.cuda.set_rng_state(state["device"], device)
 
 
 class Trainer:
