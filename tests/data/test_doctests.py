@@ -7,7 +7,8 @@ import importlib
 
 import pytest
 
-MODULES = ["contacts", "transforms", "replay_buffer", "normaliser", "episodes", "importers"]
+MODULES = ["contacts", "poses", "contact_sensing", "transforms", "replay_buffer", "normaliser",
+           "episodes", "importers"]
 
 
 @pytest.mark.parametrize("name", MODULES)

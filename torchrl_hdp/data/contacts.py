@@ -32,7 +32,20 @@ from typing import Literal
 
 import numpy as np
 
-from torchrl_hdp._rotation import unit_quat_to_matrix
+# pure moves: the pose helpers and the sensing rule have their own modules; this one keeps
+# every name it always offered
+from torchrl_hdp.data.contact_sensing import (  # noqa: F401  (SENSING: re-exported)
+    SENSING,
+    distance_contacts,
+    label_statistics,
+)
+from torchrl_hdp.data.poses import (
+    _check_finite,
+    _rotations,
+    canonical_pose,
+    pose_distance,
+    pose_similarity,
+)
 
 __all__ = [
     "ContactLabels",
@@ -45,8 +58,6 @@ __all__ = [
 ]
 
 Scheme = Literal["phased", "nearest", "none"]
-#: How ``in_contact`` is decided: the simulator's collision flags, or the authors' distance rule
-SENSING = ("collision", "distance")
 
 
 @dataclass(frozen=True)
@@ -78,106 +89,9 @@ class ContactLabels:
     subgoal_steps: np.ndarray
 
 
-# ----------------------------------------------------------------------------- poses
-
-
-def canonical_pose(object_pose: np.ndarray, quat_order: str = "xyzw", *, key: str = "object_pose"):
-    """Validate object poses and return them with quaternions in xyzw order.
-
-    ``(N, 3)`` arrays are SE(2) ``(x, y, theta)`` and are returned unchanged;
-    ``(N, 7)`` arrays are SE(3) position + unit quaternion. Raises ``ValueError``
-    naming ``key`` for NaN/inf, a wrong shape, an unknown ``quat_order`` or a
-    non-unit quaternion.
-
-    Example:
-        >>> import numpy as np
-        >>> canonical_pose(np.array([[0, 0, 0, 1.0, 0, 0, 0]]), "wxyz")[0, 3:].tolist()
-        [0.0, 0.0, 0.0, 1.0]
-    """
-    pose = np.asarray(object_pose, dtype=np.float64)
-    if pose.ndim != 2 or pose.shape[1] not in (3, 7):
-        raise ValueError(
-            f"{key!r}: expected shape (N, 3) for SE(2) (x, y, theta) or (N, 7) for SE(3) "
-            f"(xyz + quaternion), got {tuple(pose.shape)}"
-        )
-    if not np.all(np.isfinite(pose)):
-        raise ValueError(f"{key!r}: contains NaN or inf")
-    if pose.shape[1] == 3:
-        return pose
-    if quat_order not in ("xyzw", "wxyz"):
-        raise ValueError(
-            f"{key!r}: unknown quaternion convention quat_order={quat_order!r}; "
-            "use 'xyzw' (robosuite) or 'wxyz'"
-        )
-    if quat_order == "wxyz":
-        pose = np.concatenate([pose[:, :3], pose[:, 4:7], pose[:, 3:4]], axis=1)
-    norm = np.linalg.norm(pose[:, 3:], axis=1)
-    bad = np.flatnonzero(np.abs(norm - 1.0) > 1e-3)
-    if bad.size:
-        raise ValueError(
-            f"{key!r}: quaternion at step {int(bad[0])} has norm {norm[bad[0]]:.4f}, expected a "
-            f"unit quaternion ({quat_order}); is the convention or the slice wrong?"
-        )
-    pose = pose.copy()
-    pose[:, 3:] /= norm[:, None]
-    return pose
-
-
-def _rotations(pose: np.ndarray) -> np.ndarray:
-    """(N, D, D) rotation matrices of canonical poses (SE(2) or SE(3) xyzw)."""
-    if pose.shape[-1] == 3:
-        c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-        return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-    return unit_quat_to_matrix(pose[..., 3:7])  # canonical_pose made them unit
-
-
-def pose_distance(pose_a: np.ndarray, pose_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Translation distance and true rotation angle between canonical poses.
-
-    For SE(2) the angle is the wrapped difference ``|wrap(theta_a - theta_b)|``;
-    for SE(3) it is the angle of the relative rotation, ``2 acos(|<q_a, q_b>|)``
-    (the authors' code compares half of it). Broadcasts over leading dims.
-
-    Example:
-        >>> import numpy as np
-        >>> dl, dr = pose_distance(np.array([0, 0, 3.1]), np.array([0, 0, -3.1]))
-        >>> round(float(dr), 4)
-        0.0832
-    """
-    pose_a, pose_b = np.asarray(pose_a, np.float64), np.asarray(pose_b, np.float64)
-    if pose_a.shape[-1] == 3:
-        dl = np.linalg.norm(pose_a[..., :2] - pose_b[..., :2], axis=-1)
-        diff = pose_a[..., 2] - pose_b[..., 2]
-        dr = np.abs(np.arctan2(np.sin(diff), np.cos(diff)))
-        return dl, dr
-    dl = np.linalg.norm(pose_a[..., :3] - pose_b[..., :3], axis=-1)
-    dot = np.abs(np.sum(pose_a[..., 3:] * pose_b[..., 3:], axis=-1))
-    dr = 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
-    return dl, dr
-
-
-def pose_similarity(pose_a, pose_b, tau_l: float, tau_r: float) -> np.ndarray:
-    """Eq. 411: ``rho = 1`` if ``dl < tau_l`` and ``dr < tau_r`` else 0 (bool array).
-
-    ``tau_r`` is in radians; poses are canonical (see :func:`canonical_pose`).
-
-    Example:
-        >>> import numpy as np
-        >>> bool(pose_similarity(np.array([0, 0, 0.0]), np.array([1, 0, 0.0]), 2.0, 0.1))
-        True
-    """
-    dl, dr = pose_distance(pose_a, pose_b)
-    return (dl < tau_l) & (dr < tau_r)
-
 
 # ----------------------------------------------------------------------------- validation
 
-
-def _check_finite(name: str, arr: np.ndarray) -> None:
-    if not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))[0]
-        where = tuple(int(i) for i in bad)
-        raise ValueError(f"{name!r}: contains NaN or inf (first at index {where})")
 
 
 def _validate(fingers, in_contact, object_pose, contact_points, quat_order, T_r, R):
@@ -461,109 +375,4 @@ def phased_objective_contacts(
         done=reward == np.float32(R),
         subgoal_steps=subgoals,
     )
-
-
-# ----------------------------------------------------------------------------- sensing, statistics
-
-
-def distance_contacts(
-    fingers: np.ndarray,
-    object_pose: np.ndarray,
-    object_points: np.ndarray,
-    *,
-    radius: float,
-    margin: float,
-    quat_order: str = "xyzw",
-) -> np.ndarray:
-    """The authors' contact rule: a finger touches when within ``radius + margin`` of the object.
-
-    The distance is from the finger's centre to the nearest of ``object_points`` (the object's
-    point cloud in its own frame, ``(M, D)``) placed with the pose at each step. With the finger
-    radius as ``radius`` this is a gap of at most ``margin`` between the finger's surface and the
-    object (the authors: 3 px on Push-T, 1 cm on the robosuite tasks).
-
-    Args:
-        fingers: ``(N, F, D)`` finger centres in the world frame.
-        object_pose: ``(N, 3)`` SE(2) or ``(N, 7)`` SE(3) poses.
-        object_points: ``(M, D)`` points of the object in its frame.
-        radius: the finger's radius.
-        margin: the largest gap still counted as contact.
-
-    Returns:
-        ``(N, F)`` bool.
-
-    Example:
-        >>> import numpy as np
-        >>> square = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
-        >>> fingers = np.array([[[3.0, 0.0]], [[3.6, 0.0]]])   # 2.0 and 2.6 from the nearest point
-        >>> pose = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
-        >>> distance_contacts(fingers, pose, square, radius=2.0, margin=0.5)[:, 0].tolist()
-        [True, False]
-    """
-    fingers = np.asarray(fingers, dtype=np.float64)
-    points = np.asarray(object_points, dtype=np.float64)
-    if fingers.ndim != 3:
-        raise ValueError(f"'fingers' must be (N, F, D), got shape {fingers.shape}")
-    d = fingers.shape[-1]
-    if points.ndim != 2 or points.shape[1] != d or len(points) == 0:
-        raise ValueError(f"object_points must be (M, {d}) with M > 0, got shape {points.shape}")
-    if not (np.isfinite(radius) and np.isfinite(margin) and radius >= 0 and margin >= 0):
-        raise ValueError(f"radius and margin must be finite and >= 0, got {radius}, {margin}")
-    pose = canonical_pose(np.asarray(object_pose, dtype=np.float64), quat_order)
-    if len(pose) != len(fingers):
-        raise ValueError(f"{len(fingers)} finger steps but {len(pose)} object poses")
-    _check_finite("fingers", fingers)
-    rot, trans = _rotations(pose), pose[:, :d]
-    # fingers in the object frame, R^T (p - t), then the nearest point of the cloud
-    local = np.einsum("nfj,nji->nfi", fingers - trans[:, None, :], rot)
-    gap = np.linalg.norm(local[:, :, None, :] - points[None, None], axis=-1).min(axis=-1)
-    return gap <= float(radius) + float(margin)
-
-
-def label_statistics(in_contact: list[np.ndarray], labels: list[ContactLabels]) -> dict:
-    """What the labels of a set of episodes carry: the numbers behind a contact-sensing choice.
-
-    * ``contact_fraction``: steps with any finger in contact;
-    * ``phases_per_episode``: merged subgoals per episode (Algorithm 3's ``P_I``);
-    * ``reward_R_fraction``: tuples with ``r = R``;
-    * ``vacuous_R_fraction``: tuples whose objective contact has no finger flagged (nothing to
-      reach) and that get ``r = R`` by the vacuous "every flagged finger is within tau_f";
-    * ``approach_unflagged_fraction``: of the approach steps (no finger in contact, a contact
-      later in the episode), those whose objective contact flags no finger: the Guider is taught
-      "no contact" while the demonstrator is on its way to one.
-
-    Example:
-        >>> import numpy as np
-        >>> lab = phased_objective_contacts(
-        ...     np.zeros((4, 1, 2)), np.zeros((4, 1), bool), np.zeros((4, 3)),
-        ...     T_r=2, R=10.0, tau_l=1.0, tau_r=0.1, tau_f=1.0)
-        >>> label_statistics([np.zeros((4, 1), bool)], [lab])["vacuous_R_fraction"]
-        1.0
-    """
-    if len(in_contact) != len(labels) or not labels:
-        raise ValueError(f"need one in_contact array per label set, got {len(in_contact)} and "
-                         f"{len(labels)}")
-    touch = np.concatenate([np.asarray(c, bool).reshape(len(c), -1).any(1) for c in in_contact])
-    reward_r = np.concatenate([lab.done for lab in labels])
-    vacuous, approach, approach_unflagged = [], [], []
-    for c, lab in zip(in_contact, labels):
-        c = np.asarray(c, bool).reshape(len(c), -1)
-        n_f = c.shape[1]  # the flags are the last F entries
-        none_flagged = lab.objective_contact[:, -n_f:].max(axis=1) < 0.5
-        vacuous.append(none_flagged & lab.done)
-        touching = c.any(1)
-        later = np.append(np.flip(np.maximum.accumulate(np.flip(touching)))[1:], False)
-        on_the_way = ~touching & later
-        approach.append(on_the_way)
-        approach_unflagged.append(on_the_way & none_flagged)
-    return {
-        "episodes": len(labels),
-        "steps": int(touch.size),
-        "contact_fraction": float(touch.mean()),
-        "phases_per_episode": float(np.mean([len(lab.subgoal_steps) for lab in labels])),
-        "reward_R_fraction": float(reward_r.mean()),
-        "vacuous_R_fraction": float(np.concatenate(vacuous).mean()),
-        "approach_unflagged_fraction": float(np.concatenate(approach_unflagged).sum()
-                                             / max(1, np.concatenate(approach).sum())),
-    }
 
