@@ -4,9 +4,17 @@ import doctest
 
 import pytest
 
-from torchrl_hdp.nets import embeddings, mlp, pointnet, unet1d, unet1d_blocks, unet1d_inference
+from torchrl_hdp.nets import (
+    embeddings,
+    mlp,
+    pointnet,
+    pointnet2,
+    unet1d,
+    unet1d_blocks,
+    unet1d_inference,
+)
 
-MODULES = [embeddings, mlp, pointnet, unet1d, unet1d_blocks, unet1d_inference]
+MODULES = [embeddings, mlp, pointnet, pointnet2, unet1d, unet1d_blocks, unet1d_inference]
 
 
 @pytest.mark.parametrize("module", MODULES, ids=lambda m: m.__name__)
