@@ -243,10 +243,13 @@ def test_bad_arguments_raise():
         env.set_box_half_size([0.09, 0.05, 0.02])
 
 
-def test_docstring_examples():
+@pytest.mark.parametrize("module", ["tilt", "tilt_models"])
+def test_docstring_examples(module):
     import doctest
+    import importlib
 
-    result = doctest.testmod(tilt_mod, optionflags=doctest.ELLIPSIS)
+    result = doctest.testmod(importlib.import_module(f"torchrl_hdp.envs.{module}"),
+                             optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0
 
 
