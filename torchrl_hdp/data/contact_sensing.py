@@ -124,4 +124,3 @@ def label_statistics(in_contact: list[np.ndarray], labels: list[ContactLabels]) 
         "approach_unflagged_fraction": float(np.concatenate(approach_unflagged).sum()
                                              / max(1, np.concatenate(approach).sum())),
     }
-

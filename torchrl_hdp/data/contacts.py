@@ -89,9 +89,7 @@ class ContactLabels:
     subgoal_steps: np.ndarray
 
 
-
 # ----------------------------------------------------------------------------- validation
-
 
 
 def _validate(fingers, in_contact, object_pose, contact_points, quat_order, T_r, R):
@@ -375,4 +373,3 @@ def phased_objective_contacts(
         done=reward == np.float32(R),
         subgoal_steps=subgoals,
     )
-

@@ -102,7 +102,6 @@ def pose_similarity(pose_a, pose_b, tau_l: float, tau_r: float) -> np.ndarray:
     return (dl < tau_l) & (dr < tau_r)
 
 
-
 def _check_finite(name: str, arr: np.ndarray) -> None:
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]

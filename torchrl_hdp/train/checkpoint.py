@@ -168,4 +168,3 @@ def _set_rng_state(state: dict[str, Any], device: torch.device) -> None:
         torch.cuda.set_rng_state_all(cuda)
     if device.type == "cuda" and state.get("device") is not None:
         torch.cuda.set_rng_state(state["device"], device)
-

@@ -138,4 +138,3 @@ def cosine_with_warmup(
         return max(0.0, 0.5 * (1.0 + math.cos(math.pi * min(progress, 1.0))))
 
     return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
-

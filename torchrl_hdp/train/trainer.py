@@ -55,7 +55,6 @@ def _buffer_action_noise(replay_buffer: Any, given: ActionNoise | None) -> Actio
     return given if given is not None else (found[0] if found else None)
 
 
-
 class Trainer:
     """Trains an :class:`~torchrl_hdp.objectives.HDPLoss` on a replay buffer of HDP tuples.
 
