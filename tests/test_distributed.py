@@ -233,3 +233,51 @@ def test_killing_a_rank_ends_the_job_and_the_rerun_resumes(tmp_path):
     assert rerun.returncode == 0, rerun.stdout[-3000:] + rerun.stderr[-3000:]
     assert f"rank 0: resumed at step {saved}" in rerun.stdout
     assert "rank 1: done at step 40" in rerun.stdout
+
+
+# ----------------------------------------------------------------- a recipe under torchrun
+# the recipe script as torchrun starts it, with each atomic write of the recipe's run folder
+# recorded (the real write still happens) so the test can say which rank wrote what
+_RECIPE_WRAPPER = """
+import os, runpy, sys
+from pathlib import Path
+
+import torchrl_hdp.recipe.checkpoint as checkpoint
+
+real = checkpoint.atomic_path
+
+
+def recorded(path, *args, **kwargs):
+    with open(os.environ["HDP_WRITES"], "a") as f:
+        f.write(f"{os.environ.get('RANK')} {Path(path).name}\\n")
+    return real(path, *args, **kwargs)
+
+
+checkpoint.atomic_path = recorded
+sys.argv[0] = os.environ["HDP_RECIPE"]
+runpy.run_path(sys.argv[0], run_name="__main__")
+"""
+
+
+@pytest.mark.slow  # a 2-rank smoke run of recipes/pusht.py: 1-5 min on a busy 2-core machine
+def test_a_two_rank_recipe_prints_and_writes_once(tmp_path):
+    out = tmp_path / "run"
+    stale = out / "buffer-rank1" / "stale.bin"  # rank 1's buffer copy of an earlier run
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"old")
+    wrapper = tmp_path / "recipe.py"
+    wrapper.write_text(_RECIPE_WRAPPER)
+    env = {**_env(), "HDP_WRITES": str(tmp_path / "writes.txt"),
+           "HDP_RECIPE": str(HERE.parent / "recipes" / "pusht.py")}
+    proc = subprocess.run(
+        [*TORCHRUN, str(wrapper), "preset=smoke", f"train.out_dir={out}",
+         f"data.root={tmp_path / 'demos'}"],
+        env=env, cwd=tmp_path, capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert proc.stdout.count("| smoke | 20 |") == 1, proc.stdout  # the results table, once
+    assert proc.stdout.count("results: ") == 1
+    writes = (tmp_path / "writes.txt").read_text().split("\n")
+    assert [w for w in writes if w.endswith("config.yaml")] == ["0 config.yaml"]
+    assert (out / "config.yaml").exists() and (out / "eval.json").exists()
+    assert not stale.exists() and any((out / "buffer-rank1").iterdir())  # cleared, rewritten
+    assert not (out / "buffer").exists()  # no rank used the one-process folder

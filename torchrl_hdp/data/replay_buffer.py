@@ -39,6 +39,7 @@ episodes the way TorchRL does (``traj_key``, default ``"episode"``, or given
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from collections.abc import Sequence
@@ -57,7 +58,7 @@ from torchrl.envs.transforms import Transform
 
 from ..distributed import torchrun_env
 
-__all__ = ["HDPWindowSampler", "HDPWindows", "make_replay_buffer"]
+__all__ = ["HDPWindowSampler", "HDPWindows", "make_replay_buffer", "rank_scratch_dir"]
 
 
 class HDPWindowSampler(SliceSampler):
@@ -269,6 +270,21 @@ def _check_dtypes(ep: TensorDictBase, e: int, keys: Sequence[NestedKey]) -> None
             )
 
 
+def rank_scratch_dir(scratch_dir: str | os.PathLike) -> str:
+    """The folder this process's memmap storage uses for ``scratch_dir``.
+
+    ``scratch_dir`` itself in a plain process; under ``torchrun`` this rank's own copy,
+    ``<scratch_dir>-rank<RANK>`` (what :func:`make_replay_buffer` writes there).
+
+    Example:
+        >>> import os
+        >>> rank_scratch_dir("out/buffer") if "WORLD_SIZE" not in os.environ else "out/buffer"
+        'out/buffer'
+    """
+    job = torchrun_env()
+    return str(scratch_dir) if job is None else f"{str(scratch_dir).rstrip('/')}-rank{job.rank}"
+
+
 def make_replay_buffer(
     episodes: Sequence[TensorDictBase],
     *,
@@ -334,8 +350,8 @@ def make_replay_buffer(
     if storage == "memmap":
         if scratch_dir is None:
             scratch_dir = tempfile.mkdtemp(prefix="hdp_rb_")
-        elif (job := torchrun_env()) is not None:
-            scratch_dir = f"{str(scratch_dir).rstrip('/')}-rank{job.rank}"
+        elif torchrun_env() is not None:
+            scratch_dir = rank_scratch_dir(scratch_dir)
             shutil.rmtree(scratch_dir, ignore_errors=True)  # this rank's copy of an earlier run
         store = LazyMemmapStorage(total, scratch_dir=scratch_dir)
     elif storage == "tensor":

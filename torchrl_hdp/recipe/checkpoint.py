@@ -107,7 +107,8 @@ def make_trainer(cfg: DictConfig, loss, data, eval_fn, *,
     content digests) is the checkpoint's: one written with other values or another dataset is
     refused (``SystemExit`` naming the difference). ``train.actor_epochs``, when set, gives
     ``actor_steps = epochs x ceil(dataset steps / batch_size)`` (the paper counts the Actor's
-    training in epochs). ``config.yaml`` is written (atomically) once the resume is accepted.
+    training in epochs). ``config.yaml`` is written (atomically) once the resume is accepted
+    (under ``torchrun`` by rank 0 alone).
 
     Example:
         >>> trainer = make_trainer(cfg, loss, data, None)  # doctest: +SKIP
@@ -128,12 +129,13 @@ def make_trainer(cfg: DictConfig, loss, data, eval_fn, *,
         resumed = trainer.maybe_resume(state)
     except CheckpointError as err:
         raise SystemExit(str(err)) from None
-    if resumed:
-        print(f"resumed from {Path(section['out_dir']) / Trainer.checkpoint_name} "
-              f"at step {trainer.step}")
-    with atomic_path(Path(section["out_dir"]) / "config.yaml") as tmp:
-        OmegaConf.save(cfg, tmp)
-    sys.stdout.flush()
+    if trainer.is_main:  # under torchrun, rank 0 alone speaks and writes
+        if resumed:
+            print(f"resumed from {Path(section['out_dir']) / Trainer.checkpoint_name} "
+                  f"at step {trainer.step}")
+        with atomic_path(Path(section["out_dir"]) / "config.yaml") as tmp:
+            OmegaConf.save(cfg, tmp)
+        sys.stdout.flush()
     return trainer
 
 

@@ -23,6 +23,7 @@ from omegaconf import DictConfig
 from torchrl_hdp import Actor, Critic, Guider, HDPPolicy
 from torchrl_hdp.data import ActionNoise, Normaliser, PhasedContacts, make_replay_buffer
 from torchrl_hdp.data.contacts import SENSING, distance_contacts
+from torchrl_hdp.data.replay_buffer import rank_scratch_dir
 from torchrl_hdp.eval import EnvPolicy, evaluate, test_seeds
 from torchrl_hdp.objectives import HDPLoss
 from torchrl_hdp.recipe.config import point_encoder
@@ -65,7 +66,8 @@ def make_data(cfg: DictConfig) -> Data:
     The buffer holds HDP tuples: phased objective contacts labelled on write
     (:class:`PhasedContacts`), min-max normalisation (and the task's extra transforms, e.g.
     the object cloud) on sample, then the critic-only action noise when a Critic trains. It is
-    derived from the episodes: rebuilt from scratch in ``<out_dir>/buffer`` on every (re)start.
+    derived from the episodes: rebuilt from scratch in ``<out_dir>/buffer`` on every (re)start
+    (under ``torchrun`` each rank's own ``<out_dir>/buffer-rank<R>``).
 
     Example:
         >>> from torchrl_hdp.recipe import compose
@@ -81,7 +83,7 @@ def make_data(cfg: DictConfig) -> Data:
     labeller = PhasedContacts(T_r=t.T_r, R=t.R, tau_l=t.tau_l, tau_r=math.radians(t.tau_r_deg),
                               tau_f=t.tau_f, scheme=t.contact_scheme, quat_order="xyzw")
     scratch = Path(cfg.train.out_dir) / "buffer"
-    shutil.rmtree(scratch, ignore_errors=True)
+    shutil.rmtree(rank_scratch_dir(scratch), ignore_errors=True)  # under torchrun: this rank's
     rb = make_replay_buffer(
         episodes, T_o=t.T_o, T_p=t.T_p, T_r=t.T_r, batch_size=cfg.train.batch_size,
         storage="memmap", scratch_dir=str(scratch), transforms=[labeller, normaliser, *extra],

@@ -9,6 +9,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig
 
+from torchrl_hdp import distributed
 from torchrl_hdp.eval import test_seeds, write_json
 from torchrl_hdp.recipe.checkpoint import make_trainer, start_run
 from torchrl_hdp.recipe.config import TASKS, compose, parse_cli
@@ -78,7 +79,8 @@ def table(result: dict, columns: Sequence[tuple[str, str, str]]) -> str:
 
 def main(argv: Sequence[str] | None = None, *, task: str, tasks: Sequence[str] = TASKS,
          doc: str | None = None) -> dict:
-    """A recipe's command line -> the run -> ``eval.json``'s content (and a table on stdout).
+    """A recipe's command line -> the run -> ``eval.json``'s content (and a table on stdout,
+    printed by rank 0 alone under ``torchrun``).
 
     ``argv`` as :func:`~torchrl_hdp.recipe.config.parse_cli` reads it (``task`` when it names
     none; ``tasks`` the ones the recipe runs). ``train.out_dir`` is locked for the run, and a
@@ -97,6 +99,7 @@ def main(argv: Sequence[str] | None = None, *, task: str, tasks: Sequence[str] =
     finally:
         lock.release()
     out = Path(cfg.train.out_dir)
-    print(f"\n{table(result, family(cfg).TABLE)}\nresults: {out / 'eval.json'}; "
-          f"logs: {out / 'logs'}; rollouts: {out / 'rerun'}")
+    if distributed.is_main():  # under torchrun: once, not once per rank
+        print(f"\n{table(result, family(cfg).TABLE)}\nresults: {out / 'eval.json'}; "
+              f"logs: {out / 'logs'}; rollouts: {out / 'rerun'}")
     return result
