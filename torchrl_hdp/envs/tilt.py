@@ -93,6 +93,7 @@ from robosuite.utils.observables import Observable, sensor
 from robosuite.utils.transform_utils import convert_quat
 
 # the arena, the gripper and the geometry have their own module; their names import from here
+from torchrl_hdp.envs import tilt_models
 from torchrl_hdp.envs.tilt_models import (  # noqa: F401  (re-exported)
     BOX_HALF_SIZE_RANGE,
     BOX_X_RANGE,
@@ -116,28 +117,7 @@ from torchrl_hdp.envs.tilt_models import (  # noqa: F401  (re-exported)
     _tilt_gripper,
 )
 
-__all__ = [
-    "Tilt",
-    "TableWallArena",
-    "TABLE_FULL_SIZE",
-    "TABLE_TOP_Z",
-    "WALL_HALF_SIZE",
-    "WALL_CENTER_Y",
-    "WALL_FACE_Y",
-    "BOX_HALF_SIZE_RANGE",
-    "BOX_X_RANGE",
-    "BOX_Y_RANGE",
-    "BOX_YAW_RANGE",
-    "CONTACT_SOLREF",
-    "CONTACT_SOLIMP",
-    "TABLE_FRICTION",
-    "WALL_FRICTION",
-    "FINGER_FRICTION",
-    "LIP_ANGLE",
-    "LIP_POS",
-    "LIP_HALF_SIZE",
-    "LIP_QUAT",
-]
+__all__ = ["Tilt", *tilt_models.__all__]
 
 
 class Tilt(ManipulationEnv):
