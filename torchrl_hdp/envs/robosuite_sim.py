@@ -46,9 +46,10 @@ __all__ = [
 ]
 
 #: our task names -> robosuite environment names
-TASKS = {"lift": "Lift", "can": "PickPlaceCan", "square": "NutAssemblySquare", "tilt": "Tilt"}
+TASKS = {"lift": "Lift", "can": "PickPlaceCan", "square": "NutAssemblySquare", "tilt": "Tilt",
+         "movet": "MoveT"}
 #: tasks defined in this package (registered with robosuite when first built)
-_OWN_TASKS = ("Tilt",)
+_OWN_TASKS = ("Tilt", "MoveT")
 SUPPORTED_ROBOTS = ("Panda",)
 SUPPORTED_CONTROLLERS = ("OSC_POSE",)
 _MJ_GEOM = {"plane": 0, "sphere": 2, "capsule": 3, "ellipsoid": 4, "cylinder": 5, "box": 6,
@@ -137,6 +138,8 @@ def make_robosuite(
 
     if env_name == "Tilt":  # our own task: importing it registers it with robosuite
         import torchrl_hdp.envs.tilt  # noqa: F401
+    if env_name == "MoveT":
+        import torchrl_hdp.envs.movet  # noqa: F401
 
     cfg = load_composite_controller_config(robot=robot)
     arm = cfg["body_parts"]["right"]
@@ -227,6 +230,8 @@ def task_object(env):
         return env.nuts[env.nut_id]
     if name == "Tilt":
         return env.box
+    if name == "MoveT":
+        return env.tblock
     raise ValueError(
         f"unsupported robosuite environment {name}; supported: {sorted(TASKS.values())}"
     )
