@@ -54,7 +54,7 @@ def _table(rows: list[dict], configs: list[tuple[str, bool]], seeds: int) -> str
     for mode, imp in configs:
         rs = [r for r in rows if r["mode"] == mode and r["imperfect"] == imp]
         if not rs:
-            md += f"| {mode} | {'yes' if imp else 'no'} | 0 / {seeds} | - | - | - | - | - | - | - |\n"
+            md += f"| {mode} | {'yes' if imp else 'no'} | 0 / {seeds} |" + " - |" * 7 + "\n"
             continue
         n = len(rs)
         s2 = sum(r["stage2"] for r in rs)

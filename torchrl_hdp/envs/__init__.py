@@ -2,7 +2,8 @@
 _PUSHT_EXPORTS = {"PushTEnv": "pusht", "render_pusht": "pusht", "PushTSim": "pusht_sim",
                   "BatchedPushTEnv": "pusht_batched"}
 # robosuite tasks need the optional `robosuite` extra (robosuite 1.5.1, mujoco < 3.10).
-_ROBOSUITE_EXPORTS = {"RobosuiteEnv": "robosuite", "make_robosuite": "robosuite_sim"}
+_ROBOSUITE_EXPORTS = {"RobosuiteEnv": "robosuite", "make_robosuite": "robosuite_sim",
+                      "MoveTEnv": "movet"}
 _LAZY_EXPORTS = {**_PUSHT_EXPORTS, **_ROBOSUITE_EXPORTS}
 
 

@@ -81,7 +81,7 @@ from robosuite.utils.transform_utils import convert_quat
 from shapely import affinity
 from shapely.geometry import Polygon
 from tensordict import TensorDictBase
-from torchrl.data import Bounded, Categorical, Unbounded
+from torchrl.data import Bounded, Categorical
 
 from torchrl_hdp.envs import robosuite_sim as rs
 from torchrl_hdp.envs.robosuite import ABS_POS_HIGH, ABS_POS_LOW, RobosuiteEnv
@@ -196,9 +196,9 @@ def footprint_iou(
     Example:
         >>> footprint_iou(TARGET_POSE)
         1.0
-        >>> # shifted 2 cm along the bar: the bar keeps 14 x 4, the stems do not overlap
-        >>> round(footprint_iou((0.02, 0.0, 0.0), (0.0, 0.0, 0.0)), 4)
-        0.3333
+        >>> # 4 cm along the bar: the bars keep 12 x 4 = 48 cm^2, the stems only touch
+        >>> round(footprint_iou((0.04, 0.0, 0.0), (0.0, 0.0, 0.0)), 4)  # 48 / (224 - 48)
+        0.2727
     """
     a, b = t_polygon(pose), t_polygon(target)
     inter = a.intersection(b).area

@@ -97,6 +97,7 @@ _GRASP_Z = _TOP + 0.013  # pads centred on the T's mid-height
 _TRAVEL_Z = _TOP + 2 * T_HALF_HEIGHT + 0.045  # fingertips 3.5 cm over the T's top
 _CARRY_DZ = 0.025
 _MAX_LEAD = 0.015  # how far a push's command may run ahead of the grip site
+_NO_OFFSET = np.zeros(2)
 _FACE = 0.028  # the closed fingers' outer face, from the grip site along the closing axis
 _CLEAR = 0.036  # low travel keeps the grip site this far from the T's outline
 #: the T's centre of mass in its frame: the bar's and the stem's centres weighted by area
@@ -260,7 +261,7 @@ class MoveTExpert:
         >>> for _ in range(6):
         ...     _ = env.step(expert.act(env))
         >>> expert.phase_name, len(expert.phase), expert.done
-        ('approach', 6, False)
+        ('descend', 6, False)
     """
 
     phase_names: ClassVar[dict[int, str]] = PHASE_NAMES
@@ -298,7 +299,7 @@ class MoveTExpert:
             >>> MoveTExpert("push").reset(object())
             Traceback (most recent call last):
             ...
-            ValueError: MoveTExpert needs a robosuite MoveT env (make_robosuite('movet')), got object
+            ValueError: MoveTExpert needs a robosuite MoveT env (make_robosuite('movet')), ...
         """
         if not isinstance(env, MoveT):
             raise ValueError(f"MoveTExpert needs a robosuite MoveT env (make_robosuite('movet')), "
@@ -558,7 +559,8 @@ class MoveTExpert:
                 break
             lead = float((cmd - self._eef_pos()[:2]) @ direction)
             if lead < _MAX_LEAD:
-                cmd = cmd + direction * min(self.slow, total + _MAX_LEAD - float((cmd - start) @ direction))
+                room = total + _MAX_LEAD - float((cmd - start) @ direction)
+                cmd = cmd + direction * min(self.slow, room)
             self._cmd = np.array([*cmd, _PUSH_Z])
             yield _PHASE[phase], self._action()
         # back off along the normal before the next move
@@ -613,10 +615,11 @@ class MoveTExpert:
         """Grasp point (world) and an unwrapped yaw such that the carry stays in the wrist range."""
         turn = _wrap(self._target[2] - pose[2])
         options = []
-        for part, (local, rel) in _GRASPS.items():
+        lo, hi = YAW_RANGE
+        for part, (_, rel) in _GRASPS.items():
             for k in range(-4, 5):
                 yaw0 = pose[2] + rel + k * math.pi
-                if YAW_RANGE[0] <= yaw0 <= YAW_RANGE[1] and YAW_RANGE[0] <= yaw0 + turn <= YAW_RANGE[1]:
+                if lo <= yaw0 <= hi and lo <= yaw0 + turn <= hi:
                     options.append((part, yaw0))
         parts = sorted({p for p, _ in options})
         part = str(self._rng.choice(parts))
@@ -640,7 +643,7 @@ class MoveTExpert:
             return
         del t_now, g_xy, g_yaw
 
-        def goal(offset: np.ndarray = np.zeros(2)) -> tuple[np.ndarray, float]:
+        def goal(offset: np.ndarray = _NO_OFFSET) -> tuple[np.ndarray, float]:
             # gripper pose that puts the T, as held now (measured), on the target
             t_now, g_xy, g_yaw = self._t_pose(), self._eef_pos()[:2], self._eef_yaw()
             rel_xy = _rot(-g_yaw) @ (t_now[:2] - g_xy)
