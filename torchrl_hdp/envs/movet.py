@@ -660,7 +660,10 @@ class MoveTEnv(RobosuiteEnv):
 
     ``terminated`` when the T falls off the table (failure) or, with ``terminate_on_success``
     (default), at stage-2 success: the task ends once the gripper is in the end zone. The score
-    of an episode is its last step's ``iou`` / ``stage1_success`` / ``success``.
+    of an episode is its last step's ``iou`` / ``stage1_success`` / ``success``. Demonstrations
+    (:class:`~torchrl_hdp.experts.movet.MoveTExpert` holds the gripper in the end zone for the
+    last T_r steps, the stage-2 objective contact) are recorded with
+    ``terminate_on_success=False`` or on the raw robosuite env.
 
     Args:
         seed: seed of the first reset (see ``RobosuiteEnv``).

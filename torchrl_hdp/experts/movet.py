@@ -25,9 +25,10 @@ symmetric yaws (it is symmetric under half a turn) the one that keeps the whole 
   misses :data:`IOU_GOAL` is re-grasped and corrected (up to 3 times).
 
 Then both modes move the open gripper over the end zone and hold it there for ``hold_steps``
-(default T_r + 2 = 10) steps, so the final finger positions are still for the last T_r steps:
-the labelling's ``final_contact=True`` (:func:`~torchrl_hdp.data.contacts.
-phased_objective_contacts`) records them as the stage-2 objective contact.
+(default T_r + 2 = 10) steps, so the fingers stay within half the reach threshold tau_f of
+their final positions for the last T_r steps: the labelling's ``final_contact=True``
+(:func:`~torchrl_hdp.data.contacts.phased_objective_contacts`) records them as the stage-2
+objective contact.
 
 ``imperfect=True`` adds, per episode, at least one of two misoperations (Push-T's imperfect mode
 on a gripper): ``touch``, a finger advances on a T edge until it touches, then withdraws
