@@ -1,7 +1,8 @@
 """Move-T demonstrators: stage-1 / stage-2 success over seeds, final IoU, lengths, time.
 
     nice -n 5 python -m benchmarks.bench_movet_experts [--seeds 100] [--modes push grasp]
-        [--imperfect both|no|yes] [--log outputs/movet_experts.jsonl]
+        [--imperfect both|no|yes] [--log outputs/movet_experts.jsonl [more logs ...]]
+        [--report]
 
 Each configuration (mode x imperfect) runs env seeds ``0 .. seeds-1`` with
 :class:`~torchrl_hdp.experts.movet.MoveTExpert` (expert seed 0) on ``make_robosuite("movet")``
@@ -9,7 +10,9 @@ at the paper's 5 Hz, until the script is done (end zone held) or 800 steps; the 
 task's, at the **last** step: stage 2 (IoU > 0.8, T resting, gripper in the end zone), stage 1,
 IoU. Every episode is appended to the JSONL log as it finishes, and
 ``benchmarks/results/movet_experts.md`` is rewritten after each one, so a run cut short still
-reports the count it reached and the total attempted. A log from an earlier run is resumed.
+reports the count it reached and the total attempted. A log from an earlier run is resumed;
+further ``--log`` files (other processes' runs) are read too, and ``--report`` only rewrites the
+table from the logs.
 """
 
 from __future__ import annotations
@@ -95,7 +98,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=100)
     parser.add_argument("--modes", nargs="+", default=["push", "grasp"])
     parser.add_argument("--imperfect", choices=["both", "no", "yes"], default="both")
-    parser.add_argument("--log", default="outputs/movet_experts.jsonl")
+    parser.add_argument("--log", nargs="+", default=["outputs/movet_experts.jsonl"],
+                        help="episodes are appended to the first; all are read")
+    parser.add_argument("--report", action="store_true", help="only rewrite the table")
     args = parser.parse_args()
     from torchrl_hdp.envs.movet import CONTROL_FREQ, MAX_STEPS
     from torchrl_hdp.envs.robosuite_sim import make_robosuite
@@ -103,12 +108,16 @@ def main() -> None:
 
     imps = {"both": [False, True], "no": [False], "yes": [True]}[args.imperfect]
     configs = [(m, i) for i in imps for m in args.modes]
-    log = Path(args.log)
+    logs = [Path(p) for p in args.log]
+    log = logs[0]
     log.parent.mkdir(parents=True, exist_ok=True)
-    rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()] \
-        if log.exists() else []  # fmt: skip
+    rows = [json.loads(x) for p in logs if p.exists() for x in p.read_text().splitlines()
+            if x.strip()]  # fmt: skip
     seen = {(r["mode"], r["imperfect"], r["seed"]) for r in rows}
     started = time.strftime("%Y-%m-%d %H:%M")
+    if args.report:
+        print(f"wrote {_write(rows, configs, args.seeds, started)}")
+        return
     env = make_robosuite("movet", seed=0, control_freq=CONTROL_FREQ, horizon=MAX_STEPS)
     for mode, imp in configs:
         expert = MoveTExpert(mode, imperfect=imp, seed=0)

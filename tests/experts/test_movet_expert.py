@@ -22,7 +22,6 @@ from physics_helpers import at_least  # noqa: E402
 from torchrl_hdp.data.contacts import phased_objective_contacts  # noqa: E402
 from torchrl_hdp.envs import movet as mt  # noqa: E402
 from torchrl_hdp.envs.robosuite_sim import (  # noqa: E402
-    finger_geom_ids,
     finger_positions,
     make_robosuite,
     seeded_reset,
@@ -39,12 +38,17 @@ def _env():
 
 def _episode(env, expert, seed: int, max_steps: int = 800) -> dict:
     """Run one demonstration; per-step fingers, contact flags, T poses (xyzw) before each action."""
-    from torchrl_hdp.envs.robosuite_sim import contacts_from_data, object_geom_ids, object_pose
+    from torchrl_hdp.envs.robosuite_sim import (
+        contact_geom_ids,
+        contacts_from_data,
+        object_geom_ids,
+        object_pose,
+    )
 
     seeded_reset(env, seed)
     expert.reset(env, seed)
     d = env.sim.data._data
-    fingers_g, obj_g = finger_geom_ids(env, pads_only=False), object_geom_ids(env)
+    fingers_g, obj_g = contact_geom_ids(env), object_geom_ids(env)  # whole fingers on Move-T
     rows = {"fingers": [], "in_contact": [], "object_pose": [], "t_pose": []}
     while not expert.done and len(expert.phase) < max_steps:
         rows["fingers"].append(finger_positions(env))

@@ -707,9 +707,6 @@ class MoveTEnv(RobosuiteEnv):
             point_cloud=point_cloud, n_points=n_points, max_steps=max_steps,
             control_freq=control_freq, **kwargs,
         )  # fmt: skip
-        ep = self._ep
-        # any part of a finger counts as a touch (pushes use the fingers' outer faces)
-        ep.contact_fingers = rs.finger_geom_ids(self.robosuite_env, pads_only=False)
         self._cloud = t_point_cloud(self.n_points, seed=0) if self.use_point_cloud else None
 
     @property

@@ -319,14 +319,16 @@ def contact_geom_ids(env) -> tuple[np.ndarray, np.ndarray]:
 
     The fingertip pads on Lift / Can / Square (grasps close the pads on the object); on Tilt the
     whole fingers: its demonstrator pushes, tilts and pinches with the fingers' sides and tips,
-    and its pads touch the box only by chance. Finger *positions* stay the pads' centres.
+    and its pads touch the box only by chance (Move-T too: its pushes use the fingers' outer
+    faces). Finger *positions* stay the pads' centres.
 
     Example:
         >>> left, right = contact_geom_ids(make_robosuite("tilt"))  # doctest: +SKIP
     """
     from .tilt import Tilt
 
-    return finger_geom_ids(env, pads_only=not isinstance(env, Tilt))
+    whole = isinstance(env, Tilt) or type(env).__name__ == "MoveT"
+    return finger_geom_ids(env, pads_only=not whole)
 
 
 def finger_positions(env) -> np.ndarray:
