@@ -72,9 +72,9 @@ def _table(rows: list[dict], configs: list[tuple[str, bool]], seeds: int) -> str
     return md
 
 
-def _write(rows: list[dict], configs, seeds: int, started: str) -> Path:
+def _write(rows: list[dict], configs, seeds: int, when: str) -> Path:
     md = header("Move-T scripted demonstrators (push mode, grasp mode)")
-    md += (f"Started {started}. Demonstrator: `torchrl_hdp/experts/movet.py` (`MoveTExpert`, "
+    md += (f"{when}. Demonstrator: `torchrl_hdp/experts/movet.py` (`MoveTExpert`, "
            "expert seed 0), env `make_robosuite(\"movet\", control_freq=5)` (the paper's 5 Hz, "
            "at most 800 steps), env seeds 0 .. planned - 1. Scores at the episode's last step "
            "(the paper's Move-T metric): stage 2 = IoU > 0.8 with the T resting and the gripper "
@@ -114,10 +114,12 @@ def main() -> None:
     rows = [json.loads(x) for p in logs if p.exists() for x in p.read_text().splitlines()
             if x.strip()]  # fmt: skip
     seen = {(r["mode"], r["imperfect"], r["seed"]) for r in rows}
-    started = time.strftime("%Y-%m-%d %H:%M")
+    now = time.strftime("%Y-%m-%d %H:%M")
     if args.report:
-        print(f"wrote {_write(rows, configs, args.seeds, started)}")
+        logs_md = ", ".join(f"`{p.as_posix()}`" for p in logs)
+        print(f"wrote {_write(rows, configs, args.seeds, f'Table of the logs {logs_md} ({now})')}")
         return
+    started = f"Run started {now}"
     env = make_robosuite("movet", seed=0, control_freq=CONTROL_FREQ, horizon=MAX_STEPS)
     for mode, imp in configs:
         expert = MoveTExpert(mode, imperfect=imp, seed=0)

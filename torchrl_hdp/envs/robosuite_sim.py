@@ -65,7 +65,7 @@ def _task_env_name(task: str) -> str:
     own = sorted(k for k, v in TASKS.items() if v in _OWN_TASKS)
     raise ValueError(
         f"unsupported robosuite task {task!r}; supported: {builtin} (robosuite's own) and {own} "
-        f"(torchrl_hdp.envs.tilt) (or the robosuite names {sorted(TASKS.values())})"
+        f"(torchrl_hdp.envs.tilt, .movet) (or the robosuite names {sorted(TASKS.values())})"
     )
 
 
