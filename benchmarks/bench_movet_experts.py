@@ -113,7 +113,11 @@ def main() -> None:
     log.parent.mkdir(parents=True, exist_ok=True)
     rows = [json.loads(x) for p in logs if p.exists() for x in p.read_text().splitlines()
             if x.strip()]  # fmt: skip
-    seen = {(r["mode"], r["imperfect"], r["seed"]) for r in rows}
+    unique: dict[tuple, dict] = {}  # an episode run by two processes counts once
+    for r in rows:
+        unique.setdefault((r["mode"], r["imperfect"], r["seed"]), r)
+    rows = list(unique.values())
+    seen = set(unique)
     now = time.strftime("%Y-%m-%d %H:%M")
     if args.report:
         logs_md = ", ".join(f"`{p.as_posix()}`" for p in logs)
