@@ -24,6 +24,7 @@ def test_an_expert_must_implement_reset_act_and_done():
     ("torchrl_hdp.experts.pusht", "PushTExpert", "pymunk"),
     ("torchrl_hdp.experts.robosuite", "RobosuiteExpert", "robosuite"),
     ("torchrl_hdp.experts.tilt", "TiltExpert", "robosuite"),
+    ("torchrl_hdp.experts.movet", "MoveTExpert", "robosuite"),
 ])
 def test_every_demonstrator_is_a_scripted_expert(module, name, needs):
     pytest.importorskip(needs)

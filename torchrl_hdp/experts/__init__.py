@@ -6,6 +6,8 @@
 * :class:`~torchrl_hdp.experts.robosuite.RobosuiteExpert`: robosuite's Lift, Can and Square,
   proficient or multi-human (needs robosuite);
 * :class:`~torchrl_hdp.experts.tilt.TiltExpert`: the Tilt task (needs robosuite).
+* :class:`~torchrl_hdp.experts.movet.MoveTExpert`: the Move-T task, push or grasp mode (needs
+  robosuite).
 """
 
 from torchrl_hdp.experts.base import ScriptedExpert

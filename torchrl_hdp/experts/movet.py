@@ -65,6 +65,7 @@ from torchrl_hdp.envs.movet import (
     t_polygon,
 )
 from torchrl_hdp.envs.robosuite_sim import contacts_from_data, finger_geom_ids, object_geom_ids
+from torchrl_hdp.experts.base import ScriptedExpert
 
 __all__ = ["MoveTExpert", "PHASE_NAMES", "MODES", "MISOPERATIONS", "IOU_GOAL", "YAW_RANGE",
            "push_model_rollout"]  # fmt: skip
@@ -239,10 +240,10 @@ def _edge_candidates(spacing: float = 0.01, margin: float = 0.012):
 _CAND_PTS, _CAND_N = _edge_candidates()
 
 
-class MoveTExpert:
+class MoveTExpert(ScriptedExpert):
     """Scripted Move-T demonstrator, push or grasp mode (see the module docstring).
 
-    The :class:`~torchrl_hdp.experts.base.ScriptedExpert` interface: call :meth:`reset` after each
+    A :class:`~torchrl_hdp.experts.base.ScriptedExpert`: call :meth:`reset` after each
     ``env.reset()``, then :meth:`act` every step until :attr:`done`; :attr:`phase` holds the phase
     code of every action (:data:`PHASE_NAMES`). The env is a raw robosuite ``MoveT`` with
     absolute, world-frame OSC_POSE actions (``make_robosuite("movet", control_freq=5)``).
@@ -370,16 +371,6 @@ class MoveTExpert:
             False
         """
         return self._done
-
-    @property
-    def phase_name(self) -> str | None:
-        """The name of the last action's phase (``None`` before the first action).
-
-        Example:
-            >>> MoveTExpert("push").phase_name is None
-            True
-        """
-        return PHASE_NAMES[self.phase[-1]] if self.phase else None
 
     # ------------------------------------------------------------------ state
     def _eef_pos(self) -> np.ndarray:
