@@ -78,9 +78,9 @@ def _write(rows: list[dict], configs, seeds: int, when: str) -> Path:
            "expert seed 0), env `make_robosuite(\"movet\", control_freq=5)` (the paper's 5 Hz, "
            "at most 800 steps), env seeds 0 .. planned - 1. Scores at the episode's last step "
            "(the paper's Move-T metric): stage 2 = IoU > 0.8 with the T resting and the gripper "
-           "in the end zone. Target: stage-2 success >= 90 % per mode. One process, "
-           "`nice -n 5`, `OMP_NUM_THREADS=1`, on the shared 2-core machine while two trainings "
-           "ran: times are wall seconds under that load.\n\n")
+           "in the end zone. Target: stage-2 success >= 90 % per mode. `nice -n 5`, "
+           "`OMP_NUM_THREADS=1` processes on the shared 2-core machine while two trainings "
+           "and other jobs ran: times are wall seconds under that load.\n\n")
     md += _table(rows, configs, seeds)
     fails = [r for r in rows if not r["stage2"]]
     if fails:

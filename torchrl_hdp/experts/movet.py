@@ -30,11 +30,13 @@ their final positions for the last T_r steps: the labelling's ``final_contact=Tr
 (:func:`~torchrl_hdp.data.contacts.phased_objective_contacts`) records them as the stage-2
 objective contact.
 
-``imperfect=True`` adds, per episode, at least one of two misoperations (Push-T's imperfect mode
+``imperfect=True`` draws, per episode, one or both of two misoperations (Push-T's imperfect mode
 on a gripper): ``touch``, a finger advances on a T edge until it touches, then withdraws
 (the T stays where it was, within a few mm); ``overshoot``, one push runs 1.6-2.2x its planned
 length (push mode) or the carried T is taken 3-5 cm past the target and brought back (grasp
-mode); both are corrected by the closed loop. Speeds also vary per episode. What was injected is
+mode); both are corrected by the closed loop. Push mode schedules each within its first 150
+steps (a push episode that is done sooner goes without it), grasp mode at its first chance.
+Speeds also vary per episode. What was injected is
 :attr:`MoveTExpert.misoperations` as ``(kind, first_step, last_step)``.
 
 Example:
