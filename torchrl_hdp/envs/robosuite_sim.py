@@ -54,9 +54,10 @@ __all__ = [
 ]
 
 #: our task names -> robosuite environment names
-TASKS = {"lift": "Lift", "can": "PickPlaceCan", "square": "NutAssemblySquare", "tilt": "Tilt"}
+TASKS = {"lift": "Lift", "can": "PickPlaceCan", "square": "NutAssemblySquare", "tilt": "Tilt",
+         "movet": "MoveT"}
 #: tasks defined in this package (registered with robosuite when first built)
-_OWN_TASKS = ("Tilt",)
+_OWN_TASKS = ("Tilt", "MoveT")
 SUPPORTED_ROBOTS = ("Panda",)
 SUPPORTED_CONTROLLERS = ("OSC_POSE",)
 
@@ -70,7 +71,7 @@ def _task_env_name(task: str) -> str:
     own = sorted(k for k, v in TASKS.items() if v in _OWN_TASKS)
     raise ValueError(
         f"unsupported robosuite task {task!r}; supported: {builtin} (robosuite's own) and {own} "
-        f"(torchrl_hdp.envs.tilt) (or the robosuite names {sorted(TASKS.values())})"
+        f"(torchrl_hdp.envs.tilt, .movet) (or the robosuite names {sorted(TASKS.values())})"
     )
 
 
@@ -143,6 +144,8 @@ def make_robosuite(
 
     if env_name == "Tilt":  # our own task: importing it registers it with robosuite
         import torchrl_hdp.envs.tilt  # noqa: F401
+    if env_name == "MoveT":
+        import torchrl_hdp.envs.movet  # noqa: F401
 
     cfg = load_composite_controller_config(robot=robot)
     arm = cfg["body_parts"]["right"]
@@ -233,6 +236,8 @@ def task_object(env):
         return env.nuts[env.nut_id]
     if name == "Tilt":
         return env.box
+    if name == "MoveT":
+        return env.tblock
     raise ValueError(
         f"unsupported robosuite environment {name}; supported: {sorted(TASKS.values())}"
     )
@@ -320,14 +325,16 @@ def contact_geom_ids(env) -> tuple[np.ndarray, np.ndarray]:
 
     The fingertip pads on Lift / Can / Square (grasps close the pads on the object); on Tilt the
     whole fingers: its demonstrator pushes, tilts and pinches with the fingers' sides and tips,
-    and its pads touch the box only by chance. Finger *positions* stay the pads' centres.
+    and its pads touch the box only by chance (Move-T too: its pushes use the fingers' outer
+    faces). Finger *positions* stay the pads' centres.
 
     Example:
         >>> left, right = contact_geom_ids(make_robosuite("tilt"))  # doctest: +SKIP
     """
     from .tilt import Tilt
 
-    return finger_geom_ids(env, pads_only=not isinstance(env, Tilt))
+    whole = isinstance(env, Tilt) or type(env).__name__ == "MoveT"
+    return finger_geom_ids(env, pads_only=not whole)
 
 
 def finger_positions(env) -> np.ndarray:
