@@ -30,10 +30,12 @@ from pathlib import Path
 
 import torch
 
-if __package__ in (None, ""):  # run as a script (also by torchrun): the repo root on the path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+try:
+    from benchmarks.common import header, write_result
+except ImportError:  # run as a script
+    from common import header, write_result
 
-from benchmarks.common import header, write_result  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 SIZES = {"full": {"down_dims": (32, 64, 128), "hidden": (256, 256, 256), "T_p": 16, "T_r": 8},
          "quick": {"down_dims": (8, 16), "hidden": (16,), "T_p": 8, "T_r": 4}}
@@ -95,11 +97,11 @@ def worker(args: argparse.Namespace) -> None:
 
 def run_config(procs: int, threads: int, args: argparse.Namespace) -> dict:
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node",
-           str(procs), str(Path(__file__).resolve()), "--worker", "--threads", str(threads),
+           str(procs), "-m", "benchmarks.bench_ddp", "--worker", "--threads", str(threads),
            "--batch", str(args.batch), "--steps", str(args.steps), "--warmup",
            str(args.warmup), "--size", args.size, "--device", args.device]
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-    out = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")]
     if out.returncode != 0 or not lines:
         raise SystemExit(f"{procs} x {threads}: the job failed:\n{out.stdout[-2000:]}\n"

@@ -25,8 +25,7 @@ from torchrl_hdp.distributed import ShardedSampler, batch_mean, batch_randn, glo
 
 pytest.importorskip("pymunk")
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-import ddp_worker  # noqa: E402
+import ddp_worker  # noqa: E402  (tests/ is on the path: pytest's rootdir-relative import)
 
 TORCHRUN = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node",
             "2"]

@@ -746,14 +746,7 @@ class MoveTEnv(RobosuiteEnv):
         return td
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
-        seed = kwargs.pop("reset_seed", None)
-        if seed is None and tensordict is not None and "reset_seed" in tensordict.keys():
-            seed = tensordict.get("reset_seed")
-        if seed is None:
-            seed = self._next_seed
-            self._next_seed += 1
-        seed = int(torch.as_tensor(seed).reshape(-1)[0])
-        obs = rs.seeded_reset(self.robosuite_env, seed)
+        obs = rs.seeded_reset(self.robosuite_env, self._reset_seed(tensordict, kwargs))
         self._ep.step_count = 0
         self._ep.points_local = self._cloud
         return self._observe(obs)

@@ -289,14 +289,18 @@ class RobosuiteEnv(EnvBase):
             out = {k: v.to(dev) for k, v in out.items()}
         return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=dev)
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+    def _reset_seed(self, tensordict: TensorDictBase | None, kwargs: dict) -> int:
+        """This reset's seed: ``reset_seed`` (keyword or entry), else the next of ``set_seed``'s."""
         seed = kwargs.pop("reset_seed", None)
         if seed is None and tensordict is not None and "reset_seed" in tensordict.keys():
             seed = tensordict.get("reset_seed")
         if seed is None:
             seed = self._next_seed
             self._next_seed += 1
-        seed = int(torch.as_tensor(seed).reshape(-1)[0])
+        return int(torch.as_tensor(seed).reshape(-1)[0])
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        seed = self._reset_seed(tensordict, kwargs)
         obs = rs.seeded_reset(self.robosuite_env, seed)
         ep = self._ep
         ep.step_count = 0
