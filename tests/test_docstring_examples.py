@@ -8,6 +8,7 @@ import pytest
 MODULES = [
     "torchrl_hdp.diffusion.schedule",
     "torchrl_hdp.diffusion.samplers",
+    "torchrl_hdp.modules.base",
     "torchrl_hdp.modules.encoder",
     "torchrl_hdp.modules.guider",
     "torchrl_hdp.modules.actor",

@@ -1,7 +1,7 @@
 """TensorDict modules of HDP: observation encoder, Guider, Actor, Critic, HDPPolicy."""
 
 from .actor import Actor
-from .base import ConditionalDiffusionModule
+from .base import ConditionalDiffusionModule, ObservationModule
 from .critic import Critic
 from .encoder import ObservationEncoder
 from .guider import Guider
@@ -15,4 +15,5 @@ __all__ = [
     "Guider",
     "HDPPolicy",
     "ObservationEncoder",
+    "ObservationModule",
 ]

@@ -8,11 +8,9 @@ from tensordict.nn import InteractionType
 from tensordict.utils import NestedKey
 from torch import Tensor
 
-from .._checks import check_trailing, fetch
 from ..diffusion import NoiseSchedule, SamplerConfig
 from ..nets import ConditionalUnet1D
 from .base import ConditionalDiffusionModule
-from .encoder import ObservationEncoder
 
 __all__ = ["Actor"]
 
@@ -85,9 +83,9 @@ class Actor(ConditionalDiffusionModule):
         self.action_dim = int(action_dim)
         self.contact_dim = int(contact_dim)
         self.T_p = int(T_p)
-        self.encoder = ObservationEncoder(
-            obs_dim, T_o, point_cloud=point_cloud, point_encoder=point_encoder,
-            point_embed_dim=point_embed_dim,
+        self._set_observation(
+            obs_dim, T_o, point_cloud, point_encoder, point_embed_dim, observation_key,
+            point_cloud_key,
         )
         self.denoiser = ConditionalUnet1D(
             self.action_dim,
@@ -101,20 +99,10 @@ class Actor(ConditionalDiffusionModule):
         self.denoiser.check_horizon(self.T_p)  # fail at construction, not at first call
         self.schedule = NoiseSchedule(num_diffusion_steps, beta_schedule, clip_sample=clip_sample)
         self.sample_shape = (self.T_p, self.action_dim)
-        self.observation_key = observation_key
-        self.point_cloud_key = point_cloud_key
         self.contact_key = contact_key
         self.out_key = out_key
-        self.in_keys = (
-            [observation_key]
-            + ([point_cloud_key] if point_cloud else [])
-            + ([contact_key] if self.contact_dim else [])
-        )
+        self.in_keys = self._condition_keys(contact_key)
         self.out_keys = [out_key]
-
-    @property
-    def T_o(self) -> int:
-        return self.encoder.T_o
 
     def condition(
         self, observation: Tensor, point_cloud: Tensor | None = None, contact: Tensor | None = None
@@ -128,20 +116,10 @@ class Actor(ConditionalDiffusionModule):
         return cond
 
     def condition_from(self, td: TensorDictBase) -> tuple[torch.Size, Tensor]:
-        batch, obs, pc = self._read_observation(td, self.observation_key, self.point_cloud_key)
+        batch, obs, pc = self._read_observation(td)
         contact = None
         if self.contact_dim:
-            owner = type(self).__name__
-            contact = fetch(td, self.contact_key, owner)
-            c_batch = check_trailing(
-                contact, self.contact_key, (self.contact_dim,), owner, finite=True
-            )
-            if c_batch != batch:
-                raise ValueError(
-                    f"Actor: {self.contact_key!r} has batch shape {tuple(c_batch)} but "
-                    f"{self.observation_key!r} has {tuple(batch)}"
-                )
-            contact = contact.reshape(-1, self.contact_dim)
+            contact = self._read_contact(td, self.contact_key, batch, finite=True)
         return batch, self.condition(obs, pc, contact)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -1,4 +1,5 @@
-"""What the Guider and the Actor share: encoder, schedule, sampler, exploration mode."""
+"""What the HDP modules share: the observation encoder and the reading of its entries (Guider,
+Actor, Critic); the schedule, sampler and exploration mode (Guider, Actor)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from ..diffusion import NoiseSchedule, SamplerConfig, sample
 from ..diffusion.samplers import ddim_timesteps
 from .encoder import ObservationEncoder
 
-__all__ = ["ConditionalDiffusionModule"]
+__all__ = ["ConditionalDiffusionModule", "ObservationModule"]
 
 _DETERMINISTIC = (
     InteractionType.DETERMINISTIC, InteractionType.MODE, InteractionType.MEAN,
@@ -24,13 +25,98 @@ _DETERMINISTIC = (
 )
 
 
-class ConditionalDiffusionModule(TensorDictModuleBase):
+class ObservationModule(TensorDictModuleBase):
+    """Base of the modules conditioned on an observation window: Guider, Actor and Critic.
+
+    Holds the :class:`ObservationEncoder` (``self.encoder``) and the keys of the
+    observation and of the point cloud, and reads those entries (and the
+    objective contact, for the modules that take one) from a TensorDict with
+    errors that name the module and the key. Subclasses call
+    :meth:`_set_observation` in their constructor.
+
+    Example:
+        >>> from torchrl_hdp.modules import Critic
+        >>> critic = Critic(obs_dim=20, action_dim=2, contact_dim=3, T_o=2, point_cloud=True,
+        ...                 hidden_dims=(32,))
+        >>> isinstance(critic, ObservationModule), critic.T_o, critic.in_keys
+        (True, 2, ['observation', 'point_cloud', 'objective_contact', 'action'])
+    """
+
+    encoder: ObservationEncoder
+    contact_dim: int
+
+    def _set_observation(
+        self,
+        obs_dim: int,
+        T_o: int,
+        point_cloud: bool,
+        point_encoder: str,
+        point_embed_dim: int,
+        observation_key: NestedKey,
+        point_cloud_key: NestedKey,
+    ) -> None:
+        self.encoder = ObservationEncoder(
+            obs_dim, T_o, point_cloud=point_cloud, point_encoder=point_encoder,
+            point_embed_dim=point_embed_dim,
+        )
+        self.observation_key = observation_key
+        self.point_cloud_key = point_cloud_key
+
+    @property
+    def T_o(self) -> int:
+        return self.encoder.T_o
+
+    def _condition_keys(self, contact_key: NestedKey | None = None) -> list[NestedKey]:
+        """The keys of the condition: observation, point cloud (if used) and ``contact_key``
+        (if given and ``contact_dim > 0``: a module built without the contact reads none)."""
+        return (
+            [self.observation_key]
+            + ([self.point_cloud_key] if self.encoder.point_cloud else [])
+            + ([contact_key] if contact_key is not None and self.contact_dim else [])
+        )
+
+    def _read_observation(
+        self, td: TensorDictBase
+    ) -> tuple[torch.Size, Tensor, Tensor | None]:
+        """``(batch_shape, observation, point_cloud)``, the tensors flattened to one batch dim."""
+        obs_key, pc_key = self.observation_key, self.point_cloud_key
+        owner = type(self).__name__
+        obs = fetch(td, obs_key, owner)
+        batch = check_trailing(obs, obs_key, (self.encoder.T_o, self.encoder.obs_dim), owner)
+        pc = None
+        if self.encoder.point_cloud:
+            pc = fetch(td, pc_key, owner)
+            pc_batch = check_trailing(pc, pc_key, (self.encoder.T_o, None, 3), owner, finite=True)
+            self._check_batch(pc_batch, pc_key, batch)
+            pc = pc.reshape(-1, *pc.shape[len(batch):])
+        return batch, obs.reshape(-1, *obs.shape[len(batch):]), pc
+
+    def _read_contact(
+        self, td: TensorDictBase, key: NestedKey, batch: torch.Size, *, finite: bool
+    ) -> Tensor:
+        """The objective contact under ``key``, (prod(batch), contact_dim)."""
+        owner = type(self).__name__
+        contact = fetch(td, key, owner)
+        c_batch = check_trailing(contact, key, (self.contact_dim,), owner, finite=finite)
+        self._check_batch(c_batch, key, batch)
+        return contact.reshape(-1, self.contact_dim)
+
+    def _check_batch(self, got: torch.Size, key: NestedKey, batch: torch.Size) -> None:
+        if got != batch:
+            raise ValueError(
+                f"{type(self).__name__}: {key!r} has batch shape {tuple(got)} but "
+                f"{self.observation_key!r} has {tuple(batch)}"
+            )
+
+
+class ConditionalDiffusionModule(ObservationModule):
     """Base of :class:`Guider` and :class:`Actor`: a conditional DDPM over one key.
 
-    Subclasses set ``self.encoder``, ``self.denoiser``, ``self.schedule``,
-    ``self.sample_shape`` and implement :meth:`condition_from` (reads the
-    conditioning entries of a TensorDict and returns the flattened batch shape
-    and the conditioning vector) and :meth:`predict_noise`.
+    Subclasses call :meth:`~ObservationModule._set_observation`, set
+    ``self.denoiser``, ``self.schedule`` and ``self.sample_shape``, and implement
+    :meth:`condition_from` (reads the conditioning entries of a TensorDict and
+    returns the flattened batch shape and the conditioning vector) and
+    :meth:`predict_noise`.
 
     Exploration: under ``set_exploration_type(RANDOM)`` (and by default, see
     ``default_interaction_type``) each call draws fresh noise from ``generator``
@@ -41,7 +127,6 @@ class ConditionalDiffusionModule(TensorDictModuleBase):
     """
 
     schedule: NoiseSchedule
-    encoder: ObservationEncoder
     denoiser: nn.Module
     sample_shape: tuple[int, ...]
 
@@ -87,24 +172,6 @@ class ConditionalDiffusionModule(TensorDictModuleBase):
     def encode(self, observation: Tensor, point_cloud: Tensor | None) -> Tensor:
         self.encoder_calls += 1
         return self.encoder(observation, point_cloud)
-
-    def _read_observation(
-        self, td: TensorDictBase, obs_key: NestedKey, pc_key: NestedKey
-    ) -> tuple[torch.Size, Tensor, Tensor | None]:
-        owner = type(self).__name__
-        obs = fetch(td, obs_key, owner)
-        batch = check_trailing(obs, obs_key, (self.encoder.T_o, self.encoder.obs_dim), owner)
-        pc = None
-        if self.encoder.point_cloud:
-            pc = fetch(td, pc_key, owner)
-            pc_batch = check_trailing(pc, pc_key, (self.encoder.T_o, None, 3), owner, finite=True)
-            if pc_batch != batch:
-                raise ValueError(
-                    f"{owner}: {pc_key!r} has batch shape {tuple(pc_batch)} but {obs_key!r} "
-                    f"has {tuple(batch)}"
-                )
-            pc = pc.reshape(-1, *pc.shape[len(batch):])
-        return batch, obs.reshape(-1, *obs.shape[len(batch):]), pc
 
     def _generator(self, device: torch.device) -> torch.Generator | None:
         mode = interaction_type()

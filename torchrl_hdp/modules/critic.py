@@ -4,18 +4,17 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import Tensor
 
 from .._checks import check_trailing, fetch
 from ..nets import CriticMLP
-from .encoder import ObservationEncoder
+from .base import ObservationModule
 
 __all__ = ["Critic"]
 
 
-class Critic(TensorDictModuleBase):
+class Critic(ObservationModule):
     """One Q head on the observation, the objective contact and T_r actions.
 
     Reads ``observation`` (*batch, T_o, obs_dim), optionally ``point_cloud``,
@@ -69,28 +68,17 @@ class Critic(TensorDictModuleBase):
         self.contact_dim = int(contact_dim)
         self.T_r = int(T_r)
         self.action_offset = T_o - 1 if action_offset is None else int(action_offset)
-        self.encoder = ObservationEncoder(
-            obs_dim, T_o, point_cloud=point_cloud, point_encoder=point_encoder,
-            point_embed_dim=point_embed_dim,
+        self._set_observation(
+            obs_dim, T_o, point_cloud, point_encoder, point_embed_dim, observation_key,
+            point_cloud_key,
         )
         in_dim = self.encoder.out_dim + self.contact_dim + self.T_r * self.action_dim
         self.q_net = CriticMLP(in_dim, hidden_dims)
-        self.observation_key = observation_key
-        self.point_cloud_key = point_cloud_key
         self.contact_key = contact_key
         self.action_key = action_key
         self.out_key = out_key
-        self.in_keys = (
-            [observation_key]
-            + ([point_cloud_key] if point_cloud else [])
-            + ([contact_key] if self.contact_dim else [])
-            + [action_key]
-        )
+        self.in_keys = self._condition_keys(contact_key) + [action_key]
         self.out_keys = [out_key]
-
-    @property
-    def T_o(self) -> int:
-        return self.encoder.T_o
 
     def scored_actions(self, action: Tensor) -> Tensor:
         """The T_r actions Q scores: the whole input if it has T_r steps, else a slice."""
@@ -126,24 +114,14 @@ class Critic(TensorDictModuleBase):
         return self.q_net(torch.cat(parts, dim=-1))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        owner = "Critic"
-        obs = fetch(tensordict, self.observation_key, owner)
-        batch = check_trailing(obs, self.observation_key, (self.T_o, self.encoder.obs_dim), owner)
-        n = len(batch)
-        pc = None
-        if self.encoder.point_cloud:
-            pc = fetch(tensordict, self.point_cloud_key, owner)
-            check_trailing(pc, self.point_cloud_key, (self.T_o, None, 3), owner, finite=True)
-            pc = pc.reshape(-1, *pc.shape[n:])
+        owner = type(self).__name__
+        batch, obs, pc = self._read_observation(tensordict)
         contact = None
         if self.contact_dim:
-            contact = fetch(tensordict, self.contact_key, owner)
-            check_trailing(contact, self.contact_key, (self.contact_dim,), owner)
-            contact = contact.reshape(-1, self.contact_dim)
+            contact = self._read_contact(tensordict, self.contact_key, batch, finite=False)
         action = fetch(tensordict, self.action_key, owner)
-        check_trailing(action, self.action_key, (None, self.action_dim), owner)
-        q = self.q_value(
-            obs.reshape(-1, *obs.shape[n:]), pc, contact, action.reshape(-1, *action.shape[n:])
-        )
+        a_batch = check_trailing(action, self.action_key, (None, self.action_dim), owner)
+        self._check_batch(a_batch, self.action_key, batch)
+        q = self.q_value(obs, pc, contact, action.reshape(-1, *action.shape[len(batch):]))
         tensordict.set(self.out_key, q.reshape(*batch, 1))
         return tensordict

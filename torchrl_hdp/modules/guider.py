@@ -11,7 +11,6 @@ from torch import Tensor
 from ..diffusion import NoiseSchedule, SamplerConfig
 from ..nets import DenoisingMLP
 from .base import ConditionalDiffusionModule
-from .encoder import ObservationEncoder
 
 __all__ = ["Guider"]
 
@@ -76,31 +75,25 @@ class Guider(ConditionalDiffusionModule):
         if contact_dim < 1:
             raise ValueError(f"Guider needs contact_dim >= 1, got {contact_dim}")
         self.contact_dim = int(contact_dim)
-        self.encoder = ObservationEncoder(
-            obs_dim, T_o, point_cloud=point_cloud, point_encoder=point_encoder,
-            point_embed_dim=point_embed_dim,
+        self._set_observation(
+            obs_dim, T_o, point_cloud, point_encoder, point_embed_dim, observation_key,
+            point_cloud_key,
         )
         self.denoiser = DenoisingMLP(
             self.contact_dim, self.encoder.out_dim, hidden_dims, step_embed_dim
         )
         self.schedule = NoiseSchedule(num_diffusion_steps, beta_schedule, clip_sample=clip_sample)
         self.sample_shape = (self.contact_dim,)
-        self.observation_key = observation_key
-        self.point_cloud_key = point_cloud_key
         self.out_key = out_key
-        self.in_keys = [observation_key] + ([point_cloud_key] if point_cloud else [])
+        self.in_keys = self._condition_keys()
         self.out_keys = [out_key]
-
-    @property
-    def T_o(self) -> int:
-        return self.encoder.T_o
 
     def condition(self, observation: Tensor, point_cloud: Tensor | None = None) -> Tensor:
         """Observation embedding for a flat batch (the Guider's condition O_t)."""
         return self.encode(observation, point_cloud)
 
     def condition_from(self, td: TensorDictBase) -> tuple[torch.Size, Tensor]:
-        batch, obs, pc = self._read_observation(td, self.observation_key, self.point_cloud_key)
+        batch, obs, pc = self._read_observation(td)
         return batch, self.condition(obs, pc)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
