@@ -204,17 +204,9 @@ def test_no_oc_actor_and_bare_critic():
     assert out["loss_actor_q"].isfinite()
 
 
-def test_bad_inputs(batch):
+def test_bad_arguments():
+    """(Bad entries: test_loss_contract.test_bad_entries_are_named.)"""
     critic_loss = _critic_loss()
-    loss = HDPActorLoss(make_actor(), critic_loss)
-    bad = batch.clone()
-    bad["objective_contact"] = torch.zeros(B, CON + 1)
-    with pytest.raises(ValueError, match="objective_contact"):
-        loss(bad)
-    bad = batch.clone()
-    bad["action"][2, 3, 1] = float("nan")
-    with pytest.raises(ValueError, match="action"):
-        loss(bad)
     with pytest.raises(ValueError, match="T_r"):
         HDPActorLoss(make_actor(), critic_loss, T_r=T_P + 1)
     with pytest.raises(ValueError, match="T_r"):

@@ -78,16 +78,3 @@ def test_grads_and_input_unchanged(batch):
     loss(batch)["loss_guider"].backward()
     assert all(p.grad is not None for p in guider.parameters())  # shared with the module
     assert (batch == before).all()
-
-
-def test_bad_inputs(batch):
-    loss = GuiderLoss(make_guider())
-    bad = batch.clone()
-    bad["objective_contact"] = torch.zeros(B, CON + 1)
-    with pytest.raises(ValueError, match="objective_contact"):
-        loss(bad)
-    bad = batch.clone()
-    bad["observation"][0, 0, 0] = float("nan")
-    with pytest.raises(ValueError, match="observation"):
-        loss(bad)
-    GuiderLoss(make_guider(), check_inputs=False)(bad)  # skipped on request

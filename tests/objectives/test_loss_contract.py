@@ -11,6 +11,7 @@ by head), never from the loss's own output.
 from __future__ import annotations
 
 import copy
+import re
 
 import numpy as np
 import pytest
@@ -308,6 +309,26 @@ def test_gradient_isolation_per_loss_entry():
 
 
 @pytest.mark.parametrize("kind", KINDS)
+def test_bad_entries_are_named(kind):
+    """A contact of the wrong width, and a NaN in any floating input entry, raise a ValueError
+    that names the key; ``check_inputs=False`` skips the checks."""
+    loss = build(kind)
+    td = full_batch()
+    bad = td.clone()
+    bad["objective_contact"] = torch.zeros(B, CON + 1)
+    with pytest.raises(ValueError, match="objective_contact"):
+        loss(bad)
+    floating = [k for k in loss.in_keys if k in td.keys(True) and td[k].is_floating_point()]
+    assert {"observation", "action"} & set(floating)
+    for key in floating:
+        bad = td.clone()
+        bad[key].view(-1)[0] = float("nan")
+        with pytest.raises(ValueError, match=re.escape(repr(key))):
+            loss(bad)
+    build(kind, check_inputs=False)(bad)  # skipped on request
+
+
+@pytest.mark.parametrize("kind", KINDS)
 def test_input_entries_not_modified(kind):
     td = full_batch()
     before = td.clone()
@@ -397,15 +418,32 @@ def test_vmap_randomness_on_the_guider_is_accepted():
 
 # ---------------------------------------------------- value estimator, truncation
 @torch.no_grad()
-def _min_target_q(critic: HDPCriticLoss, td: TensorDict) -> torch.Tensor:
-    """min_i Q'_i(O', C', A') by calling the Critic module with each target head in turn."""
+def _head_values(critic: HDPCriticLoss, td: TensorDict, params) -> torch.Tensor:
+    """Q of every head of ``params`` on ``td``, (heads, B), calling the Critic module with each
+    head in turn (not the loss's vmapped path)."""
     net = critic.qvalue_network
     heads = []
     for i in range(critic.num_qvalue_nets):
-        nxt = td["next"].select("observation", "objective_contact", "action").clone()
-        with critic.target_qvalue_network_params[i].to_module(net):
-            heads.append(net(nxt)["state_action_value"].squeeze(-1))
-    return torch.stack(heads).min(0).values
+        with params[i].to_module(net):
+            heads.append(net(td.clone())["state_action_value"].squeeze(-1))
+    return torch.stack(heads)
+
+
+def _min_target_q(critic: HDPCriticLoss, td: TensorDict) -> torch.Tensor:
+    """min_i Q'_i(O', C', A') of the target heads."""
+    nxt = td["next"].select("observation", "objective_contact", "action")
+    return _head_values(critic, nxt, critic.target_qvalue_network_params).min(0).values
+
+
+def _expected_q_and_target(critic: HDPCriticLoss, td: TensorDict):
+    """Q_i(O, C, Ã) of the online heads on the noised copy (eq. 431) and the target
+    y = r + 0.95 (1 − reached) min_i Q'_i (eq. 49), 0 on major noise (eq. 433)."""
+    cur = td.select("observation", "objective_contact")
+    cur["action"] = td["noised_action"]
+    q = _head_values(critic, cur, critic.qvalue_network_params)
+    reached = td["next", "reached"].squeeze(-1)
+    y = td["next", "reward"].squeeze(-1) + 0.95 * _min_target_q(critic, td) * (~reached).float()
+    return q, torch.where(td["noise_level"] == 2, torch.zeros_like(y), y)
 
 
 def test_truncation_bootstraps_termination_and_reached_do_not():
@@ -469,20 +507,8 @@ def test_critic_scores_the_noised_copy_and_zeroes_major_targets():
     td = full_batch(3)
     td["noise_level"] = torch.tensor([0, 1, 2])
     loss = build("critic", reduction="none")
-    net = loss.qvalue_network
-    with torch.no_grad():
-        qs = []
-        for i in range(2):
-            cur = td.select("observation", "objective_contact").clone()
-            cur["action"] = td["noised_action"]
-            with loss.qvalue_network_params[i].to_module(net):
-                qs.append(net(cur)["state_action_value"].squeeze(-1))
-        q = torch.stack(qs)
-        y = (
-            td["next", "reward"].squeeze(-1)
-            + 0.95 * _min_target_q(loss, td) * (~td["next", "reached"].squeeze(-1)).float()
-        )
-        y[2] = 0.0
+    q, y = _expected_q_and_target(loss, td)
+    assert y[2] == 0.0
     out = loss(td)
     torch.testing.assert_close(out["loss_qvalue"], ((q - y) ** 2).sum(0))
     torch.testing.assert_close(td["td_error"], (q - y).abs().max(0).values)
@@ -546,20 +572,8 @@ def test_prioritized_buffer_updated_from_td_error(segment_trees):
     rb.update_tensordict_priority(batch)
     index = batch["index"]
     # the expected priorities, computed without the loss: |Q − y| per head, max over heads
-    net = loss.qvalue_network
-    with torch.no_grad():
-        qs = []
-        for i in range(2):
-            cur = batch.select("observation", "objective_contact").clone()
-            cur["action"] = batch["noised_action"]
-            with loss.qvalue_network_params[i].to_module(net):
-                qs.append(net(cur)["state_action_value"].squeeze(-1))
-        y = (
-            batch["next", "reward"].squeeze(-1)
-            + 0.95 * _min_target_q(loss, batch) * (~batch["next", "reached"].squeeze(-1)).float()
-        )
-        y = torch.where(batch["noise_level"] == 2, torch.zeros_like(y), y)
-        err = (torch.stack(qs) - y).abs().max(0).values
+    q, y = _expected_q_and_target(loss, batch)
+    err = (q - y).abs().max(0).values
     tree = rb.sampler._sum_tree
     for b in range(n):
         assert tree[int(index[b])] == pytest.approx(float(err[b]) + 1e-8, rel=1e-5)

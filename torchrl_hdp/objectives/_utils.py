@@ -1,4 +1,4 @@
-"""Helpers shared by the HDP losses: key mixins and module introspection.
+"""Helpers shared by the HDP losses: their base class, key mixins and module introspection.
 
 The input checks are :mod:`torchrl_hdp._checks` (shared with the modules). Nothing here is
 public API; the losses document the behaviour.
@@ -6,13 +6,20 @@ public API; the losses document the behaviour.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key_list
-from torch import nn
+from torch import Tensor, nn
+from torchrl.objectives.common import LossModule
 
 __all__ = [
+    "ConditionKeys",
+    "HDPLossBase",
     "LazyInKeys",
     "SelectableOutKeys",
+    "flatten_batch",
     "module_key",
     "uses_point_cloud",
 ]
@@ -92,3 +99,51 @@ def uses_point_cloud(module: nn.Module) -> bool:
         return flag
     pc_key = getattr(module, "point_cloud_key", "point_cloud")
     return pc_key in list(getattr(module, "in_keys", []))
+
+
+@dataclass
+class ConditionKeys:
+    """The input keys every HDP loss reads: the base of their ``_AcceptedKeys``.
+
+    Attributes:
+        observation: the observation window O_t. Defaults to ``"observation"``.
+        point_cloud: the object point cloud (only if the network uses one).
+            Defaults to ``"point_cloud"``.
+        objective_contact: the objective contact C_t. Defaults to ``"objective_contact"``.
+    """
+
+    observation: NestedKey = "observation"
+    point_cloud: NestedKey = "point_cloud"
+    objective_contact: NestedKey = "objective_contact"
+
+
+class HDPLossBase(LazyInKeys, SelectableOutKeys, LossModule):
+    """What the Guider, critic and actor losses share: the ``reduction``, ``check_inputs``
+    and ``use_prioritized_weights`` options, lazy ``in_keys`` rebuilt by ``_set_in_keys``
+    after :meth:`set_keys`, and the weighted reduction of per-sample losses."""
+
+    def __init__(
+        self, reduction: str | None, check_inputs: bool, use_prioritized_weights: str | bool
+    ) -> None:
+        super().__init__()
+        self.reduction = "mean" if reduction is None else reduction
+        if self.reduction not in ("mean", "sum", "none"):
+            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
+        self.check_inputs = check_inputs
+        self.use_prioritized_weights = use_prioritized_weights
+
+    def _set_in_keys(self) -> None:
+        raise NotImplementedError
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        self._set_in_keys()
+
+    def _weights(self, tensordict: TensorDictBase, batch_shape: torch.Size) -> Tensor | None:
+        """The prioritized-replay weights shaped like the batch, or ``None``."""
+        weights = self._maybe_get_priority_weight(tensordict)
+        return None if weights is None else weights.reshape(batch_shape)
+
+
+def flatten_batch(value: Tensor, batch_shape: torch.Size) -> Tensor:
+    """``value`` with its leading ``batch_shape`` dims merged into one (the networks' batch)."""
+    return value.reshape(batch_shape.numel(), *value.shape[len(batch_shape) :])

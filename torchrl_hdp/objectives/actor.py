@@ -12,17 +12,12 @@ from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.objectives.common import LossModule
 
 from torchrl_hdp.diffusion import SamplerConfig, sample
 
 from .._checks import check_finite, check_last_dim, fetch
 from ..distributed import batch_mean, batch_randn_like
-from ._utils import (
-    LazyInKeys,
-    SelectableOutKeys,
-    uses_point_cloud,
-)
+from ._utils import ConditionKeys, HDPLossBase, flatten_batch, uses_point_cloud
 
 if TYPE_CHECKING:  # pragma: no cover
     from .critic import HDPCriticLoss
@@ -32,7 +27,7 @@ __all__ = ["HDPActorLoss"]
 _DENOISING = ("oneshot", "iterative")
 
 
-class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
+class HDPActorLoss(HDPLossBase):
     r"""Actor loss of HDP: ε-MSE (eq. 44) − η·Q(O, C, Â⁰) (eq. 45), with a frozen critic.
 
     One diffusion step k ~ U{0, …, K−1} and noise z per sample give
@@ -111,20 +106,17 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
     """
 
     @dataclass
-    class _AcceptedKeys:
+    class _AcceptedKeys(ConditionKeys):
         """Configurable input keys of :class:`HDPActorLoss`.
 
+        ``observation``, ``point_cloud`` and ``objective_contact`` come from
+        :class:`~torchrl_hdp.objectives._utils.ConditionKeys`.
+
         Attributes:
-            observation: O_t. Defaults to ``"observation"``.
-            point_cloud: object point cloud. Defaults to ``"point_cloud"``.
-            objective_contact: C_t. Defaults to ``"objective_contact"``.
             action: the demonstrated chunk A_t. Defaults to ``"action"``.
             priority_weight: importance weights of a prioritized buffer.
         """
 
-        observation: NestedKey = "observation"
-        point_cloud: NestedKey = "point_cloud"
-        objective_contact: NestedKey = "objective_contact"
         action: NestedKey = "action"
         priority_weight: NestedKey = "priority_weight"
 
@@ -155,16 +147,11 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
     ) -> None:
         from .critic import HDPCriticLoss
 
-        super().__init__()
-        self.reduction = "mean" if reduction is None else reduction
-        if self.reduction not in ("mean", "sum", "none"):
-            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
+        super().__init__(reduction, check_inputs, use_prioritized_weights)
         if denoising not in _DENOISING:
             raise ValueError(f"denoising must be one of {_DENOISING}, got {denoising!r}")
         self.denoising = denoising
-        self.check_inputs = check_inputs
         self.deactivate_vmap = deactivate_vmap
-        self.use_prioritized_weights = use_prioritized_weights
         self.register_coeff_buffer("eta", float(eta))
         if critic is None and float(eta) != 0.0:
             raise ValueError("a critic is needed when eta != 0")
@@ -236,9 +223,6 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
         super().set_vmap_randomness(value)
         if self.critic_loss is not None:
             self.critic_loss.set_vmap_randomness(value)
-
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        self._set_in_keys()
 
     def _set_in_keys(self) -> None:
         k = self.tensor_keys
@@ -336,14 +320,11 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
         action = fetch(tensordict, k.action, "HDPActorLoss")
         batch_shape = action.shape[:-2]
         n = batch_shape.numel()
-        nb = len(batch_shape)
-        a0 = action.reshape(n, *action.shape[nb:])
-        obs = fetch(tensordict, k.observation, "HDPActorLoss")
-        obs = obs.reshape(n, *obs.shape[nb:])
+        a0 = flatten_batch(action, batch_shape)
+        obs = flatten_batch(fetch(tensordict, k.observation, "HDPActorLoss"), batch_shape)
         pc = contact = None
         if self._use_pc:
-            pc = fetch(tensordict, k.point_cloud, "HDPActorLoss")
-            pc = pc.reshape(n, *pc.shape[nb:])
+            pc = flatten_batch(fetch(tensordict, k.point_cloud, "HDPActorLoss"), batch_shape)
         if self.contact_dim:
             contact = fetch(tensordict, k.objective_contact, "HDPActorLoss")
             contact = contact.reshape(n, contact.shape[-1])
@@ -363,7 +344,7 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
             noise = batch_randn_like(a0)  # this rank's rows of the global batch's ε
             a_k = schedule.add_noise(a0, k_t, noise, check_range=False)  # eq. 32
             eps = net.predict_noise(a_k, k_t, cond)
-            weights = self._maybe_get_priority_weight(tensordict)
+            weights = self._weights(tensordict, batch_shape)
             # eq. 44; the plain batch mean is one fused op (forward and backward)
             fused = (
                 self.reduction == "mean"
@@ -407,8 +388,6 @@ class HDPActorLoss(LazyInKeys, SelectableOutKeys, LossModule):
                 () if reduced else batch_shape, dtype=loss_bc.dtype, device=a0.device
             )
 
-        if weights is not None:
-            weights = weights.reshape(batch_shape)
         if not fused:
             loss_bc = self._reduce_loss(
                 loss_bc.reshape(batch_shape), tensordict=tensordict, weights=weights

@@ -10,7 +10,6 @@ from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
 from torch import Tensor
-from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import (
     ValueEstimators,
     _vmap_func,
@@ -19,12 +18,7 @@ from torchrl.objectives.utils import (
 )
 
 from .._checks import check_finite, check_last_dim, fetch
-from ._utils import (
-    LazyInKeys,
-    SelectableOutKeys,
-    module_key,
-    uses_point_cloud,
-)
+from ._utils import ConditionKeys, HDPLossBase, flatten_batch, module_key, uses_point_cloud
 
 __all__ = ["HDPCriticLoss", "MAJOR_NOISE"]
 
@@ -38,7 +32,7 @@ def _reset_parameters(module: torch.nn.Module) -> None:
             m.reset_parameters()
 
 
-class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
+class HDPCriticLoss(HDPLossBase):
     r"""TD loss of HDP's twin critics on demonstrated macro-transitions, eqs. 49 and 433.
 
     For each of the ``num_qvalue_nets`` heads Q_i (twin critics, each with its
@@ -124,13 +118,14 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
     """
 
     @dataclass
-    class _AcceptedKeys:
+    class _AcceptedKeys(ConditionKeys):
         """Configurable keys of :class:`HDPCriticLoss`.
 
+        ``observation``, ``point_cloud`` and ``objective_contact`` come from
+        :class:`~torchrl_hdp.objectives._utils.ConditionKeys`; each is read now and under
+        ``"next"`` (O_{t+T_r}, C'_{t+T_r}).
+
         Attributes:
-            observation: O_t (and ``("next", observation)`` = O_{t+T_r}).
-            point_cloud: object point cloud (only if the critic uses one).
-            objective_contact: C_t (and ``("next", ·)`` = C'_{t+T_r}).
             action: A_t (and ``("next", ·)`` = A_{t+T_r}).
             noised_action: the critic-only noised A_t (eq. 431); absent = ``action``.
             reward: read under ``"next"``. Defaults to ``"reward"``.
@@ -146,9 +141,6 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
             priority_weight: importance weights of a prioritized buffer.
         """
 
-        observation: NestedKey = "observation"
-        point_cloud: NestedKey = "point_cloud"
-        objective_contact: NestedKey = "objective_contact"
         action: NestedKey = "action"
         noised_action: NestedKey = "noised_action"
         reward: NestedKey = "reward"
@@ -183,10 +175,7 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
         deactivate_vmap: bool = False,
         use_prioritized_weights: str | bool = "auto",
     ) -> None:
-        super().__init__()
-        self.reduction = "mean" if reduction is None else reduction
-        if self.reduction not in ("mean", "sum", "none"):
-            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
+        super().__init__(reduction, check_inputs, use_prioritized_weights)
         if loss_function not in ("l2", "l1", "smooth_l1"):
             raise ValueError(f"unknown loss_function {loss_function!r}")
         if isinstance(critic, (list, tuple)):
@@ -203,9 +192,7 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
             raise ValueError("num_qvalue_nets must be >= 1")
         self.num_qvalue_nets = num_qvalue_nets
         self.loss_function = loss_function
-        self.check_inputs = check_inputs
         self.deactivate_vmap = deactivate_vmap
-        self.use_prioritized_weights = use_prioritized_weights
         self.register_coeff_buffer("gamma", float(gamma))
         ref = critics[0]
         self._use_pc = uses_point_cloud(ref)
@@ -289,9 +276,6 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
         self.gamma = float(estimator.gamma)
         return self
 
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        self._set_in_keys()
-
     def _roles(self) -> list[str]:
         roles = ["observation"]
         if self._use_pc:
@@ -346,9 +330,8 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
                 key = self._nested(prefix, getattr(self.tensor_keys, role))
                 entries[role] = fetch(tensordict, key, "HDPCriticLoss")
         batch_shape = entries["action"].shape[:-2]
-        n = batch_shape.numel()
         return {
-            role: None if v is None else v.reshape(n, *v.shape[len(batch_shape) :])
+            role: None if v is None else flatten_batch(v, batch_shape)
             for role, v in entries.items()
         }
 
@@ -466,9 +449,7 @@ class HDPCriticLoss(LazyInKeys, SelectableOutKeys, LossModule):
             q = self.qvalues(inputs, self.qvalue_network_params)
         loss = distance_loss(q, target.expand_as(q), self.loss_function).sum(0)
         loss = loss.reshape(batch_shape)
-        weights = self._maybe_get_priority_weight(tensordict)
-        if weights is not None:
-            weights = weights.reshape(batch_shape)
+        weights = self._weights(tensordict, batch_shape)
         loss = self._reduce_loss(loss, tensordict=tensordict, weights=weights)
         q_d = q.detach()
         abs_err = (q_d - target).abs()

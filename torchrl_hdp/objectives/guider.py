@@ -7,20 +7,15 @@ from dataclasses import dataclass
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
-from torchrl.objectives.common import LossModule
 
 from .._checks import check_finite, check_last_dim, fetch
 from ..distributed import batch_randn_like
-from ._utils import (
-    LazyInKeys,
-    SelectableOutKeys,
-    uses_point_cloud,
-)
+from ._utils import ConditionKeys, HDPLossBase, flatten_batch, uses_point_cloud
 
 __all__ = ["GuiderLoss"]
 
 
-class GuiderLoss(LazyInKeys, SelectableOutKeys, LossModule):
+class GuiderLoss(HDPLossBase):
     r"""ε-MSE of the Guider's denoiser on the objective contact, eq. 42.
 
     For each sample a diffusion step k ~ U{0, …, K−1} and a noise z ~ N(0, I) are
@@ -68,20 +63,17 @@ class GuiderLoss(LazyInKeys, SelectableOutKeys, LossModule):
     """
 
     @dataclass
-    class _AcceptedKeys:
+    class _AcceptedKeys(ConditionKeys):
         """Configurable input keys of :class:`GuiderLoss`.
 
+        ``observation``, ``point_cloud`` and ``objective_contact`` (here the target C_t)
+        come from :class:`~torchrl_hdp.objectives._utils.ConditionKeys`.
+
         Attributes:
-            observation: the observation window O_t. Defaults to ``"observation"``.
-            point_cloud: the object point cloud. Defaults to ``"point_cloud"``.
-            objective_contact: the target C_t. Defaults to ``"objective_contact"``.
             priority_weight: importance weights of a prioritized buffer.
                 Defaults to ``"priority_weight"``.
         """
 
-        observation: NestedKey = "observation"
-        point_cloud: NestedKey = "point_cloud"
-        objective_contact: NestedKey = "objective_contact"
         priority_weight: NestedKey = "priority_weight"
 
     tensor_keys: _AcceptedKeys
@@ -100,12 +92,7 @@ class GuiderLoss(LazyInKeys, SelectableOutKeys, LossModule):
         check_inputs: bool = True,
         use_prioritized_weights: str | bool = "auto",
     ) -> None:
-        super().__init__()
-        self.reduction = "mean" if reduction is None else reduction
-        if self.reduction not in ("mean", "sum", "none"):
-            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
-        self.check_inputs = check_inputs
-        self.use_prioritized_weights = use_prioritized_weights
+        super().__init__(reduction, check_inputs, use_prioritized_weights)
         self._use_pc = uses_point_cloud(guider)
         self.contact_dim = int(guider.contact_dim) if hasattr(guider, "contact_dim") else None
         self.convert_to_functional(guider, "guider_network")
@@ -113,9 +100,6 @@ class GuiderLoss(LazyInKeys, SelectableOutKeys, LossModule):
 
     def _make_vmap(self) -> None:
         """Nothing vmapped: one Guider, no ensemble (``set_vmap_randomness`` still works)."""
-
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        self._set_in_keys()
 
     def _set_in_keys(self) -> None:
         keys = [self.tensor_keys.observation, self.tensor_keys.objective_contact]
@@ -143,9 +127,9 @@ class GuiderLoss(LazyInKeys, SelectableOutKeys, LossModule):
         n = batch_shape.numel()
         # flatten any batch dims: the networks take one flat batch
         contact = contact.reshape(n, contact.shape[-1])
-        obs = obs.reshape(n, *obs.shape[len(batch_shape) :])
+        obs = flatten_batch(obs, batch_shape)
         if pc is not None:
-            pc = pc.reshape(n, *pc.shape[len(batch_shape) :])
+            pc = flatten_batch(pc, batch_shape)
 
         schedule = self.schedule
         k = schedule.sample_timesteps((n,), device=contact.device)  # random k per sample
@@ -160,8 +144,6 @@ class GuiderLoss(LazyInKeys, SelectableOutKeys, LossModule):
             )
             eps = self.guider_network.predict_noise(c_k, k, cond)
         loss = (eps - noise).pow(2).mean(-1).reshape(batch_shape)  # eq. 42
-        weights = self._maybe_get_priority_weight(tensordict)
-        if weights is not None:
-            weights = weights.reshape(batch_shape)
+        weights = self._weights(tensordict, batch_shape)
         loss = self._reduce_loss(loss, tensordict=tensordict, weights=weights)
         return self._select_out(TensorDict({"loss_guider": loss}, batch_size=[]))
