@@ -10,14 +10,12 @@ from torchrl_hdp.nets.embeddings import DiffusionStepEncoder, SinusoidalPosEmb
 from torchrl_hdp.nets.mlp import MLP, CriticMLP, DenoisingMLP
 from torchrl_hdp.nets.pointnet import (
     POINT_ENCODERS,
-    PointNet2Encoder,
     PointNetBN,
     PointNetEncoder,
     TNet,
-    farthest_point_sample,
-    group_points,
     make_point_encoder,
 )
+from torchrl_hdp.nets.pointnet2 import PointNet2Encoder, farthest_point_sample, group_points
 from torchrl_hdp.nets.unet1d import (
     ConditionalResidualBlock1D,
     ConditionalUnet1D,

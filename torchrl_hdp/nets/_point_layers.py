@@ -1,4 +1,5 @@
-"""What the point-cloud encoders share: the input check and the 1x1-convolution MLP."""
+"""What the point-cloud encoders share: their base class (sizes and input check), the output
+projection and the 1x1-convolution MLP."""
 
 from __future__ import annotations
 
@@ -25,6 +26,35 @@ def _check_points(points: Tensor, in_channels: int, check_finite: bool = True) -
         return
     if not finite:
         raise ValueError("point_cloud contains NaN/inf")
+
+
+class PointEncoder(nn.Module):
+    """Base of the point-cloud encoders: ``points`` (B, N, in_channels) -> (B, out_dim).
+
+    Holds ``in_channels`` and ``out_dim`` and checks the input of :meth:`forward`
+    (shape, and finiteness unless ``check_finite`` is set to False); ``xyz=True``
+    refuses fewer than three channels (the encoders that read the xyz of the
+    most recent frame).
+    """
+
+    check_finite: bool = True
+
+    def __init__(self, in_channels: int, out_dim: int, *, xyz: bool = False) -> None:
+        super().__init__()
+        if xyz and in_channels < 3:
+            raise ValueError(
+                f"{type(self).__name__} needs xyz input (in_channels >= 3), got {in_channels}"
+            )
+        self.in_channels = in_channels
+        self.out_dim = out_dim
+
+    def _check(self, points: Tensor) -> None:
+        _check_points(points, self.in_channels, self.check_finite)
+
+
+def _projection(width: int, out_dim: int) -> nn.Module:
+    """The pooled feature's map to ``out_dim``: the identity when the widths agree."""
+    return nn.Identity() if out_dim == width else nn.Linear(width, out_dim)
 
 
 def _shared_mlp(

@@ -18,7 +18,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.autograd.function import once_differentiable
 
-from torchrl_hdp.nets._point_layers import _check_points, _shared_mlp
+from torchrl_hdp.nets._point_layers import PointEncoder, _projection, _shared_mlp
 
 # PointNet++ has its own module; its names stay importable from here
 from torchrl_hdp.nets.pointnet2 import PointNet2Encoder, farthest_point_sample, group_points
@@ -50,7 +50,7 @@ def _needs_grad(t: Tensor) -> bool:
     return t.requires_grad
 
 
-class PointNetEncoder(nn.Module):
+class PointNetEncoder(PointEncoder):
     """The HDP 3-D encoder: PointNet without input/feature transforms and without normalisation.
 
     A shared per-point MLP ``Linear(C, c_0) -> ReLU -> ... -> Linear(c_{L-1}, c_L)``
@@ -72,19 +72,16 @@ class PointNetEncoder(nn.Module):
         torch.Size([2, 256])
     """
 
-    check_finite: bool = True
-
     def __init__(
         self,
         in_channels: int = 6,
         channels: Sequence[int] = (64, 128, 256),
         out_dim: int | None = None,
     ) -> None:
-        super().__init__()
         channels = tuple(int(c) for c in channels)
         if not channels:
             raise ValueError("channels must have at least one layer")
-        self.in_channels = in_channels
+        super().__init__(in_channels, channels[-1] if out_dim is None else out_dim)
         layers: list[nn.Module] = []
         last = in_channels
         for i, width in enumerate(channels):
@@ -93,13 +90,10 @@ class PointNetEncoder(nn.Module):
             layers.append(nn.Linear(last, width))
             last = width
         self.point_mlp = nn.Sequential(*layers)
-        self.out_dim = channels[-1] if out_dim is None else out_dim
-        self.proj: nn.Module = (
-            nn.Identity() if self.out_dim == channels[-1] else nn.Linear(channels[-1], self.out_dim)
-        )
+        self.proj = _projection(channels[-1], self.out_dim)
 
     def forward(self, points: Tensor) -> Tensor:
-        _check_points(points, self.in_channels, self.check_finite)
+        self._check(points)
         # the layers' own weight attributes, not .parameters(): TorchRL's losses swap plain
         # tensors in (TensorDict.to_module, vmap over stacked heads), which .parameters() does
         # not list - the critic's PointNet then took the graph-free path and never trained
@@ -286,7 +280,7 @@ class TNet(nn.Module):
         return self.out(self.fc(g)).view(-1, self.k, self.k)
 
 
-class PointNetBN(nn.Module):
+class PointNetBN(PointEncoder):
     """Standard PointNet encoder (Qi et al., 2017): the "PointNet" baseline of the paper's Table
     "Comparison of 3D encoders" (``use_bn=False`` gives "PointNet w/o BN").
 
@@ -309,8 +303,6 @@ class PointNetBN(nn.Module):
         torch.Size([2, 256])
     """
 
-    check_finite: bool = True
-
     def __init__(
         self,
         in_channels: int = 6,
@@ -318,22 +310,16 @@ class PointNetBN(nn.Module):
         use_bn: bool = True,
         channels: Sequence[int] = (64, 128, 256),
     ) -> None:
-        super().__init__()
         channels = tuple(int(c) for c in channels)
         if len(channels) < 2:
             raise ValueError("PointNetBN needs at least two shared layers")
-        if in_channels < 3:
-            raise ValueError(f"PointNetBN needs xyz input (in_channels >= 3), got {in_channels}")
-        self.in_channels = in_channels
+        super().__init__(in_channels, out_dim, xyz=True)
         self.use_bn = use_bn
-        self.out_dim = out_dim
         self.input_tnet = TNet(3, in_channels, use_bn)
         self.conv1 = _shared_mlp((in_channels, channels[0]), use_bn)
         self.feature_tnet = TNet(channels[0], channels[0], use_bn)
         self.conv_rest = _shared_mlp(channels, use_bn, last_act=False)
-        self.proj: nn.Module = (
-            nn.Identity() if out_dim == channels[-1] else nn.Linear(channels[-1], out_dim)
-        )
+        self.proj = _projection(channels[-1], out_dim)
 
     def _transform_input(self, points: Tensor, trans: Tensor) -> Tensor:
         B, N, C = points.shape
@@ -342,7 +328,7 @@ class PointNetBN(nn.Module):
         return torch.cat((points[..., :3] @ trans, points[..., 3:]), dim=-1)
 
     def forward(self, points: Tensor) -> Tensor:
-        _check_points(points, self.in_channels, self.check_finite)
+        self._check(points)
         trans = self.input_tnet(points.transpose(1, 2))  # (B, 3, 3)
         x = self._transform_input(points, trans).transpose(1, 2)  # (B, C, N)
         x = self.conv1(x)

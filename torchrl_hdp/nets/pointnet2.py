@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from torchrl_hdp.nets._point_layers import _check_points, _shared_mlp
+from torchrl_hdp.nets._point_layers import PointEncoder, _shared_mlp
 
 __all__ = ["PointNet2Encoder", "farthest_point_sample", "group_points"]
 
@@ -114,7 +114,7 @@ class _SetAbstraction(nn.Module):
         return centres, h.amax(dim=-1).transpose(1, 2)  # (B, S, C')
 
 
-class PointNet2Encoder(nn.Module):
+class PointNet2Encoder(PointEncoder):
     """PointNet++ (single-scale grouping, Qi et al., 2017) encoder: the "PointNet++" baseline
     of the paper's Table "Comparison of 3D encoders" (``use_bn=False``: "PointNet++ w/o BN").
 
@@ -140,8 +140,6 @@ class PointNet2Encoder(nn.Module):
         torch.Size([2, 256])
     """
 
-    check_finite: bool = True
-
     def __init__(
         self,
         in_channels: int = 6,
@@ -153,17 +151,11 @@ class PointNet2Encoder(nn.Module):
         grouping: str = "ball",
         use_bn: bool = True,
     ) -> None:
-        super().__init__()
-        if in_channels < 3:
-            raise ValueError(
-                f"PointNet2Encoder needs xyz input (in_channels >= 3), got {in_channels}"
-            )
+        super().__init__(in_channels, out_dim, xyz=True)
         if grouping not in ("ball", "knn"):
             raise ValueError(f"grouping must be 'ball' or 'knn', got {grouping!r}")
         if not (len(n_centres) == len(radii) == len(n_neighbours) == len(mlps) - 1):
             raise ValueError("need one n_centres/radius/n_neighbours per SA level and one more mlp")
-        self.in_channels = in_channels
-        self.out_dim = out_dim
         self.use_bn = use_bn
         levels = []
         feat = in_channels
@@ -177,7 +169,7 @@ class PointNet2Encoder(nn.Module):
         self.proj = nn.Linear(mlps[-1][-1], out_dim)
 
     def forward(self, points: Tensor) -> Tensor:
-        _check_points(points, self.in_channels, self.check_finite)
+        self._check(points)
         xyz, feats = points[..., -3:], points
         for level in self.levels:
             xyz, feats = level(xyz, feats)
