@@ -52,6 +52,7 @@ def evaluate(
     make_batched_env: Callable[[list[int]], EnvBase] | None = None,
     return_rollouts: bool = False,
     split_ranks: bool = True,
+    final_keys: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Roll ``policy`` out once per seed and score each episode.
 
@@ -66,7 +67,9 @@ def evaluate(
     :class:`~torchrl_hdp.envs.pusht_batched.BatchedPushTEnv`, which pays
     TorchRL's step machinery once for all of them).
 
-    Returns a dict with ``per_seed`` (seed, score, success, length), ``score``
+    Returns a dict with ``per_seed`` (seed, score, success, length, and
+    ``final_<key>`` for each of ``final_keys``: that ``("next", key)`` entry's
+    value at the episode's last step, e.g. Move-T's ``iou``), ``score``
     (mean), ``success_rate``; with ``return_rollouts``, also ``rollouts``: the
     rollouts themselves, one row per seed (``[len(seeds), max_steps]``), every
     step carrying the plan in force when ``policy`` is a
@@ -115,7 +118,8 @@ def evaluate(
                 td = env.rollout(max_steps, policy, break_when_any_done=False)
         finally:
             env.close()
-        done_here[c] = (_scores(td, chunk, success_key), td if return_rollouts else None)
+        done_here[c] = (_scores(td, chunk, success_key, final_keys),
+                        td if return_rollouts else None)
     if world > 1:
         for part in distributed.all_gather_objects(done_here):
             done_here.update(part)
@@ -131,8 +135,10 @@ def evaluate(
     return result
 
 
-def _scores(td: TensorDictBase, chunk: list[int], success_key: str) -> list[dict[str, Any]]:
-    """Score, success and length of the first episode of each env of a batched rollout."""
+def _scores(td: TensorDictBase, chunk: list[int], success_key: str,
+            final_keys: Sequence[str] = ()) -> list[dict[str, Any]]:
+    """Score, success, length and the ``final_keys`` values at the last step of the first
+    episode of each env of a batched rollout."""
     reward = td["next", "reward"].reshape(len(chunk), -1)
     done = td["next", "done"].reshape(len(chunk), -1)
     success = td["next", success_key].reshape(len(chunk), -1) if (
@@ -148,6 +154,10 @@ def _scores(td: TensorDictBase, chunk: list[int], success_key: str) -> list[dict
             "success": bool(success[i, : first + 1].any()),
             "length": first + 1,
         })
+        for key in final_keys:  # a one-entry value (a flag, the IoU) as a plain number
+            value = td["next", key].reshape(len(chunk), reward.shape[1], -1)[i, first, 0]
+            rows[-1][f"final_{key}"] = (bool(value) if value.dtype == torch.bool
+                                        else float(value))
     return rows
 
 

@@ -18,6 +18,12 @@ position + quaternion xyzw + the two fingertip-pad centres), ``eef_pose`` (7), `
 ``expert_phase``, ``seed``; Tilt adds ``object_size`` (3). The object's cloud is stored once in
 the object frame (``root/object_points.npy``, 1024 points), or per episode
 (:func:`episode_points_path`) when the object changes shape (Tilt's box).
+
+Move-T (:func:`run_movet_demo`) is recorded on :class:`~torchrl_hdp.envs.movet.MoveTEnv` itself
+(``terminate_on_success=False``, so the demonstrator's end-zone hold is in the demo), one mode
+per dataset (``push`` | ``grasp``); it adds ``action5`` (the task's ``[x, y, z, yaw, gripper]``),
+``iou`` and ``stage1_success`` per step, and its cloud is the pre-built T cloud
+(:func:`~torchrl_hdp.envs.movet.t_point_cloud`, the env's 700 points).
 """
 
 from __future__ import annotations
@@ -39,12 +45,12 @@ from torchrl_hdp._io import DirectoryLock, atomic_path, die_with_parent
 from torchrl_hdp.data import load_dataset, load_meta, write_episode, write_meta
 from torchrl_hdp.data.episodes import remove_incomplete_writes
 
-__all__ = ["KEYS", "N_POINTS", "TASK_MAX_STEPS", "base_seed", "collect_demos", "contact_args",
-           "episode_points_path", "make_expert", "pusht_demos", "read_attempts",
-           "robosuite_demos", "run_demo"]
+__all__ = ["KEYS", "MODE_SEEDS", "MOVET_KEYS", "N_POINTS", "TASK_MAX_STEPS", "base_seed",
+           "collect_demos", "contact_args", "episode_points_path", "make_expert", "pusht_demos",
+           "read_attempts", "robosuite_demos", "run_demo", "run_movet_demo"]
 
-#: the paper's tasks table: 400 steps (Tilt: 200)
-TASK_MAX_STEPS = {"lift": 400, "can": 400, "square": 400, "tilt": 200}
+#: the paper's tasks table: 400 steps (Tilt: 200, Move-T: 800 = envs.movet.MAX_STEPS)
+TASK_MAX_STEPS = {"lift": 400, "can": 400, "square": 400, "tilt": 200, "movet": 800}
 PER_EPISODE_POINTS = ("tilt",)  # tasks whose object changes shape every episode
 N_POINTS = 1024
 # phased-contact thresholds for the 3-D tasks (the paper's table), written to meta.json:
@@ -54,6 +60,9 @@ TASK_T_R = {"tilt": 2}  # the paper's Tilt row: T_r = 2
 KEYS = ("observation", "eef_pose", "gripper_qpos", "object_pose", "object_state", "fingers",
         "in_contact", "contact_point", "action", "action10", "success", "expert_phase", "seed")
 TILT_KEYS = (*KEYS, "object_size")
+MOVET_KEYS = (*KEYS, "action5", "iou", "stage1_success")
+#: first env seed of a dataset by mode, plus 1000 x data_seed (all below the test seeds 100000+)
+MODE_SEEDS = {"proficient": 0, "multi_human": 20000, "push": 40000, "grasp": 60000}
 PUSHT_KEYS = ("observation", "action", "agent_pos", "block_pose", "keypoints", "fingers",
               "in_contact", "contact_point", "object_pose", "coverage", "reward", "seed")
 
@@ -61,24 +70,34 @@ _WORKER: dict = {}  # a worker's simulator, kept across attempts (building one t
 
 
 def contact_args(task: str) -> dict:
-    """The phased-contact thresholds of a robosuite ``task`` (Tilt's T_r is 2).
+    """The phased-contact thresholds of a robosuite ``task`` (Tilt's T_r is 2; Move-T's are
+    :mod:`torchrl_hdp.envs.movet`'s, with ``final_contact``: the last finger positions are the
+    stage-2 objective contact).
 
     Example:
         >>> contact_args("tilt")["T_r"], contact_args("can")["T_r"]
         (2, 8)
+        >>> contact_args("movet")["tau_f"], contact_args("movet")["final_contact"]
+        (0.0075, True)
     """
+    if task == "movet":
+        from torchrl_hdp.envs import movet
+
+        return {"T_r": movet.HORIZONS["T_r"], "R": movet.REWARD_MAX, "tau_l": movet.TAU_L,
+                "tau_r": movet.TAU_R, "tau_f": movet.TAU_F, "final_contact": True}
     return dict(CONTACT, T_r=TASK_T_R.get(task, CONTACT["T_r"]))
 
 
 def base_seed(data_seed: int, mode: str) -> int:
-    """First env seed of a dataset: ``1000 * data_seed`` (+ 20000 for multi-human, so ph and mh
-    never share initial states; both stay far below the test seeds 100000+).
+    """First env seed of a dataset: ``1000 * data_seed`` plus the mode's :data:`MODE_SEEDS`
+    (20000 for multi-human, 40000 / 60000 for Move-T's push / grasp), so two modes never share
+    initial states; all stay far below the test seeds 100000+.
 
     Example:
-        >>> base_seed(0, "multi_human")
-        20000
+        >>> base_seed(0, "multi_human"), base_seed(1, "grasp")
+        (20000, 61000)
     """
-    return 1000 * int(data_seed) + (20000 if mode == "multi_human" else 0)
+    return 1000 * int(data_seed) + MODE_SEEDS.get(mode, 0)
 
 
 def episode_points_path(root: str | Path, k: int) -> Path:
@@ -91,14 +110,20 @@ def episode_points_path(root: str | Path, k: int) -> Path:
     return Path(root) / "object_points" / f"episode_{k:06d}.npy"
 
 
-def make_expert(task: str, mode: str, seed: int):
-    """The demonstrator of a robosuite ``task``: ``TiltExpert`` for Tilt, else
-    ``RobosuiteExpert``.
+def make_expert(task: str, mode: str, seed: int, imperfect: bool = False):
+    """The demonstrator of a robosuite ``task``: ``TiltExpert`` for Tilt, ``MoveTExpert`` for
+    Move-T (``mode`` push | grasp, ``imperfect`` its misoperations), else ``RobosuiteExpert``.
 
     Example:
         >>> type(make_expert("tilt", "proficient", 0)).__name__
         'TiltExpert'
+        >>> make_expert("movet", "grasp", 0, imperfect=True).imperfect
+        True
     """
+    if task == "movet":
+        from torchrl_hdp.experts.movet import MoveTExpert
+
+        return MoveTExpert(mode, imperfect=imperfect, seed=seed, max_steps=TASK_MAX_STEPS[task])
     if task == "tilt":
         from torchrl_hdp.experts.tilt import TiltExpert
 
@@ -112,6 +137,20 @@ def _robosuite_env(task: str, max_steps: int):
     from torchrl_hdp.envs.robosuite_sim import make_robosuite
 
     return make_robosuite(task, seed=0, horizon=max_steps + 10)
+
+
+def _movet_env(max_steps: int):
+    from torchrl_hdp.envs.movet import MoveTEnv
+
+    # raw: the expert's own 7-D action; no success termination: the end-zone hold is recorded
+    return MoveTEnv(seed=0, action_layout="raw", point_cloud=False, max_steps=max_steps,
+                    terminate_on_success=False)
+
+
+def _movet_points(n: int) -> np.ndarray:
+    from torchrl_hdp.envs.movet import t_point_cloud
+
+    return t_point_cloud(n, seed=0)  # MoveTEnv's own cloud (seed 0) at its n_points = n
 
 
 def _env(make_env: Callable[[], Any]):
@@ -188,6 +227,60 @@ def run_demo(env, expert, seed: int, max_steps: int) -> tuple[dict, bool]:
     return out, success
 
 
+def run_movet_demo(env, expert, seed: int, max_steps: int) -> tuple[dict, bool]:
+    """One Move-T demonstrator episode on a ``MoveTEnv`` (``action_layout="raw"``,
+    ``terminate_on_success=False``): ``(per-step arrays, success)``.
+
+    The episode runs until the script is done (the gripper held in the end zone: the stage-2
+    objective contact), the T falls off the table, or ``max_steps``; success is stage 2 at the
+    last step with the script done. Per step, the env's observation before the action
+    (:data:`MOVET_KEYS`), the action as robosuite's 7-D ``action``, the task's 5-D ``action5``
+    and the 10-D ``action10`` (:func:`~torchrl_hdp.envs.movet.movet_action_to_action10`), and
+    ``success`` (stage 2) after it.
+
+    Example:
+        >>> env = _movet_env(800)  # doctest: +SKIP
+        >>> ep, ok = run_movet_demo(env, make_expert("movet", "grasp", 0), 3, 800)  # doctest: +SKIP
+        >>> ok, ep["action10"].shape[1], ep["expert_phase"][-1]  # doctest: +SKIP
+        (True, 10, 10)
+    """
+    import torch
+
+    from torchrl_hdp.envs.movet import movet_action_to_action10, robosuite_to_movet_action
+
+    if getattr(env, "action_layout", None) != "raw":
+        raise ValueError("run_movet_demo records on MoveTEnv(action_layout='raw'), got "
+                         f"{type(env).__name__}")
+    td = env.reset(reset_seed=seed)
+    expert.reset(env.robosuite_env, seed)
+    rows: dict[str, list] = {k: [] for k in MOVET_KEYS}
+    for _ in range(max_steps):
+        action = expert.act(env.robosuite_env)
+        if expert.done:  # the script ran out: the hold is over
+            break
+        for k in ("observation", "eef_pose", "gripper_qpos", "object_pose", "object_state",
+                  "fingers", "in_contact", "contact_point", "iou", "stage1_success"):
+            rows[k].append(td[k].numpy().copy())
+        a5 = robosuite_to_movet_action(action)
+        rows["action"].append(action)
+        rows["action5"].append(a5)
+        rows["action10"].append(movet_action_to_action10(a5))
+        td = env.step(td.set("action", torch.as_tensor(action, dtype=torch.float32)))["next"]
+        rows["success"].append(bool(td["success"]))
+        rows["expert_phase"].append(expert.phase[-1])
+        rows["seed"].append(seed)
+        if bool(td["done"]):  # off the table (or max_steps)
+            break
+    success = bool(rows["success"]) and rows["success"][-1] and expert.done
+    out = {}
+    for k, v in rows.items():
+        arr = np.asarray(v)
+        out[k] = arr.astype(np.float32) if arr.dtype == np.float64 else arr
+    for k in ("iou", "stage1_success"):
+        out[k] = out[k].reshape(-1)
+    return out, bool(success)
+
+
 def _save_npy(path: Path, array: np.ndarray) -> None:
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.save(fh, array)
@@ -196,11 +289,11 @@ def _save_npy(path: Path, array: np.ndarray) -> None:
 def _work(job: tuple) -> dict:
     from torchrl_hdp.envs.robosuite_sim import sample_object_points
 
-    root, expert_fn, env_fn, k, seed, max_steps, per_episode = job
+    root, expert_fn, env_fn, runner, k, seed, max_steps, per_episode = job
     env = _env(env_fn)
     expert = expert_fn()
     t0 = time.perf_counter()
-    ep, ok = run_demo(env, expert, seed, max_steps)
+    ep, ok = runner(env, expert, seed, max_steps)
     seconds = time.perf_counter() - t0
     if ok:
         if per_episode:  # object frame: the size alone fixes it (seeded as a reset)
@@ -245,6 +338,8 @@ def collect_demos(
     expert: Callable[[], Any], make_env: Callable[[], Any], n: int, root: str | Path,
     workers: int = 2, *, meta: dict, attempts: int = 0, first_seed: int = 0,
     max_steps: int = 400, log: Callable[[str], None] | None = print,
+    runner: Callable[..., tuple[dict, bool]] = run_demo,
+    object_points: Callable[[], np.ndarray] | None = None,
 ) -> dict[int, dict]:
     """Make sure ``root`` holds the first ``n`` successful demos (and ``attempts`` attempts).
 
@@ -253,6 +348,9 @@ def collect_demos(
     processes). ``meta`` is ``meta.json``'s content; a folder whose ``meta.json`` names another
     ``task`` / ``mode`` / ``data_seed`` / ``max_steps`` is a ``SystemExit`` naming the key.
     Its ``object_points`` entry says where the object cloud goes (``<k>``: one per episode).
+    ``runner(env, expert, seed, max_steps)`` records one episode (:func:`run_demo`, or
+    :func:`run_movet_demo`); ``object_points()`` gives the dataset's object-frame cloud (default:
+    sampled from ``make_env()``'s simulator).
     ``n = 0``: just make ``attempts`` attempts and keep every successful one. Returns every
     attempt record (:func:`read_attempts`).
 
@@ -277,8 +375,9 @@ def collect_demos(
         if not per_episode and not (root / "object_points.npy").exists():
             from torchrl_hdp.envs.robosuite_sim import sample_object_points
 
-            pts = sample_object_points(_env(make_env), N_POINTS, seed=0).astype(np.float32)
-            _save_npy(root / "object_points.npy", pts)
+            pts = (object_points() if object_points is not None
+                   else sample_object_points(_env(make_env), N_POINTS, seed=0))
+            _save_npy(root / "object_points.npy", pts.astype(np.float32))
         done = read_attempts(root)
         fresh: set[int] = set()  # attempts finished by this call
         t_start = time.perf_counter()
@@ -293,8 +392,9 @@ def collect_demos(
                     rate = max(0.5, ok_prefix / prefix) if prefix else 1.0
                     want = max(attempts - prefix, math.ceil((n - ok_prefix) / rate), 1)
                     stop = prefix + min(want, 4 * max(1, workers))
-                    jobs = [(str(root), expert, make_env, k, first_seed + k, max_steps,
-                             per_episode) for k in range(prefix, stop) if k not in done]
+                    jobs = [(str(root), expert, make_env, runner, k, first_seed + k,
+                             max_steps, per_episode) for k in range(prefix, stop)
+                            if k not in done]
                     results = pool.imap_unordered(_work, jobs) if pool else map(_work, jobs)
                     for rec in results:
                         done[rec["attempt"]] = rec
@@ -320,40 +420,62 @@ def collect_demos(
 def robosuite_demos(
     root: str | Path, task: str, mode: str = "proficient", n: int = 200, *, attempts: int = 0,
     data_seed: int = 0, workers: int = 2, max_steps: int | None = None,
-    log: Callable[[str], None] | None = print,
+    imperfect: bool = False, log: Callable[[str], None] | None = print,
 ) -> dict[int, dict]:
-    """:func:`collect_demos` for a robosuite ``task`` (lift, can, square, tilt) and ``mode``
-    (``proficient`` | ``multi_human``): its expert, simulator, seeds and ``meta.json``.
+    """:func:`collect_demos` for a robosuite ``task`` (lift, can, square, tilt: ``mode``
+    ``proficient`` | ``multi_human``; movet: ``mode`` ``push`` | ``grasp``, ``imperfect`` its
+    misoperations): its expert, simulator, seeds and ``meta.json``.
 
     Example:
         >>> recs = robosuite_demos("d", "lift", n=1, workers=1, log=None)  # doctest: +SKIP
         >>> sum(r["success"] for r in recs.values())  # doctest: +SKIP
         1
+        >>> robosuite_demos("d", "movet", "proficient", n=1)
+        Traceback (most recent call last):
+        ...
+        ValueError: movet demos: mode must be one of ('push', 'grasp'), got 'proficient'
     """
     from torchrl_hdp.experts.robosuite import canonical_task
 
     task = task.lower()
-    if task not in PER_EPISODE_POINTS:
+    movet = task == "movet"
+    modes = ("push", "grasp") if movet else ("proficient", "multi_human")
+    if mode not in modes:
+        raise ValueError(f"{task} demos: mode must be one of {modes}, got {mode!r}")
+    if imperfect and not movet:
+        raise ValueError(f"imperfect=True is Move-T's option; {task} has mode='multi_human'")
+    if task not in (*PER_EPISODE_POINTS, "movet"):
         canonical_task(task)
-    if mode not in ("proficient", "multi_human"):
-        raise ValueError(f"mode must be 'proficient' or 'multi_human', got {mode!r}")
     max_steps = int(max_steps or TASK_MAX_STEPS[task])
     per_episode = task in PER_EPISODE_POINTS
     expert = type(make_expert(task, mode, data_seed))  # an unknown mode raises here
+    keys = MOVET_KEYS if movet else TILT_KEYS if per_episode else KEYS
     meta = {
         "task": task, "mode": mode, "n_demos": n, "data_seed": data_seed, "max_steps": max_steps,
         "base_seed": base_seed(data_seed, mode), "expert": f"{expert.__module__}.{expert.__name__}",
-        "keys": list(TILT_KEYS if per_episode else KEYS), "action": "robosuite OSC_POSE "
+        "keys": list(keys), "action": "robosuite OSC_POSE "
         "absolute, world frame: pos, axis-angle, gripper (-1 open, +1 closed)",
         "quat_order": "xyzw",
         "object_points": "object_points/episode_<k>.npy" if per_episode else "object_points.npy",
         "contact": dict(contact_args(task), n_fingers=2,
                         layout="[finger_1 xyz, finger_2 xyz, flag_1, flag_2]"),
     }  # fmt: skip
-    return collect_demos(functools.partial(make_expert, task, mode, data_seed),
-                         functools.partial(_robosuite_env, task, max_steps), n, root, workers,
-                         meta=meta, attempts=attempts, first_seed=meta["base_seed"],
-                         max_steps=max_steps, log=log)
+    extra: dict[str, Any] = {}
+    if movet:
+        from torchrl_hdp.envs.movet import CONTROL_FREQ
+        from torchrl_hdp.envs.movet import N_POINTS as T_POINTS
+
+        meta.update(imperfect=bool(imperfect), control_freq=CONTROL_FREQ,
+                    action5="[x, y, z, yaw, gripper] (MoveTEnv's yaw layout)",
+                    recorded_on="MoveTEnv(terminate_on_success=False)")
+        extra = dict(runner=run_movet_demo,
+                     object_points=functools.partial(_movet_points, T_POINTS))
+        env_fn = functools.partial(_movet_env, max_steps)
+    else:
+        env_fn = functools.partial(_robosuite_env, task, max_steps)
+    expert_fn = functools.partial(make_expert, task, mode, data_seed, bool(imperfect))
+    return collect_demos(expert_fn, env_fn, n, root, workers, meta=meta, attempts=attempts,
+                         first_seed=meta["base_seed"], max_steps=max_steps, log=log, **extra)
 
 
 def _check_meta(root: Path, meta: dict) -> dict | None:
@@ -364,7 +486,7 @@ def _check_meta(root: Path, meta: dict) -> dict | None:
         old = load_meta(root)
     except ValueError as err:
         raise SystemExit(str(err)) from None
-    for key in ("task", "mode", "data_seed", "max_steps"):
+    for key in ("task", "mode", "imperfect", "data_seed", "max_steps"):
         if old.get(key) != meta.get(key):
             raise SystemExit(f"{root}: meta.json names {key}={old.get(key)!r}, this run "
                              f"wants {meta.get(key)!r}; use another --root")

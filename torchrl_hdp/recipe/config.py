@@ -4,7 +4,7 @@
 and TorchRL's sota-implementations are laid out::
 
     base.yaml                   what every task shares
-    task/<task>.yaml            pusht | lift | can | square | tilt (``defaults:`` names the
+    task/<task>.yaml            pusht | lift | can | square | tilt | movet (``defaults:`` names the
                                 shared files it builds on: task/_robomimic, task/_robosuite)
     method/<method>.yaml        hdp | dp (Diffusion Policy: no Guider, no Critic)
     preset/<preset>.yaml        smoke | cpu | paper, the part every task shares ...
@@ -28,15 +28,18 @@ from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-__all__ = ["CONFIG_DIR", "DATASETS", "METHODS", "PRESETS", "TASKS", "compose", "parse_cli",
-           "point_encoder", "validate_config"]
+__all__ = ["CONFIG_DIR", "DATASETS", "METHODS", "MOVET_DATASETS", "PRESETS", "TASKS", "compose",
+           "parse_cli", "point_encoder", "validate_config"]
 
 CONFIG_DIR = Path(__file__).resolve().with_name("configs")
-TASKS = ("pusht", "lift", "can", "square", "tilt")
+TASKS = ("pusht", "lift", "can", "square", "tilt", "movet")
 METHODS = ("hdp", "dp")
 PRESETS = ("cpu", "paper", "smoke")
 #: ``data.dataset`` of the robosuite tasks -> the demonstrator's mode
 DATASETS = {"ph": "proficient", "mh": "multi_human"}
+#: Move-T's ``data.dataset`` -> the demonstrator modes it holds (each demo one mode; the paper's
+#: push 128, grasp 64 and both = those 192 together)
+MOVET_DATASETS = {"push": ("push",), "grasp": ("grasp",), "both": ("push", "grasp")}
 #: the paper's name for the standard PointNet with BatchNorm
 ENCODER_ALIASES = {"pointnet_bn": "pointnet"}
 #: command-line names that stand for a config key (``dataset=mh`` is ``data.dataset=mh``)
@@ -285,9 +288,12 @@ def validate_config(cfg: DictConfig, defaults: DictConfig) -> None:
         raise SystemExit(f"invalid configuration ({len(problems)} key"
                          f"{'s' if len(problems) > 1 else ''}): " + "; ".join(problems))
     data, model = cfg.get("data", {}), cfg.get("model", {})
-    if "dataset" in data and data.dataset not in DATASETS:
-        raise SystemExit(f"unknown dataset {data.dataset!r}; valid datasets: {list(DATASETS)} "
-                         f"(ph = proficient, mh = multi-human)")
+    movet = t is not None and t.get("name") == "movet"
+    valid, meaning = ((MOVET_DATASETS, "push, grasp, or both modes' demos") if movet
+                      else (DATASETS, "ph = proficient, mh = multi-human"))
+    if "dataset" in data and data.dataset not in valid:
+        raise SystemExit(f"unknown dataset {data.dataset!r}; valid datasets: {list(valid)} "
+                         f"(data.dataset, or dataset=NAME: {meaning})")
     if "point_encoder" in model:
         point_encoder(cfg)  # validates the name
     if "use_guider" in model and not model.use_guider and cfg.loss.eta > 0:

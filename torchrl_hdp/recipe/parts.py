@@ -2,7 +2,9 @@
 
 Each function reads the composed config (:func:`torchrl_hdp.recipe.compose`); what differs by
 task (the demos, the eval envs, the drawings) is asked of the task's family module,
-:mod:`torchrl_hdp.recipe.pusht` or :mod:`torchrl_hdp.recipe.robosuite`.
+:mod:`torchrl_hdp.recipe.pusht`, :mod:`torchrl_hdp.recipe.robosuite` or
+:mod:`torchrl_hdp.recipe.movet` (which may add ``FINAL_KEYS``, entries scored at an episode's
+last step, and ``metrics``, eval.json's extra numbers).
 """
 
 from __future__ import annotations
@@ -42,9 +44,10 @@ def family(cfg: DictConfig) -> ModuleType:
         >>> family(compose("tilt")).__name__
         'torchrl_hdp.recipe.robosuite'
     """
-    from torchrl_hdp.recipe import pusht, robosuite
+    from torchrl_hdp.recipe import movet, pusht, robosuite
 
-    return pusht if cfg.task.get("name", "pusht") == "pusht" else robosuite
+    name = cfg.task.get("name", "pusht")
+    return pusht if name == "pusht" else movet if name == "movet" else robosuite
 
 
 @dataclass
@@ -81,7 +84,8 @@ def make_data(cfg: DictConfig) -> Data:
     normaliser = Normaliser(n_fingers=t.n_fingers, contact_obs_dims=list(t.contact_obs_dims))
     normaliser.fit(episodes)
     labeller = PhasedContacts(T_r=t.T_r, R=t.R, tau_l=t.tau_l, tau_r=math.radians(t.tau_r_deg),
-                              tau_f=t.tau_f, scheme=t.contact_scheme, quat_order="xyzw")
+                              tau_f=t.tau_f, scheme=t.contact_scheme, quat_order="xyzw",
+                              final_contact=bool(t.get("final_contact", False)))
     scratch = Path(cfg.train.out_dir) / "buffer"
     shutil.rmtree(rank_scratch_dir(scratch), ignore_errors=True)  # under torchrun: this rank's
     rb = make_replay_buffer(
@@ -182,7 +186,8 @@ def make_eval(cfg: DictConfig, normaliser: Normaliser) -> Evaluation:
         0.0...
     """
     t, e = cfg.task, cfg.eval
-    make_env, batched = family(cfg).make_env_fn(cfg)
+    fam = family(cfg)
+    make_env, batched = fam.make_env_fn(cfg)
 
     def planner(trainer: Trainer) -> EnvPolicy:
         return make_planner(trainer, normaliser, t.T_a, n_fingers=t.n_fingers,
@@ -192,7 +197,7 @@ def make_eval(cfg: DictConfig, normaliser: Normaliser) -> Evaluation:
     def run(trainer: Trainer, seeds: list[int]) -> dict:
         return evaluate(planner(trainer).multistep(), make_env, seeds, T_o=t.T_o,
                         max_steps=t.max_steps, num_envs=e.num_envs, parallel=e.parallel,
-                        make_batched_env=batched)
+                        make_batched_env=batched, final_keys=getattr(fam, "FINAL_KEYS", ()))
 
     def periodic(trainer: Trainer, step: int) -> dict[str, float]:
         res = run(trainer, test_seeds(e.periodic_seeds))

@@ -48,11 +48,13 @@ def run(cfg: DictConfig, preset: str = "", state: dict | None = None) -> dict:
 
     t1 = time.perf_counter()
     final = evaluation.run(trainer, test_seeds(cfg.eval.n_seeds))
+    fam = family(cfg)
     result = {
-        "preset": preset, **family(cfg).describe(cfg), "steps": trainer.step,
+        "preset": preset, **fam.describe(cfg), "steps": trainer.step,
         "demos": len(data.episodes), "train_seconds": round(train_time, 1),
         "eval_seconds": round(time.perf_counter() - t1, 1),
         "success_rate": final["success_rate"], "score": final["score"],
+        **(fam.metrics(final["per_seed"]) if hasattr(fam, "metrics") else {}),
         "periodic": trainer.eval_history, "per_seed": final["per_seed"],
     }
     write_json(result, out / "eval.json")

@@ -24,7 +24,8 @@ from torchrl_hdp.experts.collect import episode_points_path, robosuite_demos
 from torchrl_hdp.recipe.config import DATASETS, point_encoder
 
 __all__ = ["DEFAULT_DEMOS", "OBSERVATION_KEYS", "check_dataset", "check_meta", "describe",
-           "load_episodes", "load_points", "make_env_fn", "noise_bound", "visualise"]
+           "load_episodes", "load_points", "make_env_fn", "noise_bound", "policy_inputs",
+           "prepare_episodes", "visualise"]
 
 OBSERVATION_KEYS = ("observation", "object_pose")
 #: the run's line on stdout: (column, eval.json key, format); ``per_seed`` counts the test seeds
@@ -48,8 +49,6 @@ def load_episodes(cfg: DictConfig) -> tuple[list, int, list]:
         >>> len(eps), obs_dim, type(extra[0]).__name__  # doctest: +SKIP
         (2, 13, 'ObjectPointCloud')
     """
-    from torchrl_hdp.recipe.parts import sense_contacts
-
     t, d, m = cfg.task, cfg.data, cfg.model
     n = int(d.n_demos) if d.n_demos is not None else DEFAULT_DEMOS[d.dataset]
     root = Path(d.root)
@@ -64,6 +63,21 @@ def load_episodes(cfg: DictConfig) -> tuple[list, int, list]:
     check_meta(root, cfg)
     raw = load_dataset(root)[:n]
     check_dataset(raw, root, cfg)
+    if point_encoder(cfg) is not None:  # enough points for the model (else: which file)
+        load_points(root, n, int(m.n_points))
+    return prepare_episodes(cfg, raw, load_points(root, n, None))
+
+
+def prepare_episodes(cfg: DictConfig, raw: list, cloud: np.ndarray) -> tuple[list, int, list]:
+    """:func:`load_episodes`' result from checked dataset episodes and their object-frame cloud
+    (all stored points: ``(N, 3)``, or one per episode ``(E, N, 3)``).
+
+    Example:
+        >>> eps, obs_dim, extra = prepare_episodes(cfg, raw, cloud)  # doctest: +SKIP
+    """
+    from torchrl_hdp.recipe.parts import sense_contacts
+
+    t, m = cfg.task, cfg.model
     enc = point_encoder(cfg)
     episodes = []
     for ep in raw:
@@ -73,11 +87,11 @@ def load_episodes(cfg: DictConfig) -> tuple[list, int, list]:
         episodes.append(ep.select("fingers", "in_contact", "object_pose").set(
             "observation", obs).set("action", ep[t.action_key]))
     if t.contact_sensing != "collision":  # the whole stored cloud: the rule's resolution
-        episodes = sense_contacts(episodes, t.contact_sensing, load_points(root, n, None),
+        episodes = sense_contacts(episodes, t.contact_sensing, cloud,
                                   radius=t.finger_radius, margin=t.contact_margin)
     extra = []
     if enc is not None:
-        extra.append(ObjectPointCloud(torch.from_numpy(load_points(root, n, int(m.n_points)))))
+        extra.append(ObjectPointCloud(torch.from_numpy(cloud[..., :int(m.n_points), :])))
     object_dim = int(raw[0][t.object_key].shape[-1])
     return episodes, t.proprio_dim + (object_dim if enc is None else 0), extra
 
@@ -197,19 +211,33 @@ def make_env_fn(cfg: DictConfig, n_points: int | None = None
     enc = point_encoder(cfg)
 
     def make_env(seed: int) -> EnvBase:
-        env = RobosuiteEnv(t.name, seed=seed, point_cloud=enc is not None,
-                           n_points=n_points or m.n_points, max_steps=t.max_steps,
-                           raw_action=bool(t.raw_action))
-        if enc is None:
-            # sort=False: proprioception first, as in the training data (CatTensors sorts keys)
-            tr = CatTensors(in_keys=["observation", t.object_key], out_key="observation",
-                            del_keys=False, sort=False)
-        else:
-            tr = Compose(UnsqueezeTransform(-3, in_keys=["point_cloud"]),
-                         CatFrames(t.T_o, dim=-3, in_keys=["point_cloud"]))
-        return TransformedEnv(env, tr)
+        return policy_inputs(cfg, RobosuiteEnv(
+            t.name, seed=seed, point_cloud=enc is not None, n_points=n_points or m.n_points,
+            max_steps=t.max_steps, raw_action=bool(t.raw_action)))
 
     return make_env, None
+
+
+def policy_inputs(cfg: DictConfig, env: EnvBase) -> TransformedEnv:
+    """``env`` with the per-env transforms of :func:`make_env_fn`: the cloud's last T_o frames
+    stacked as (T_o, N, 3), or (``model.point_encoder=none``) the object state appended to
+    ``observation``.
+
+    Example:
+        >>> from torchrl_hdp.envs.robosuite import RobosuiteEnv  # doctest: +SKIP
+        >>> env = policy_inputs(compose("lift", preset="smoke"), RobosuiteEnv("lift", n_points=64))  # doctest: +SKIP
+        >>> env.reset()["point_cloud"].shape  # doctest: +SKIP
+        torch.Size([2, 64, 3])
+    """
+    t = cfg.task
+    if point_encoder(cfg) is None:
+        # sort=False: proprioception first, as in the training data (CatTensors sorts keys)
+        tr = CatTensors(in_keys=["observation", t.object_key], out_key="observation",
+                        del_keys=False, sort=False)
+    else:
+        tr = Compose(UnsqueezeTransform(-3, in_keys=["point_cloud"]),
+                     CatFrames(t.T_o, dim=-3, in_keys=["point_cloud"]))
+    return TransformedEnv(env, tr)
 
 
 def describe(cfg: DictConfig) -> dict[str, Any]:

@@ -36,6 +36,7 @@ first ``done`` by default (the episode the success rate scores). Contacts are th
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -108,6 +109,8 @@ def log_robosuite_rollout(
     stop_at_done: bool = True,
     application_id: str = "torchrl_hdp",
     recording_id: str | None = None,
+    static: Mapping[str, Any] | None = None,
+    series: Mapping[str, np.ndarray] | None = None,
 ) -> Path:
     """Write one robosuite episode of a rollout to a ``.rrd`` file (entities: module docstring).
 
@@ -129,6 +132,10 @@ def log_robosuite_rollout(
         max_points: draw at most this many points of the cloud per step (``None``: all).
         stop_at_done: log only up to the first ``done``; ``False`` logs all ``T`` steps.
         application_id, recording_id: rerun's ids (recording id: random by default).
+        static: a task's fixed scene, ``entity path -> rerun archetype`` logged once (e.g.
+            Move-T's target and end zone).
+        series: a task's extra per-step numbers, ``name -> (T,)`` array of this episode, drawn
+            as ``metrics/<name>`` (e.g. Move-T's IoU).
 
     Returns the path written.
 
@@ -180,6 +187,12 @@ def log_robosuite_rollout(
     with _rrd_file(path, application_id, recording_id, blueprint) as rec:
         for name in ("success", "reward", "in_contact", "gripper", "replanned"):
             rec.log(E[name], rr.SeriesLines(names=[name]), static=True)
+        for entity, archetype in (static or {}).items():
+            rec.log(entity, archetype, static=True)
+        extra = {name: np.asarray(v, dtype=np.float64).reshape(-1)
+                 for name, v in (series or {}).items()}
+        for name in extra:
+            rec.log(f"metrics/{name}", rr.SeriesLines(names=[name]), static=True)
         for t in range(T):
             rec.set_time("step", sequence=t)
             if cloud is not None:
@@ -210,6 +223,9 @@ def log_robosuite_rollout(
                 rec.log(E["success"], rr.Scalars(float(success[t].reshape(-1)[0])))
             rec.log(E["in_contact"], rr.Scalars(float(touching.sum())))
             rec.log(E["replanned"], rr.Scalars(float(plan_steps[t])))
+            for name, values in extra.items():
+                if t < len(values):
+                    rec.log(f"metrics/{name}", rr.Scalars(float(values[t])))
     return Path(path)
 
 
