@@ -46,6 +46,7 @@ MODULES = [
     "torchrl_hdp.recipe.parts",
     "torchrl_hdp.recipe.pusht",
     "torchrl_hdp.recipe.robosuite",
+    "torchrl_hdp.recipe.movet",
     "torchrl_hdp.recipe.pipeline",
     "torchrl_hdp.experts.collect",
 ]

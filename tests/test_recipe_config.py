@@ -75,11 +75,13 @@ def test_one_place_for_each_value():
                     CONFIG_DIR / "task" / f"{name}.yaml").get("defaults", [])])
             _assert_new(layer, under, f"task/{name}.yaml")
         for preset in PRESETS:
-            files = [CONFIG_DIR / "preset" / f"{preset}.yaml"]
-            files += [p for p in (CONFIG_DIR / "preset" / preset / f"{n}.yaml" for n in chain)
-                      if p.exists()]
-            for path in files:
-                _assert_new(OmegaConf.load(path), below, f"{path} ({task})")
+            shared = CONFIG_DIR / "preset" / f"{preset}.yaml"
+            _assert_new(OmegaConf.load(shared), below, f"{shared} ({task})")
+            # a task's preset file sits over the preset's shared file (it may undo it)
+            over = OmegaConf.merge(below, OmegaConf.load(shared))
+            for path in (CONFIG_DIR / "preset" / preset / f"{n}.yaml" for n in chain):
+                if path.exists():
+                    _assert_new(OmegaConf.load(path), over, f"{path} ({task})")
 
 
 def _assert_new(layer, under, where: str) -> None:

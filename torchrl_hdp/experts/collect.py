@@ -121,9 +121,14 @@ def make_expert(task: str, mode: str, seed: int, imperfect: bool = False):
         True
     """
     if task == "movet":
+        from torchrl_hdp.envs.movet import HORIZONS
         from torchrl_hdp.experts.movet import MoveTExpert
 
-        return MoveTExpert(mode, imperfect=imperfect, seed=seed, max_steps=TASK_MAX_STEPS[task])
+        # hold 2 T_r + 2 steps (the expert's default: T_r + 2): the arm settles for ~9 steps
+        # after reaching the end zone (measured), so the last T_r steps, the stage-2 objective
+        # contact (final_contact), are still
+        return MoveTExpert(mode, imperfect=imperfect, seed=seed, max_steps=TASK_MAX_STEPS[task],
+                           hold_steps=2 * HORIZONS["T_r"] + 2)
     if task == "tilt":
         from torchrl_hdp.experts.tilt import TiltExpert
 

@@ -151,9 +151,14 @@ def metrics(per_seed: list[dict]) -> dict[str, float | None]:
     without any).
 
     Example:
-        >>> metrics([{"final_iou": 0.9, "final_stage1_success": True, "final_success": True},
-        ...          {"final_iou": 0.5, "final_stage1_success": False, "final_success": False}])
-        {'final_iou': 0.7, 'stage1_rate': 0.5, 'stage2_rate': 0.5, 'stage1_only_rate': 0.0, 'iou_stage2': 0.9}
+        >>> m = metrics([
+        ...     {"final_iou": 0.9, "final_stage1_success": True, "final_success": True},
+        ...     {"final_iou": 0.85, "final_stage1_success": True, "final_success": False},
+        ...     {"final_iou": 0.2, "final_stage1_success": False, "final_success": False}])
+        >>> m["final_iou"], m["stage1_rate"], m["stage2_rate"], m["stage1_only_rate"]
+        (0.65, 0.6666666666666666, 0.3333333333333333, 0.3333333333333333)
+        >>> m["iou_stage2"]
+        0.9
     """
     iou = [r["final_iou"] for r in per_seed]
     s1 = [bool(r["final_stage1_success"]) for r in per_seed]

@@ -225,7 +225,8 @@ def policy_inputs(cfg: DictConfig, env: EnvBase) -> TransformedEnv:
 
     Example:
         >>> from torchrl_hdp.envs.robosuite import RobosuiteEnv  # doctest: +SKIP
-        >>> env = policy_inputs(compose("lift", preset="smoke"), RobosuiteEnv("lift", n_points=64))  # doctest: +SKIP
+        >>> cfg = compose("lift", preset="smoke")  # doctest: +SKIP
+        >>> env = policy_inputs(cfg, RobosuiteEnv("lift", n_points=64))  # doctest: +SKIP
         >>> env.reset()["point_cloud"].shape  # doctest: +SKIP
         torch.Size([2, 64, 3])
     """

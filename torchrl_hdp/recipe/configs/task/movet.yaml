@@ -1,16 +1,12 @@
 # Move-T (paper §VIII-A "Move-T Task", simulated: torchrl_hdp.envs.movet): push or grasp the T
 # block onto its target pose (stage 1: IoU > 0.8 at the last step), then move the gripper into the
-# end zone (stage 2). The paper's Move-T rows: T_o/T_p/T_a/T_r 2/16/8/8, tau_l 0.002 m, tau_r 1 deg,
+# end zone (stage 2). The paper's Move-T rows: T_o/T_p/T_a/T_r 2/16/8/8 (base.yaml's), tau_l 0.002 m, tau_r 1 deg,
 # tau_f 0.0075 m, end-effector (SEef) 0.03 m, R 10, Pos+6DRot+Close predicted (10-D: the env's
 # action_layout="10d"; its 5-D yaw action would wrap at +-pi, the demonstrator's yaw spans
 # -0.4 .. 5.0 rad); 800 steps, 700 object points, 192 demos.
 defaults: [task/_robosuite]
 task:
   name: movet
-  T_o: 2
-  T_p: 16
-  T_a: 8
-  T_r: 8
   tau_l: 0.002         # m
   tau_r_deg: 1.0
   tau_f: 0.0075        # m (a quarter of the 0.03 m end-effector)
