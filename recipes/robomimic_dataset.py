@@ -28,7 +28,8 @@ from torchrl_hdp.experts.collect import TASK_MAX_STEPS, robosuite_demos
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--task", choices=sorted(TASK_MAX_STEPS), required=True)
+    # Move-T's push / grasp demos are made by recipes/movet.py (its own modes)
+    parser.add_argument("--task", choices=sorted(set(TASK_MAX_STEPS) - {"movet"}), required=True)
     parser.add_argument("--mode", choices=["proficient", "multi_human"], default="proficient")
     parser.add_argument("--root", default=None,
                         help="default outputs/data/<task>_<ph|mh>")

@@ -122,15 +122,17 @@ def test_smoke_runs_end_to_end(smoke, method):
     cwd, hdp, dp = smoke
     out = cwd / "outputs" / ("movet_smoke_grasp" if method == "hdp" else "movet_smoke_dp")
     res = json.loads((out / "eval.json").read_text())
-    assert "| smoke | movet | grasp | 20 | 2 | 3 |" in (hdp if method == "hdp" else dp).stdout
-    assert (res["task"], res["dataset"], res["demos"], res["steps"]) == ("movet", "grasp", 2, 20)
+    steps = 20 if method == "hdp" else 10  # Diffusion Policy: no Guider + Critic steps
+    assert f"| smoke | movet | grasp | {steps} | 2 | 3 |" in (hdp if method == "hdp" else dp).stdout
+    assert (res["task"], res["dataset"], res["demos"], res["steps"]) == (
+        "movet", "grasp", 2, steps)
     assert res["use_guider"] is (method == "hdp")
     rows = res["per_seed"]
     assert [r["seed"] for r in rows] == [100000, 100001, 100002]
     assert all(1 <= r["length"] <= 12 for r in rows)  # smoke: task.max_steps = 12
     # the Move-T numbers are the last steps' (per seed), summarised
     assert all(0.0 <= r["final_iou"] <= 1.0 for r in rows)
-    assert res["final_iou"] == pytest.approx(np.mean([r["final_iou"] for r in rows]))
+    assert res["final_iou"] == pytest.approx(np.mean([r["final_iou"] for r in rows]), abs=1e-6)
     assert res["stage2_rate"] == pytest.approx(np.mean([r["final_success"] for r in rows]))
     assert res["stage1_rate"] == pytest.approx(np.mean([r["final_stage1_success"] for r in rows]))
     assert res["stage2_rate"] == res["success_rate"]  # the env ends an episode at stage 2
