@@ -137,7 +137,7 @@ def describe(cfg: DictConfig) -> dict[str, Any]:
 
     Example:
         >>> from torchrl_hdp.recipe import compose
-        >>> describe(compose("movet", "dp", overrides=["dataset=both"]))["dataset"]
+        >>> describe(compose("movet", "dp", overrides=["data.dataset=both"]))["dataset"]
         'both'
     """
     return {**robosuite_describe(cfg), "imperfect": bool(cfg.data.imperfect)}
