@@ -243,7 +243,7 @@ def test_bad_arguments_raise():
         env.set_box_half_size([0.09, 0.05, 0.02])
 
 
-@pytest.mark.parametrize("module", ["tilt", "tilt_models"])
+@pytest.mark.parametrize("module", ["tilt", "tilt_models", "table_task"])
 def test_docstring_examples(module):
     import doctest
     import importlib
@@ -328,3 +328,30 @@ def test_smooth_table_and_wall_friction_acts_on_the_box():
             if pair == {box, g}:
                 mu[name] = float(d.contact[k].friction[0])
     assert mu == {"table": pytest.approx(0.4), "wall": pytest.approx(0.3)}
+
+
+def test_table_tasks_take_robosuite_keywords_over_their_own_defaults():
+    """Tilt and Move-T (TableTask) pass robosuite's arguments on; the mixin is no robosuite task."""
+    import robosuite
+    from robosuite.environments.base import REGISTERED_ENVS
+
+    import torchrl_hdp.envs.movet  # noqa: F401  (registers MoveT)
+
+    assert "TableTask" not in REGISTERED_ENVS and {"Tilt", "MoveT"} <= set(REGISTERED_ENVS)
+    kw = dict(robots="Panda", has_renderer=False, has_offscreen_renderer=False,
+              use_camera_obs=False)
+    movet = robosuite.make("MoveT", **kw)
+    assert (movet.horizon, movet.control_freq) == (800, 5)  # the paper's Move-T: 5 Hz, 800 steps
+    tilt = robosuite.make("Tilt", horizon=7, reward_scale=2.5, hold_steps=1, **kw)
+    assert (tilt.horizon, tilt.control_freq, tilt.hold_steps) == (7, 20, 1)
+    tilt.reset()
+    assert tilt.reward() == 0.0
+    # lift the box clear of table and wall for one control step: success pays reward_scale
+    m, d = _mj(tilt)
+    qadr = m.jnt_qposadr[m.joint(tilt.box.joints[0]).id]
+    d.qpos[qadr : qadr + 3] = [0.0, 0.0, TABLE_TOP + 0.3]
+    mujoco.mj_forward(m, d)
+    tilt._post_action(np.zeros(7))
+    assert tilt.reward() == 2.5
+    with pytest.raises(TypeError, match="no_such_argument"):
+        robosuite.make("MoveT", no_such_argument=1, **kw)

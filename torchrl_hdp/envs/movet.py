@@ -66,7 +66,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from typing import Any
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
@@ -74,10 +74,7 @@ import torch
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import TableArena
 from robosuite.models.objects import CompositeObject
-from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.mjcf_utils import array_to_string, new_geom
-from robosuite.utils.observables import Observable, sensor
-from robosuite.utils.transform_utils import convert_quat
 from shapely import affinity
 from shapely.geometry import Polygon
 from tensordict import TensorDictBase
@@ -86,6 +83,7 @@ from torchrl.data import Bounded, Categorical
 from torchrl_hdp.envs import robosuite_sim as rs
 from torchrl_hdp.envs.robosuite import ABS_POS_HIGH, ABS_POS_LOW, RobosuiteEnv
 from torchrl_hdp.envs.rotation import matrix_to_rot6d, rot6d_to_matrix
+from torchrl_hdp.envs.table_task import TableTask
 
 __all__ = [
     "MoveT",
@@ -285,6 +283,13 @@ def _check_action(a: np.ndarray, n: int, what: str) -> np.ndarray:
     return a
 
 
+def _yaw_action(a: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``[x, y, z, yaw, gripper]`` from an action ``a`` (position first, gripper last) and its
+    orientation ``r`` (..., 3, 3): yaw is the heading of the closing axis (``r``'s first column)."""
+    yaw = np.arctan2(r[..., 1, 0], r[..., 0, 0])
+    return np.concatenate([a[..., :3], yaw[..., None], a[..., -1:]], -1)
+
+
 def movet_action_to_robosuite(action: np.ndarray) -> np.ndarray:
     """5-D Move-T action ``[x, y, z, yaw, gripper]`` -> robosuite's 7-D absolute OSC_POSE one.
 
@@ -313,9 +318,7 @@ def robosuite_to_movet_action(action: np.ndarray) -> np.ndarray:
     from torchrl_hdp.envs.rotation import axis_angle_to_matrix
 
     a = _check_action(action, 7, "a robosuite action [x, y, z, axis-angle, gripper]")
-    r = axis_angle_to_matrix(a[..., 3:6])
-    yaw = np.arctan2(r[..., 1, 0], r[..., 0, 0])
-    return np.concatenate([a[..., :3], yaw[..., None], a[..., 6:7]], -1)
+    return _yaw_action(a, axis_angle_to_matrix(a[..., 3:6]))
 
 
 def movet_action_to_action10(action: np.ndarray) -> np.ndarray:
@@ -339,9 +342,7 @@ def action10_to_movet_action(action: np.ndarray) -> np.ndarray:
         True
     """
     a = _check_action(action, 10, "a 10-D action [x, y, z, r6d (6), gripper]")
-    r = rot6d_to_matrix(a[..., 3:9])
-    yaw = np.arctan2(r[..., 1, 0], r[..., 0, 0])
-    return np.concatenate([a[..., :3], yaw[..., None], a[..., 9:10]], -1)
+    return _yaw_action(a, rot6d_to_matrix(a[..., 3:9]))
 
 
 # ----------------------------------------------------------------------------- robosuite task
@@ -355,12 +356,14 @@ def _flat_geom(name: str, half: tuple, pos: tuple, yaw: float, rgba: str):
                     rgba=rgba)  # fmt: skip
 
 
-class MoveT(ManipulationEnv):
+class MoveT(TableTask, ManipulationEnv):
     """The Move-T task: push or carry a T block onto its target, then move the gripper into the
     end zone (see the module docstring for geometry, reset, metrics and control).
 
-    The constructor takes robosuite's usual ``ManipulationEnv`` arguments (as ``Lift`` does) plus
-    ``target_pose``, ``end_zone``, ``t_x_range`` / ``t_y_range`` and ``max_initial_iou``.
+    The constructor takes robosuite's usual ``ManipulationEnv`` arguments as keywords (passed on
+    by :class:`~torchrl_hdp.envs.table_task.TableTask`, at the paper's 5 Hz and 800 steps by
+    default) plus ``target_pose``, ``end_zone``, ``t_x_range`` / ``t_y_range`` and
+    ``max_initial_iou``.
     Build it through ``make_robosuite("movet", control_freq=CONTROL_FREQ)`` or :class:`MoveTEnv`.
 
     Example:
@@ -373,40 +376,20 @@ class MoveT(ManipulationEnv):
         ((3,), False)
     """
 
+    robosuite_defaults: ClassVar[dict[str, Any]] = {
+        **TableTask.robosuite_defaults, "control_freq": CONTROL_FREQ, "horizon": MAX_STEPS,
+    }  # fmt: skip
+
     def __init__(
         self,
         robots: Any,
-        env_configuration: str = "default",
-        controller_configs: Any = None,
-        gripper_types: Any = "default",
-        initialization_noise: Any = "default",
+        *,
         target_pose: tuple[float, float, float] = TARGET_POSE,
         end_zone: tuple[float, float, float] = END_ZONE,
         t_x_range: tuple[float, float] = T_X_RANGE,
         t_y_range: tuple[float, float] = T_Y_RANGE,
         max_initial_iou: float = MAX_INITIAL_IOU,
-        use_camera_obs: bool = True,
-        use_object_obs: bool = True,
-        reward_scale: float | None = 1.0,
-        reward_shaping: bool = False,
-        has_renderer: bool = False,
-        has_offscreen_renderer: bool = True,
-        render_camera: str = "frontview",
-        render_collision_mesh: bool = False,
-        render_visual_mesh: bool = True,
-        render_gpu_device_id: int = -1,
-        control_freq: float = CONTROL_FREQ,
-        lite_physics: bool = True,
-        horizon: int = MAX_STEPS,
-        ignore_done: bool = False,
-        hard_reset: bool = True,
-        camera_names: Any = "agentview",
-        camera_heights: Any = 256,
-        camera_widths: Any = 256,
-        camera_depths: Any = False,
-        camera_segmentations: Any = None,
-        renderer: str = "mjviewer",
-        renderer_config: Any = None,
+        **kwargs: Any,
     ) -> None:
         if len(tuple(target_pose)) != 3 or len(tuple(end_zone)) != 3 or end_zone[2] <= 0:
             raise ValueError(
@@ -420,31 +403,13 @@ class MoveT(ManipulationEnv):
         self.end_zone = tuple(float(v) for v in end_zone)
         self.t_x_range, self.t_y_range = tuple(t_x_range), tuple(t_y_range)
         self.max_initial_iou = float(max_initial_iou)
-        self.reward_scale, self.reward_shaping = reward_scale, reward_shaping
-        self.use_object_obs = use_object_obs
-        super().__init__(
-            robots=robots, env_configuration=env_configuration,
-            controller_configs=controller_configs, base_types="default",
-            gripper_types=gripper_types, initialization_noise=initialization_noise,
-            use_camera_obs=use_camera_obs, has_renderer=has_renderer,
-            has_offscreen_renderer=has_offscreen_renderer, render_camera=render_camera,
-            render_collision_mesh=render_collision_mesh, render_visual_mesh=render_visual_mesh,
-            render_gpu_device_id=render_gpu_device_id, control_freq=control_freq,
-            lite_physics=lite_physics, horizon=horizon, ignore_done=ignore_done,
-            hard_reset=hard_reset, camera_names=camera_names, camera_heights=camera_heights,
-            camera_widths=camera_widths, camera_depths=camera_depths,
-            camera_segmentations=camera_segmentations, renderer=renderer,
-            renderer_config=renderer_config,
-        )  # fmt: skip
+        super().__init__(robots, **kwargs)
 
     # ------------------------------------------------------------------ model
     def _load_model(self) -> None:
         super()._load_model()
-        xpos = self.robots[0].robot_model.base_xpos_offset["table"](TABLE_FULL_SIZE[0])
-        self.robots[0].robot_model.set_base_xpos(xpos)
         arena = TableArena(table_full_size=TABLE_FULL_SIZE, table_friction=TABLE_FRICTION,
                            table_offset=tuple(self.table_offset))  # fmt: skip
-        arena.set_origin([0, 0, 0])
         arena.table_collision.set("priority", "1")
         top = arena.table_half_size[2] + 0.0005  # table-body frame: its centre is half a top down
         tx, ty, tyaw = self.target_pose
@@ -466,11 +431,7 @@ class MoveT(ManipulationEnv):
             geom_frictions=[(T_FRICTION, 5e-3, 1e-4)] * 2, density=T_DENSITY,
             locations_relative_to_center=True,
         )  # fmt: skip
-        self.model = ManipulationTask(
-            mujoco_arena=arena,
-            mujoco_robots=[robot.robot_model for robot in self.robots],
-            mujoco_objects=self.tblock,
-        )
+        self._table_model(arena, self.tblock)
 
     def _setup_references(self) -> None:
         super()._setup_references()
@@ -483,29 +444,7 @@ class MoveT(ManipulationEnv):
         observables = super()._setup_observables()
         if not self.use_object_obs:
             return observables
-        modality = "object"
-
-        @sensor(modality=modality)
-        def tblock_pos(obs_cache):
-            return np.array(self.sim.data.body_xpos[self.tblock_body_id])
-
-        @sensor(modality=modality)
-        def tblock_quat(obs_cache):
-            q = np.array(self.sim.data.body_xquat[self.tblock_body_id])
-            return convert_quat(q, to="xyzw")
-
-        sensors = [tblock_pos, tblock_quat]
-        arm_prefixes = self._get_arm_prefixes(self.robots[0], include_robot_name=False)
-        full_prefixes = self._get_arm_prefixes(self.robots[0])
-        sensors += [
-            self._get_obj_eef_sensor(full, "tblock_pos", f"{arm}gripper_to_tblock_pos", modality)
-            for arm, full in zip(arm_prefixes, full_prefixes)
-        ]
-        for s in sensors:
-            observables[s.__name__] = Observable(
-                name=s.__name__, sensor=s, sampling_rate=self.control_freq
-            )
-        return observables
+        return self._object_observables(observables, "tblock", self.tblock_body_id)
 
     # ------------------------------------------------------------------ state
     def _sample_t_pose(self) -> tuple[float, float, float]:
@@ -624,18 +563,6 @@ class MoveT(ManipulationEnv):
     def _check_success(self) -> bool:
         """Stage 2 (the task done)."""
         return self.stage2_success()
-
-    def reward(self, action: np.ndarray | None = None) -> float:
-        """Sparse: ``reward_scale`` (1 if ``None``) on stage-2 success, else 0.
-
-        Example:
-            >>> env = make_robosuite("movet", seed=0)  # doctest: +SKIP
-            >>> env.reward()  # doctest: +SKIP
-            0.0
-        """
-        if not self._check_success():
-            return 0.0
-        return 1.0 if self.reward_scale is None else float(self.reward_scale)
 
 
 # ----------------------------------------------------------------------------- TorchRL env

@@ -81,19 +81,18 @@ Example:
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Any
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.objects import BoxObject
-from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.mjcf_utils import CustomMaterial
-from robosuite.utils.observables import Observable, sensor
-from robosuite.utils.transform_utils import convert_quat
+from robosuite.utils.observables import sensor
 
 # the arena, the gripper and the geometry have their own module; their names import from here
 from torchrl_hdp.envs import tilt_models
+from torchrl_hdp.envs.table_task import TableTask
 from torchrl_hdp.envs.tilt_models import (  # noqa: F401  (re-exported)
     BOX_HALF_SIZE_RANGE,
     BOX_X_RANGE,
@@ -120,11 +119,12 @@ from torchrl_hdp.envs.tilt_models import (  # noqa: F401  (re-exported)
 __all__ = ["Tilt", *tilt_models.__all__]
 
 
-class Tilt(ManipulationEnv):
+class Tilt(TableTask, ManipulationEnv):
     """The Tilt task: push a large flat box to a wall, tilt it up, pinch it from the side, lift.
 
     See the module docstring for the geometry, the randomisation and the success test. The
-    constructor takes robosuite's usual ``ManipulationEnv`` arguments (as ``Lift`` does) plus:
+    constructor takes robosuite's usual ``ManipulationEnv`` arguments as keywords (passed on by
+    :class:`~torchrl_hdp.envs.table_task.TableTask`, ``horizon`` 200 by default) plus:
 
     Args:
         box_half_size_range: ``(low, high)`` half-size bounds (m), sampled uniformly per axis.
@@ -137,22 +137,18 @@ class Tilt(ManipulationEnv):
         hold_steps: consecutive lifted control steps before success.
 
     Example:
-        >>> import robosuite
-        >>> import torchrl_hdp.envs.tilt  # registers "Tilt" with robosuite
-        >>> env = robosuite.make("Tilt", robots="Panda", has_renderer=False,
-        ...                      has_offscreen_renderer=False, use_camera_obs=False)
-        >>> obs = env.reset()
-        >>> obs["box_size"].shape, env._check_success()
-        ((3,), False)
+        >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite
+        >>> env = make_robosuite("tilt", seed=0, hold_steps=3)  # builds Tilt(..., hold_steps=3)
+        >>> env.hold_steps, env.lifted_steps, env.box_lifted(), env._check_success()
+        (3, 0, False, False)
     """
+
+    robosuite_defaults: ClassVar[dict[str, Any]] = {**TableTask.robosuite_defaults, "horizon": 200}
 
     def __init__(
         self,
         robots: Any,
-        env_configuration: str = "default",
-        controller_configs: Any = None,
-        gripper_types: Any = "default",
-        initialization_noise: Any = "default",
+        *,
         table_full_size: tuple[float, float, float] = TABLE_FULL_SIZE,
         table_friction: tuple[float, float, float] = TABLE_FRICTION,
         wall_friction: tuple[float, float, float] = WALL_FRICTION,
@@ -164,28 +160,7 @@ class Tilt(ManipulationEnv):
         box_friction: float = 1.0,
         lift_clearance: float = 0.05,
         hold_steps: int = 5,
-        use_camera_obs: bool = True,
-        use_object_obs: bool = True,
-        reward_scale: float | None = 1.0,
-        reward_shaping: bool = False,
-        has_renderer: bool = False,
-        has_offscreen_renderer: bool = True,
-        render_camera: str = "frontview",
-        render_collision_mesh: bool = False,
-        render_visual_mesh: bool = True,
-        render_gpu_device_id: int = -1,
-        control_freq: float = 20,
-        lite_physics: bool = True,
-        horizon: int = 200,
-        ignore_done: bool = False,
-        hard_reset: bool = True,
-        camera_names: Any = "agentview",
-        camera_heights: Any = 256,
-        camera_widths: Any = 256,
-        camera_depths: Any = False,
-        camera_segmentations: Any = None,
-        renderer: str = "mjviewer",
-        renderer_config: Any = None,
+        **kwargs: Any,
     ) -> None:
         low, high = (np.asarray(b, dtype=np.float64) for b in box_half_size_range)
         if low.shape != (3,) or high.shape != (3,) or (low <= 0).any() or (low > high).any():
@@ -204,35 +179,17 @@ class Tilt(ManipulationEnv):
         self.box_yaw_range = tuple(box_yaw_range)
         self.box_density, self.box_friction = float(box_density), float(box_friction)
         self.lift_clearance, self.hold_steps = float(lift_clearance), int(hold_steps)
-        self.reward_scale, self.reward_shaping = reward_scale, reward_shaping
-        self.use_object_obs = use_object_obs
         self._box_half_size = high.copy()
         self._lifted_steps = 0
-        super().__init__(
-            robots=robots, env_configuration=env_configuration,
-            controller_configs=controller_configs, base_types="default",
-            gripper_types=gripper_types, initialization_noise=initialization_noise,
-            use_camera_obs=use_camera_obs, has_renderer=has_renderer,
-            has_offscreen_renderer=has_offscreen_renderer, render_camera=render_camera,
-            render_collision_mesh=render_collision_mesh, render_visual_mesh=render_visual_mesh,
-            render_gpu_device_id=render_gpu_device_id, control_freq=control_freq,
-            lite_physics=lite_physics, horizon=horizon, ignore_done=ignore_done,
-            hard_reset=hard_reset, camera_names=camera_names, camera_heights=camera_heights,
-            camera_widths=camera_widths, camera_depths=camera_depths,
-            camera_segmentations=camera_segmentations, renderer=renderer,
-            renderer_config=renderer_config,
-        )  # fmt: skip
+        super().__init__(robots, **kwargs)
 
     # ------------------------------------------------------------------ model
     def _load_model(self) -> None:
         super()._load_model()
-        xpos = self.robots[0].robot_model.base_xpos_offset["table"](self.table_full_size[0])
-        self.robots[0].robot_model.set_base_xpos(xpos)
         arena = TableWallArena(
             table_full_size=self.table_full_size, table_friction=self.table_friction,
             table_offset=tuple(self.table_offset), wall_friction=self.wall_friction,
         )  # fmt: skip
-        arena.set_origin([0, 0, 0])
         _tilt_gripper(self.robots[0])
         redwood = CustomMaterial(
             texture="WoodRed", tex_name="redwood", mat_name="redwood_mat",
@@ -245,11 +202,7 @@ class Tilt(ManipulationEnv):
             friction=[self.box_friction, 5e-3, 1e-4], rgba=[1, 0, 0, 1], material=redwood,
             solref=list(CONTACT_SOLREF), solimp=list(CONTACT_SOLIMP),
         )  # fmt: skip
-        self.model = ManipulationTask(
-            mujoco_arena=arena,
-            mujoco_robots=[robot.robot_model for robot in self.robots],
-            mujoco_objects=self.box,
-        )
+        self._table_model(arena, self.box)
 
     def _setup_references(self) -> None:
         super()._setup_references()
@@ -265,32 +218,12 @@ class Tilt(ManipulationEnv):
         observables = super()._setup_observables()
         if not self.use_object_obs:
             return observables
-        modality = "object"
 
-        @sensor(modality=modality)
-        def box_pos(obs_cache):
-            return np.array(self.sim.data.body_xpos[self.box_body_id])
-
-        @sensor(modality=modality)
-        def box_quat(obs_cache):
-            return convert_quat(np.array(self.sim.data.body_xquat[self.box_body_id]), to="xyzw")
-
-        @sensor(modality=modality)
+        @sensor(modality="object")
         def box_size(obs_cache):
             return 2.0 * self._box_half_size
 
-        sensors = [box_pos, box_quat, box_size]
-        arm_prefixes = self._get_arm_prefixes(self.robots[0], include_robot_name=False)
-        full_prefixes = self._get_arm_prefixes(self.robots[0])
-        sensors += [
-            self._get_obj_eef_sensor(full_pf, "box_pos", f"{arm_pf}gripper_to_box_pos", modality)
-            for arm_pf, full_pf in zip(arm_prefixes, full_prefixes)
-        ]
-        for s in sensors:
-            observables[s.__name__] = Observable(
-                name=s.__name__, sensor=s, sampling_rate=self.control_freq
-            )
-        return observables
+        return self._object_observables(observables, "box", self.box_body_id, [box_size])
 
     # ------------------------------------------------------------------ box size
     @property
@@ -435,18 +368,6 @@ class Tilt(ManipulationEnv):
     def _check_success(self) -> bool:
         """The box has been lifted for ``hold_steps`` consecutive control steps."""
         return self._lifted_steps >= self.hold_steps
-
-    def reward(self, action: np.ndarray | None = None) -> float:
-        """Sparse: ``reward_scale`` (1 if ``None``) on success, else 0.
-
-        Example:
-            >>> env = make_robosuite("tilt", seed=0)  # doctest: +SKIP
-            >>> env.reward()  # doctest: +SKIP
-            0.0
-        """
-        if not self._check_success():
-            return 0.0
-        return 1.0 if self.reward_scale is None else float(self.reward_scale)
 
     def visualize(self, vis_settings: dict) -> None:
         """robosuite's visualisation plus the gripper-to-box indicator.
