@@ -16,12 +16,16 @@ caller owns the env and its stepping, so one loop records demos of every task.
 from __future__ import annotations
 
 import abc
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any, ClassVar
 
 import numpy as np
 
-__all__ = ["ScriptedExpert"]
+__all__ = ["ScriptedExpert", "GeneratorExpert", "PICK_AND_PLACE_PHASES"]
+
+#: the phases of a gripper's pick and place, codes 0-6 of the robosuite and Move-T demonstrators'
+#: ``phase_names`` (which append their own), so their datasets' ``expert_phase`` codes agree
+PICK_AND_PLACE_PHASES = ("approach", "descend", "grasp", "lift", "transport", "place", "release")
 
 
 class ScriptedExpert(abc.ABC):
@@ -75,3 +79,49 @@ class ScriptedExpert(abc.ABC):
     def phase_name(self) -> str | None:
         """The name of the last action's phase (``None`` before the first action)."""
         return self.phase_names[self.phase[-1]] if self.phase else None
+
+
+class GeneratorExpert(ScriptedExpert):
+    """A :class:`ScriptedExpert` whose script is a generator of ``(phase code, action)`` pairs.
+
+    ``reset`` sets :attr:`_script` (and ``_finished = False``); :meth:`_advance`, called by
+    ``act``, takes the script's next pair, or once it has run out holds :meth:`_action` under the
+    phase ``hold_phase`` and from then on :attr:`done` is true.
+
+    Example:
+        >>> class Ramp(GeneratorExpert):
+        ...     phase_names = {0: "up", 1: "hold"}
+        ...     def reset(self, env, episode_seed=None):
+        ...         self.phase, self._finished = [], False
+        ...         self._script = ((0, np.array([float(v)])) for v in (1, 2))
+        ...     def act(self, env):
+        ...         return self._advance(hold_phase=1)
+        ...     def _action(self):
+        ...         return np.array([0.0])
+        >>> expert = Ramp()
+        >>> expert.reset(None)
+        >>> [expert.act(None).item() for _ in range(4)], expert.phase, expert.done
+        ([1.0, 2.0, 0.0, 0.0], [0, 0, 1, 1], True)
+    """
+
+    _script: Iterator[tuple[int, np.ndarray]] | None = None
+    _finished: bool = False
+
+    @abc.abstractmethod
+    def _action(self) -> np.ndarray:
+        """The action that holds the current command (repeated once the script has run out)."""
+
+    def _advance(self, hold_phase: int) -> np.ndarray:
+        """The script's next action (its phase code appended to :attr:`phase`)."""
+        try:
+            code, action = next(self._script)
+        except StopIteration:
+            self._finished = True
+            code, action = hold_phase, self._action()
+        self.phase.append(code)
+        return action
+
+    @property
+    def done(self) -> bool:
+        """Whether the script has run out (further actions hold the last command)."""
+        return self._finished

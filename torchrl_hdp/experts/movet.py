@@ -67,26 +67,13 @@ from torchrl_hdp.envs.movet import (
     t_polygon,
 )
 from torchrl_hdp.envs.robosuite_sim import contacts_from_data, finger_geom_ids, object_geom_ids
-from torchrl_hdp.experts.base import ScriptedExpert
+from torchrl_hdp.experts.base import PICK_AND_PLACE_PHASES, GeneratorExpert
 
 __all__ = ["MoveTExpert", "PHASE_NAMES", "MODES", "MISOPERATIONS", "IOU_GOAL", "YAW_RANGE",
            "push_model_rollout"]  # fmt: skip
 
-PHASE_NAMES = {
-    0: "approach",
-    1: "descend",
-    2: "grasp",
-    3: "lift",
-    4: "transport",
-    5: "place",
-    6: "release",
-    7: "push",
-    8: "retreat",
-    9: "end_zone",
-    10: "hold",
-    11: "touch",
-    12: "overshoot",
-}
+PHASE_NAMES = dict(enumerate((*PICK_AND_PLACE_PHASES, "push", "retreat", "end_zone", "hold",
+                               "touch", "overshoot")))  # fmt: skip
 _PHASE = {v: k for k, v in PHASE_NAMES.items()}
 MODES = ("push", "grasp")
 MISOPERATIONS = ("touch", "overshoot")
@@ -242,7 +229,7 @@ def _edge_candidates(spacing: float = 0.01, margin: float = 0.012):
 _CAND_PTS, _CAND_N = _edge_candidates()
 
 
-class MoveTExpert(ScriptedExpert):
+class MoveTExpert(GeneratorExpert):
     """Scripted Move-T demonstrator, push or grasp mode (see the module docstring).
 
     A :class:`~torchrl_hdp.experts.base.ScriptedExpert`: call :meth:`reset` after each
@@ -293,7 +280,7 @@ class MoveTExpert(ScriptedExpert):
         self.retries = 0
         self._script = None
         self._env = None
-        self._done = False
+        self._finished = False
 
     # ------------------------------------------------------------------ interface
     def reset(self, env: Any, episode_seed: int | None = None) -> None:
@@ -334,7 +321,7 @@ class MoveTExpert(ScriptedExpert):
         self.phase = []
         self.retries = 0
         self._env = env
-        self._done = False
+        self._finished = False
         self._site = int(env.robots[0].eef_site_id["right"])
         self._fingers = finger_geom_ids(env, pads_only=False)
         self._obj_geoms = object_geom_ids(env)
@@ -356,23 +343,7 @@ class MoveTExpert(ScriptedExpert):
         """
         if self._script is None or env is not self._env:
             raise ValueError("MoveTExpert.act: call reset(env) first, with the env it acts on")
-        try:
-            code, action = next(self._script)
-        except StopIteration:
-            self._done = True
-            code, action = _PHASE["hold"], self._action()
-        self.phase.append(code)
-        return action
-
-    @property
-    def done(self) -> bool:
-        """The script has run out (the gripper has held in the end zone ``hold_steps`` steps).
-
-        Example:
-            >>> MoveTExpert("push").done
-            False
-        """
-        return self._done
+        return self._advance(hold_phase=_PHASE["hold"])
 
     # ------------------------------------------------------------------ state
     def _eef_pos(self) -> np.ndarray:

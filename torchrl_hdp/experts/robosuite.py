@@ -48,24 +48,12 @@ from torchrl_hdp.envs.robosuite_sim import (
     object_pose,
     sample_object_points,
 )
-from torchrl_hdp.experts.base import ScriptedExpert
+from torchrl_hdp.experts.base import PICK_AND_PLACE_PHASES, GeneratorExpert
 
 __all__ = ["RobosuiteExpert", "OperatorStyle", "PHASE_NAMES", "MISOPERATIONS", "canonical_task"]
 
-PHASE_NAMES = {
-    0: "approach",
-    1: "descend",
-    2: "grasp",
-    3: "lift",
-    4: "transport",
-    5: "place",
-    6: "release",
-    7: "retreat",
-    8: "hesitate",
-    9: "touch",
-    10: "failed_grasp",
-    11: "overshoot",
-}
+PHASE_NAMES = dict(enumerate((*PICK_AND_PLACE_PHASES, "retreat", "hesitate", "touch",
+                               "failed_grasp", "overshoot")))  # fmt: skip
 _PHASE = {v: k for k, v in PHASE_NAMES.items()}
 MISOPERATIONS = ("touch", "failed_grasp", "overshoot")
 
@@ -149,7 +137,7 @@ class OperatorStyle:
     misoperations: tuple = ()
 
 
-class RobosuiteExpert(ScriptedExpert):
+class RobosuiteExpert(GeneratorExpert):
     """Scripted Lift / Can / Square demonstrator in proficient or multi-human style.
 
     Call :meth:`reset` after each ``env.reset()`` and :meth:`act` every step. The env must be a
@@ -187,7 +175,7 @@ class RobosuiteExpert(ScriptedExpert):
         self.phase: list[int] = []
         self.retries = 0
         self._rng = np.random.default_rng(self.seed)
-        self._script: Iterator[np.ndarray] | None = None
+        self._script: Iterator[tuple[int, np.ndarray]] | None = None
         self._env = None
         self._t = 0
         self._finished = False
@@ -251,24 +239,9 @@ class RobosuiteExpert(ScriptedExpert):
         """
         if self._script is None or env is not self._env:
             self.reset(env)
-        try:
-            phase, action = next(self._script)
-        except StopIteration:
-            self._finished = True
-            phase, action = _PHASE["retreat"], self._action()
-        self.phase.append(phase)
-        self._t += 1
+        action = self._advance(hold_phase=_PHASE["retreat"])
+        self._t += 1  # after the script's step, which reads it (misoperations' steps)
         return action
-
-    @property
-    def done(self) -> bool:
-        """Whether the script has run out (the expert then holds its last pose, gripper open).
-
-        Example:
-            >>> RobosuiteExpert("lift").done  # not started
-            False
-        """
-        return self._finished
 
     # ------------------------------------------------------------------ style
 
