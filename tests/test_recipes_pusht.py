@@ -8,19 +8,14 @@ from pathlib import Path
 
 import pytest
 import torch
+from recipe_helpers import run_recipe, smoke_checkpoint
 
 pytest.importorskip("pymunk")
 ROOT = Path(__file__).resolve().parents[1]
-RECIPE = ROOT / "recipes" / "pusht.py"
 
 
 def run(*args, cwd, check=True):
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    out = subprocess.run([sys.executable, str(RECIPE), *args], cwd=cwd, env=env,
-                         capture_output=True, text=True, timeout=600)
-    if check and out.returncode != 0:
-        raise AssertionError(out.stdout[-2000:] + out.stderr[-4000:])
-    return out
+    return run_recipe("pusht.py", *args, cwd=cwd, check=check)
 
 
 @pytest.fixture(scope="module")
@@ -33,9 +28,7 @@ def smoke(tmp_path_factory):
 def test_smoke_outputs_are_well_formed(smoke):
     cwd, out = smoke
     run_dir = cwd / "outputs" / "pusht_smoke"  # relative to the working directory
-    assert "| smoke | 20 |" in out.stdout
-    state = torch.load(run_dir / "last.pt", weights_only=False)
-    assert state["step"] == 20 and "loss" in state and "emas" in state
+    smoke_checkpoint(run_dir, out.stdout, "| smoke | 20 |")
     result = json.loads((run_dir / "eval.json").read_text())
     assert len(result["per_seed"]) == 50
     assert [r["seed"] for r in result["per_seed"]] == list(range(100000, 100050))

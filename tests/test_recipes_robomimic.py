@@ -9,11 +9,11 @@ from pathlib import Path
 
 import pytest
 import torch
+from recipe_helpers import run_recipe, smoke_checkpoint
 
 pytest.importorskip("robosuite")
 pytest.importorskip("rerun")
 ROOT = Path(__file__).resolve().parents[1]
-RECIPE = ROOT / "recipes" / "robomimic.py"
 
 
 @pytest.mark.parametrize("task", ["can", "square"])
@@ -28,12 +28,7 @@ def test_config_is_the_papers_row(task):
 
 
 def run(*args, cwd, check=True):
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    out = subprocess.run([sys.executable, str(RECIPE), *args], cwd=cwd, env=env,
-                         capture_output=True, text=True, timeout=900)
-    if check and out.returncode != 0:
-        raise AssertionError(out.stdout[-2000:] + out.stderr[-4000:])
-    return out
+    return run_recipe("robomimic.py", *args, cwd=cwd, check=check, timeout=900)
 
 
 def read_rrd(path: Path) -> dict[str, dict]:
@@ -63,9 +58,8 @@ def smoke(tmp_path_factory):
 def test_smoke_outputs_are_well_formed(smoke):
     cwd, out = smoke
     run_dir = cwd / "outputs" / "robomimic_smoke_lift_ph"  # relative to the working directory
-    assert "| smoke | lift | ph | pointnet_hdp | 20 | 2 | 5 |" in out.stdout
-    state = torch.load(run_dir / "last.pt", weights_only=False)
-    assert state["step"] == 20 and "loss" in state and "emas" in state
+    row = "| smoke | lift | ph | pointnet_hdp | 20 | 2 | 5 |"
+    state = smoke_checkpoint(run_dir, out.stdout, row)
     # the Guider and the Actor each own a point encoder
     names = [k for k in state["loss"] if "point_net" in k]
     assert any("guider" in k for k in names) and any("actor" in k for k in names)

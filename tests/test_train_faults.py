@@ -10,15 +10,13 @@
 
 from __future__ import annotations
 
-import math
 import pickle
 from pathlib import Path
 
 import pytest
 import torch
+from tiny_hdp import tiny_buffer, tiny_networks
 
-from torchrl_hdp import Actor, Critic, Guider
-from torchrl_hdp.data import ActionNoise, Normaliser, PhasedContacts, make_replay_buffer
 from torchrl_hdp.objectives import HDPLoss
 from torchrl_hdp.train import TrainConfig, Trainer
 
@@ -36,21 +34,8 @@ def episodes() -> list:
 
 def build(episodes: list, out_dir: Path, extra: dict | None = None, **cfg) -> Trainer:
     torch.manual_seed(0)
-    guider = Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=5)
-    actor = Actor(20, 2, 3, 2, 8, down_dims=(8, 16))
-    critic = Critic(20, 2, 3, 2, 4, hidden_dims=(16,))
-    norm = Normaliser(n_fingers=1, contact_obs_dims=[18, 19]).fit(episodes)
-    labeller = PhasedContacts(T_r=4, R=10.0, tau_l=3.0, tau_r=math.radians(1), tau_f=7.5)
-    rb = make_replay_buffer(
-        episodes,
-        T_o=2,
-        T_p=8,
-        T_r=4,
-        batch_size=8,
-        storage="tensor",
-        seed=3,
-        transforms=[labeller, norm, ActionNoise(tau_n1=-0.02, tau_n2=0.02, seed=1)],
-    )
+    guider, actor, critic = tiny_networks()
+    rb, norm = tiny_buffer(episodes)
     settings = dict(
         seed=0,
         pretrain_steps=4,

@@ -4,11 +4,10 @@ import math
 
 import pytest
 import torch
+from tiny_hdp import tiny_buffer, tiny_networks
 from torchrl.objectives import SoftUpdate
 from torchrl.record.loggers import CSVLogger
 
-from torchrl_hdp import Actor, Critic, Guider
-from torchrl_hdp.data import ActionNoise, Normaliser, PhasedContacts, make_replay_buffer
 from torchrl_hdp.objectives import HDPLoss
 from torchrl_hdp.objectives.ema import PowerEMA
 from torchrl_hdp.trainers import OfflineCollector, make_offline_trainer
@@ -43,22 +42,9 @@ def _setup():
     expert = PushTExpert(seed=0)
     keep = ("observation", "action", "fingers", "in_contact", "object_pose")
     episodes = [expert.run_episode(seed=s, max_steps=30).select(*keep) for s in (0, 1)]
-    norm = Normaliser(n_fingers=1, contact_obs_dims=[18, 19]).fit(episodes)
-    labeller = PhasedContacts(T_r=4, R=10.0, tau_l=3.0, tau_r=math.radians(1), tau_f=7.5)
-    noise = ActionNoise(tau_n1=-0.02, tau_n2=0.02, seed=1)
-    rb = make_replay_buffer(
-        episodes,
-        T_o=2,
-        T_p=8,
-        T_r=4,
-        batch_size=8,
-        storage="tensor",
-        seed=3,
-        transforms=[labeller, norm, noise],
-    )
-    guider = Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=5)
-    actor = Actor(20, 2, 3, 2, 8, down_dims=(8, 16))
-    loss = HDPLoss(guider, actor, Critic(20, 2, 3, 2, 4, hidden_dims=(16,)), eta=1e-2)
+    rb, _ = tiny_buffer(episodes)
+    guider, actor, critic = tiny_networks()
+    loss = HDPLoss(guider, actor, critic, eta=1e-2)
     # one parameter group per network: the paper's learning rates
     optimizer = torch.optim.AdamW(
         [

@@ -3,11 +3,11 @@
 import pytest
 import torch
 from tensordict import TensorDict
+from tiny_hdp import tiny_planner
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_hdp import Actor, Guider, HDPPolicy
 from torchrl_hdp.data import Normaliser
 
 pytest.importorskip("pymunk")
@@ -26,15 +26,6 @@ def _normaliser() -> Normaliser:
     actions = torch.linspace(LO, HI, 40)[:, None].expand(40, 2)
     return Normaliser().fit(
         TensorDict(observation=episode["observation"], action=actions, batch_size=[40])
-    )
-
-
-def _planner() -> HDPPolicy:
-    torch.manual_seed(0)
-    return HDPPolicy(
-        Guider(20, 3, T_O, hidden_dims=(8,), num_diffusion_steps=2),
-        Actor(20, 2, 3, T_O, T_P, down_dims=(8, 16)),
-        T_a=T_A,
     )
 
 
@@ -75,7 +66,7 @@ def test_policy_multistep_on_a_normalised_env_rollout_carries_the_plan():
     norm = _normaliser()
     env = _env(norm)
     with torch.no_grad():
-        td = env.rollout(12, _planner().multistep(), break_when_any_done=False)
+        td = env.rollout(12, tiny_planner(T_O, T_P, T_A).multistep(), break_when_any_done=False)
     assert td["observation"].shape == (12, T_O, 20)
     assert td["action_plan"].shape == (12, T_P, 2) and torch.isfinite(td["action_plan"]).all()
     # the Actor's samples are clipped to [-1, 1]: what the env received is their de-normalised
@@ -94,17 +85,18 @@ def test_the_buffer_normaliser_refuses_to_be_an_env_transform():
 def test_a_policy_on_a_raw_env_is_an_error_not_garbage():
     env = TransformedEnv(PushTEnv(seed=0), observation_history(T_O))
     with pytest.raises(RuntimeError, match="normalised"):
-        env.rollout(3, _planner().multistep())
+        env.rollout(3, tiny_planner(T_O, T_P, T_A).multistep())
     # EnvPolicy normalises itself: on an env that already normalises it refuses too
+    policy = EnvPolicy(tiny_planner(T_O, T_P, T_A), _normaliser())
     with pytest.raises(RuntimeError, match="already normalises"):
-        _env(_normaliser()).rollout(3, EnvPolicy(_planner(), _normaliser()).multistep())
+        _env(_normaliser()).rollout(3, policy.multistep())
 
 
 def test_collector_with_normalising_transforms_and_multistep():
     norm = _normaliser()
     collector = Collector(
         lambda: _env(norm),
-        _planner().multistep(),
+        tiny_planner(T_O, T_P, T_A).multistep(),
         frames_per_batch=16,
         total_frames=32,
     )

@@ -2,9 +2,9 @@
 
 import pytest
 import torch
+from tiny_hdp import tiny_planner
 from torchrl.envs import TransformedEnv
 
-from torchrl_hdp import Actor, Guider, HDPPolicy
 from torchrl_hdp.modules.policy import round_contact
 
 pytest.importorskip("pymunk")
@@ -13,15 +13,6 @@ from torchrl_hdp.envs.pusht import PushTEnv  # noqa: E402
 from torchrl_hdp.eval import EnvPolicy, evaluate  # noqa: E402
 
 T_O, T_P, T_A = 2, 16, 8
-
-
-def _planner() -> HDPPolicy:
-    torch.manual_seed(0)
-    return HDPPolicy(
-        Guider(20, 3, T_O, hidden_dims=(8,), num_diffusion_steps=2),
-        Actor(20, 2, 3, T_O, T_P, down_dims=(8, 16)),
-        T_a=T_A,
-    )
 
 
 def _check_every_step_holds_the_plan(td) -> None:
@@ -52,7 +43,8 @@ def test_env_rollout_of_multistep_carries_the_plan_on_every_step():
     env = TransformedEnv(PushTEnv(seed=0), observation_history(T_O))
     with torch.no_grad():
         td = env.rollout(
-            20, _planner().multistep(require_normalised=False), break_when_any_done=False
+            20, tiny_planner(T_O, T_P, T_A).multistep(require_normalised=False),
+            break_when_any_done=False,
         )
     _check_every_step_holds_the_plan(td.unsqueeze(0))
     assert td["replanned"].squeeze(-1).nonzero().flatten().tolist() == [0, 8, 16]
@@ -64,7 +56,7 @@ def test_evaluate_returns_rollouts_that_carry_the_plan():
         return PushTEnv(seed=seed, max_steps=5 if seed == 0 else 300)
 
     res = evaluate(
-        EnvPolicy(_planner(), None).multistep(),
+        EnvPolicy(tiny_planner(T_O, T_P, T_A), None).multistep(),
         make_env,
         [0, 1, 2],
         max_steps=12,
@@ -83,5 +75,6 @@ def test_evaluate_returns_rollouts_that_carry_the_plan():
         float(td["next", "reward"][0, : first + 1].max())
     )
     assert "rollouts" not in evaluate(
-        EnvPolicy(_planner(), None).multistep(), make_env, [1], max_steps=4, num_envs=1
+        EnvPolicy(tiny_planner(T_O, T_P, T_A), None).multistep(), make_env, [1], max_steps=4,
+        num_envs=1,
     )
