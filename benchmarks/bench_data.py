@@ -23,9 +23,9 @@ import torch
 from tensordict import TensorDict
 
 try:
-    from benchmarks.common import machine_line
+    from benchmarks.common import machine_line, md_table
 except ImportError:  # run as a script
-    from common import machine_line
+    from common import machine_line, md_table
 
 from torchrl_hdp.data import (
     ActionNoise,
@@ -135,25 +135,21 @@ def main() -> None:
         f"- torch threads: {torch.get_num_threads()}, torch {torch.__version__}, "
         f"numpy {np.__version__}",
         f"- date: {datetime.datetime.now().isoformat(timespec='seconds')}",
-        "",
-        f"## Phased objective contacts, {N_EPISODES} episodes x {N_STEPS} steps, T_r = 8 "
-        f"(median of {args.repeats})",
-        "",
-        "| episodes | total s (median) | min s | max s | steps/s |",
-        "|---|---|---|---|---|",
     ]
-    for name, med, lo, hi, rate in lab:
-        lines.append(f"| {name} | {med:.3f} | {lo:.3f} | {hi:.3f} | {rate:,.0f} |")
-    lines += [
-        "",
-        f"## Sampling one batch of 256 HDP tuples (T_o 2, T_p 16, T_r 8; 60 000 steps; "
-        f"Normaliser + ActionNoise; {args.samples} samples after 5 warm-up)",
-        "",
-        "| storage | build + label s | median ms | min ms | max ms |",
-        "|---|---|---|---|---|",
-    ]
-    for storage, build, med, lo, hi in smp:
-        lines.append(f"| {storage} | {build:.2f} | {med:.2f} | {lo:.2f} | {hi:.2f} |")
+    # (title, columns, cell formats) of the two tables, one row per result
+    tables = [
+        (f"## Phased objective contacts, {N_EPISODES} episodes x {N_STEPS} steps, T_r = 8 "
+         f"(median of {args.repeats})",
+         ["episodes", "total s (median)", "min s", "max s", "steps/s"],
+         ["{}", "{:.3f}", "{:.3f}", "{:.3f}", "{:,.0f}"], lab),
+        (f"## Sampling one batch of 256 HDP tuples (T_o 2, T_p 16, T_r 8; 60 000 steps; "
+         f"Normaliser + ActionNoise; {args.samples} samples after 5 warm-up)",
+         ["storage", "build + label s", "median ms", "min ms", "max ms"],
+         ["{}", "{:.2f}", "{:.2f}", "{:.2f}", "{:.2f}"], smp),
+    ]  # fmt: skip
+    for title, columns, formats, results in tables:
+        rows = [[f.format(v) for f, v in zip(formats, r)] for r in results]
+        lines += ["", title, "", *md_table(columns, rows)]
     lines += [
         "",
         "Reference: an actor-loss train step with UNet1D [128, 256, 512] at batch 256 takes "

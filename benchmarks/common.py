@@ -8,7 +8,7 @@ import platform
 import statistics
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 import torch
@@ -61,6 +61,12 @@ def write_result(name: str, markdown: str) -> Path:
     with atomic_path(path) as tmp:  # the library's one atomic write (0644, like any file)
         tmp.write_text(markdown)
     return path
+
+
+def md_table(columns: Sequence[str], rows: Iterable[Sequence[object]]) -> list[str]:
+    """The lines of a markdown table: header, separator, one line per row of formatted cells."""
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    return lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
 
 
 def fmt(t: tuple[float, ...]) -> str:

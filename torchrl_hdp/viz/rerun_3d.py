@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -48,10 +47,9 @@ from ..envs.rotation import quat_to_matrix
 from .rerun_log import _COLOURS as _COLOURS_2D
 from .rerun_log import (
     ENTITY_PATHS,
-    _episode,
-    _episode_length,
     _np,
-    _plan_steps,
+    _policy_outputs,
+    _read_episode,
     _rrd_file,
     _scene_and_metrics,
 )
@@ -141,16 +139,10 @@ def log_robosuite_rollout(
         >>> out.suffix, out.stat().st_size > 0
         ('.rrd', True)
     """
-    ep = _episode(rollout_td, episode)
-    T = _episode_length(ep, stop_at_done)
-    keys = set(ep.keys(True))
+    ep, T, keys, opt = _read_episode(rollout_td, episode, stop_at_done)
     if "fingers" not in keys or not ({"eef_pose", "observation"} & keys):
         raise KeyError("log_robosuite_rollout: the rollout needs 'fingers' and 'eef_pose' (or "
                        f"'observation'); it has {sorted(map(str, keys))}")
-
-    def opt(key: Any) -> np.ndarray | None:
-        return _np(ep.get(key)[:T]) if key in keys else None
-
     fingers = _np(ep.get("fingers")[:T]).reshape(T, -1, 3)
     if "eef_pose" in keys:
         eef = _np(ep.get("eef_pose")[:T])[..., :3].reshape(T, 3)
@@ -167,12 +159,8 @@ def log_robosuite_rollout(
         pose = pose[:, -1]
     rots = quat_to_matrix(pose[:, 3:7].astype(np.float64)) if pose is not None else None
     flags = opt("in_contact")
-    action, plan, chunk = opt("action"), opt("action_plan"), opt("action_chunk")
-    g_contact, o_contact = opt("guider_contact"), opt("objective_contact")
     reward, success = opt(("next", "reward")), opt(("next", "success"))
-    if chunk is None and plan is not None:
-        chunk = plan[:, T_o - 1:T_o - 1 + T_a]
-    plan_steps = _plan_steps(ep, T, T_a)
+    action, plan, chunk, g_contact, o_contact, plan_steps = _policy_outputs(ep, opt, T, T_o, T_a)
 
     E, C = ENTITY_PATHS_3D, _COLOURS
     blueprint = _scene_and_metrics(rrb.Spatial3DView(origin="world", name="robosuite"),

@@ -138,6 +138,32 @@ def _plan_steps(ep: TensorDictBase, T: int, T_a: int) -> np.ndarray:
     return (np.arange(T) % max(1, T_a)) == 0
 
 
+def _read_episode(
+    rollout_td: TensorDictBase, episode: int, stop_at_done: bool
+) -> tuple[TensorDictBase, int, set, Callable[[Any], np.ndarray | None]]:
+    """One episode of a rollout, its length ``T`` (see ``stop_at_done``), its keys and
+    ``opt(key)``: the entry's first ``T`` steps as numpy, ``None`` where the rollout lacks it."""
+    ep = _episode(rollout_td, episode)
+    T = _episode_length(ep, stop_at_done)
+    keys = set(ep.keys(True))
+
+    def opt(key: Any) -> np.ndarray | None:
+        return _np(ep.get(key)[:T]) if key in keys else None
+
+    return ep, T, keys, opt
+
+
+def _policy_outputs(ep: TensorDictBase, opt: Callable, T: int, T_o: int, T_a: int) -> tuple:
+    """``(action, plan, executed chunk, Guider's contact, objective contact, plan steps)`` of an
+    episode (``None`` where missing); without ``action_chunk`` the executed chunk is
+    ``plan[T_o-1 : T_o-1+T_a]``."""
+    action, plan, chunk = opt("action"), opt("action_plan"), opt("action_chunk")
+    if chunk is None and plan is not None:
+        chunk = plan[:, T_o - 1:T_o - 1 + T_a]
+    return (action, plan, chunk, opt("guider_contact"), opt("objective_contact"),
+            _plan_steps(ep, T, T_a))  # fmt: skip
+
+
 def _recording(application_id: str, recording_id: str | None) -> rr.RecordingStream:
     return rr.RecordingStream(
         application_id,
@@ -231,9 +257,7 @@ def log_pusht_rollout(
         ('.rrd', True)
     """
     polys = block_polygons_fn or default_block_polygons
-    ep = _episode(rollout_td, episode)
-    T = _episode_length(ep, stop_at_done)
-    keys = set(ep.keys(True))
+    ep, T, keys, opt = _read_episode(rollout_td, episode, stop_at_done)
     missing = [k for k in ("agent_pos", "block_pose") if k not in keys]
     if missing:
         raise KeyError(
@@ -241,16 +265,8 @@ def log_pusht_rollout(
         )
     agent = _np(ep.get("agent_pos")[:T].reshape(T, 2))
     block = _np(ep.get("block_pose")[:T].reshape(T, 3))
-    plan_steps = _plan_steps(ep, T, T_a)
-
-    def opt(key: Any) -> np.ndarray | None:
-        return _np(ep.get(key)[:T]) if key in keys else None
-
-    reward, coverage = opt(("next", "reward")), opt(("next", "coverage"))
-    action, plan, chunk = opt("action"), opt("action_plan"), opt("action_chunk")
-    g_contact, o_contact, prompt = opt("guider_contact"), opt("objective_contact"), opt("prompt")
-    if chunk is None and plan is not None:
-        chunk = plan[:, T_o - 1:T_o - 1 + T_a]
+    reward, coverage, prompt = opt(("next", "reward")), opt(("next", "coverage")), opt("prompt")
+    action, plan, chunk, g_contact, o_contact, plan_steps = _policy_outputs(ep, opt, T, T_o, T_a)
 
     E, C = ENTITY_PATHS, _COLOURS
     blueprint = _scene_and_metrics(rrb.Spatial2DView(origin="world", name="Push-T"),
