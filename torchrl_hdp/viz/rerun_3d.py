@@ -47,6 +47,7 @@ from ..envs.rotation import quat_to_matrix
 from .rerun_log import _COLOURS as _COLOURS_2D
 from .rerun_log import (
     ENTITY_PATHS,
+    _log_contacts,
     _np,
     _policy_outputs,
     _read_episode,
@@ -206,16 +207,8 @@ def _log_plan(
     g_contact: np.ndarray | None, o_contact: np.ndarray | None, n_fingers: int,
 ) -> None:
     E, C = ENTITY_PATHS_3D, _COLOURS
-    for name, contact, radius in (("guider_contact", g_contact, 0.012),
-                                  ("objective_contact", o_contact, 0.008)):
-        if contact is None:
-            continue
-        pts = contact_points_3d(contact[t], n_fingers)
-        if len(pts):
-            rec.log(E[name], rr.Points3D(pts, radii=radius, colors=[C[name]],
-                                         labels=[name.split("_")[0]] * len(pts)))
-        else:
-            rec.log(E[name], rr.Clear(recursive=False))
+    _log_contacts(rec, E, C, rr.Points3D, lambda c: contact_points_3d(c, n_fingers), t,
+                  {"guider_contact": (g_contact, 0.012), "objective_contact": (o_contact, 0.008)})
     if plan is not None and np.isfinite(plan[t]).all():
         pts = plan[t][:, :3]
         rec.log(E["plan_predicted"], rr.LineStrips3D([pts], radii=0.002,

@@ -312,16 +312,8 @@ def _log_plan(
     g_contact: np.ndarray | None, o_contact: np.ndarray | None,
 ) -> None:
     E, C = ENTITY_PATHS, _COLOURS
-    for name, contact, radius in (("guider_contact", g_contact, 9.0),
-                                  ("objective_contact", o_contact, 6.0)):
-        if contact is None:
-            continue
-        pts = contact_points(contact[t])
-        if len(pts):
-            rec.log(E[name], rr.Points2D(pts, radii=radius, colors=[C[name]],
-                                         labels=[name.split("_")[0]] * len(pts)))
-        else:
-            rec.log(E[name], rr.Clear(recursive=False))
+    _log_contacts(rec, E, C, rr.Points2D, contact_points, t,
+                  {"guider_contact": (g_contact, 9.0), "objective_contact": (o_contact, 6.0)})
     if plan is not None and np.isfinite(plan[t]).all():
         pts = plan[t].reshape(-1, 2)
         rec.log(E["plan_predicted"], rr.LineStrips2D([pts], colors=[C["plan_predicted"]],
@@ -331,6 +323,25 @@ def _log_plan(
     if chunk is not None and np.isfinite(chunk[t]).all():
         rec.log(E["plan_executed"], rr.Points2D(
             chunk[t].reshape(-1, 2), radii=4.0, colors=[C["plan_executed"]]))
+
+
+def _log_contacts(
+    rec: rr.RecordingStream, E: dict[str, str], C: dict[str, tuple[int, int, int]],
+    points_type: Callable, points_of: Callable[[np.ndarray], np.ndarray], t: int,
+    contacts: dict[str, tuple[np.ndarray | None, float]],
+) -> None:
+    """Log step ``t`` of each ``name: (contacts, radius)`` as ``points_type`` points (``points_of``
+    a contact: its flagged fingers), labelled by the name's first word; a contact without
+    flagged fingers clears its entity, a missing one (``None``) is skipped."""
+    for name, (contact, radius) in contacts.items():
+        if contact is None:
+            continue
+        pts = points_of(contact[t])
+        if len(pts):
+            rec.log(E[name], points_type(pts, radii=radius, colors=[C[name]],
+                                         labels=[name.split("_")[0]] * len(pts)))
+        else:
+            rec.log(E[name], rr.Clear(recursive=False))
 
 
 def log_training_curves(
