@@ -99,16 +99,16 @@ def ddpm_sample(
             ab, ab_prev, beta = abar[step], (abar[step - 1] if step else 1.0), betas[step]
             k = torch.full((batch,), step, dtype=torch.long, device=x.device)
             eps = denoise(x, k)
-            x0 = (x - (1 - ab) ** 0.5 * eps) / ab**0.5  # eq. 34
+            # eq. 34; fused scalar forms (add with alpha): at batch 1 the loop is op-bound
+            x0 = torch.add(x, eps, alpha=-((1 - ab) ** 0.5)).mul_(ab**-0.5)
             if clip:
                 x0 = x0.clamp(-bound, bound)
             # posterior mean of q(x^{k-1} | x^k, x̂⁰); unclipped it is eq. 33's mean
-            mean = (ab_prev**0.5 * beta / (1 - ab)) * x0 + (
-                (1 - beta) ** 0.5 * (1 - ab_prev) / (1 - ab)
-            ) * x
+            mean = torch.add(x0 * (ab_prev**0.5 * beta / (1 - ab)), x,
+                             alpha=(1 - beta) ** 0.5 * (1 - ab_prev) / (1 - ab))
             if step > 0:
                 var = beta if variance == "fixed_large" else (1 - ab_prev) / (1 - ab) * beta
-                x = mean + max(var, 1e-20) ** 0.5 * _randn(x.shape, x, generator)
+                x = torch.add(mean, _randn(x.shape, x, generator), alpha=max(var, 1e-20) ** 0.5)
             else:
                 x = mean
     return x
@@ -169,13 +169,13 @@ def ddim_sample(
             ab_prev = abar[steps[i + 1]] if i + 1 < len(steps) else 1.0
             k = torch.full((batch,), step, dtype=torch.long, device=x.device)
             eps = denoise(x, k)
-            x0 = (x - (1 - ab) ** 0.5 * eps) / ab**0.5  # eq. 34
+            x0 = torch.add(x, eps, alpha=-((1 - ab) ** 0.5)).mul_(ab**-0.5)  # eq. 34
             if clip:
                 x0 = x0.clamp(-bound, bound)
             sigma2 = eta**2 * (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
-            x = ab_prev**0.5 * x0 + max(1 - ab_prev - sigma2, 0.0) ** 0.5 * eps
+            x = torch.add(x0 * ab_prev**0.5, eps, alpha=max(1 - ab_prev - sigma2, 0.0) ** 0.5)
             if eta > 0 and i + 1 < len(steps):
-                x = x + sigma2**0.5 * _randn(x.shape, x, generator)
+                x = torch.add(x, _randn(x.shape, x, generator), alpha=sigma2**0.5)
     return x
 
 

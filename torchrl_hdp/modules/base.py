@@ -15,6 +15,7 @@ from .._checks import check_trailing, fetch
 from ..diffusion import NoiseSchedule, SamplerConfig, sample
 from ..diffusion.samplers import ddim_timesteps
 from .encoder import ObservationEncoder
+from .planning import DenoiserPlans
 
 __all__ = ["ConditionalDiffusionModule"]
 
@@ -58,6 +59,28 @@ class ConditionalDiffusionModule(TensorDictModuleBase):
         self.deterministic_seed = int(deterministic_seed)
         self.generator = generator
         self.encoder_calls = 0  # counted so tests can check "once per call"
+        self.plans: DenoiserPlans | None = None  # set_plan: a built-once inference path
+
+    def set_plan(self, weights: str = "fp32", compile: bool = False, *,
+                 backend: str = "inductor") -> None:
+        """Sample (without gradients) through a plan of the ε-network built once, not per call.
+
+        The plan (:class:`~torchrl_hdp.modules.planning.DenoiserPlans`) holds what no call
+        changes - the step tables, ``weights`` in ``"fp32"``, ``"fp16"`` or ``"int8"``
+        (:mod:`torchrl_hdp.nets.quant`), a ``torch.compile``d step when ``compile`` - and is
+        rebuilt only when the weights change. ``sample_from(..., grad=True)`` keeps the
+        differentiable per-call path.
+
+        Example:
+            >>> from tensordict import TensorDict
+            >>> from torchrl_hdp import Guider
+            >>> guider = Guider(20, 3, hidden_dims=(32,), num_diffusion_steps=5)
+            >>> guider.set_plan("fp16")
+            >>> guider(TensorDict(observation=torch.randn(4, 2, 20), batch_size=[4]))[
+            ...     "objective_contact"].shape, guider.plans.builds
+            (torch.Size([4, 3]), 1)
+        """
+        self.plans = DenoiserPlans(weights, compile, backend)
 
     # -- what subclasses provide -------------------------------------------------
     def condition_from(self, td: TensorDictBase) -> tuple[torch.Size, Tensor]:
@@ -67,12 +90,13 @@ class ConditionalDiffusionModule(TensorDictModuleBase):
         """ε̂(x^k, k | cond) for a flat batch (the network call of eq. 42/44/47)."""
         return self.denoiser(x_k, k, cond)
 
-    def denoiser_for(self, cond: Tensor) -> Callable[[Tensor, Tensor], Tensor]:
+    def denoiser_for(self, cond: Tensor, *, grad: bool = True) -> Callable[[Tensor, Tensor], Tensor]:
         """The sampler's ``(x_k, k) -> ε̂`` for a fixed condition.
 
         A denoiser with a ``prepare(cond, steps, num_steps)`` method (the Guider's
         :class:`~torchrl_hdp.nets.DenoisingMLP`) precomputes what does not change
-        between steps; otherwise every step calls :meth:`predict_noise`.
+        between steps; otherwise every step calls :meth:`predict_noise`. With a plan
+        (:meth:`set_plan`) and ``grad=False`` the built-once plan serves the call.
         """
         prepare = getattr(self.denoiser, "prepare", None)
         if prepare is None:
@@ -81,6 +105,8 @@ class ConditionalDiffusionModule(TensorDictModuleBase):
         cfg = self.sampler
         steps = (ddim_timesteps(K, cfg.num_inference_steps or K) if cfg.kind == "ddim"
                  else range(K))
+        if self.plans is not None and not grad:
+            return self.plans.denoiser(self.denoiser, cond, steps, K)
         return prepare(cond, steps, K)
 
     # -- shared ----------------------------------------------------------------------
@@ -121,7 +147,7 @@ class ConditionalDiffusionModule(TensorDictModuleBase):
         batch, cond = self.condition_from(td)
         B = cond.shape[0]
         x0 = sample(
-            self.denoiser_for(cond),
+            self.denoiser_for(cond, grad=grad),
             (B, *self.sample_shape),
             self.schedule,
             self.sampler,

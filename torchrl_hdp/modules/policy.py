@@ -190,6 +190,15 @@ class HDPPolicy(TensorDictModuleBase):
     ``guider_samples=k`` (default 1, the paper's single draw) hands over the medoid of k
     Guider samples instead: a mode of the contact distribution (not in the paper).
 
+    Planning speed (same maths): both ε-networks sample through a plan built once, not per
+    call (:meth:`~torchrl_hdp.modules.base.ConditionalDiffusionModule.set_plan`: the step
+    tables and packed weights, rebuilt only when the weights change). ``plan_weights``
+    (``"fp32"`` default, ``"fp16"``, ``"int8"``; :mod:`torchrl_hdp.nets.quant`) is the format
+    of the Actor's UNet weights, whose traffic bounds a batch-1 step; the Guider's MLP stays
+    fp32 (its weights sit in cache, and the packed kernels lose at one row).
+    ``plan_compile=True`` runs each step's body through ``torch.compile`` (inductor), compiled
+    at the first call (tens of seconds on a small CPU; benchmarks/results/planning.md).
+
     For an environment, :meth:`multistep` wraps the planner in TorchRL's
     :class:`~torchrl.modules.MultiStepActorWrapper`: it plans once every T_a
     steps and feeds ``action`` one step at a time (the env needs an
@@ -221,6 +230,8 @@ class HDPPolicy(TensorDictModuleBase):
         round_contacts: bool = True,
         n_fingers: int | None = None,
         guider_samples: int = 1,
+        plan_weights: str = "fp32",
+        plan_compile: bool = False,
     ) -> None:
         super().__init__()
         if int(guider_samples) < 1:
@@ -239,6 +250,10 @@ class HDPPolicy(TensorDictModuleBase):
             )
         self.guider = guider
         self.actor = actor
+        self.plan_weights, self.plan_compile = plan_weights, plan_compile
+        actor.set_plan(plan_weights, plan_compile)
+        if guider is not None:
+            guider.set_plan("fp32", plan_compile)
         self.round_contacts = bool(round_contacts)
         self.n_fingers = None
         if guider is not None and round_contacts:

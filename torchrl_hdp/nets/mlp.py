@@ -8,6 +8,7 @@ import torch
 from torch import Tensor, nn
 
 from torchrl_hdp.nets.embeddings import DiffusionStepEncoder, SinusoidalPosEmb, as_timestep_batch
+from torchrl_hdp.nets.mlp_inference import MlpPlan
 
 __all__ = ["MLP", "CriticMLP", "DenoisingMLP"]
 
@@ -160,24 +161,4 @@ class DenoisingMLP(nn.Module):
             >>> torch.allclose(fn(x, k), net(x, k, c), atol=1e-6)
             True
         """
-        if cond.ndim != 2 or cond.shape[-1] != self.cond_dim:
-            raise ValueError(
-                f"cond must have shape (B, cond_dim={self.cond_dim}), got {tuple(cond.shape)}"
-            )
-        first, *rest = list(self.mlp)
-        e = self.step_encoder.dim
-        w_step, w_cond, w_x = first.weight.split([e, self.cond_dim, self.x_dim], dim=1)
-        cond_part = torch.addmm(first.bias, cond, w_cond.t())  # (B, H)
-        visited = torch.as_tensor(sorted(set(int(k) for k in steps)), device=cond.device)
-        emb = self.step_encoder(visited).to(cond.dtype)
-        table = cond_part.new_zeros(num_steps, first.out_features)
-        table = table.index_copy(0, visited, emb @ w_step.t())  # (K, H): rows of visited steps
-        w_xt = w_x.t()
-
-        def denoise(x: Tensor, k: Tensor) -> Tensor:
-            hidden = torch.addmm(cond_part + table.index_select(0, k.reshape(-1)), x, w_xt)
-            for layer in rest:
-                hidden = layer(hidden)
-            return hidden
-
-        return denoise
+        return MlpPlan(self, steps, num_steps).bind(cond)

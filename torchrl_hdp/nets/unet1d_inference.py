@@ -37,15 +37,20 @@ from torch import Tensor, nn
 
 # The blocks, not the UNet: unet1d imports this module (ConditionalUnet1D.prepare), so this one
 # reads the UNet through its attributes and never imports it back.
+from torchrl_hdp.nets.quant import PackedLinear, check_weight_format
 from torchrl_hdp.nets.unet1d_blocks import ConditionalResidualBlock1D
 
-__all__ = ["prepare_unet"]
+__all__ = ["UnetPlan", "prepare_unet"]
 
 
-def _conv_weight(conv: nn.Conv1d) -> tuple[Tensor, Tensor | None, int, int, int]:
-    """``(weight (C_out, C_in*K) - a view, no copy -, bias, K, stride, padding)`` of a Conv1d."""
+def _conv_weight(conv: nn.Conv1d, fmt: str = "fp32") -> tuple[PackedLinear, int, int, int]:
+    """``(the GEMM (C_in*K) -> C_out with the bias, K, stride, padding)`` of a Conv1d.
+
+    In fp32 the GEMM reads the stored weight as a ``(C_out, C_in*K)`` view, never a copy.
+    """
     w = conv.weight  # (C_out, C_in, K)
-    return w.reshape(w.shape[0], -1), conv.bias, w.shape[-1], conv.stride[0], conv.padding[0]
+    lin = PackedLinear(w.reshape(w.shape[0], -1), conv.bias, fmt)
+    return lin, w.shape[-1], conv.stride[0], conv.padding[0]
 
 
 def _conv(x: Tensor, spec: tuple) -> Tensor:
@@ -54,17 +59,14 @@ def _conv(x: Tensor, spec: tuple) -> Tensor:
     Window ``(b, t)`` holds ``x_pad[b, t*stride + j, c]`` at ``(c, j)``, the weight's own
     ``(C_in, K)`` order, so the weight is used as it is stored.
     """
-    w, b, K, stride, pad = spec
+    lin, K, stride, pad = spec
     B, T, C = x.shape
     if K == 1:
-        out = x.reshape(B * T, C) @ w.t()
-        return (out + b if b is not None else out).view(B, T, -1)
+        return lin(x.reshape(B * T, C)).view(B, T, -1)
     xp = F.pad(x, (0, 0, pad, pad))
     T_out = (T + 2 * pad - K) // stride + 1
     cols = xp.as_strided((B, T_out, C, K), ((T + 2 * pad) * C, stride * C, 1, C))
-    cols = cols.reshape(B * T_out, C * K)
-    out = torch.addmm(b, cols, w.t()) if b is not None else cols @ w.t()
-    return out.view(B, T_out, -1)
+    return lin(cols.reshape(B * T_out, C * K)).view(B, T_out, -1)
 
 
 def _upsample(x: Tensor, spec: tuple) -> Tensor:
@@ -74,9 +76,9 @@ def _upsample(x: Tensor, spec: tuple) -> Tensor:
     ``o = 2m`` from taps 1 (i = m) and 3 (i = m - 1), odd ``o = 2m + 1`` from taps 2 (i = m) and
     0 (i = m + 1).
     """
-    w, b = spec  # w: (C_in, C_out * 4), the stored layout
+    lin, b = spec  # lin: C_in -> (C_out, 4), the stored layout
     B, T, C = x.shape
-    y = (x.reshape(B * T, C) @ w).view(B, T, -1, 4)
+    y = lin(x.reshape(B * T, C)).view(B, T, -1, 4)
     zero = y.new_zeros(B, 1, y.shape[2])
     even = y[..., 1] + torch.cat((zero, y[:, :-1, :, 3]), 1)
     odd = y[..., 2] + torch.cat((y[:, 1:, :, 0], zero), 1)
@@ -95,23 +97,27 @@ def _group_norm_mish(x: Tensor, gn: nn.GroupNorm) -> Tensor:
 class _Block:
     """One residual block with its FiLM head split into a per-call and a per-step part."""
 
-    def __init__(self, block: ConditionalResidualBlock1D, g_mish: Tensor | None,
-                 step_mish: Tensor, visited: Tensor, num_steps: int) -> None:
-        self.convs = [(_conv_weight(b.block[0]), b.block[1]) for b in block.blocks]
-        self.residual = (_conv_weight(block.residual_conv)
+    def __init__(self, block: ConditionalResidualBlock1D, step_mish: Tensor, visited: Tensor,
+                 num_steps: int, fmt: str) -> None:
+        self.convs = [(_conv_weight(b.block[0], fmt), b.block[1]) for b in block.blocks]
+        self.residual = (_conv_weight(block.residual_conv, fmt)
                          if isinstance(block.residual_conv, nn.Conv1d) else None)
         self.scale = block.cond_predict_scale
         self.C = block.out_channels
         lin: nn.Linear = block.cond_encoder[1]
         d = step_mish.shape[-1]
-        w_step, w_g = lin.weight.split([d, lin.in_features - d], dim=1)
+        w_step, self.w_g = lin.weight.split([d, lin.in_features - d], dim=1)
+        self.bias = lin.bias
         # Linear(Mish(cat(e, g))) = W_e Mish(e) + W_g Mish(g) + b: Mish is elementwise
-        self.g_part = lin.bias if g_mish is None else torch.addmm(lin.bias, g_mish, w_g.t())
         table = step_mish.new_zeros(num_steps, lin.out_features)
         self.table = table.index_copy(0, visited, step_mish @ w_step.t())
 
-    def __call__(self, x: Tensor, k: Tensor) -> Tensor:
-        film = (self.g_part + self.table.index_select(0, k)).unsqueeze(1)  # (B, 1, F)
+    def film_of(self, g_mish: Tensor | None) -> Tensor:
+        """The FiLM head's per-call part ``W_g Mish(g) + b``: (B, F), or (F,) without ``g``."""
+        return self.bias if g_mish is None else torch.addmm(self.bias, g_mish, self.w_g.t())
+
+    def __call__(self, x: Tensor, k: Tensor, g_part: Tensor) -> Tensor:
+        film = (g_part + self.table.index_select(0, k)).unsqueeze(1)  # (B, 1, F)
         (c0, gn0), (c1, gn1) = self.convs
         h = _group_norm_mish(_conv(x, c0), gn0)
         if self.scale:
@@ -120,6 +126,116 @@ class _Block:
             h = h + film
         h = _group_norm_mish(_conv(h, c1), gn1)
         return h + (x if self.residual is None else _conv(x, self.residual))
+
+
+class UnetPlan:
+    """The part of the sampling-loop form that no call changes: packed weights, step tables.
+
+    Built once for a net, the diffusion steps a sampler visits and a weight format
+    (:data:`~torchrl_hdp.nets.quant.WEIGHT_FORMATS`); then each call only computes the FiLM
+    heads' condition part (:meth:`condition`, one small GEMM per block) and runs :meth:`denoise`
+    per step. A plan reads the net's weights when it is built (the step tables, the packed
+    fp16/int8 copies): after the weights change, build a new one. With ``fmt="fp32"`` it is
+    the exact, differentiable path of :func:`prepare_unet`.
+
+    Example:
+        >>> from torchrl_hdp.nets import ConditionalUnet1D
+        >>> net = ConditionalUnet1D(input_dim=2, global_cond_dim=8, down_dims=(16, 32))
+        >>> plan = UnetPlan(net, steps=range(10), num_steps=10)
+        >>> g, x, k = torch.randn(3, 8), torch.randn(3, 16, 2), torch.full((3,), 4)
+        >>> torch.allclose(plan.denoise(x, k, plan.condition(g)), net(x, k, g), atol=1e-5)
+        True
+    """
+
+    def __init__(self, net: nn.Module, steps: Sequence[int], num_steps: int,
+                 fmt: str = "fp32") -> None:
+        self.net = net
+        self.fmt = check_weight_format(fmt)
+        self.dtype = net.final_conv[1].weight.dtype
+        device = net.final_conv[1].weight.device
+        if fmt != "fp32" and (self.dtype != torch.float32 or device.type != "cpu"):
+            raise ValueError(f"weights={fmt!r} needs a float32 net on the CPU, got "
+                             f"{self.dtype} on {device}")
+        visited = torch.as_tensor(sorted({int(k) for k in steps}), device=device)
+        if len(visited) and (visited.min() < 0 or visited.max() >= num_steps):
+            raise ValueError(f"steps must lie in [0, {num_steps}), got {visited.tolist()}")
+        step_mish = F.mish(net.diffusion_step_encoder(visited).to(self.dtype))
+
+        def block(b: ConditionalResidualBlock1D) -> _Block:
+            return _Block(b, step_mish, visited, num_steps, fmt)
+
+        self.down = [([block(b) for b in level["blocks"]],
+                      None if isinstance(level["downsample"], nn.Identity)
+                      else _conv_weight(level["downsample"], fmt))
+                     for level in net.down_modules]
+        self.mid = [block(b) for b in net.mid_modules]
+        self.up = []
+        for level in net.up_modules:
+            t = level["upsample"]  # ConvTranspose1d: weight (C_in, C_out, 4)
+            w = t.weight.reshape(t.weight.shape[0], -1)
+            self.up.append(([block(b) for b in level["blocks"]],
+                            (PackedLinear(w.t(), None, fmt), t.bias)))
+        head_block, head_out = net.final_conv
+        self.head = (_conv_weight(head_block.block[0], fmt), head_block.block[1],
+                     _conv_weight(head_out, fmt))
+        self.blocks = [b for level in self.down for b in level[0]] + self.mid + [
+            b for level in self.up for b in level[0]]
+        self._horizon_ok: set[int] = set()
+
+    def condition(self, global_cond: Tensor | None) -> list[Tensor]:
+        """Each block's FiLM condition part for ``global_cond`` (B, cond) (``None``: no cond)."""
+        net = self.net
+        if global_cond is not None and global_cond.ndim != 2:
+            raise ValueError(f"global_cond must have shape (B, {net.global_cond_dim}), "
+                             f"got {tuple(global_cond.shape)}")
+        if net.global_cond_dim and (global_cond is None or global_cond.shape[-1] !=
+                                    net.global_cond_dim):
+            shape = None if global_cond is None else tuple(global_cond.shape)
+            raise ValueError(f"global_cond of shape (B, {net.global_cond_dim}) is required, "
+                             f"got {shape}")
+        g_mish = (F.mish(global_cond.to(self.dtype))
+                  if global_cond is not None and net.global_cond_dim else None)
+        return [b.film_of(g_mish) for b in self.blocks]
+
+    def check(self, x: Tensor) -> None:
+        """Raise unless the net takes ``x``'s horizon (checked once per horizon)."""
+        T = x.shape[1]
+        if T not in self._horizon_ok:
+            self.net.check_horizon(T)
+            self._horizon_ok.add(T)
+
+    def denoise(self, x: Tensor, k: Tensor, film: list[Tensor]) -> Tensor:
+        """ε̂ for ``x`` (B, T, A) at steps ``k`` (B,) or (1,), with :meth:`condition`'s parts."""
+        self.check(x)
+        return self.forward(x, k, film)
+
+    def forward(self, x: Tensor, k: Tensor, film: list[Tensor]) -> Tensor:
+        """:meth:`denoise` without the horizon check (the body a compiler traces)."""
+        B = x.shape[0]
+        k = k.reshape(-1).expand(B) if k.numel() == 1 else k.reshape(-1)
+        h = x.to(self.dtype)
+        parts = iter(film)
+        skips = []
+        for blocks, downsample in self.down:
+            for b in blocks:
+                h = b(h, k, next(parts))
+            skips.append(h)
+            if downsample is not None:
+                h = _conv(h, downsample)
+        for b in self.mid:
+            h = b(h, k, next(parts))
+        for blocks, upsample in self.up:
+            h = torch.cat((h, skips.pop()), dim=-1)
+            for b in blocks:
+                h = b(h, k, next(parts))
+            h = _upsample(h, upsample)
+        conv, gn, out = self.head
+        return _conv(_group_norm_mish(_conv(h, conv), gn), out)
+
+    def bind(self, global_cond: Tensor | None) -> Callable[[Tensor, Tensor], Tensor]:
+        """``(x, k) -> ε̂`` for a fixed ``global_cond`` (the sampler's denoiser)."""
+        film = self.condition(global_cond)
+        return lambda x, k: self.denoise(x, k, film)
 
 
 def prepare_unet(
@@ -140,62 +256,4 @@ def prepare_unet(
         >>> fn(torch.zeros(1, 8, 2), torch.tensor([3])).shape
         torch.Size([1, 8, 2])
     """
-    if global_cond is not None and global_cond.ndim != 2:
-        raise ValueError(f"global_cond must have shape (B, {net.global_cond_dim}), "
-                         f"got {tuple(global_cond.shape)}")
-    if net.global_cond_dim and (global_cond is None or global_cond.shape[-1] !=
-                                net.global_cond_dim):
-        shape = None if global_cond is None else tuple(global_cond.shape)
-        raise ValueError(f"global_cond of shape (B, {net.global_cond_dim}) is required, "
-                         f"got {shape}")
-    dtype = net.final_conv[1].weight.dtype
-    device = net.final_conv[1].weight.device
-    visited = torch.as_tensor(sorted({int(k) for k in steps}), device=device)
-    if len(visited) and (visited.min() < 0 or visited.max() >= num_steps):
-        raise ValueError(f"steps must lie in [0, {num_steps}), got {visited.tolist()}")
-    step_mish = F.mish(net.diffusion_step_encoder(visited).to(dtype))
-    g_mish = (F.mish(global_cond.to(dtype))
-              if global_cond is not None and net.global_cond_dim else None)
-
-    def block(b: ConditionalResidualBlock1D) -> _Block:
-        return _Block(b, g_mish, step_mish, visited, num_steps)
-
-    down = [([block(b) for b in level["blocks"]],
-             None if isinstance(level["downsample"], nn.Identity)
-             else _conv_weight(level["downsample"]))
-            for level in net.down_modules]
-    mid = [block(b) for b in net.mid_modules]
-    up = []
-    for level in net.up_modules:
-        t = level["upsample"]  # ConvTranspose1d: weight (C_in, C_out, 4)
-        up.append(([block(b) for b in level["blocks"]],
-                   (t.weight.reshape(t.weight.shape[0], -1), t.bias)))
-    head_block, head_out = net.final_conv
-    head = (_conv_weight(head_block.block[0]), head_block.block[1], _conv_weight(head_out))
-    horizon_ok: set[int] = set()
-
-    def denoise(x: Tensor, k: Tensor) -> Tensor:
-        B, T, _ = x.shape
-        if T not in horizon_ok:
-            net.check_horizon(T)
-            horizon_ok.add(T)
-        k = k.reshape(-1).expand(B) if k.numel() == 1 else k.reshape(-1)
-        h = x.to(dtype)
-        skips = []
-        for blocks, downsample in down:
-            for b in blocks:
-                h = b(h, k)
-            skips.append(h)
-            if downsample is not None:
-                h = _conv(h, downsample)
-        for b in mid:
-            h = b(h, k)
-        for blocks, upsample in up:
-            h = torch.cat((h, skips.pop()), dim=-1)
-            for b in blocks:
-                h = b(h, k)
-            h = _upsample(h, upsample)
-        conv, gn, out = head
-        return _conv(_group_norm_mish(_conv(h, conv), gn), out)
-
-    return denoise
+    return UnetPlan(net, steps, num_steps).bind(global_cond)
