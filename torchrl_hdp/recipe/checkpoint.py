@@ -35,7 +35,7 @@ __all__ = ["INFERENCE_KEYS", "SIGNATURE_SECTIONS", "load_policy", "make_trainer"
 #: the checkpoint's configuration signature (the dataset's identity is added by make_trainer)
 SIGNATURE_SECTIONS = ["task", "model", "loss"]
 #: ``model`` keys that only change inference: not part of a checkpoint's signature
-INFERENCE_KEYS = ("round_contacts", "guider_samples")
+INFERENCE_KEYS = ("round_contacts", "guider_samples", "plan_weights", "plan_compile")
 
 
 def signature_of(cfg: DictConfig) -> dict[str, Any]:
@@ -178,5 +178,7 @@ def load_policy(run_dir: str | Path) -> tuple[EnvPolicy, dict]:
         nets[name] = copy.deepcopy(ema.ema).eval()
     planner = HDPPolicy(nets["guider"], nets["actor"], T_a=t.T_a, n_fingers=t.n_fingers,
                         round_contacts=cfg.model.get("round_contacts", True),
-                        guider_samples=cfg.model.get("guider_samples", 1))
+                        guider_samples=cfg.model.get("guider_samples", 1),
+                        plan_weights=cfg.model.get("plan_weights", "fp32"),
+                        plan_compile=cfg.model.get("plan_compile", False))
     return EnvPolicy(planner, normaliser), OmegaConf.to_container(cfg, resolve=True)

@@ -59,6 +59,7 @@ _RANGES: dict[str, Any] = {
     **dict.fromkeys(["gamma", "tau@loss", "ema_power"], "unit"),
     **dict.fromkeys(["out_dir", "root"], "nonempty"),
     "denoising": ("oneshot", "iterative"),
+    "plan_weights": ("fp32", "fp16", "int8"),
     "schedule": ("sequential", "joint"),
     "contact_scheme": ("phased", "nearest", "none"),
     "contact_sensing": ("collision", "distance"),

@@ -142,11 +142,14 @@ def make_planner(
     trainer: Trainer, normaliser: Normaliser, T_a: int,
     observation_keys: tuple[str, ...] = ("observation",), *,
     round_contacts: bool = True, n_fingers: int | None = None, guider_samples: int = 1,
+    plan_weights: str = "fp32", plan_compile: bool = False,
 ) -> EnvPolicy:
     """An env-unit policy from copies of the trainer's EMA Guider and Actor.
 
     ``round_contacts`` / ``n_fingers`` / ``guider_samples``: the Guider→Actor hand-off of
-    :class:`HDPPolicy` (``model.round_contacts``, ``task.n_fingers``, ``model.guider_samples``).
+    :class:`HDPPolicy` (``model.round_contacts``, ``task.n_fingers``, ``model.guider_samples``);
+    ``plan_weights`` / ``plan_compile``: its planning speed (``model.plan_weights``,
+    ``model.plan_compile``).
 
     Example:
         >>> policy = make_planner(trainer, normaliser, T_a=8)  # doctest: +SKIP
@@ -157,7 +160,8 @@ def make_planner(
     return EnvPolicy(HDPPolicy(copy.deepcopy(guider) if guider is not None else None,
                                copy.deepcopy(trainer.ema_actor), T_a=T_a,
                                round_contacts=round_contacts, n_fingers=n_fingers,
-                               guider_samples=guider_samples), normaliser,
+                               guider_samples=guider_samples, plan_weights=plan_weights,
+                               plan_compile=plan_compile), normaliser,
                      observation_keys=observation_keys)
 
 
@@ -187,7 +191,9 @@ def make_eval(cfg: DictConfig, normaliser: Normaliser) -> Evaluation:
     def planner(trainer: Trainer) -> EnvPolicy:
         return make_planner(trainer, normaliser, t.T_a, n_fingers=t.n_fingers,
                             round_contacts=cfg.model.round_contacts,
-                            guider_samples=cfg.model.guider_samples)
+                            guider_samples=cfg.model.guider_samples,
+                            plan_weights=cfg.model.plan_weights,
+                            plan_compile=cfg.model.plan_compile)
 
     def run(trainer: Trainer, seeds: list[int]) -> dict:
         return evaluate(planner(trainer).multistep(), make_env, seeds, T_o=t.T_o,

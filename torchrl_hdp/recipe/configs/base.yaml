@@ -28,6 +28,11 @@ model:
                        # (the authors' predict_subgoal); inference only
   guider_samples: 1    # >1: hand over the medoid of that many Guider samples (not in the
                        # paper: a mode instead of one draw); inference only
+  plan_weights: fp32   # fp32 | fp16 | int8: the Actor UNet's weights while planning (fp16:
+                       # weight-only half precision; int8: fbgemm's dynamic int8, activations
+                       # quantised per call); inference only, benchmarks/results/planning.md
+  plan_compile: false  # torch.compile each denoising step's body (compiled at the first plan:
+                       # tens of seconds on a small CPU); inference only
 loss:
   eta: 0.001           # weight of the Critic's Q in the Actor's loss (eq. 45)
   denoising: oneshot   # oneshot (eq. 47) | iterative (eq. 46)
