@@ -13,6 +13,8 @@ MODULES = [
     "torchrl_hdp.modules.actor",
     "torchrl_hdp.modules.critic",
     "torchrl_hdp.modules.policy",
+    "torchrl_hdp.modules.planning",
+    "torchrl_hdp.modules.base",
     "torchrl_hdp.objectives.ema",
     "torchrl_hdp.objectives.guider",
     "torchrl_hdp.objectives.critic",

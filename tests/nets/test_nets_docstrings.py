@@ -7,14 +7,17 @@ import pytest
 from torchrl_hdp.nets import (
     embeddings,
     mlp,
+    mlp_inference,
     pointnet,
     pointnet2,
+    quant,
     unet1d,
     unet1d_blocks,
     unet1d_inference,
 )
 
-MODULES = [embeddings, mlp, pointnet, pointnet2, unet1d, unet1d_blocks, unet1d_inference]
+MODULES = [embeddings, mlp, mlp_inference, pointnet, pointnet2, quant, unet1d, unet1d_blocks,
+           unet1d_inference]
 
 
 @pytest.mark.parametrize("module", MODULES, ids=lambda m: m.__name__)

@@ -90,7 +90,9 @@ class ConditionalDiffusionModule(TensorDictModuleBase):
         """ε̂(x^k, k | cond) for a flat batch (the network call of eq. 42/44/47)."""
         return self.denoiser(x_k, k, cond)
 
-    def denoiser_for(self, cond: Tensor, *, grad: bool = True) -> Callable[[Tensor, Tensor], Tensor]:
+    def denoiser_for(
+        self, cond: Tensor, *, grad: bool = True
+    ) -> Callable[[Tensor, Tensor], Tensor]:
         """The sampler's ``(x_k, k) -> ε̂`` for a fixed condition.
 
         A denoiser with a ``prepare(cond, steps, num_steps)`` method (the Guider's
