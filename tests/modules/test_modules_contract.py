@@ -108,15 +108,16 @@ def test_observation_encoder_runs_once_per_policy_call():
 
     guider.encoder.register_forward_hook(counter("guider"))
     actor.encoder.register_forward_hook(counter("actor"))
-    # the Actor samples through its UNet's prepared form: count the steps it runs
-    prepare = actor.denoiser.prepare
+    # the policy's Actor samples through its built-once plan: count the steps it runs
+    policy = HDPPolicy(guider, actor, T_a=4)
+    plan_denoiser = actor.plans.denoiser
 
-    def counted_prepare(*args):
-        fn, tick = prepare(*args), counter("denoiser")
+    def counted_denoiser(*args):
+        fn, tick = plan_denoiser(*args), counter("denoiser")
         return lambda x, k: (tick(), fn(x, k))[1]
 
-    actor.denoiser.prepare = counted_prepare
-    HDPPolicy(guider, actor, T_a=4)(make_td((2,), pc=True).exclude("objective_contact"))
+    actor.plans.denoiser = counted_denoiser
+    policy(make_td((2,), pc=True).exclude("objective_contact"))
     # one encoder call each, K denoiser calls (10 actor steps by default)
     assert calls == {"guider": 1, "actor": 1, "denoiser": 10}
 
