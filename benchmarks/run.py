@@ -22,7 +22,7 @@ from pathlib import Path
 from torchrl_hdp._io import atomic_path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["modules", "peers", "objectives", "pointnet", "eval", "scaling", "ddp", "profiles",
+ORDER = ["modules", "planning", "peers", "objectives", "pointnet", "eval", "scaling", "ddp", "profiles",
          "data", "pusht_env", "pusht_expert", "train_pusht", "robosuite_env", "train_robomimic",
          "tilt", "train_tilt"]
 SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
@@ -30,7 +30,7 @@ SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
            "data": "bench_data.py", "pusht_env": "bench_pusht.py",
            "robosuite_env": "bench_robosuite.py", "scaling": "bench_scaling.py",
            "eval": "bench_eval.py", "ddp": "bench_ddp.py", "profiles": "bench_profiles.py",
-           "tilt": "bench_tilt.py"}
+           "tilt": "bench_tilt.py", "planning": "bench_planning.py"}
 
 
 def targets_table(texts: dict[str, str]) -> str:
