@@ -32,28 +32,37 @@ except ImportError:  # run as a script
 
 from torchrl_hdp import Guider
 from torchrl_hdp.data import Normaliser, PhasedContacts, load_dataset, make_replay_buffer
+from torchrl_hdp.envs.pusht_sim import t_outline_points
 from torchrl_hdp.objectives import GuiderLoss
 from torchrl_hdp.objectives.ema import PowerEMA
 from torchrl_hdp.recipe import compose
+from torchrl_hdp.recipe.parts import sense_contacts
 from torchrl_hdp.train import cosine_with_warmup
 
 HERE = Path(__file__).resolve().parent
 
 
-def buffers(root: str, n_train: int, n_held: int, batch: int, held_batch: int, seed: int):
+def buffers(root: str, n_train: int, n_held: int, batch: int, held_batch: int, seed: int,
+            history: int | None = None, sensing: str = "collision"):
+    """Training buffer, held-out batch and normaliser; ``history`` observation steps per window
+    (the task's T_o by default), contacts by ``sensing`` (``collision``: the recorded flags)."""
     cfg = compose("pusht").task
+    T_o = int(history or cfg.T_o)
     episodes = load_dataset(root)
     if len(episodes) < n_train + n_held:
         raise SystemExit(f"{root} holds {len(episodes)} demos, need {n_train + n_held}")
     keep = ("observation", "action", "fingers", "in_contact", "object_pose")
-    train = [e.select(*keep) for e in episodes[:n_train]]
-    held = [e.select(*keep) for e in episodes[n_train : n_train + n_held]]
+    episodes = [e.select(*keep) for e in episodes[: n_train + n_held]]
+    if sensing != "collision":
+        episodes = sense_contacts(episodes, sensing, t_outline_points(1.0),
+                                  radius=cfg.finger_radius, margin=cfg.contact_margin)
+    train, held = episodes[:n_train], episodes[n_train:]
     norm = Normaliser(n_fingers=1, contact_obs_dims=list(cfg.contact_obs_dims)).fit(train)
 
     def rb(eps, bs, s):
         labeller = PhasedContacts(T_r=cfg.T_r, R=cfg.R, tau_l=cfg.tau_l,
                                   tau_r=math.radians(cfg.tau_r_deg), tau_f=cfg.tau_f)
-        return make_replay_buffer(eps, T_o=cfg.T_o, T_p=cfg.T_p, T_r=cfg.T_r, batch_size=bs,
+        return make_replay_buffer(eps, T_o=T_o, T_p=max(cfg.T_p, T_o), T_r=cfg.T_r, batch_size=bs,
                                   storage="tensor", transforms=[labeller, norm], seed=s,
                                   observation_keys=("observation",))
 
@@ -87,10 +96,11 @@ def held_out_error(guider: Guider, held, norm: Normaliser, k: int) -> dict[str, 
 
 
 def run(root: str, steps: int, every: int, batch: int, seed: int, held_batch: int,
-        k: int) -> list[dict]:
+        k: int, history: int | None = None, sensing: str = "collision") -> list[dict]:
     torch.manual_seed(seed)
-    rb, held, norm = buffers(root, 90, 10, batch, held_batch, seed)
-    guider = Guider(20, 3, 2, hidden_dims=(1024, 512, 256), num_diffusion_steps=100)
+    rb, held, norm = buffers(root, 90, 10, batch, held_batch, seed, history, sensing)
+    T_o = int(held["observation"].shape[-2])
+    guider = Guider(20, 3, T_o, hidden_dims=(1024, 512, 256), num_diffusion_steps=100)
     loss = GuiderLoss(guider)
     opt = torch.optim.AdamW(loss.parameters(), lr=1e-3, betas=(0.95, 0.999), weight_decay=1e-6)
     sched = cosine_with_warmup(opt, 500, steps)
@@ -126,6 +136,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--held-batch", type=int, default=1024)
     parser.add_argument("--k", type=int, default=8, help="samples per window for best-of-k")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--history", type=int, default=None,
+                        help="observation steps the Guider sees (default: the task's T_o, 2)")
+    parser.add_argument("--sensing", choices=("collision", "distance"), default="collision",
+                        help="contact labels: the recorded collision flags or the distance rule")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
     md = header("Guider held-out contact error against training steps (Push-T)")
@@ -139,7 +153,8 @@ def main(argv: list[str] | None = None) -> None:
     if len(args.steps) != len(args.batch):
         raise SystemExit(f"--steps needs one entry per --batch entry, got {args.steps}")
     for batch, steps in zip(args.batch, args.steps):
-        for r in run(args.root, steps, args.every, batch, args.seed, args.held_batch, args.k):
+        for r in run(args.root, steps, args.every, batch, args.seed, args.held_batch, args.k,
+                     args.history, args.sensing):
             md += (f"| {batch} | {r['step']} | {r['step'] * batch} | {r['loss']:.4f} | "
                    f"{r['flag_acc']:.3f} | {r['pos_err_median']:.1f} | "
                    f"{r['pos_err_best_median']:.1f} | {r['seconds']:.0f} |\n")
