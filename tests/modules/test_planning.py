@@ -74,6 +74,19 @@ def test_a_weight_change_rebuilds_the_plan():
     assert actor.plans.builds == 2 and guider.plans.builds == 1
 
 
+def test_weights_made_under_inference_mode_plan():
+    """Inference tensors keep no version counter (bench_modules loads weights that way)."""
+    with torch.inference_mode():
+        guider, actor = _modules()
+        policy = HDPPolicy(guider, actor, T_a=8)
+        td = _obs(2, 5)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            out = policy(td.clone())
+            raw, plan = _eager_plan(policy, td)
+    torch.testing.assert_close(out["action_plan"], plan, atol=1e-5, rtol=1e-5)
+    assert actor.plans.builds == 1
+
+
 def test_a_copied_policy_builds_its_own_plan():
     guider, actor = _modules()
     policy = HDPPolicy(guider, actor, T_a=8, plan_weights="fp16")

@@ -54,8 +54,13 @@ def make_plan(net: nn.Module, steps: Sequence[int], num_steps: int,
 
 
 def _weights_signature(net: nn.Module) -> tuple:
-    """What identifies the weights a plan was built from: storage, in-place version, dtype."""
-    return tuple((p.data_ptr(), p._version, p.dtype, p.device) for p in net.parameters())
+    """What identifies the weights a plan was built from: storage, in-place version, dtype.
+
+    Inference tensors (weights made under ``torch.inference_mode``) keep no version counter:
+    theirs reads -1, so an in-place change of such a weight is not seen (rebuild with
+    ``set_plan``)."""
+    return tuple((p.data_ptr(), -1 if p.is_inference() else p._version, p.dtype, p.device)
+                 for p in net.parameters())
 
 
 class DenoiserPlans:
