@@ -379,8 +379,11 @@ def test_paper_defaults():
     assert env.control_timestep == pytest.approx(0.2)
 
 
-def test_docstring_examples():
+@pytest.mark.parametrize("module", ["movet", "movet_geometry", "movet_task"])
+def test_docstring_examples(module):
     import doctest
+    import importlib
 
-    result = doctest.testmod(mt, optionflags=doctest.ELLIPSIS)
+    result = doctest.testmod(importlib.import_module(f"torchrl_hdp.envs.{module}"),
+                             optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0

@@ -145,7 +145,7 @@ def make_robosuite(
     if env_name == "Tilt":  # our own task: importing it registers it with robosuite
         import torchrl_hdp.envs.tilt  # noqa: F401
     if env_name == "MoveT":
-        import torchrl_hdp.envs.movet  # noqa: F401
+        import torchrl_hdp.envs.movet_task  # noqa: F401
 
     cfg = load_composite_controller_config(robot=robot)
     arm = cfg["body_parts"]["right"]
