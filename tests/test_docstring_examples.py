@@ -52,6 +52,8 @@ MODULES = [
     "torchrl_hdp.recipe.movet",
     "torchrl_hdp.recipe.pipeline",
     "torchrl_hdp.experts.collect",
+    "torchrl_hdp.experts.collect_loop",
+    "torchrl_hdp.experts.collect_record",
 ]
 
 

@@ -210,8 +210,11 @@ def test_push_mode_first_pushes_bring_the_t_closer():
     at_least(2, (1, 4, 7, 9), check)
 
 
-def test_docstring_examples():
+@pytest.mark.parametrize("module", ["movet", "movet_motion", "movet_push", "movet_grasp"])
+def test_docstring_examples(module):
     import doctest
+    import importlib
 
-    result = doctest.testmod(ex, optionflags=doctest.ELLIPSIS)
+    result = doctest.testmod(importlib.import_module(f"torchrl_hdp.experts.{module}"),
+                             optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0

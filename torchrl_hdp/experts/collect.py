@@ -29,44 +29,48 @@ per dataset (``push`` | ``grasp``); it adds ``action5`` (the task's ``[x, y, z, 
 from __future__ import annotations
 
 import functools
-import json
 import math
 import multiprocessing as mp
-import pickle
-import shutil
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from torchrl_hdp._io import DirectoryLock, atomic_path, die_with_parent
+from torchrl_hdp._io import DirectoryLock, die_with_parent
 from torchrl_hdp.data import load_dataset, load_meta, write_episode, write_meta
 from torchrl_hdp.data.episodes import remove_incomplete_writes
+from torchrl_hdp.experts.collect_loop import (  # noqa: F401  (re-exported)
+    N_POINTS,
+    _trim,
+    collect_demos,
+    episode_points_path,
+    read_attempts,
+)
+from torchrl_hdp.experts.collect_record import (  # noqa: F401  (re-exported)
+    KEYS,
+    MOVET_KEYS,
+    TILT_KEYS,
+    run_demo,
+    run_movet_demo,
+)
 
 __all__ = ["KEYS", "MODE_SEEDS", "MOVET_KEYS", "N_POINTS", "TASK_MAX_STEPS", "base_seed",
            "collect_demos", "contact_args", "episode_points_path", "make_expert", "pusht_demos",
            "read_attempts", "robosuite_demos", "run_demo", "run_movet_demo"]
 
+
 #: the paper's tasks table: 400 steps (Tilt: 200, Move-T: 800 = envs.movet.MAX_STEPS)
 TASK_MAX_STEPS = {"lift": 400, "can": 400, "square": 400, "tilt": 200, "movet": 800}
 PER_EPISODE_POINTS = ("tilt",)  # tasks whose object changes shape every episode
-N_POINTS = 1024
 # phased-contact thresholds for the 3-D tasks (the paper's table), written to meta.json:
 # similarity 2 cm / 10 deg, reach tau_f = 4 mm (a quarter of the 16 mm end-effector)
 CONTACT = {"T_r": 8, "R": 10.0, "tau_l": 0.02, "tau_r": math.radians(10.0), "tau_f": 0.004}
 TASK_T_R = {"tilt": 2}  # the paper's Tilt row: T_r = 2
-KEYS = ("observation", "eef_pose", "gripper_qpos", "object_pose", "object_state", "fingers",
-        "in_contact", "contact_point", "action", "action10", "success", "expert_phase", "seed")
-TILT_KEYS = (*KEYS, "object_size")
-MOVET_KEYS = (*KEYS, "action5", "iou", "stage1_success")
 #: first env seed of a dataset by mode, plus 1000 x data_seed (all below the test seeds 100000+)
 MODE_SEEDS = {"proficient": 0, "multi_human": 20000, "push": 40000, "grasp": 60000}
 PUSHT_KEYS = ("observation", "action", "agent_pos", "block_pose", "keypoints", "fingers",
               "in_contact", "contact_point", "object_pose", "coverage", "reward", "seed")
-
-_WORKER: dict = {}  # a worker's simulator, kept across attempts (building one takes seconds)
 
 
 def contact_args(task: str) -> dict:
@@ -81,7 +85,7 @@ def contact_args(task: str) -> dict:
         (0.0075, True)
     """
     if task == "movet":
-        from torchrl_hdp.envs import movet
+        from torchrl_hdp.envs import movet_geometry as movet
 
         return {"T_r": movet.HORIZONS["T_r"], "R": movet.REWARD_MAX, "tau_l": movet.TAU_L,
                 "tau_r": movet.TAU_R, "tau_f": movet.TAU_F, "final_contact": True}
@@ -100,15 +104,6 @@ def base_seed(data_seed: int, mode: str) -> int:
     return 1000 * int(data_seed) + MODE_SEEDS.get(mode, 0)
 
 
-def episode_points_path(root: str | Path, k: int) -> Path:
-    """Where episode ``k``'s own object cloud lives (an object that changes shape).
-
-    Example:
-        >>> episode_points_path("data", 3).as_posix()
-        'data/object_points/episode_000003.npy'
-    """
-    return Path(root) / "object_points" / f"episode_{k:06d}.npy"
-
 
 def make_expert(task: str, mode: str, seed: int, imperfect: bool = False):
     """The demonstrator of a robosuite ``task``: ``TiltExpert`` for Tilt, ``MoveTExpert`` for
@@ -121,7 +116,7 @@ def make_expert(task: str, mode: str, seed: int, imperfect: bool = False):
         True
     """
     if task == "movet":
-        from torchrl_hdp.envs.movet import HORIZONS
+        from torchrl_hdp.envs.movet_geometry import HORIZONS
         from torchrl_hdp.experts.movet import MoveTExpert
 
         # hold 2 T_r + 2 steps (the expert's default: T_r + 2): the arm settles for ~9 steps
@@ -153,273 +148,10 @@ def _movet_env(max_steps: int):
 
 
 def _movet_points(n: int) -> np.ndarray:
-    from torchrl_hdp.envs.movet import t_point_cloud
+    from torchrl_hdp.envs.movet_geometry import t_point_cloud
 
     return t_point_cloud(n, seed=0)  # MoveTEnv's own cloud (seed 0) at its n_points = n
 
-
-def _env(make_env: Callable[[], Any]):
-    """This process's simulator of ``make_env`` (built once, then reused by every attempt)."""
-    key = pickle.dumps(make_env)
-    if _WORKER.get("key") != key:
-        _WORKER["env"] = make_env()
-        _WORKER["key"] = key
-    return _WORKER["env"]
-
-
-def run_demo(env, expert, seed: int, max_steps: int) -> tuple[dict, bool]:
-    """One demonstrator episode from env seed ``seed``: ``(per-step arrays, success)``.
-
-    The episode stops at the first step whose action makes the task succeed (robomimic's demos
-    end there too), or after ``max_steps``; ``expert`` is reset here.
-
-    Example:
-        >>> from torchrl_hdp.envs.robosuite_sim import make_robosuite  # doctest: +SKIP
-        >>> ep, ok = run_demo(make_robosuite("lift"), make_expert("lift", "proficient", 0),
-        ...                   seed=0, max_steps=400)  # doctest: +SKIP
-        >>> ok, ep["action10"].shape[1]  # doctest: +SKIP
-        (True, 10)
-    """
-    from torchrl_hdp.envs.robosuite_sim import (
-        contact_geom_ids,
-        contacts_from_data,
-        finger_geom_ids,
-        object_body_id,
-        object_geom_ids,
-        seeded_reset,
-    )
-    from torchrl_hdp.envs.rotation import matrix_to_quat, robosuite_to_action10
-
-    obs = seeded_reset(env, seed)
-    expert.reset(env, seed)
-    d = env.sim.data._data
-    fingers_g, obj_g = finger_geom_ids(env), object_geom_ids(env)
-    touch_g = contact_geom_ids(env)  # the pads; the whole fingers on Tilt
-    body, site = object_body_id(env), env.robots[0].eef_site_id["right"]
-    sized = hasattr(env, "box_size")  # Tilt: the box's size of this episode, every step
-    rows: dict[str, list] = {k: [] for k in (TILT_KEYS if sized else KEYS)}
-    success = False
-    for _ in range(max_steps):
-        flags, points = contacts_from_data(d, touch_g, obj_g)
-        fingers = np.stack([d.geom_xpos[g].mean(0) for g in fingers_g])
-        eef = np.concatenate([d.site_xpos[site], matrix_to_quat(d.site_xmat[site].reshape(3, 3))])
-        w, x, y, z = d.xquat[body]
-        rows["observation"].append(np.concatenate([eef, fingers.reshape(-1)]))
-        rows["eef_pose"].append(eef)
-        rows["gripper_qpos"].append(np.array(obs["robot0_gripper_qpos"]))
-        rows["object_pose"].append(np.array([*d.xpos[body], x, y, z, w]))
-        rows["object_state"].append(np.array(obs["object-state"]))
-        rows["fingers"].append(fingers)
-        rows["in_contact"].append(flags.copy())
-        rows["contact_point"].append(points.copy())
-        if sized:
-            rows["object_size"].append(np.array(env.box_size))
-        action = expert.act(env)
-        rows["action"].append(action)
-        rows["action10"].append(robosuite_to_action10(action))
-        obs, _, _, _ = env.step(action)
-        # TiltExpert: only the pinch's lift counts (not the lip carrying the box in the tilt)
-        success = bool(env._check_success()) and getattr(expert, "grasping", True)
-        rows["success"].append(success)
-        rows["expert_phase"].append(expert.phase[-1])
-        rows["seed"].append(seed)
-        if success:
-            break
-    out = {}
-    for k, v in rows.items():
-        arr = np.asarray(v)
-        out[k] = arr.astype(np.float32) if arr.dtype == np.float64 else arr
-    return out, success
-
-
-def run_movet_demo(env, expert, seed: int, max_steps: int) -> tuple[dict, bool]:
-    """One Move-T demonstrator episode on a ``MoveTEnv`` (``action_layout="raw"``,
-    ``terminate_on_success=False``): ``(per-step arrays, success)``.
-
-    The episode runs until the script is done (the gripper held in the end zone: the stage-2
-    objective contact), the T falls off the table, or ``max_steps``; success is stage 2 at the
-    last step with the script done. Per step, the env's observation before the action
-    (:data:`MOVET_KEYS`), the action as robosuite's 7-D ``action``, the task's 5-D ``action5``
-    and the 10-D ``action10`` (:func:`~torchrl_hdp.envs.movet.movet_action_to_action10`), and
-    ``success`` (stage 2) after it.
-
-    Example:
-        >>> env = _movet_env(800)  # doctest: +SKIP
-        >>> ep, ok = run_movet_demo(env, make_expert("movet", "grasp", 0), 3, 800)  # doctest: +SKIP
-        >>> ok, ep["action10"].shape[1], ep["expert_phase"][-1]  # doctest: +SKIP
-        (True, 10, 10)
-    """
-    import torch
-
-    from torchrl_hdp.envs.movet import movet_action_to_action10, robosuite_to_movet_action
-
-    if getattr(env, "action_layout", None) != "raw":
-        raise ValueError("run_movet_demo records on MoveTEnv(action_layout='raw'), got "
-                         f"{type(env).__name__}")
-    td = env.reset(reset_seed=seed)
-    expert.reset(env.robosuite_env, seed)
-    rows: dict[str, list] = {k: [] for k in MOVET_KEYS}
-    for _ in range(max_steps):
-        action = expert.act(env.robosuite_env)
-        if expert.done:  # the script ran out: the hold is over
-            break
-        for k in ("observation", "eef_pose", "gripper_qpos", "object_pose", "object_state",
-                  "fingers", "in_contact", "contact_point", "iou", "stage1_success"):
-            rows[k].append(td[k].numpy().copy())
-        a5 = robosuite_to_movet_action(action)
-        rows["action"].append(action)
-        rows["action5"].append(a5)
-        rows["action10"].append(movet_action_to_action10(a5))
-        td = env.step(td.set("action", torch.as_tensor(action, dtype=torch.float32)))["next"]
-        rows["success"].append(bool(td["success"]))
-        rows["expert_phase"].append(expert.phase[-1])
-        rows["seed"].append(seed)
-        if bool(td["done"]):  # off the table (or max_steps)
-            break
-    success = bool(rows["success"]) and rows["success"][-1] and expert.done
-    out = {}
-    for k, v in rows.items():
-        arr = np.asarray(v)
-        out[k] = arr.astype(np.float32) if arr.dtype == np.float64 else arr
-    for k in ("iou", "stage1_success"):
-        out[k] = out[k].reshape(-1)
-    return out, bool(success)
-
-
-def _save_npy(path: Path, array: np.ndarray) -> None:
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.save(fh, array)
-
-
-def _work(job: tuple) -> dict:
-    from torchrl_hdp.envs.robosuite_sim import sample_object_points
-
-    root, expert_fn, env_fn, runner, k, seed, max_steps, per_episode = job
-    env = _env(env_fn)
-    expert = expert_fn()
-    t0 = time.perf_counter()
-    ep, ok = runner(env, expert, seed, max_steps)
-    seconds = time.perf_counter() - t0
-    if ok:
-        if per_episode:  # object frame: the size alone fixes it (seeded as a reset)
-            pts = sample_object_points(env, N_POINTS, seed=seed).astype(np.float32)
-            _save_npy(episode_points_path(root, k), pts)
-        write_episode(root, k, ep, overwrite=True)
-    return {"attempt": k, "seed": seed, "success": ok, "length": int(len(ep["action"])),
-            "seconds": round(seconds, 3), "retries": expert.retries,
-            "misoperations": [list(m) for m in expert.misoperations]}
-
-
-def read_attempts(root: str | Path) -> dict[int, dict]:
-    """``attempt -> record`` from ``root/attempts.jsonl`` (a torn last line is ignored).
-
-    Example:
-        >>> import tempfile
-        >>> read_attempts(tempfile.mkdtemp())
-        {}
-    """
-    path = Path(root) / "attempts.jsonl"
-    out: dict[int, dict] = {}
-    if not path.exists():
-        return out
-    for line in path.read_text().splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        out[int(rec["attempt"])] = rec
-    return out
-
-
-def _prefix(done: dict[int, dict]) -> tuple[int, int]:
-    """(length, successes) of the contiguous prefix of logged attempts: what counts."""
-    prefix = 0
-    while prefix in done:
-        prefix += 1
-    return prefix, sum(done[k]["success"] for k in range(prefix))
-
-
-def collect_demos(
-    expert: Callable[[], Any], make_env: Callable[[], Any], n: int, root: str | Path,
-    workers: int = 2, *, meta: dict, attempts: int = 0, first_seed: int = 0,
-    max_steps: int = 400, log: Callable[[str], None] | None = print,
-    runner: Callable[..., tuple[dict, bool]] = run_demo,
-    object_points: Callable[[], np.ndarray] | None = None,
-) -> dict[int, dict]:
-    """Make sure ``root`` holds the first ``n`` successful demos (and ``attempts`` attempts).
-
-    ``expert()`` builds a fresh demonstrator and ``make_env()`` the simulator (both picklable,
-    e.g. ``functools.partial`` of module functions: ``workers > 1`` runs them in spawned
-    processes). ``meta`` is ``meta.json``'s content; a folder whose ``meta.json`` names another
-    ``task`` / ``mode`` / ``data_seed`` / ``max_steps`` is a ``SystemExit`` naming the key.
-    Its ``object_points`` entry says where the object cloud goes (``<k>``: one per episode).
-    ``runner(env, expert, seed, max_steps)`` records one episode (:func:`run_demo`, or
-    :func:`run_movet_demo`); ``object_points()`` gives the dataset's object-frame cloud (default:
-    sampled from ``make_env()``'s simulator).
-    ``n = 0``: just make ``attempts`` attempts and keep every successful one. Returns every
-    attempt record (:func:`read_attempts`).
-
-    Example:
-        >>> recs = collect_demos(functools.partial(make_expert, "lift", "proficient", 0),
-        ...                      functools.partial(_robosuite_env, "lift", 400), 1, "d",
-        ...                      1, meta={"task": "lift"})  # doctest: +SKIP
-        >>> sum(r["success"] for r in recs.values())  # doctest: +SKIP
-        1
-    """
-    root = Path(root)
-    per_episode = "<k>" in str(meta.get("object_points", ""))
-    old = _check_meta(root, meta)
-    if old == meta and (per_episode or (root / "object_points.npy").exists()) and _complete(
-            read_attempts(root), n, attempts):
-        return read_attempts(root)  # complete: read only (a read-only dataset works)
-    # one writer at a time; a second run waits, then continues from what the first wrote
-    with DirectoryLock(root, "dataset (data.root)").acquire(wait=True, on_wait="demos"):
-        remove_incomplete_writes(root)
-        if _check_meta(root, meta) != meta:
-            write_meta(root, meta)
-        if not per_episode and not (root / "object_points.npy").exists():
-            from torchrl_hdp.envs.robosuite_sim import sample_object_points
-
-            pts = (object_points() if object_points is not None
-                   else sample_object_points(_env(make_env), N_POINTS, seed=0))
-            _save_npy(root / "object_points.npy", pts.astype(np.float32))
-        done = read_attempts(root)
-        fresh: set[int] = set()  # attempts finished by this call
-        t_start = time.perf_counter()
-        pool = (mp.get_context("spawn").Pool(workers, initializer=die_with_parent)
-                if workers > 1 else None)
-        try:
-            with open(root / "attempts.jsonl", "a") as log_file:
-                while True:
-                    prefix, ok_prefix = _prefix(done)
-                    if ok_prefix >= n and prefix >= attempts:
-                        break
-                    rate = max(0.5, ok_prefix / prefix) if prefix else 1.0
-                    want = max(attempts - prefix, math.ceil((n - ok_prefix) / rate), 1)
-                    stop = prefix + min(want, 4 * max(1, workers))
-                    jobs = [(str(root), expert, make_env, runner, k, first_seed + k,
-                             max_steps, per_episode) for k in range(prefix, stop)
-                            if k not in done]
-                    results = pool.imap_unordered(_work, jobs) if pool else map(_work, jobs)
-                    for rec in results:
-                        done[rec["attempt"]] = rec
-                        fresh.add(rec["attempt"])
-                        log_file.write(json.dumps(rec) + "\n")
-                        log_file.flush()
-                        if log is not None:
-                            ok = sum(r["success"] for r in done.values())
-                            log(f"{meta.get('task')}-{meta.get('mode')} attempt "
-                                f"{rec['attempt']} seed {rec['seed']}: "
-                                f"{'ok' if rec['success'] else 'FAILED'} {rec['length']} steps "
-                                f"{rec['seconds']:.1f}s  [{ok} ok / {len(done)}]")
-        finally:
-            if pool is not None:
-                pool.terminate()
-                pool.join()
-        _trim(root, done, n, fresh)
-        if log is not None:
-            log(f"{root}: {n} demos kept; this run {time.perf_counter() - t_start:.0f}s")
-        return done
 
 
 def robosuite_demos(
@@ -467,8 +199,8 @@ def robosuite_demos(
     }  # fmt: skip
     extra: dict[str, Any] = {}
     if movet:
-        from torchrl_hdp.envs.movet import CONTROL_FREQ
-        from torchrl_hdp.envs.movet import N_POINTS as T_POINTS
+        from torchrl_hdp.envs.movet_geometry import CONTROL_FREQ
+        from torchrl_hdp.envs.movet_geometry import N_POINTS as T_POINTS
 
         meta.update(imperfect=bool(imperfect), control_freq=CONTROL_FREQ,
                     action5="[x, y, z, yaw, gripper] (MoveTEnv's yaw layout)",
@@ -482,43 +214,6 @@ def robosuite_demos(
     return collect_demos(expert_fn, env_fn, n, root, workers, meta=meta, attempts=attempts,
                          first_seed=meta["base_seed"], max_steps=max_steps, log=log, **extra)
 
-
-def _check_meta(root: Path, meta: dict) -> dict | None:
-    """``root/meta.json`` (None if absent); another task / mode / seed is a ``SystemExit``."""
-    if not (root / "meta.json").exists():
-        return None
-    try:
-        old = load_meta(root)
-    except ValueError as err:
-        raise SystemExit(str(err)) from None
-    for key in ("task", "mode", "imperfect", "data_seed", "max_steps"):
-        if old.get(key) != meta.get(key):
-            raise SystemExit(f"{root}: meta.json names {key}={old.get(key)!r}, this run "
-                             f"wants {meta.get(key)!r}; use another --root")
-    meta["n_demos"] = max(meta.get("n_demos", 0), int(old.get("n_demos", 0)))
-    return old
-
-
-def _complete(done: dict[int, dict], n: int, attempts: int) -> bool:
-    prefix, ok = _prefix(done)
-    return ok >= n and prefix >= attempts
-
-
-def _trim(root: Path, done: dict[int, dict], n: int, fresh: set[int]) -> None:
-    """Drop this run's surplus episodes (workers overshoot ``n``); never an older one: a call
-    asking for fewer demos than the folder holds keeps them all (readers take the first ``n``)."""
-    if n <= 0:
-        return
-    kept = 0
-    for k in sorted(done):
-        if not done[k]["success"]:
-            continue
-        kept += 1
-        if kept > n and k in fresh:
-            path = root / "episodes" / f"episode_{k:06d}"
-            if path.exists():
-                shutil.rmtree(path)
-            episode_points_path(root, k).unlink(missing_ok=True)
 
 
 # --------------------------------------------------------------------------------- Push-T

@@ -13,13 +13,8 @@ import numpy as np
 
 from torchrl_hdp._io import atomic_path
 from torchrl_hdp.data import load_meta
-from torchrl_hdp.experts.collect import (
-    CONTACT,
-    PER_EPISODE_POINTS,
-    contact_args,
-    episode_points_path,
-    read_attempts,
-)
+from torchrl_hdp.experts.collect import CONTACT, PER_EPISODE_POINTS, contact_args
+from torchrl_hdp.experts.collect_loop import episode_points_path, read_attempts
 
 __all__ = ["log_episode_rerun", "merge_counts", "plot_episode_contacts"]
 
