@@ -51,7 +51,7 @@ class GraspMode(MoveTMotion):
         >>> expert._target = np.array([0.0, 0.0, math.pi / 4])
         >>> pose = np.array([0.1, -0.1, 2.0])
         >>> point, yaw = expert._choose_grasp(pose)
-        >>> t_polygon(pose).contains(Point(point)), YAW_RANGE[0] <= yaw <= YAW_RANGE[1]
+        >>> t_polygon(pose).contains(Point(point)), bool(YAW_RANGE[0] <= yaw <= YAW_RANGE[1])
         (True, True)
     """
 
