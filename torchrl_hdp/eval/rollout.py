@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 import statistics
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +53,7 @@ def evaluate(
     return_rollouts: bool = False,
     split_ranks: bool = True,
     final_keys: Sequence[str] = (),
+    episode_metrics: Callable[[TensorDictBase], Mapping[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Roll ``policy`` out once per seed and score each episode.
 
@@ -69,7 +70,10 @@ def evaluate(
 
     Returns a dict with ``per_seed`` (seed, score, success, length, and
     ``final_<key>`` for each of ``final_keys``: that ``("next", key)`` entry's
-    value at the episode's last step, e.g. Move-T's ``iou``), ``score``
+    value at the episode's last step, e.g. Move-T's ``iou``; and the entries
+    ``episode_metrics(episode)`` returns, where ``episode`` is that env's first
+    episode of the rollout, ``[length]`` steps with their ``next`` entries, e.g.
+    Tilt's largest box tilt), ``score``
     (mean), ``success_rate``; with ``return_rollouts``, also ``rollouts``: the
     rollouts themselves, one row per seed (``[len(seeds), max_steps]``), every
     step carrying the plan in force when ``policy`` is a
@@ -96,6 +100,15 @@ def evaluate(
         ...                [0, 1], max_steps=12, return_rollouts=True)
         >>> res["rollouts"].shape, res["rollouts"]["action_plan"].shape
         (torch.Size([2, 12]), torch.Size([2, 12, 16, 2]))
+
+        A per-episode number of your own (here the agent's largest x over the episode):
+
+        >>> def max_x(ep):
+        ...     return {"max_agent_x": float(ep["next", "observation"][:, -1, 18].max())}
+        >>> res = evaluate(EnvPolicy(planner, None).multistep(), lambda s: PushTEnv(seed=s),
+        ...                [0], max_steps=4, num_envs=1, episode_metrics=max_x)
+        >>> sorted(res["per_seed"][0])
+        ['length', 'max_agent_x', 'score', 'seed', 'success']
     """
     seeds = list(seeds)
     chunks = [seeds[start:start + num_envs] for start in range(0, len(seeds), num_envs)]
@@ -118,7 +131,7 @@ def evaluate(
                 td = env.rollout(max_steps, policy, break_when_any_done=False)
         finally:
             env.close()
-        done_here[c] = (_scores(td, chunk, success_key, final_keys),
+        done_here[c] = (_scores(td, chunk, success_key, final_keys, episode_metrics),
                         td if return_rollouts else None)
     if world > 1:
         for part in distributed.all_gather_objects(done_here):
@@ -136,9 +149,11 @@ def evaluate(
 
 
 def _scores(td: TensorDictBase, chunk: list[int], success_key: str,
-            final_keys: Sequence[str] = ()) -> list[dict[str, Any]]:
-    """Score, success, length and the ``final_keys`` values at the last step of the first
-    episode of each env of a batched rollout."""
+            final_keys: Sequence[str] = (),
+            episode_metrics: Callable[[TensorDictBase], Mapping[str, Any]] | None = None,
+            ) -> list[dict[str, Any]]:
+    """Score, success, length, the ``final_keys`` values at the last step and the
+    ``episode_metrics`` of the first episode of each env of a batched rollout."""
     reward = td["next", "reward"].reshape(len(chunk), -1)
     done = td["next", "done"].reshape(len(chunk), -1)
     success = td["next", success_key].reshape(len(chunk), -1) if (
@@ -158,6 +173,13 @@ def _scores(td: TensorDictBase, chunk: list[int], success_key: str,
             value = td["next", key].reshape(len(chunk), reward.shape[1], -1)[i, first, 0]
             rows[-1][f"final_{key}"] = (bool(value) if value.dtype == torch.bool
                                         else float(value))
+        if episode_metrics is not None:
+            extra = dict(episode_metrics(td.reshape(len(chunk), -1)[i, : first + 1]))
+            clash = sorted(set(extra) & set(rows[-1]))
+            if clash:
+                raise ValueError(f"episode_metrics returned {clash}, which evaluate already "
+                                 f"writes per seed ({sorted(rows[-1])}): rename them")
+            rows[-1].update(extra)
     return rows
 
 

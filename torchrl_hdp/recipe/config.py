@@ -34,7 +34,7 @@ __all__ = ["CONFIG_DIR", "DATASETS", "METHODS", "MOVET_DATASETS", "PRESETS", "TA
 CONFIG_DIR = Path(__file__).resolve().with_name("configs")
 TASKS = ("pusht", "lift", "can", "square", "tilt", "movet")
 METHODS = ("hdp", "dp")
-PRESETS = ("cpu", "paper", "smoke")
+PRESETS = ("cpu", "cpu_long", "paper", "smoke")
 #: ``data.dataset`` of the robosuite tasks -> the demonstrator's mode
 DATASETS = {"ph": "proficient", "mh": "multi_human"}
 #: Move-T's ``data.dataset`` -> the demonstrator modes it holds (each demo one mode; the paper's

@@ -3,8 +3,9 @@
 Each function reads the composed config (:func:`torchrl_hdp.recipe.compose`); what differs by
 task (the demos, the eval envs, the drawings) is asked of the task's family module,
 :mod:`torchrl_hdp.recipe.pusht`, :mod:`torchrl_hdp.recipe.robosuite` or
-:mod:`torchrl_hdp.recipe.movet` (which may add ``FINAL_KEYS``, entries scored at an episode's
-last step, and ``metrics``, eval.json's extra numbers).
+:mod:`torchrl_hdp.recipe.movet` or :mod:`torchrl_hdp.recipe.tilt` (which may add ``FINAL_KEYS``,
+entries scored at an episode's last step, ``episode_metrics``, numbers of each test episode, and
+``metrics``, eval.json's extra numbers, also logged by the periodic evaluations).
 """
 
 from __future__ import annotations
@@ -41,12 +42,16 @@ def family(cfg: DictConfig) -> ModuleType:
 
     Example:
         >>> from torchrl_hdp.recipe import compose
-        >>> family(compose("tilt")).__name__
+        >>> family(compose("can")).__name__
         'torchrl_hdp.recipe.robosuite'
     """
     from torchrl_hdp.recipe import movet, pusht, robosuite
 
     name = cfg.task.get("name", "pusht")
+    if name == "tilt":  # imports robosuite (the demonstrator's upright threshold)
+        from torchrl_hdp.recipe import tilt
+
+        return tilt
     return pusht if name == "pusht" else movet if name == "movet" else robosuite
 
 
@@ -178,7 +183,8 @@ class Evaluation:
 
 def make_eval(cfg: DictConfig, normaliser: Normaliser) -> Evaluation:
     """The test-seed evaluation of ``cfg.eval`` (the paper's protocol: score = mean max reward,
-    success rate) with the trained EMA planner.
+    success rate) with the trained EMA planner; the task family's ``episode_metrics`` go into
+    each seed's row and its ``metrics`` (their numbers) into each periodic evaluation's log.
 
     Example:
         >>> ev = make_eval(compose("pusht", preset="smoke"), normaliser)  # doctest: +SKIP
@@ -197,11 +203,14 @@ def make_eval(cfg: DictConfig, normaliser: Normaliser) -> Evaluation:
     def run(trainer: Trainer, seeds: list[int]) -> dict:
         return evaluate(planner(trainer).multistep(), make_env, seeds, T_o=t.T_o,
                         max_steps=t.max_steps, num_envs=e.num_envs, parallel=e.parallel,
-                        make_batched_env=batched, final_keys=getattr(fam, "FINAL_KEYS", ()))
+                        make_batched_env=batched, final_keys=getattr(fam, "FINAL_KEYS", ()),
+                        episode_metrics=getattr(fam, "episode_metrics", None))
 
     def periodic(trainer: Trainer, step: int) -> dict[str, float]:
         res = run(trainer, test_seeds(e.periodic_seeds))
-        return {"score": res["score"], "success_rate": res["success_rate"]}
+        extra = fam.metrics(res["per_seed"]) if hasattr(fam, "metrics") else {}
+        return {"score": res["score"], "success_rate": res["success_rate"],
+                **{k: float(v) for k, v in extra.items() if v is not None}}  # logged scalars
 
     return Evaluation(run, periodic, planner, make_env)
 
