@@ -59,6 +59,28 @@ def test_presets_by_task():
     assert compose("square", "hdp", "paper").train.device == "auto"
 
 
+def test_cpu_long_is_tilts_learning_curve_preset():
+    """Issue 20 item 8: the `cpu` networks with LeRobot's two residual blocks per level, 200
+    demos, ~30 000 Actor steps with 3-4 evaluations of 50 seeds; the same for Diffusion Policy."""
+    cpu = compose("tilt", "hdp", "cpu")
+    for method in ("hdp", "dp"):
+        cfg = compose("tilt", method, "cpu_long")
+        m, tr = cfg.model, cfg.train
+        assert (list(m.down_dims), m.n_res_blocks) == ([32, 64, 128], 2)
+        assert (cfg.data.n_demos, tr.actor_steps, tr.actor_epochs) == (200, 30000, None)
+        assert tr.actor_steps % tr.eval_every == 0 and tr.actor_steps // tr.eval_every in (3, 4)
+        assert (cfg.eval.periodic_seeds, cfg.eval.n_seeds, cfg.task.max_steps) == (50, 50, 200)
+        assert (tr.batch_size, tr.lr_actor, tr.out_dir) == (64, 3e-4, "outputs/tilt_cpu_long")
+        for key in ("n_points", "point_embed_dim", "guider_hidden", "critic_hidden"):
+            assert m[key] == cpu.model[key], key  # the cpu preset's cloud, Guider and Critic
+    assert compose("tilt", "dp", "cpu_long").train.pretrain_steps > 0  # the Trainer skips it
+    # each of the preset's keys is set by one of its files only
+    files = [CONFIG_DIR / "preset" / "cpu_long.yaml",
+             *sorted((CONFIG_DIR / "preset" / "cpu_long").glob("*.yaml"))]
+    keys = [k for f in files for k, _ in _leaves(OmegaConf.to_container(OmegaConf.load(f)))]
+    assert len(keys) == len(set(keys)), keys
+
+
 def test_one_place_for_each_value():
     """No file sets a key to the value the files beneath it already give it: a task file
     repeats nothing of base.yaml or its defaults, a preset file nothing of the task's."""
@@ -105,7 +127,8 @@ def test_unknown_choices_list_the_valid_ones():
         compose("stack")
     with pytest.raises(SystemExit, match=r"unknown method 'bc'; valid methods: \['hdp', 'dp'\]"):
         compose("pusht", "bc")
-    with pytest.raises(SystemExit, match=r"valid presets: \['cpu', 'paper', 'smoke'\]"):
+    with pytest.raises(SystemExit,
+                       match=r"valid presets: \['cpu', 'cpu_long', 'paper', 'smoke'\]"):
         compose("pusht", "hdp", "fast")
     with pytest.raises(SystemExit, match=r"unknown config key 'model.point_encoder' "
                                          r"\(from the command line\)"):

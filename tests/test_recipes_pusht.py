@@ -77,7 +77,8 @@ def test_incompatible_checkpoint_is_refused(smoke):
 
 def test_unknown_preset_and_key(tmp_path):
     out = run("preset=fast", cwd=tmp_path, check=False)
-    assert out.returncode != 0 and "valid presets: ['cpu', 'paper', 'smoke']" in out.stderr
+    assert out.returncode != 0
+    assert "valid presets: ['cpu', 'cpu_long', 'paper', 'smoke']" in out.stderr
     out = run("preset=smoke", "train.sed=1", cwd=tmp_path, check=False)
     assert "unknown config key 'train.sed'" in out.stderr and "'seed'" in out.stderr
 

@@ -1,4 +1,4 @@
-"""recipes/tilt.py: Tilt's per-episode object clouds and the recipe's config.
+"""recipes/tilt.py: Tilt's per-episode object clouds, the recipe's config and its progress metrics.
 
 How physics tests are written here: MuJoCo rounds differently on other CPUs and a Tilt episode is
 chaotic, so no test pins one seed's outcome: a situation is constructed (here the env's success
@@ -15,6 +15,94 @@ import torch
 
 pytest.importorskip("robosuite")
 ROOT = Path(__file__).resolve().parents[1]
+WALL_FACE_Y, TABLE_TOP = 0.30, 0.8  # envs/tilt.py's geometry, written out
+
+
+def _quat(axes: str, degrees) -> torch.Tensor:
+    from scipy.spatial.transform import Rotation
+
+    return torch.tensor(Rotation.from_euler(axes, degrees, degrees=True).as_quat(),
+                        dtype=torch.float64)  # xyzw
+
+
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_tilt_of_a_rotation_about_a_horizontal_axis_is_its_angle(axis):
+    from torchrl_hdp.recipe.tilt import tilt_deg
+
+    for angle in (0.0, 10.0, 45.0, 75.0, 89.0):
+        assert float(tilt_deg(_quat(axis, angle))) == pytest.approx(angle, abs=1e-6)
+        # the yaw the box is placed with does not tilt it; a non-unit quaternion is the same pose
+        q = _quat(f"z{axis}", [25.0, angle])
+        assert float(tilt_deg(3.0 * q)) == pytest.approx(angle, abs=1e-6)
+    # past 90 degrees the box lies on its other face: folded back (120 -> 60, 180 -> flat)
+    assert float(tilt_deg(_quat(axis, 120.0))) == pytest.approx(60.0, abs=1e-6)
+    assert float(tilt_deg(_quat(axis, 180.0))) == pytest.approx(0.0, abs=1e-6)
+    assert float(tilt_deg(_quat("z", 30.0))) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_upright_is_the_demonstrator_benchs_75_degrees():
+    from tensordict import TensorDict
+
+    from torchrl_hdp.recipe.tilt import UPRIGHT_DEG, episode_metrics
+
+    assert UPRIGHT_DEG == pytest.approx(75.0)  # benchmarks/bench_tilt.py: "tilt >= 75 deg"
+
+    def episode(tilts):  # a 10 x 12 x 4 cm box 10 cm from the wall, tilted about x
+        pose = torch.zeros(len(tilts), 7)
+        pose[:, 1], pose[:, 2] = 0.1, 0.82
+        pose[:, 3:] = _quat("x", [[t] for t in tilts]).float()
+        state = torch.zeros(len(tilts), 13)
+        state[:, 7:10] = torch.tensor([0.1, 0.12, 0.04])
+        return TensorDict({"next": {"object_pose": pose, "object_state": state}}, [len(tilts)])
+
+    rising = episode_metrics(episode([0.0, 40.0, 80.0, 60.0]))  # up to 80, fell back to 60
+    assert rising["max_tilt_deg"] == pytest.approx(80.0, abs=1e-3) and rising["upright"]
+    short = episode_metrics(episode([0.0, 70.0, 74.0]))
+    assert short["max_tilt_deg"] == pytest.approx(74.0, abs=1e-3) and not short["upright"]
+    assert not rising["at_wall"] and not short["at_wall"]
+
+
+def _box_wall_contact(env) -> bool:
+    m, d = env.sim.model._model, env.sim.data._data
+    box, wall = m.geom("box_g0").id, m.geom("wall_collision").id
+    pairs = {(int(a), int(b)) for a, b in zip(d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon])}
+    return (box, wall) in pairs or (wall, box) in pairs
+
+
+@pytest.mark.parametrize("yaw, tilt", [(0.0, 0.0), (20.0, 0.0), (-15.0, 80.0)])
+def test_wall_gap_agrees_with_mujocos_wall_contact(yaw, tilt):
+    """The box placed in the simulator at a chosen distance from the wall (its corners' largest y
+    worked out by hand), held 2 cm above the table: MuJoCo's contact list has a box-wall contact
+    exactly when :func:`wall_gap` says it is pressed into the wall; the gap is the planned one."""
+    import mujoco
+
+    from torchrl_hdp.envs.robosuite_sim import make_robosuite, seeded_reset
+    from torchrl_hdp.recipe.tilt import AT_WALL_TOL, wall_gap
+
+    env = make_robosuite("tilt", seed=0)
+    seeded_reset(env, 3)
+    m, d = env.sim.model._model, env.sim.data._data
+    hx, hy, hz = m.geom_size[m.geom("box_g0").id]
+    adr = m.jnt_qposadr[m.joint("box_joint0").id]
+    # R = Rz(yaw) Rx(tilt): its row y is (sin yaw, cos yaw cos tilt, -cos yaw sin tilt), its
+    # row z (0, sin tilt, cos tilt); a corner's offset is R (+-hx, +-hy, +-hz)
+    ps, pc, ts, tc = (np.sin(np.radians(yaw)), np.cos(np.radians(yaw)),
+                      np.sin(np.radians(tilt)), np.cos(np.radians(tilt)))
+    extent_y = hx * abs(ps) + hy * abs(pc * tc) + hz * abs(pc * ts)
+    extent_z = hy * abs(ts) + hz * abs(tc)
+    q_xyzw = _quat("ZX", [yaw, tilt]).numpy()  # intrinsic: Rz(yaw) Rx(tilt)
+    for planned, touching in ((-0.001, True), (0.003, False), (0.02, False)):
+        pos = [0.0, WALL_FACE_Y - extent_y - planned, TABLE_TOP + extent_z + 0.02]
+        d.qpos[adr: adr + 7] = [*pos, q_xyzw[3], *q_xyzw[:3]]  # MuJoCo: wxyz
+        mujoco.mj_forward(m, d)
+        b = m.body("box_main").id
+        xq = d.xquat[b]
+        pose = torch.tensor([*d.xpos[b], xq[1], xq[2], xq[3], xq[0]], dtype=torch.float64)
+        gap = float(wall_gap(pose, torch.tensor([2 * hx, 2 * hy, 2 * hz], dtype=torch.float64)))
+        assert gap == pytest.approx(planned, abs=1e-6)
+        assert _box_wall_contact(env) == touching == (gap < 0)
+        assert (gap <= AT_WALL_TOL) == (planned < 0.005)
+    env.close()
 
 
 def test_per_episode_clouds_are_the_envs_clouds():
@@ -101,6 +189,17 @@ def test_smoke_run_trains_on_tilt_demos(tmp_path):
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-4000:]
     res = json.loads((tmp_path / "outputs" / "tilt_smoke" / "eval.json").read_text())
     assert res["task"] == "tilt" and res["demos"] == 2 and len(res["per_seed"]) == 3
+    # how far each test episode got (recipe.tilt): per seed, as rates, in the periodic log too
+    rows = res["per_seed"]
+    for r in rows:
+        assert 0.0 <= r["max_tilt_deg"] <= 90.0 and r["upright"] == (r["max_tilt_deg"] >= 75.0)
+        assert r["at_wall"] == (r["wall_gap_mm"] <= 5.0)
+    assert res["at_wall_rate"] == pytest.approx(np.mean([r["at_wall"] for r in rows]))
+    assert res["upright_rate"] == pytest.approx(np.mean([r["upright"] for r in rows]))
+    assert res["max_tilt_deg"] == pytest.approx(np.mean([r["max_tilt_deg"] for r in rows]),
+                                                abs=1e-3)
+    assert {"at_wall_rate", "upright_rate", "max_tilt_deg"} <= set(res["periodic"][-1])
+    assert "| at wall | upright | max tilt (deg) |" in out.stdout
     data = tmp_path / "outputs" / "data" / "smoke_tilt"
     episodes = load_dataset(data)
     assert len(episodes) == 2

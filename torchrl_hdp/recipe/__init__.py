@@ -1,7 +1,8 @@
 """The builder every recipe runs on: a config in, the run's parts (and the run) out.
 
 ``compose(task, method, preset, overrides)`` builds the config from ``configs/`` (by task:
-pusht | lift | can | square | tilt | movet, method: hdp | dp, preset: smoke | cpu | paper);
+pusht | lift | can | square | tilt | movet, method: hdp | dp, preset: smoke | cpu | cpu_long |
+paper);
 ``make_data``, ``make_loss``, ``make_eval``, ``make_trainer`` and ``visualise`` turn it into the
 run's parts, and ``run`` chains them (``main`` adds the command line and the folder's lock).
 ``load_policy`` reads a trained planner back from a run folder.

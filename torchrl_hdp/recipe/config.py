@@ -7,7 +7,7 @@ and TorchRL's sota-implementations are laid out::
     task/<task>.yaml            pusht | lift | can | square | tilt | movet (``defaults:`` names the
                                 shared files it builds on: task/_robomimic, task/_robosuite)
     method/<method>.yaml        hdp | dp (Diffusion Policy: no Guider, no Critic)
-    preset/<preset>.yaml        smoke | cpu | paper, the part every task shares ...
+    preset/<preset>.yaml        smoke | cpu | cpu_long | paper, the part every task shares ...
     preset/<preset>/<name>.yaml ... and the part of one task (or of a file its task builds on)
 
 :func:`compose` merges them in that order, then the command line's ``section.key=value``
@@ -151,7 +151,7 @@ def parse_cli(argv: Sequence[str] | None, doc: str | None = None, *, task: str,
     """
     parser = argparse.ArgumentParser(description=doc,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--preset", default=None, help="smoke | cpu (default) | paper")
+    parser.add_argument("--preset", default=None, help="smoke | cpu (default) | cpu_long | paper")
     parser.add_argument("overrides", nargs="*",
                         help="task=NAME, method=hdp|dp, preset=NAME and section.key=value")
     args = parser.parse_args(argv)

@@ -128,8 +128,9 @@ def metrics(per_seed: list[dict]) -> dict[str, float]:
     Example:
         >>> metrics([{"at_wall": True, "upright": True, "max_tilt_deg": 80.0},
         ...          {"at_wall": True, "upright": False, "max_tilt_deg": 10.0},
-        ...          {"at_wall": False, "upright": False, "max_tilt_deg": 0.0}])
-        {'at_wall_rate': 0.6666666666666666, 'upright_rate': 0.3333333333333333, 'max_tilt_deg': 30.0}
+        ...          {"at_wall": False, "upright": False, "max_tilt_deg": 0.0},
+        ...          {"at_wall": True, "upright": False, "max_tilt_deg": 30.0}])
+        {'at_wall_rate': 0.75, 'upright_rate': 0.25, 'max_tilt_deg': 30.0}
     """
     return {"at_wall_rate": statistics.fmean(bool(r["at_wall"]) for r in per_seed),
             "upright_rate": statistics.fmean(bool(r["upright"]) for r in per_seed),
