@@ -14,8 +14,8 @@
    :mod:`torchrl_hdp.recipe.tilt`; also in every periodic evaluation),
    ``<out_dir>/eval.json`` and 3-D rerun files of a few test episodes.
 
-``preset=cpu_long`` is Tilt's learning curve on this CPU: 200 demos, 30 000 Actor steps with a
-50-seed evaluation every 7 500 (docs/recipes.md).
+``preset=cpu_long`` is Tilt's learning curve on this CPU: 200 demos, 20 000 Actor steps with a
+50-seed evaluation every 5 000 (docs/recipes.md).
 
 The config is ``task/tilt.yaml`` over the robosuite tasks' ``task/_robosuite.yaml``; the
 pipeline is :func:`torchrl_hdp.recipe.run`. Running the same command again resumes from

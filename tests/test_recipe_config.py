@@ -61,13 +61,15 @@ def test_presets_by_task():
 
 def test_cpu_long_is_tilts_learning_curve_preset():
     """Issue 20 item 8: the `cpu` networks with LeRobot's two residual blocks per level, 200
-    demos, ~30 000 Actor steps with 3-4 evaluations of 50 seeds; the same for Diffusion Policy."""
+    demos, 20 000-30 000 Actor steps (what fits 2 h here) with 3-4 evaluations of 50 seeds; the
+    same for Diffusion Policy."""
     cpu = compose("tilt", "hdp", "cpu")
     for method in ("hdp", "dp"):
         cfg = compose("tilt", method, "cpu_long")
         m, tr = cfg.model, cfg.train
         assert (list(m.down_dims), m.n_res_blocks) == ([32, 64, 128], 2)
-        assert (cfg.data.n_demos, tr.actor_steps, tr.actor_epochs) == (200, 30000, None)
+        assert (cfg.data.n_demos, tr.actor_epochs) == (200, None)
+        assert 20000 <= tr.actor_steps <= 30000
         assert tr.actor_steps % tr.eval_every == 0 and tr.actor_steps // tr.eval_every in (3, 4)
         assert (cfg.eval.periodic_seeds, cfg.eval.n_seeds, cfg.task.max_steps) == (50, 50, 200)
         assert (tr.batch_size, tr.lr_actor, tr.out_dir) == (64, 3e-4, "outputs/tilt_cpu_long")

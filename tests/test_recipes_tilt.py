@@ -62,6 +62,15 @@ def test_upright_is_the_demonstrator_benchs_75_degrees():
     assert not rising["at_wall"] and not short["at_wall"]
 
 
+def test_recipe_tilt_docstring_examples():
+    import doctest
+
+    import torchrl_hdp.recipe.tilt as module
+
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0
+
+
 def _box_wall_contact(env) -> bool:
     m, d = env.sim.model._model, env.sim.data._data
     box, wall = m.geom("box_g0").id, m.geom("wall_collision").id
@@ -199,6 +208,8 @@ def test_smoke_run_trains_on_tilt_demos(tmp_path):
     assert res["max_tilt_deg"] == pytest.approx(np.mean([r["max_tilt_deg"] for r in rows]),
                                                 abs=1e-3)
     assert {"at_wall_rate", "upright_rate", "max_tilt_deg"} <= set(res["periodic"][-1])
+    logs = tmp_path / "outputs" / "tilt_smoke" / "logs"
+    assert list(logs.rglob("eval/upright_rate.csv"))  # a curve of the training plots
     assert "| at wall | upright | max tilt (deg) |" in out.stdout
     data = tmp_path / "outputs" / "data" / "smoke_tilt"
     episodes = load_dataset(data)
