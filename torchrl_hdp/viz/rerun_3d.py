@@ -49,10 +49,10 @@ from ..envs.rotation import quat_to_matrix
 from .rerun_log import _COLOURS as _COLOURS_2D
 from .rerun_log import (
     ENTITY_PATHS,
-    _episode,
-    _episode_length,
+    _log_contacts,
     _np,
-    _plan_steps,
+    _policy_outputs,
+    _read_episode,
     _rrd_file,
     _scene_and_metrics,
 )
@@ -148,16 +148,10 @@ def log_robosuite_rollout(
         >>> out.suffix, out.stat().st_size > 0
         ('.rrd', True)
     """
-    ep = _episode(rollout_td, episode)
-    T = _episode_length(ep, stop_at_done)
-    keys = set(ep.keys(True))
+    ep, T, keys, opt = _read_episode(rollout_td, episode, stop_at_done)
     if "fingers" not in keys or not ({"eef_pose", "observation"} & keys):
         raise KeyError("log_robosuite_rollout: the rollout needs 'fingers' and 'eef_pose' (or "
                        f"'observation'); it has {sorted(map(str, keys))}")
-
-    def opt(key: Any) -> np.ndarray | None:
-        return _np(ep.get(key)[:T]) if key in keys else None
-
     fingers = _np(ep.get("fingers")[:T]).reshape(T, -1, 3)
     if "eef_pose" in keys:
         eef = _np(ep.get("eef_pose")[:T])[..., :3].reshape(T, 3)
@@ -174,12 +168,8 @@ def log_robosuite_rollout(
         pose = pose[:, -1]
     rots = quat_to_matrix(pose[:, 3:7].astype(np.float64)) if pose is not None else None
     flags = opt("in_contact")
-    action, plan, chunk = opt("action"), opt("action_plan"), opt("action_chunk")
-    g_contact, o_contact = opt("guider_contact"), opt("objective_contact")
     reward, success = opt(("next", "reward")), opt(("next", "success"))
-    if chunk is None and plan is not None:
-        chunk = plan[:, T_o - 1:T_o - 1 + T_a]
-    plan_steps = _plan_steps(ep, T, T_a)
+    action, plan, chunk, g_contact, o_contact, plan_steps = _policy_outputs(ep, opt, T, T_o, T_a)
 
     E, C = ENTITY_PATHS_3D, _COLOURS
     blueprint = _scene_and_metrics(rrb.Spatial3DView(origin="world", name="robosuite"),
@@ -234,16 +224,8 @@ def _log_plan(
     g_contact: np.ndarray | None, o_contact: np.ndarray | None, n_fingers: int,
 ) -> None:
     E, C = ENTITY_PATHS_3D, _COLOURS
-    for name, contact, radius in (("guider_contact", g_contact, 0.012),
-                                  ("objective_contact", o_contact, 0.008)):
-        if contact is None:
-            continue
-        pts = contact_points_3d(contact[t], n_fingers)
-        if len(pts):
-            rec.log(E[name], rr.Points3D(pts, radii=radius, colors=[C[name]],
-                                         labels=[name.split("_")[0]] * len(pts)))
-        else:
-            rec.log(E[name], rr.Clear(recursive=False))
+    _log_contacts(rec, E, C, rr.Points3D, lambda c: contact_points_3d(c, n_fingers), t,
+                  {"guider_contact": (g_contact, 0.012), "objective_contact": (o_contact, 0.008)})
     if plan is not None and np.isfinite(plan[t]).all():
         pts = plan[t][:, :3]
         rec.log(E["plan_predicted"], rr.LineStrips3D([pts], radii=0.002,
