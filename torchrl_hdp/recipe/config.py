@@ -7,7 +7,7 @@ and TorchRL's sota-implementations are laid out::
     task/<task>.yaml            pusht | lift | can | square | tilt | movet (``defaults:`` names the
                                 shared files it builds on: task/_robomimic, task/_robosuite)
     method/<method>.yaml        hdp | dp (Diffusion Policy: no Guider, no Critic)
-    preset/<preset>.yaml        smoke | cpu | paper, the part every task shares ...
+    preset/<preset>.yaml        smoke | cpu | cpu_long | paper, the part every task shares ...
     preset/<preset>/<name>.yaml ... and the part of one task (or of a file its task builds on)
 
 :func:`compose` merges them in that order, then the command line's ``section.key=value``
@@ -34,7 +34,7 @@ __all__ = ["CONFIG_DIR", "DATASETS", "METHODS", "MOVET_DATASETS", "PRESETS", "TA
 CONFIG_DIR = Path(__file__).resolve().with_name("configs")
 TASKS = ("pusht", "lift", "can", "square", "tilt", "movet")
 METHODS = ("hdp", "dp")
-PRESETS = ("cpu", "paper", "smoke")
+PRESETS = ("cpu", "cpu_long", "paper", "smoke")
 #: ``data.dataset`` of the robosuite tasks -> the demonstrator's mode
 DATASETS = {"ph": "proficient", "mh": "multi_human"}
 #: Move-T's ``data.dataset`` -> the demonstrator modes it holds (each demo one mode; the paper's
@@ -152,7 +152,7 @@ def parse_cli(argv: Sequence[str] | None, doc: str | None = None, *, task: str,
     """
     parser = argparse.ArgumentParser(description=doc,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--preset", default=None, help="smoke | cpu (default) | paper")
+    parser.add_argument("--preset", default=None, help="smoke | cpu (default) | cpu_long | paper")
     parser.add_argument("overrides", nargs="*",
                         help="task=NAME, method=hdp|dp, preset=NAME and section.key=value")
     args = parser.parse_args(argv)
