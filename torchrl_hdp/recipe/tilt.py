@@ -21,7 +21,6 @@ Everything else (demos, clouds, envs, drawings) is :mod:`torchrl_hdp.recipe.robo
 
 from __future__ import annotations
 
-import inspect
 import math
 import statistics
 from typing import Any
@@ -29,8 +28,9 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
+from torchrl_hdp.envs.rotation import quat_to_matrix
 from torchrl_hdp.envs.tilt import WALL_FACE_Y
-from torchrl_hdp.experts.tilt import TiltExpert
+from torchrl_hdp.experts.tilt import MIN_PINCH_TILT
 from torchrl_hdp.recipe.robosuite import (
     OBSERVATION_KEYS,
     describe,
@@ -46,8 +46,7 @@ __all__ = ["AT_WALL_TOL", "BOX_SIZE", "OBSERVATION_KEYS", "TABLE", "UPRIGHT_DEG"
            "tilt_deg", "visualise", "wall_gap"]
 
 #: the demonstrator pinches a box tilted at least this much (degrees): "upright"
-UPRIGHT_DEG = math.degrees(
-    inspect.signature(TiltExpert).parameters["min_pinch_tilt"].default)
+UPRIGHT_DEG = math.degrees(MIN_PINCH_TILT)
 #: m: a box whose wall-side extent comes this close to the wall face reached it (the pushed box
 #: rests on it within ~0.2 mm, envs/tilt.py; the margin covers the 2 ms the observation lags)
 AT_WALL_TOL = 0.005
@@ -56,17 +55,6 @@ AT_WALL_TOL = 0.005
 BOX_SIZE = slice(7, 10)
 TABLE = (*ROBOSUITE_TABLE, ("at wall", "at_wall_rate", ".2f"),
          ("upright", "upright_rate", ".2f"), ("max tilt (deg)", "max_tilt_deg", ".1f"))
-
-
-def _rotation(quat_xyzw: torch.Tensor) -> torch.Tensor:
-    """Rotation matrices ``(..., 3, 3)`` (body to world) of quaternions ``(..., 4)`` xyzw."""
-    q = quat_xyzw / quat_xyzw.norm(dim=-1, keepdim=True)
-    x, y, z, w = q.unbind(-1)
-    return torch.stack([
-        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
-    ], -1).reshape(*q.shape[:-1], 3, 3)
 
 
 def tilt_deg(quat_xyzw: torch.Tensor) -> torch.Tensor:
@@ -78,7 +66,7 @@ def tilt_deg(quat_xyzw: torch.Tensor) -> torch.Tensor:
         >>> tilt_deg(torch.tensor([[0.0, 0.0, 0.0, 1.0], [half[0], 0.0, 0.0, half[1]]])).tolist()
         [0.0, 30.0...]
     """
-    cos = _rotation(quat_xyzw)[..., 2, 2].abs().clamp(max=1.0)
+    cos = quat_to_matrix(quat_xyzw)[..., 2, 2].abs().clamp(max=1.0)
     return torch.rad2deg(torch.acos(cos))
 
 
@@ -92,7 +80,7 @@ def wall_gap(object_pose: torch.Tensor, box_size: torch.Tensor) -> torch.Tensor:
         >>> round(float(wall_gap(pose, torch.tensor([0.1, 0.12, 0.04]))), 6)  # 0.30 - 0.26
         0.04
     """
-    rot = _rotation(object_pose[..., 3:7])
+    rot = quat_to_matrix(object_pose[..., 3:7])
     extent = (rot[..., 1, :].abs() * (box_size / 2)).sum(-1)  # the corners' largest y - centre
     return WALL_FACE_Y - (object_pose[..., 1] + extent)
 

@@ -26,7 +26,7 @@ Example:
     (True, True)
 """
 
-from torchrl_hdp.experts.tilt.expert import TiltExpert
+from torchrl_hdp.experts.tilt.expert import MIN_PINCH_TILT, TiltExpert
 from torchrl_hdp.experts.tilt.geometry import (
     box_state,
     far_end,
@@ -45,6 +45,7 @@ from torchrl_hdp.experts.tilt.tilt_up import TiltUp
 TiltExpert.__module__ = __name__
 
 __all__ = [
+    "MIN_PINCH_TILT",
     "PushToWall",
     "TiltUp",
     "TiltExpert",

@@ -33,7 +33,10 @@ from torchrl_hdp.experts.tilt.pinch import THICK_PINCH, THIN_PINCH, THINNEST_PIN
 from torchrl_hdp.experts.tilt.push import PushToWall
 from torchrl_hdp.experts.tilt.tilt_up import TiltUp
 
-__all__ = ["TiltExpert"]
+__all__ = ["MIN_PINCH_TILT", "TiltExpert"]
+
+#: rad: the tilt below which the pinch is not tried (the box is not "upright")
+MIN_PINCH_TILT = float(np.radians(75.0))
 
 
 class TiltExpert(ScriptedExpert):
@@ -94,7 +97,7 @@ class TiltExpert(ScriptedExpert):
         seed: int = 0,
         *,
         max_push_steps: int = 100,
-        min_pinch_tilt: float = np.radians(75.0),
+        min_pinch_tilt: float = MIN_PINCH_TILT,
         tilt_kwargs: dict | None = None,
         pinch_kwargs: dict | None = None,
         thin: float = 0.036,
