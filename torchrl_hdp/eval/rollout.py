@@ -52,7 +52,6 @@ def evaluate(
     make_batched_env: Callable[[list[int]], EnvBase] | None = None,
     return_rollouts: bool = False,
     split_ranks: bool = True,
-    final_keys: Sequence[str] = (),
     episode_metrics: Callable[[TensorDictBase], Mapping[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Roll ``policy`` out once per seed and score each episode.
@@ -68,12 +67,10 @@ def evaluate(
     :class:`~torchrl_hdp.envs.pusht_batched.BatchedPushTEnv`, which pays
     TorchRL's step machinery once for all of them).
 
-    Returns a dict with ``per_seed`` (seed, score, success, length, and
-    ``final_<key>`` for each of ``final_keys``: that ``("next", key)`` entry's
-    value at the episode's last step, e.g. Move-T's ``iou``; and the entries
-    ``episode_metrics(episode)`` returns, where ``episode`` is that env's first
-    episode of the rollout, ``[length]`` steps with their ``next`` entries, e.g.
-    Tilt's largest box tilt), ``score``
+    Returns a dict with ``per_seed`` (seed, score, success, length, and the
+    entries ``episode_metrics(episode)`` returns, where ``episode`` is that env's
+    first episode of the rollout, ``[length]`` steps with their ``next`` entries,
+    e.g. Tilt's largest box tilt or Move-T's IoU at the last step), ``score``
     (mean), ``success_rate``; with ``return_rollouts``, also ``rollouts``: the
     rollouts themselves, one row per seed (``[len(seeds), max_steps]``), every
     step carrying the plan in force when ``policy`` is a
@@ -131,7 +128,7 @@ def evaluate(
                 td = env.rollout(max_steps, policy, break_when_any_done=False)
         finally:
             env.close()
-        done_here[c] = (_scores(td, chunk, success_key, final_keys, episode_metrics),
+        done_here[c] = (_scores(td, chunk, success_key, episode_metrics),
                         td if return_rollouts else None)
     if world > 1:
         for part in distributed.all_gather_objects(done_here):
@@ -149,11 +146,10 @@ def evaluate(
 
 
 def _scores(td: TensorDictBase, chunk: list[int], success_key: str,
-            final_keys: Sequence[str] = (),
             episode_metrics: Callable[[TensorDictBase], Mapping[str, Any]] | None = None,
             ) -> list[dict[str, Any]]:
-    """Score, success, length, the ``final_keys`` values at the last step and the
-    ``episode_metrics`` of the first episode of each env of a batched rollout."""
+    """Score, success, length and the ``episode_metrics`` of the first episode of each env of a
+    batched rollout."""
     reward = td["next", "reward"].reshape(len(chunk), -1)
     done = td["next", "done"].reshape(len(chunk), -1)
     success = td["next", success_key].reshape(len(chunk), -1) if (
@@ -169,10 +165,6 @@ def _scores(td: TensorDictBase, chunk: list[int], success_key: str,
             "success": bool(success[i, : first + 1].any()),
             "length": first + 1,
         })
-        for key in final_keys:  # a one-entry value (a flag, the IoU) as a plain number
-            value = td["next", key].reshape(len(chunk), reward.shape[1], -1)[i, first, 0]
-            rows[-1][f"final_{key}"] = (bool(value) if value.dtype == torch.bool
-                                        else float(value))
         if episode_metrics is not None:
             extra = dict(episode_metrics(td.reshape(len(chunk), -1)[i, : first + 1]))
             clash = sorted(set(extra) & set(rows[-1]))

@@ -11,7 +11,7 @@ The builder (:mod:`torchrl_hdp.recipe.parts`) calls these through the same names
 * the stored cloud is the env's pre-built T cloud; contacts are labelled with ``final_contact``
   (``task.final_contact``: the last finger positions are the stage-2 objective contact);
 * evaluation on ``MoveTEnv(action_layout="10d")`` (the Actor's 10-D Pos+6DRot+Close, the paper's
-  Move-T row), scored at each episode's last step (:data:`FINAL_KEYS`, :func:`metrics`);
+  Move-T row), scored at each episode's last step (:func:`episode_metrics`, :func:`metrics`);
 * rerun files of test episodes with the target T, the end zone, the IoU and which stage each
   plan's objective contact is for (:func:`contact_stage`).
 """
@@ -23,7 +23,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from omegaconf import DictConfig
+from tensordict import TensorDictBase
 
 from torchrl_hdp.data import load_dataset, load_meta
 from torchrl_hdp.experts.collect import robosuite_demos
@@ -39,6 +41,7 @@ from torchrl_hdp.recipe.robosuite import (
 from torchrl_hdp.recipe.robosuite import describe as robosuite_describe
 
 __all__ = ["DEFAULT_DEMOS", "FINAL_KEYS", "OBSERVATION_KEYS", "TABLE", "contact_stage",
+           "episode_metrics",
            "demo_counts", "describe", "load_episodes", "make_env_fn", "metrics", "mode_root",
            "noise_bound", "visualise"]
 
@@ -141,6 +144,27 @@ def describe(cfg: DictConfig) -> dict[str, Any]:
         'both'
     """
     return {**robosuite_describe(cfg), "imperfect": bool(cfg.data.imperfect)}
+
+
+def episode_metrics(episode: TensorDictBase) -> dict[str, float | bool]:
+    """``final_<key>`` for each of :data:`FINAL_KEYS`: that ``("next", key)`` entry at the
+    episode's last step (``evaluate``'s ``episode_metrics`` hook), a flag as a bool.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> nxt = TensorDict(iou=torch.tensor([[0.25], [0.75]]),
+        ...                  stage1_success=torch.tensor([[False], [True]]),
+        ...                  success=torch.tensor([[False], [False]]), batch_size=[2])
+        >>> episode_metrics(TensorDict(next=nxt, batch_size=[2]))
+        {'final_iou': 0.75, 'final_stage1_success': True, 'final_success': False}
+    """
+    last = episode[-1]
+    out: dict[str, float | bool] = {}
+    for key in FINAL_KEYS:
+        value = last["next", key].reshape(-1)[0]
+        out[f"final_{key}"] = bool(value) if value.dtype == torch.bool else float(value)
+    return out
 
 
 def metrics(per_seed: list[dict]) -> dict[str, float | None]:

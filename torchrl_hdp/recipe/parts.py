@@ -3,8 +3,8 @@
 Each function reads the composed config (:func:`torchrl_hdp.recipe.compose`); what differs by
 task (the demos, the eval envs, the drawings) is asked of the task's family module,
 :mod:`torchrl_hdp.recipe.pusht`, :mod:`torchrl_hdp.recipe.robosuite` or
-:mod:`torchrl_hdp.recipe.movet` or :mod:`torchrl_hdp.recipe.tilt` (which may add ``FINAL_KEYS``,
-entries scored at an episode's last step, ``episode_metrics``, numbers of each test episode, and
+:mod:`torchrl_hdp.recipe.movet` or :mod:`torchrl_hdp.recipe.tilt` (which may add
+``episode_metrics``, numbers of each test episode, and
 ``metrics``, eval.json's extra numbers, also logged by the periodic evaluations).
 """
 
@@ -209,7 +209,7 @@ def make_eval(cfg: DictConfig, normaliser: Normaliser) -> Evaluation:
     def run(trainer: Trainer, seeds: list[int]) -> dict:
         return evaluate(planner(trainer).multistep(), make_env, seeds, T_o=t.T_o,
                         max_steps=t.max_steps, num_envs=e.num_envs, parallel=e.parallel,
-                        make_batched_env=batched, final_keys=getattr(fam, "FINAL_KEYS", ()),
+                        make_batched_env=batched,
                         episode_metrics=getattr(fam, "episode_metrics", None))
 
     def periodic(trainer: Trainer, step: int) -> dict[str, float]:
