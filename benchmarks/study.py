@@ -234,6 +234,7 @@ def report(plot: bool = True) -> str:
                f"| {c['mean_diff']:+.3f} ± {c['se']:.3f} | {per} | {c['wins']} / {c['ties']} / "
                f"{c['losses']} | {c['sign_p']:.3g} |\n")
     md += analysis_table()
+    md += ablation_table()
     notes = ROOT / "benchmarks" / "results" / "study_notes.md"
     if notes.exists():  # what the numbers alone do not say: which code ran, what is missing
         md += "\n" + notes.read_text()
@@ -277,6 +278,43 @@ def analysis_table() -> str:
         md += (f"| {arm} | {len(os_)} | {c['mean_diff']:+.3f} ± {c['se']:.3f} | "
                f"{c['sign_p']:.3g} |\n")
     return md
+
+
+def ablation_table(base: str = "pusht_hdp") -> str:
+    """Each analysed ablation against ``base`` on every 50-seed evaluation the two share.
+
+    One evaluation is good to about ±0.05, so the final score alone can mislead: the same pair is
+    also compared on the re-scored checkpoints (``analyse``: Guider, oracle contacts) and on the
+    mean of the final and the re-scored Guider evaluation per test seed.
+    """
+    def evals(arm: str, seed: int) -> dict[str, list[float]] | None:
+        d = KEPT / f"{arm}_seed{seed}"
+        if not (d / "analysis.json").exists():
+            return None
+        o = json.loads((d / "analysis.json").read_text())["oracle"]
+        final = _scores(json.loads((d / "eval.json").read_text()), success=False)
+        return {"final": final, "Guider": o["guider"], "oracle": o["oracle"],
+                "final and Guider averaged": [(a + b) / 2 for a, b in zip(final, o["guider"])]}
+
+    rows = []
+    for arm in ARMS:
+        if arm == base or not analysable(arm):
+            continue
+        pairs = [(evals(arm, s), evals(base, s)) for s in SEEDS]
+        pairs = [(a, b) for a, b in pairs if a is not None and b is not None]
+        if not pairs:
+            continue
+        for name in pairs[0][0]:
+            c = paired_comparison([a[name] for a, _ in pairs], [b[name] for _, b in pairs])
+            rows.append(f"| {arm} | {len(pairs)} | {name} | {c['mean_a']:.3f} | {c['mean_b']:.3f} "
+                        f"| {c['mean_diff']:+.3f} ± {c['se']:.3f} | {c['sign_p']:.3g} |")
+    if not rows:
+        return ""
+    return (f"\nAblations against `{base}` on each evaluation of the same checkpoints (paired per "
+            "test seed over the seeds both have analysed; one 50-seed evaluation is good to "
+            "about ±0.05):\n\n| arm | seeds | evaluation | arm | "
+            f"{base} | difference (± s.e.) | sign p |\n" + "|---" * 7 + "|\n"
+            + "\n".join(rows) + "\n")
 
 
 def plot_curves() -> Path | None:
