@@ -1,4 +1,5 @@
-"""Small helpers shared by the rerun logger and the plots: atomic writes, scalar CSVs."""
+"""Small helpers shared by the rerun loggers and the plots: atomic writes, scalar CSVs, Push-T's
+scene, and the reading of a rollout (its scored length, the steps where a plan was made)."""
 
 from __future__ import annotations
 
@@ -8,10 +9,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+import torch
+from tensordict import TensorDictBase
 
 from .._io import atomic_path
 
-__all__ = ["atomic_path", "contact_points", "default_block_polygons", "read_scalar_csvs"]
+__all__ = ["atomic_path", "contact_points", "default_block_polygons", "episode_length",
+           "plan_steps", "read_scalar_csvs", "to_numpy"]
 
 #: Push-T's goal pose (x, y, theta) and workspace side (REFERENCE.md)
 GOAL_POSE: tuple[float, float, float] = (256.0, 256.0, math.pi / 4)
@@ -43,6 +47,55 @@ def contact_points(contact: np.ndarray) -> np.ndarray:
         pts, flags = c[: 2 * n].reshape(n, 2), c[2 * n:]
     keep = np.isfinite(pts).all(-1) & ((flags > 0.5) if flags.size == len(pts) else True)
     return pts[keep]
+
+
+def to_numpy(x: torch.Tensor) -> np.ndarray:
+    """``x`` detached, on the CPU, as a float32 array.
+
+    Example:
+        >>> to_numpy(torch.tensor([1, 2])).dtype
+        dtype('float32')
+    """
+    return x.detach().cpu().to(torch.float32).numpy()
+
+
+def episode_length(ep: TensorDictBase, stop_at_done: bool = True) -> int:
+    """Steps of one env's rollout ``[T]`` up to and including its first ``("next", "done")``
+    (the episode that is scored: envs auto-reset after it); ``T`` without one or when not
+    ``stop_at_done``.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> done = torch.tensor([[False], [False], [True], [False]])
+        >>> episode_length(TensorDict({("next", "done"): done}, [4]))
+        3
+    """
+    T = ep.shape[0]
+    if stop_at_done and ("next", "done") in ep.keys(True):
+        done = ep.get(("next", "done")).reshape(T)
+        if done.any():
+            return int(done.nonzero()[0]) + 1
+    return T
+
+
+def plan_steps(ep: TensorDictBase, T: int, T_a: int = 1) -> np.ndarray:
+    """Boolean ``(T,)``: the steps of a rollout where a fresh plan was made.
+
+    The ``replanned`` flag written by :class:`~torchrl_hdp.modules.policy.ChunkExecutor`, else
+    ``counter == 1``, else every ``T_a`` steps (every step by default).
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> ep = TensorDict(counter=torch.tensor([[1], [2], [1], [2]]), batch_size=[4])
+        >>> plan_steps(ep, 4).tolist()
+        [True, False, True, False]
+    """
+    keys = ep.keys(True)
+    if "replanned" in keys:
+        return ep.get("replanned").reshape(-1)[:T].cpu().numpy().astype(bool)
+    if "counter" in keys:
+        return (ep.get("counter").reshape(-1)[:T] == 1).cpu().numpy()
+    return (np.arange(T) % max(1, T_a)) == 0
 
 
 def read_scalar_csvs(csv_dir: str | os.PathLike) -> dict[str, tuple[np.ndarray, np.ndarray]]:

@@ -13,7 +13,6 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-import torch
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
@@ -27,7 +26,10 @@ from ._io import (
     atomic_path,
     contact_points,
     default_block_polygons,
+    episode_length,
+    plan_steps,
     read_scalar_csvs,
+    to_numpy,
 )
 
 __all__ = ["plot_rollout_grid", "plot_training_curves"]
@@ -113,34 +115,23 @@ def _as_episodes(rollouts: TensorDictBase | Sequence[TensorDictBase]) -> list[Te
     return out
 
 
-def _np(x: torch.Tensor) -> np.ndarray:
-    return x.detach().cpu().to(torch.float32).numpy()
-
-
 def _episode_summary(ep: TensorDictBase) -> dict[str, Any]:
     """First episode of one env's rollout (up to its first done): trail, poses, score."""
-    T = ep.shape[0]
+    T = episode_length(ep)
     keys = ep.keys(True)
-    if ("next", "done") in keys and ep.get(("next", "done")).reshape(T).any():
-        T = int(ep.get(("next", "done")).reshape(T).nonzero()[0]) + 1
-    agent = _np(ep.get("agent_pos")[:T].reshape(T, 2))
-    block = _np(ep.get("block_pose")[:T].reshape(T, 3))
+    agent = to_numpy(ep.get("agent_pos")[:T].reshape(T, 2))
+    block = to_numpy(ep.get("block_pose")[:T].reshape(T, 3))
     if ("next", "agent_pos") in keys:
-        agent = np.concatenate([agent, _np(ep.get(("next", "agent_pos"))[T - 1].reshape(1, 2))])
-        block_end = _np(ep.get(("next", "block_pose"))[T - 1].reshape(3))
+        last = to_numpy(ep.get(("next", "agent_pos"))[T - 1].reshape(1, 2))
+        agent = np.concatenate([agent, last])
+        block_end = to_numpy(ep.get(("next", "block_pose"))[T - 1].reshape(3))
     else:
         block_end = block[-1]
     score = float(ep.get(("next", "reward"))[:T].max()) if ("next", "reward") in keys else None
     contacts = np.zeros((0, 2), dtype=np.float32)
     if "objective_contact" in keys:
-        oc = _np(ep.get("objective_contact")[:T])
-        if "replanned" in keys:
-            fresh = ep.get("replanned").reshape(-1)[:T].cpu().numpy().astype(bool)
-        elif "counter" in keys:
-            fresh = (ep.get("counter").reshape(-1)[:T] == 1).cpu().numpy()
-        else:
-            fresh = np.ones(T, dtype=bool)
-        pts = [contact_points(oc[t]) for t in np.flatnonzero(fresh)]
+        oc = to_numpy(ep.get("objective_contact")[:T])
+        pts = [contact_points(oc[t]) for t in np.flatnonzero(plan_steps(ep, T))]
         if pts:
             contacts = np.concatenate(pts)
     return {"agent": agent, "block_start": block[0], "block_end": block_end,

@@ -46,11 +46,11 @@ import rerun.blueprint as rrb
 from tensordict import TensorDictBase
 
 from ..envs.rotation import quat_to_matrix
+from ._io import to_numpy
 from .rerun_log import _COLOURS as _COLOURS_2D
 from .rerun_log import (
     ENTITY_PATHS,
     _log_contacts,
-    _np,
     _policy_outputs,
     _read_episode,
     _rrd_file,
@@ -152,11 +152,11 @@ def log_robosuite_rollout(
     if "fingers" not in keys or not ({"eef_pose", "observation"} & keys):
         raise KeyError("log_robosuite_rollout: the rollout needs 'fingers' and 'eef_pose' (or "
                        f"'observation'); it has {sorted(map(str, keys))}")
-    fingers = _np(ep.get("fingers")[:T]).reshape(T, -1, 3)
+    fingers = to_numpy(ep.get("fingers")[:T]).reshape(T, -1, 3)
     if "eef_pose" in keys:
-        eef = _np(ep.get("eef_pose")[:T])[..., :3].reshape(T, 3)
+        eef = to_numpy(ep.get("eef_pose")[:T])[..., :3].reshape(T, 3)
     else:
-        obs = _np(ep.get("observation")[:T])
+        obs = to_numpy(ep.get("observation")[:T])
         eef = (obs[:, -1] if obs.ndim == 3 else obs)[:, :3]
     cloud = opt("point_cloud")
     if cloud is not None:

@@ -52,7 +52,6 @@ from typing import Any
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
-import torch
 from tensordict import TensorDictBase
 
 from ..distributed import is_main
@@ -63,7 +62,10 @@ from ._io import (
     atomic_path,
     contact_points,
     default_block_polygons,
+    episode_length,
+    plan_steps,
     read_scalar_csvs,
+    to_numpy,
 )
 
 __all__ = ["ENTITY_PATHS", "log_pusht_rollout", "log_training_curves"]
@@ -105,10 +107,6 @@ def _closed(poly: Any) -> np.ndarray:
     return np.concatenate([p, p[:1]], axis=0)
 
 
-def _np(x: torch.Tensor) -> np.ndarray:
-    return x.detach().cpu().to(torch.float32).numpy()
-
-
 def _episode(rollout_td: TensorDictBase, episode: int) -> TensorDictBase:
     if rollout_td.batch_dims == 2:
         return rollout_td[episode]
@@ -119,36 +117,17 @@ def _episode(rollout_td: TensorDictBase, episode: int) -> TensorDictBase:
     )
 
 
-def _episode_length(ep: TensorDictBase, stop_at_done: bool) -> int:
-    T = ep.shape[0]
-    if stop_at_done and ("next", "done") in ep.keys(True):
-        done = ep.get(("next", "done")).reshape(T)
-        if done.any():
-            return int(done.nonzero()[0]) + 1
-    return T
-
-
-def _plan_steps(ep: TensorDictBase, T: int, T_a: int) -> np.ndarray:
-    """Boolean (T,): where a fresh plan was made."""
-    keys = ep.keys(True)
-    if "replanned" in keys:
-        return ep.get("replanned").reshape(-1)[:T].cpu().numpy().astype(bool)
-    if "counter" in keys:
-        return (ep.get("counter").reshape(-1)[:T] == 1).cpu().numpy()
-    return (np.arange(T) % max(1, T_a)) == 0
-
-
 def _read_episode(
     rollout_td: TensorDictBase, episode: int, stop_at_done: bool
 ) -> tuple[TensorDictBase, int, set, Callable[[Any], np.ndarray | None]]:
     """One episode of a rollout, its length ``T`` (see ``stop_at_done``), its keys and
     ``opt(key)``: the entry's first ``T`` steps as numpy, ``None`` where the rollout lacks it."""
     ep = _episode(rollout_td, episode)
-    T = _episode_length(ep, stop_at_done)
+    T = episode_length(ep, stop_at_done)
     keys = set(ep.keys(True))
 
     def opt(key: Any) -> np.ndarray | None:
-        return _np(ep.get(key)[:T]) if key in keys else None
+        return to_numpy(ep.get(key)[:T]) if key in keys else None
 
     return ep, T, keys, opt
 
@@ -161,7 +140,7 @@ def _policy_outputs(ep: TensorDictBase, opt: Callable, T: int, T_o: int, T_a: in
     if chunk is None and plan is not None:
         chunk = plan[:, T_o - 1:T_o - 1 + T_a]
     return (action, plan, chunk, opt("guider_contact"), opt("objective_contact"),
-            _plan_steps(ep, T, T_a))  # fmt: skip
+            plan_steps(ep, T, T_a))  # fmt: skip
 
 
 def _recording(application_id: str, recording_id: str | None) -> rr.RecordingStream:
@@ -263,8 +242,8 @@ def log_pusht_rollout(
         raise KeyError(
             f"log_pusht_rollout: the rollout lacks {missing} (has {sorted(map(str, keys))})"
         )
-    agent = _np(ep.get("agent_pos")[:T].reshape(T, 2))
-    block = _np(ep.get("block_pose")[:T].reshape(T, 3))
+    agent = to_numpy(ep.get("agent_pos")[:T].reshape(T, 2))
+    block = to_numpy(ep.get("block_pose")[:T].reshape(T, 3))
     reward, coverage, prompt = opt(("next", "reward")), opt(("next", "coverage")), opt("prompt")
     action, plan, chunk, g_contact, o_contact, plan_steps = _policy_outputs(ep, opt, T, T_o, T_a)
 
