@@ -24,7 +24,9 @@ kinds the phased-contact algorithm has to handle:
 
 What was injected is listed in :attr:`RobosuiteExpert.misoperations` as ``(kind, first_step,
 last_step)`` and the phase of every step in :attr:`RobosuiteExpert.phase` (``PHASE_NAMES``).
-The expert is a :class:`~torchrl_hdp.experts.base.ScriptedExpert`.
+The expert is a :class:`~torchrl_hdp.experts.base.ScriptedExpert`; the motions its scripts are
+made of (bounded-speed moves, holds, the carry of a held object) and :class:`OperatorStyle` are
+in :mod:`torchrl_hdp.experts.robosuite_motion`.
 
 Example:
     >>> expert = RobosuiteExpert("lift", mode="multi_human", seed=0)
@@ -35,30 +37,25 @@ Example:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Generator, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Generator, Iterator
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from torchrl_hdp.envs.robosuite_sim import (
-    TASKS,
-    finger_contacts,
-    finger_positions,
-    object_pose,
-    sample_object_points,
+from torchrl_hdp.envs.robosuite_sim import TASKS, finger_positions, sample_object_points
+from torchrl_hdp.experts.robosuite_motion import (
+    _PHASE,
+    MISOPERATIONS,
+    PHASE_NAMES,
+    OperatorStyle,
+    RobosuiteMotion,
+    _wrap,
+    _yaw_of,
 )
-from torchrl_hdp.experts.base import PICK_AND_PLACE_PHASES, GeneratorExpert
 
 __all__ = ["RobosuiteExpert", "OperatorStyle", "PHASE_NAMES", "MISOPERATIONS", "canonical_task"]
 
-PHASE_NAMES = dict(enumerate((*PICK_AND_PLACE_PHASES, "retreat", "hesitate", "touch",
-                               "failed_grasp", "overshoot")))  # fmt: skip
-_PHASE = {v: k for k, v in PHASE_NAMES.items()}
-MISOPERATIONS = ("touch", "failed_grasp", "overshoot")
-
 _NEUTRAL_YAW = math.pi / 2  # finger axis of the Panda's home pose: along world +y
-_CARRY_GAIN = 0.35  # fraction of the object's position error added to the command per step
 _PAD_HALF_THICKNESS = 0.004
 _PAD_DOWN = 0.0045  # pad lower edge below the grip site (centre 3.5 mm above, half-height 8 mm)
 
@@ -84,60 +81,7 @@ def canonical_task(task: str) -> str:
                      f"{sorted(tasks)} or {sorted(tasks.values())}")
 
 
-def _yaw_of(quat_xyzw: np.ndarray) -> float:
-    return float(Rotation.from_quat(quat_xyzw).as_euler("xyz")[2])
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-def _down_rotation(yaw: float) -> np.ndarray:
-    """Gripper pointing down (z = -world z), finger axis (x) at ``yaw`` in the xy-plane."""
-    x = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    z = np.array([0.0, 0.0, -1.0])
-    return np.stack([x, np.cross(z, x), z], axis=1)
-
-
-@dataclass
-class OperatorStyle:
-    """How one operator moves: drawn per episode (fixed for ``proficient``).
-
-    Attributes:
-        speed: max translation of the commanded target per control step (m).
-        slow: translation speed near the object (m/step).
-        rot_speed: max yaw change per step (rad).
-        approach_offset: horizontal offset (m) of the pre-grasp point from above the object
-            (the approach direction).
-        approach_height: height of the pre-grasp point above the grasp point (m).
-        grasp_dz: grasp height offset (m) from the nominal grasp height.
-        yaw_offset: gripper yaw offset (rad) from the nominal one where symmetry allows it.
-        close_steps: twice the extra squeeze steps after both pads touch.
-        hesitate: probability of a short pause at each phase change.
-        jitter: std of the Gaussian noise added to the commanded position (m).
-        overshoot: length of the transport overshoot (m, 0 for none).
-        misoperations: the contact misoperations to inject, in order.
-
-    Example:
-        >>> OperatorStyle().misoperations, OperatorStyle().jitter  # proficient: no misoperation
-        ((), 0.0)
-    """
-
-    speed: float = 0.02
-    slow: float = 0.008
-    rot_speed: float = 0.08
-    approach_offset: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    approach_height: float = 0.08
-    grasp_dz: float = 0.0
-    yaw_offset: float = 0.0
-    close_steps: int = 8
-    hesitate: float = 0.0
-    jitter: float = 0.0
-    overshoot: float = 0.0
-    misoperations: tuple = ()
-
-
-class RobosuiteExpert(GeneratorExpert):
+class RobosuiteExpert(RobosuiteMotion):
     """Scripted Lift / Can / Square demonstrator in proficient or multi-human style.
 
     Call :meth:`reset` after each ``env.reset()`` and :meth:`act` every step. The env must be a
@@ -248,111 +192,7 @@ class RobosuiteExpert(GeneratorExpert):
     def _draw_style(self) -> OperatorStyle:
         if self.mode == "proficient":
             return OperatorStyle()
-        r = self._rng
-        speed = float(r.uniform(0.011, 0.024))
-        ang = float(r.uniform(0, 2 * math.pi))
-        misops = [str(r.choice(["touch", "failed_grasp"]))]
-        if r.random() < 0.35:
-            misops.append("touch" if misops[0] == "failed_grasp" else "failed_grasp")
-        r.shuffle(misops)
-        return OperatorStyle(
-            speed=speed,
-            slow=float(r.uniform(0.005, 0.011)),
-            rot_speed=float(r.uniform(0.05, 0.1)),
-            approach_offset=float(r.uniform(0.0, 0.08)) * np.array([math.cos(ang), math.sin(ang)]),
-            approach_height=float(r.uniform(0.05, 0.14)),
-            grasp_dz=float(r.uniform(-0.006, 0.012)),
-            yaw_offset=float(r.uniform(-0.5, 0.5)),
-            close_steps=int(r.integers(4, 12)),
-            hesitate=float(r.uniform(0.0, 0.5)),
-            jitter=float(r.uniform(0.0, 0.0015)),
-            overshoot=float(r.uniform(0.03, 0.07)) if r.random() < 0.5 else 0.0,
-            misoperations=tuple(misops),
-        )
-
-    # ------------------------------------------------------------------ state
-
-    def _eef_pos(self) -> np.ndarray:
-        return np.array(self._env.sim.data.site_xpos[self._site])
-
-    def _eef_yaw(self) -> float:
-        x_axis = self._env.sim.data.site_xmat[self._site].reshape(3, 3)[:, 0]
-        return math.atan2(x_axis[1], x_axis[0])
-
-    def _obj_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        pose = object_pose(self._env)
-        return pose[:3], pose[3:]
-
-    def _contacts(self) -> np.ndarray:
-        return finger_contacts(self._env)[0]
-
-    def _held(self) -> bool:
-        return bool(self._contacts().all())
-
-    # ------------------------------------------------------------------ actions
-
-    def _action(self) -> np.ndarray:
-        pos = self._cmd_pos
-        if self.style.jitter > 0:
-            pos = pos + self._rng.normal(0.0, self.style.jitter, 3)
-        rot = _down_rotation(self._cmd_yaw)
-        ctrl = self._env.robots[0].part_controllers["right"]
-        if getattr(ctrl, "input_ref_frame", "world") == "base":
-            o_pos, o_ori = np.asarray(ctrl.origin_pos), np.asarray(ctrl.origin_ori)
-            pos, rot = o_ori.T @ (pos - o_pos), o_ori.T @ rot
-        rotvec = Rotation.from_matrix(rot).as_rotvec()
-        return np.concatenate([pos, rotvec, [self._grip]]).astype(np.float64)
-
-    def _move(
-        self,
-        goal: Callable[[], tuple[np.ndarray, float]],
-        phase: str,
-        speed: float,
-        tol: float = 0.006,
-        max_steps: int = 120,
-        settle: int = 0,
-    ) -> Generator:
-        """Drive the commanded pose toward ``goal()`` (re-evaluated every step) at ``speed``."""
-        code = _PHASE[phase]
-        done_for = 0
-        still = 0
-        last = self._eef_pos()
-        for _ in range(max_steps):
-            pos, yaw = goal()
-            delta = pos - self._cmd_pos
-            dist = float(np.linalg.norm(delta))
-            self._cmd_pos = self._cmd_pos + delta * min(1.0, speed / max(dist, 1e-9))
-            dyaw = _wrap(yaw - self._cmd_yaw)
-            rs = self.style.rot_speed
-            self._cmd_yaw = _wrap(self._cmd_yaw + float(np.clip(dyaw, -rs, rs)))
-            yield code, self._action()
-            now = self._eef_pos()
-            err = float(np.linalg.norm(now - pos))
-            arrived = dist <= speed and abs(dyaw) <= rs
-            # stalled: the target is commanded but the arm stopped short (load sag, blocked)
-            still = still + 1 if arrived and np.linalg.norm(now - last) < 5e-4 else 0
-            last = now
-            if arrived and (err < tol or still >= 4):
-                done_for += 1
-                if done_for > settle:
-                    return
-
-    def _hold(self, phase: str, steps: int, grip: float | None = None) -> Generator:
-        if grip is not None:
-            self._grip = grip
-        for _ in range(steps):
-            yield _PHASE[phase], self._action()
-
-    def _maybe_hesitate(self) -> Generator:
-        if self.style.hesitate > 0 and self._rng.random() < self.style.hesitate:
-            yield from self._hold("hesitate", int(self._rng.integers(3, 12)))
-
-    def _misop(self, kind: str, gen: Generator) -> Generator:
-        # logged on entry (last step -1 until it ends: the episode may end inside it)
-        self.misoperations.append((kind, self._t, -1))
-        i = len(self.misoperations) - 1
-        yield from gen
-        self.misoperations[i] = (kind, self.misoperations[i][1], self._t - 1)
+        return OperatorStyle.multi_human(self._rng)
 
     # ------------------------------------------------------------------ task geometry
 
@@ -521,19 +361,6 @@ class RobosuiteExpert(GeneratorExpert):
                                                            st.speed, tol=0.02))
         yield from self._move(lambda: (target, yaw), "lift", st.speed * 0.8, tol=0.01, settle=4)
         yield from self._hold("lift", 10)
-
-    def _carry(self, goal_obj: Callable[[], np.ndarray], phase: str, speed: float, tol: float,
-               max_steps: int = 150, settle: int = 0, yaw_goal: Callable[[], float] | None = None):
-        """Move the gripper so that the *object* reaches ``goal_obj()`` (grip offset measured)."""
-
-        def goal():
-            # integral action on the object error: the command keeps moving until the object
-            # (not the gripper) is there, which cancels the arm's sag under load
-            obj, _ = self._obj_pose()
-            yaw = self._cmd_yaw if yaw_goal is None else yaw_goal()
-            return self._cmd_pos + _CARRY_GAIN * (goal_obj() - obj), yaw
-
-        yield from self._move(goal, phase, speed, tol=tol, max_steps=max_steps, settle=settle)
 
     def _place_can(self) -> Generator:
         st = self.style
