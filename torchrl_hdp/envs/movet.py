@@ -74,40 +74,14 @@ from torchrl.data import Bounded, Categorical
 
 from torchrl_hdp.envs import movet_geometry
 from torchrl_hdp.envs import robosuite_sim as rs
-from torchrl_hdp.envs.movet_geometry import (  # noqa: F401  (re-exported)
+from torchrl_hdp.envs.movet_geometry import *  # noqa: F403  (re-exported: the task's numbers)
+from torchrl_hdp.envs.movet_geometry import (
     CONTROL_FREQ,
-    END_EFFECTOR_SIZE,
-    END_ZONE,
-    FALL_DEPTH,
-    HORIZONS,
-    IOU_THRESHOLD,
-    MAX_INITIAL_IOU,
     MAX_STEPS,
     N_POINTS,
-    REWARD_MAX,
-    T_AREA,
-    T_BAR,
-    T_HALF_HEIGHT,
-    T_OUTLINE,
-    T_STEM,
-    T_X_RANGE,
-    T_Y_RANGE,
-    TABLE_FRICTION,
-    TABLE_FULL_SIZE,
-    TABLE_TOP_Z,
-    TARGET_POSE,
-    TAU_F,
-    TAU_L,
-    TAU_R,
     action10_to_movet_action,
-    down_rotation,
-    footprint_iou,
-    movet_action_to_action10,
     movet_action_to_robosuite,
-    robosuite_to_movet_action,
     t_point_cloud,
-    t_polygon,
-    yaw_of_quat,
 )
 from torchrl_hdp.envs.movet_task import MoveT
 from torchrl_hdp.envs.robosuite import ABS_POS_HIGH, ABS_POS_LOW, RobosuiteEnv
