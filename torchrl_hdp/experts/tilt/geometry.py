@@ -81,14 +81,6 @@ def lip_geom_id(env) -> int:
     return next(i for i, name in enumerate(names) if name.endswith("finger2_lip_collision"))
 
 
-def _down(yaw: float) -> np.ndarray:
-    """Gripper pointing down (z = -world z), finger axis (x) at ``yaw`` in the xy-plane."""
-    x = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-    z = np.array([0.0, 0.0, -1.0])
-    return np.stack([x, np.cross(z, x), z], axis=1)
-
-
-
 def tilt_angle(rot: np.ndarray) -> float:
     """Angle (rad) of the box's thin axis (its local z) from vertical: 0 flat, pi/2 on edge.
 

@@ -36,10 +36,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from torchrl_hdp.envs.movet_geometry import down_rotation
 from torchrl_hdp.envs.robosuite_sim import eef_pose
 from torchrl_hdp.envs.tilt import TABLE_TOP_Z, WALL_FACE_Y
 from torchrl_hdp.experts.tilt.geometry import (
-    _down,
     _extent_y,
     _ray_y,
     _signed_residual,
@@ -130,7 +130,7 @@ class PushToWall(Stage):
         self.max_reseats = int(max_reseats)
         self.reseats = 0
         self._lip = lip_geom_id(env)
-        self.rotvec = Rotation.from_matrix(_down(np.pi / 2)).as_rotvec()
+        self.rotvec = Rotation.from_matrix(down_rotation(np.pi / 2)).as_rotvec()
         self.target = eef_pose(env)[:3].copy()
         self.phase = 0
         self.phases: list[int] = []
