@@ -47,12 +47,13 @@ def _rollout(env, expert: RobosuiteExpert, seed: int, max_steps: int):
     return False, max_steps, np.array(actions)
 
 
-def test_docstring_examples() -> None:
+@pytest.mark.parametrize("module", ["robosuite", "robosuite_motion"])
+def test_docstring_examples(module: str) -> None:
     import doctest
+    import importlib
 
-    import torchrl_hdp.experts.robosuite as module
-
-    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+    mod = importlib.import_module(f"torchrl_hdp.experts.{module}")
+    result = doctest.testmod(mod, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0
 
 
