@@ -51,8 +51,10 @@ def contact_centre(contact: Sequence[float], n_fingers: int, dim: int) -> np.nda
     Example:
         >>> contact_centre([0.0, 0.0, 2.0, 4.0, 1, 1], n_fingers=2, dim=2).tolist()
         [1.0, 2.0]
-        >>> contact_centre([5.0, 6.0, 0.0, 0.0, 1, 0], 2, 2).tolist(), contact_centre([1, 2, 0], 1, 2)
-        ([5.0, 6.0], None)
+        >>> contact_centre([5.0, 6.0, 0.0, 0.0, 1, 0], 2, 2).tolist()  # the first finger only
+        [5.0, 6.0]
+        >>> contact_centre([1.0, 2.0, 0.0], n_fingers=1, dim=2) is None  # no finger flagged
+        True
     """
     c = np.asarray(contact, dtype=np.float64).reshape(-1)
     if not np.isfinite(c).all():
