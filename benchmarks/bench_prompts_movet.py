@@ -116,10 +116,11 @@ def run(args: argparse.Namespace) -> None:
         policy, cfg, meta = _load(run_dir, want_guider=name != "Diffusion Policy")
         t = cfg["task"]
         max_steps = int(args.max_steps or t["max_steps"])
+        t["max_steps"] = max_steps  # the env's episodes as long as the rollout: one per seed
         make_env, _ = movet_recipe.make_env_fn(OmegaConf.create(cfg))
         prompted = PromptedPolicy(policy, movet_queue())
-        sup = MoveTSupervisor(prompted, seed=args.seed,
-                              stall_steps=args.stall_steps) if supervised else None
+        sup = MoveTSupervisor(prompted, seed=args.seed, stall_steps=args.stall_steps,
+                              rollout_steps=max_steps) if supervised else None
         t0 = time.perf_counter()
         res = evaluate(sup or prompted, make_env, seeds, T_o=t["T_o"], max_steps=max_steps,
                        num_envs=args.num_envs, episode_metrics=episode_metrics)

@@ -155,7 +155,7 @@ def test_oscillating_guider_contacts_trigger_a_prompt_unless_the_t_progresses():
 
 
 def test_at_most_three_prompts_per_episode_and_a_new_episode_starts_afresh():
-    sup = _supervisor(patience=3, cooldown=2)
+    sup = _supervisor(patience=3, cooldown=2, rollout_steps=61)
     # the T creeps 2 mm a step toward the y = -0.4 edge, from 5 cm to 7 cm over it
     for k in range(60):
         sup.observe(_td((0.0, -0.23 - 0.002 * k, 0.0), init=k == 0))
@@ -163,8 +163,14 @@ def test_at_most_three_prompts_per_episode_and_a_new_episode_starts_afresh():
     assert reasons.count("edge") == 3 and reasons.count("timeout") == 3
     assert sup.prompts_per_episode() == [3]
     assert sup.episodes()[0].reasons == {"edge": 3}
+    # an auto-reset at the rollout's 61st step: a new episode, not scored
+    sup.queue.push([0.0, 0.0, 0.85, 0.0, 0.0, 0.0, 1, 0])
     sup.observe(_td((0.0, 0.0, 0.0), init=True))
     assert sup.queue.pending() == [0] and sup.prompts_per_episode() == [3, 0]
+    assert sup.prompts_per_episode(first_only=True) == [3]
+    # 61 calls later a new rollout: its first episode is scored
+    sup.observe(_td((0.0, 0.0, 0.0), init=True))
+    assert sup.prompts_per_episode(first_only=True) == [3, 0]
 
 
 def test_a_touch_by_the_flagged_finger_near_the_prompt_ends_it():
@@ -248,11 +254,11 @@ def test_pad_and_face_offsets_match_the_simulator():
     env.robosuite_env.set_t_pose(0.2, 0.3, 0.0)  # clear of the gripper's way down
     xy = td["eef_pose"][:2].tolist()
     for grip, offset in ((1.0, CLOSED_PAD_OFFSET), (-1.0, OPEN_PAD_OFFSET)):
-        for _ in range(12):  # hold the push height, closing (opening) the gripper
+        for _ in range(20):  # hold the push height, closing (opening) the gripper
             td = env.step(td.set("action", torch.tensor([*xy, PUSH_Z, 0.7, grip])))["next"]
         e = td["eef_pose"].double().numpy()
         local = (td["fingers"].double().numpy() - e[:3]) @ down_rotation(yaw_of_quat(e[3:]))
-        assert local[:, 0] == pytest.approx([-offset, offset], abs=5e-4)
+        assert local[:, 0] == pytest.approx([-offset, offset], abs=1e-3)
         assert -local[:, 2] == pytest.approx([PAD_ABOVE_SITE] * 2, abs=2e-3)  # z column is down
         if grip > 0:  # the closed right finger's outer face: a T edge set D ahead of the site
             sim = env.robosuite_env

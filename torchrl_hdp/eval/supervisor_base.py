@@ -131,9 +131,13 @@ class Supervisor(TensorDictModuleBase):
             withdraws it.
         cooldown: steps after a prompt before the next judgement.
         fingers_key, contact_key: the fingers' positions ``(F, D)`` and their contact flags.
+        rollout_steps: the length of each rollout it is called in (``evaluate``'s
+            ``max_steps``): a new rollout every that many calls. ``None``: a step where every env
+            is at ``is_init`` starts one (also an auto-reset of all envs at the same step).
 
     ``events`` lists what happened: ``(env, step, reason, prompt or None)``. Episodes restart
-    (per env) when the rollout's ``is_init`` is set: counts and queue are reset.
+    (per env) when the rollout's ``is_init`` is set: counts and queue are reset. A new rollout
+    (see ``rollout_steps``) starts a new set of scored first episodes (:meth:`episodes`).
 
     Example:
         >>> from tensordict import TensorDict
@@ -172,6 +176,7 @@ class Supervisor(TensorDictModuleBase):
         cooldown: int = 24,
         fingers_key: str = "fingers",
         contact_key: str = "in_contact",
+        rollout_steps: int | None = None,
     ) -> None:
         super().__init__()
         for name, v in (("max_prompts", max_prompts), ("osc_plans", osc_plans),
@@ -194,6 +199,10 @@ class Supervisor(TensorDictModuleBase):
         self._envs: list[EpisodeState] = []
         self._episodes: list[EpisodeState] = []
         self._rollouts = 0
+        if rollout_steps is not None and int(rollout_steps) < 1:
+            raise ValueError(f"rollout_steps must be >= 1 (or None), got {rollout_steps!r}")
+        self.rollout_steps = None if rollout_steps is None else int(rollout_steps)
+        self._calls = 0
         self.events: list[tuple[int, int, str, list[float] | None]] = []
 
     # ------------------------------------------------------------------ the task's part
@@ -263,7 +272,12 @@ class Supervisor(TensorDictModuleBase):
         not called (:meth:`forward` does both)."""
         n = tensordict.batch_size.numel()
         init = tensordict.get("is_init", torch.zeros(n, 1, dtype=torch.bool)).reshape(n)
-        if len(self._envs) != n or bool(init.all()):
+        # every env at is_init is also what an auto-reset of all envs at once looks like:
+        # with rollout_steps given, rollouts are counted in calls instead
+        k = self.rollout_steps
+        new_rollout = (self._calls % k == 0) if k else bool(init.all())
+        self._calls += 1
+        if len(self._envs) != n or new_rollout:
             self._episodes += [s for s in self._envs if s.step]
             self._rollouts += 1
             self._envs = [EpisodeState(key=(self._rollouts, i)) for i in range(n)]

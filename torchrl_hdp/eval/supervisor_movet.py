@@ -173,6 +173,7 @@ class MoveTSupervisor(Supervisor):
             paper's two triggers only).
         patience, agree, cooldown: a prompt's life (steps, m, steps; see the base class).
         seed: the demonstrator's planner's own random stream (it draws among near-best pushes).
+        rollout_steps: the rollouts' length (``evaluate``'s ``max_steps``; see the base class).
 
     Reads ``object_pose`` (the T: position + quaternion xyzw), ``eef_pose``, ``fingers`` and
     ``in_contact`` (:class:`~torchrl_hdp.envs.movet.MoveTEnv`'s keys).
@@ -212,6 +213,7 @@ class MoveTSupervisor(Supervisor):
         agree: float = 0.03,
         cooldown: int = 16,
         seed: int = 0,
+        rollout_steps: int | None = None,
     ) -> None:
         q = policy.queue
         if (q.n_fingers, q.dim) != (2, 3):
@@ -220,7 +222,7 @@ class MoveTSupervisor(Supervisor):
         super().__init__(policy, state_keys=("object_pose", "eef_pose"), max_prompts=max_prompts,
                          osc_plans=osc_plans, osc_jump=osc_jump, min_progress=min_progress,
                          stall_steps=stall_steps, patience=patience, agree=agree,
-                         cooldown=cooldown)
+                         cooldown=cooldown, rollout_steps=rollout_steps)
         if int(edge_window) < 1:
             raise ValueError(f"edge_window must be >= 1 step, got {edge_window}")
         self.edge_margin, self.edge_window = float(edge_margin), int(edge_window)
