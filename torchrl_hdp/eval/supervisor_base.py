@@ -313,7 +313,10 @@ class Supervisor(TensorDictModuleBase):
             prompt = self.choose(s, states[i])
             if prompt is None:
                 continue
-            row = self.queue.validate(prompt)[0]
+            try:
+                row = self.queue.validate(prompt)[0]
+            except ValueError:  # outside the queue's workspace: nothing a person would point at
+                continue
             self.queue.push(row, env=i)
             s.used += 1
             s.reasons[reason] = s.reasons.get(reason, 0) + 1
