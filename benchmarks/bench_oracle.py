@@ -53,12 +53,18 @@ def score(run: Path, n_seeds: int, seed: int) -> dict:
         policy.planner.guider_samples = 8 if name == "medoid8" else 1
         actor = (PushTOracle(policy, seed=seed) if name == "oracle" else policy).multistep()
         t0 = time.perf_counter()
-        res = evaluate(actor, lambda s: PushTEnv(seed=s, max_steps=t["max_steps"]), seeds,
-                       T_o=t["T_o"], max_steps=t["max_steps"], num_envs=10)
-        out[name] = [r["score"] for r in res["per_seed"]]
+        out[name] = rollout_scores(actor, t, seeds)
         out[f"{name}_seconds"] = round(time.perf_counter() - t0, 1)
-        print(f"{run} {name}: {res['score']:.3f} ({out[f'{name}_seconds']} s)", flush=True)
+        print(f"{run} {name}: {sum(out[name]) / len(seeds):.3f} ({out[f'{name}_seconds']} s)",
+              flush=True)
     return out
+
+
+def rollout_scores(actor, task: dict, seeds: list[int]) -> list[float]:
+    """Per-test-seed Push-T scores of ``actor`` (a multistep policy), 10 envs at a time."""
+    res = evaluate(actor, lambda s: PushTEnv(seed=s, max_steps=task["max_steps"]), seeds,
+                   T_o=task["T_o"], max_steps=task["max_steps"], num_envs=10)
+    return [r["score"] for r in res["per_seed"]]
 
 
 def report() -> str:

@@ -108,10 +108,11 @@ def analysable(arm: str) -> bool:
     return arm.startswith("pusht") and "method=dp" not in ARMS[arm][1]
 
 
-def guider_error(run: Path, k: int = 8, windows: int = 1024) -> dict[str, float]:
-    """A trained run's EMA Guider on windows of the held-out demos (``HELD_OUT``), labelled by the
-    run's own ``task`` settings (sensing, scheme) and normalised by its normaliser: flag accuracy,
-    median position error (px) of one sample and of the best of ``k``."""
+def guider_error(run: Path, k: int = 8, windows: int = 1024, guider=None) -> dict[str, float]:
+    """A trained run's EMA Guider (or ``guider``, one trained in the run's normalised space) on
+    windows of the held-out demos (``HELD_OUT``), labelled by the run's own ``task`` settings
+    (sensing, scheme) and normalised by its normaliser: flag accuracy, median position error
+    (px) of one sample and of the best of ``k``."""
     import math
 
     from torchrl_hdp.data import PhasedContacts, make_replay_buffer
@@ -136,7 +137,8 @@ def guider_error(run: Path, k: int = 8, windows: int = 1024) -> dict[str, float]
                             batch_size=windows, storage="tensor", seed=12345,
                             transforms=[labeller, policy.normaliser],
                             observation_keys=("observation",))
-    return held_out_error(policy.planner.guider, rb.sample(), policy.normaliser, k)
+    guider = policy.planner.guider if guider is None else guider
+    return held_out_error(guider, rb.sample(), policy.normaliser, k)
 
 
 def analyse(arm: str, seed: int) -> Path:
