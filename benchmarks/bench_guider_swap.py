@@ -3,6 +3,7 @@
 Usage::
 
     OMP_NUM_THREADS=1 python benchmarks/bench_guider_swap.py [--arms n400 n100 n400_24k]
+    OMP_NUM_THREADS=1 python benchmarks/bench_guider_swap.py --arms n400 n100 n400_24k n400_b n100_b
 
 For each arm a fresh Guider of the study runs' architecture and optimiser (the recipe's own
 builder, loss and Trainer: AdamW, warm-up + cosine, PowerEMA; no Critic) is trained on the
@@ -19,6 +20,7 @@ trained Guiders (``<arm>/guider.pt``: EMA state dict + config) and scores (``*.j
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import time
 from collections.abc import Mapping
@@ -30,11 +32,11 @@ from omegaconf import OmegaConf
 try:
     from benchmarks.bench_oracle import rollout_scores
     from benchmarks.common import header, write_result
-    from benchmarks.study import guider_error
+    from benchmarks.study import KEPT, guider_error
 except ImportError:  # run as a script
     from bench_oracle import rollout_scores
     from common import header, write_result
-    from study import guider_error
+    from study import KEPT, guider_error
 
 from torchrl_hdp.data.episodes import dataset_identity
 from torchrl_hdp.eval import test_seeds, write_json
@@ -55,9 +57,10 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNS = [ROOT / "outputs" / "study" / f"pusht_hdp_seed{k}" for k in (0, 1, 2)]
 DATA = ROOT / "outputs" / "data" / "pusht400"
 OUT = ROOT / "outputs" / "bench_guider_swap"
-#: arm -> (demos, Guider steps); batch 64 as the runs
-ARMS = {"n400": (400, 12000), "n100": (100, 12000), "n400_24k": (400, 24000)}
-SEED = 10  # the swapped Guiders' training seed: none of the runs' (0, 1, 2)
+#: arm -> (demos, Guider steps, training seed); batch 64 as the runs. Seeds 10, 11: none of the
+#: runs' (0, 1, 2); the ``_b`` arms repeat an arm with another seed (the spread of one Guider)
+ARMS = {"n400": (400, 12000, 10), "n100": (100, 12000, 10), "n400_24k": (400, 24000, 10),
+        "n400_b": (400, 12000, 11), "n100_b": (100, 12000, 11)}
 EVAL_SEED = 0  # torch seed before each evaluation, as bench_oracle
 
 
@@ -86,12 +89,12 @@ per run instead
 
 def guider_config(run: Path, arm: str):
     """The run's config with the arm's demos and steps: the Guider alone (no Critic, no Actor
-    steps), seed ``SEED``, in ``OUT/<arm>``."""
-    n, steps = ARMS[arm]
+    steps), the arm's seed, in ``OUT/<arm>``."""
+    n, steps, seed = ARMS[arm]
     cfg = OmegaConf.load(run / "config.yaml")
     cfg.data.root, cfg.data.n_demos = str(DATA), n
     cfg.loss.eta = 0.0  # no Critic: only the Guider's part of the pretraining phase
-    cfg.train.merge_with({"seed": SEED, "pretrain_steps": steps, "actor_steps": 0,
+    cfg.train.merge_with({"seed": seed, "pretrain_steps": steps, "actor_steps": 0,
                           "eval_every": 0, "progress": False, "out_dir": str(OUT / arm)})
     return cfg
 
@@ -116,7 +119,7 @@ def train_guider(arm: str, run: Path, normaliser: dict) -> dict:
         cfg = guider_config(run, arm)
         lock, state = start_run(cfg)
         try:
-            torch.manual_seed(SEED)
+            torch.manual_seed(cfg.train.seed)
             data = make_data(cfg)
             # the checkpoint's map, not this data's refit (the buffer normalises on sample)
             data.normaliser.load_state_dict(normaliser)
@@ -146,8 +149,8 @@ def score(run: Path, arm: str, saved: dict | None) -> dict:
     cached = OUT / arm / "guider_error.json"
     if saved is not None and cached.exists():
         err = json.loads(cached.read_text())
-    else:
-        err = guider_error(run, guider=policy.planner.guider)
+    else:  # on a copy: the measurement gives the Guider its own seeded generator
+        err = guider_error(run, guider=copy.deepcopy(policy.planner.guider))
         if saved is not None:
             write_json(err, cached)
     torch.manual_seed(EVAL_SEED)
@@ -169,15 +172,15 @@ def report(arms: list[str]) -> str:
 
     md = header("Swapped Guiders: more demos for the same Actor (Push-T)")
     md += ("Each arm's Guider (MLP 1024-512-256, 100 DDPM steps, lr 1e-3, warm-up + cosine, "
-           f"PowerEMA, batch 64, seed {SEED}) is trained on the first N demos of data seed 0 in "
-           "the study checkpoints' normalised space and swapped into the HDP runs "
+           "PowerEMA, batch 64, training seed 10; `_b`: 11) is trained on the first N demos of "
+           "data seed 0 in the study checkpoints' normalised space and swapped into the HDP runs "
            "`outputs/study/pusht_hdp_seed{0,1,2}`; *own*: the run's Guider (100 demos, 12 000 "
            "steps beside the Critic). Held-out error on 1024 windows of 20 demos of data seed 1: "
            "flag accuracy, median px error of one sample and of the best of 8.\n\n"
-           "| Guider | run | demos | steps | train (s) | flag acc. | pos. err. (px) | best of 8 "
-           "(px) | score (50 seeds) |\n" + "|---" * 9 + "|\n")
+           "| Guider | run | demos | steps | train (s, last start) | flag acc. | pos. err. (px) "
+           "| best of 8 (px) | score (50 seeds) |\n" + "|---" * 9 + "|\n")
     for arm in ["own", *arms]:
-        n, steps = ARMS.get(arm, (100, 12000))
+        n, steps, _ = ARMS.get(arm, (100, 12000, None))
         for run in RUNS:
             r = load(run, arm)
             if r is None:
@@ -186,6 +189,15 @@ def report(arms: list[str]) -> str:
             md += (f"| {arm} | {run.name[-5:]} | {n} | {steps} | {secs if secs else ''} | "
                    f"{g['flag_acc']:.3f} | {g['pos_err_median']:.1f} | "
                    f"{g['pos_err_best_median']:.1f} | {sum(r['scores']) / 50:.3f} |\n")
+    kept = [(KEPT / r.name / "analysis.json", load(r, "own")) for r in RUNS]
+    kept = [(json.loads(k.read_text())["oracle"]["guider"], o["scores"]) for k, o in kept
+            if k.exists() and o]
+    if kept:  # the study's analysis evaluated the same way: the same numbers, up to float drift
+        seed_gap = max(abs(x - y) for a, b in kept for x, y in zip(a, b))
+        mean_gap = max(abs(sum(a) - sum(b)) / len(a) for a, b in kept)
+        md += (f"\nThe own-Guider scores reproduce `study.py analyse`'s (bench_oracle's *Guider*) "
+               f"in {len(kept)} runs: per test seed within {seed_gap:.3f}, means within "
+               f"{mean_gap:.4f}.\n")
     md += ("\nSwapped − own, paired per test seed (same Actor, same torch seed):\n\n"
            "| Guider | run | pairs | own | swapped | swapped − own (± s.e.) | wins / ties / losses "
            "| sign p |\n" + "|---" * 8 + "|\n")
@@ -204,7 +216,7 @@ def report(arms: list[str]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--arms", nargs="+", choices=list(ARMS), default=list(ARMS))
+    parser.add_argument("--arms", nargs="+", choices=list(ARMS), default=list(ARMS)[:3])
     parser.add_argument("--report-only", action="store_true")
     args = parser.parse_args(argv)
     if not args.report_only:
@@ -217,7 +229,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"normalisers and task configs of {len(RUNS)} runs identical", flush=True)
         from torchrl_hdp.experts.collect import pusht_demos
 
-        pusht_demos(DATA, max(n for n, _ in ARMS.values()), seed=0, progress=False)
+        pusht_demos(DATA, max(a[0] for a in ARMS.values()), seed=0, progress=False)
         for run in RUNS:
             print(f"{run}: its {check_training_demos(run)} training demos are "
                   f"{DATA.name}'s first", flush=True)

@@ -44,7 +44,7 @@ def test_arm_config_keeps_the_runs_labels(tmp_path, monkeypatch):
     cfg = swap.guider_config(tmp_path, "n400")
     assert cfg.task == run_cfg.task and cfg.model == run_cfg.model  # labels and networks
     assert (cfg.data.n_demos, cfg.train.pretrain_steps, cfg.train.actor_steps) == (400, 12000, 0)
-    assert cfg.loss.eta == 0.0 and cfg.train.seed == swap.SEED  # the Guider alone, a new seed
+    assert cfg.loss.eta == 0.0 and cfg.train.seed == 10  # the Guider alone, a new seed
     for key in ("lr_guider", "batch_size", "warmup_steps", "weight_decay", "betas"):
         assert cfg.train.get(key) == run_cfg.train.get(key)
     assert cfg.train.out_dir == str(tmp_path / "out" / "n400")
