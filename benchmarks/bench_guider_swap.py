@@ -61,6 +61,11 @@ OUT = ROOT / "outputs" / "bench_guider_swap"
 #: runs' (0, 1, 2); the ``_b`` arms repeat an arm with another seed (the spread of one Guider)
 ARMS = {"n400": (400, 12000, 10), "n100": (100, 12000, 10), "n400_24k": (400, 24000, 10),
         "n400_b": (400, 12000, 11), "n100_b": (100, 12000, 11)}
+#: (label, A arms, B arms): A against B paired per run and test seed (arms pooled in order)
+CONTRASTS = [("400 vs 100 demos, seed 10: n400 vs n100", ["n400"], ["n100"]),
+             ("400 vs 100 demos, seed 11: n400_b vs n100_b", ["n400_b"], ["n100_b"]),
+             ("400 vs 100 demos, both seeds", ["n400", "n400_b"], ["n100", "n100_b"]),
+             ("24 000 vs 12 000 steps, 400 demos: n400_24k vs n400", ["n400_24k"], ["n400"])]
 EVAL_SEED = 0  # torch seed before each evaluation, as bench_oracle
 
 
@@ -210,6 +215,19 @@ def report(arms: list[str]) -> str:
             md += (f"| {arm} | {name} | {c['n']} | {c['mean_b']:.3f} | {c['mean_a']:.3f} | "
                    f"{c['mean_diff']:+.3f} ± {c['se']:.3f} | {c['wins']} / {c['ties']} / "
                    f"{c['losses']} | {c['sign_p']:.3g} |\n")
+    rows = []
+    for label, a_arms, b_arms in CONTRASTS:
+        a_runs = [load(r, arm) for arm in a_arms for r in RUNS]
+        b_runs = [load(r, arm) for arm in b_arms for r in RUNS]
+        if all(a_runs) and all(b_runs):
+            c = paired_comparison([x["scores"] for x in a_runs], [x["scores"] for x in b_runs])
+            rows.append(f"| {label} | {c['n']} | {c['mean_b']:.3f} | {c['mean_a']:.3f} | "
+                        f"{c['mean_diff']:+.3f} ± {c['se']:.3f} | {c['wins']} / {c['ties']} / "
+                        f"{c['losses']} | {c['sign_p']:.3g} |")
+    if rows:
+        md += ("\nSwapped against swapped (the same Actors and test seeds; only the Guider's demos "
+               "or steps differ):\n\n| A vs B | pairs | B | A | A − B (± s.e.) | wins / ties / "
+               "losses | sign p |\n" + "|---" * 7 + "|\n" + "\n".join(rows) + "\n")
     notes = ROOT / "benchmarks" / "results" / "guider_swap_notes.md"
     return md + ("\n" + notes.read_text() if notes.exists() else "")
 
