@@ -25,10 +25,33 @@ T_o = 2 × 20 observations) is flattened for it; our Actor-like wrapper feeds th
 identical flat tensors to the identical MLP. The two losses are checked equal
 for the same seed. Target: ours ≤ 1.0× TorchRL's time.
 
-Timings are interleaved (ours, peer, ours, peer, … with the order alternating
+(c) **LeRobot's DiffusionPolicy** (lerobot 0.4.4) against our Diffusion Policy
+(``Actor(contact_dim=0)`` + ``HDPActorLoss(actor, None, eta=0)``, the ``dp``
+method) at equal size: the same 1-D UNet shape (down dims (32, 64, 128), two
+residual blocks per level - LeRobot's fixed count -, kernel 5, GroupNorm 8,
+step embedding 128, FiLM scale and bias), horizon 16, n_obs_steps 2,
+n_action_steps 8, DDPM with 100 squared-cosine train timesteps, ε-prediction,
+clipped samples, the Push-T low-dim observation (20-D: 9 T keypoints + agent xy;
+LeRobot takes it state-only as ``observation.state`` = agent xy and
+``observation.environment_state`` = keypoints), one batch of normalised
+Push-T-shaped windows given to both. Timed: one training step (zero_grad +
+loss + backward + optimiser step; ours with the Trainer's fused AdamW, LeRobot
+with its default optimiser preset - ``torch.optim.Adam``, lr 1e-4, betas
+(0.95, 0.999), weight decay 1e-6 - and with ``AdamW(fused=True)`` of the same
+hyperparameters), and batch-1 sampling of one chunk (ours: ``actor(td)``;
+LeRobot: ``policy.diffusion.generate_actions``, what ``select_action`` runs when
+its action queue is empty) with DDPM 100 steps and DDIM 10 of 100. These rows
+are timed in CPU time (``time.process_time``) of this process, since the
+machine may be shared with jobs at higher priority; wall time is reported
+beside. LeRobot is optional: install it with ``bash
+benchmarks/install_lerobot.sh`` (pinned, ``--no-deps``, into ``.peers/lerobot``;
+see that script); without it these rows are skipped with the reason.
+
+Timings are interleaved (ours, peer, ours, peer, … with the order changing
 each repeat) and every ratio is per repeat; the table gives median (min–max).
 
     OMP_NUM_THREADS=2 python benchmarks/bench_peers.py [--repeats 10] [--threads N] [--quick]
+        [--parts sampler bc lerobot] [--lerobot-path DIR] [--check-lerobot]
 """
 
 from __future__ import annotations
@@ -36,8 +59,11 @@ from __future__ import annotations
 import argparse
 import copy
 import statistics
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
+from types import SimpleNamespace
 
 import torch
 from tensordict import TensorDict
@@ -55,6 +81,10 @@ except ImportError:  # run as a script
 
 SAMPLE_ATOL = 1e-5
 SAMPLE_RTOL = 1e-5
+LEROBOT_VERSION = "0.4.4"
+#: where benchmarks/install_lerobot.sh puts LeRobot and its pinned imports by default
+LEROBOT_PATH = Path(__file__).resolve().parents[1] / ".peers" / "lerobot"
+PARTS = ("sampler", "bc", "lerobot")
 
 
 # ---------------------------------------------------------------------- timing
@@ -264,6 +294,265 @@ def bench_bc(batch: int, width: int, K: int, repeats: int, inner: int,
     return dict(t_ours=t_ours, t_peer=t_theirs, loss=l_ours.item(), n_params=n_params)
 
 
+# ------------------------------------------------- (c) LeRobot's DiffusionPolicy
+_TORCHVISION_SHIM: list = []  # keeps the op schemas below registered for the process
+
+
+def _import_torchvision() -> None:
+    """Import torchvision even where its compiled ops cannot load.
+
+    PyPI's torchvision 0.28 (the release paired with torch 2.13) is a CUDA build: against
+    the CPU torch its ops library fails to load, and its Python part then stops at two fake
+    kernels it registers without checking (``nms``, ``qnms``). Defining those two schemas
+    (no kernel: calling them still fails) lets the rest import. LeRobot's diffusion module
+    imports torchvision for its RGB encoder, which a state-only policy never builds.
+    """
+    try:
+        import torchvision  # noqa: F401
+        return
+    except RuntimeError as e:
+        if "torchvision::" not in str(e):
+            raise
+    for name in [m for m in sys.modules if m == "torchvision" or m.startswith("torchvision.")]:
+        del sys.modules[name]
+    lib = torch.library.Library("torchvision", "FRAGMENT")
+    for op in ("nms", "qnms"):
+        lib.define(f"{op}(Tensor dets, Tensor scores, float iou_threshold) -> Tensor")
+    _TORCHVISION_SHIM.append(lib)
+    import torchvision  # noqa: F401
+
+
+def import_lerobot(path: str | Path | None = LEROBOT_PATH) -> SimpleNamespace | str:
+    """LeRobot's DiffusionPolicy classes, or why they cannot be imported (a message).
+
+    ``path`` (the folder benchmarks/install_lerobot.sh installs into) is appended to
+    ``sys.path``, so the environment's own packages (torch, diffusers, ...) take precedence.
+    """
+    if path is not None and Path(path).is_dir() and str(path) not in sys.path:
+        sys.path.append(str(path))
+    try:
+        _import_torchvision()
+        import lerobot
+        from lerobot.configs.types import FeatureType, PolicyFeature
+        from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
+        from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
+    except Exception as e:  # missing or mismatched optional peer: skip it, never fail the run
+        return (f"LeRobot is not importable ({type(e).__name__}: {e}); install lerobot=="
+                f"{LEROBOT_VERSION} with `bash benchmarks/install_lerobot.sh`")
+    return SimpleNamespace(version=getattr(lerobot, "__version__", "unknown"),
+                           DiffusionConfig=DiffusionConfig, DiffusionPolicy=DiffusionPolicy,
+                           FeatureType=FeatureType, PolicyFeature=PolicyFeature)
+
+
+def interleaved_cpu(fns: dict[str, Callable[[], object]], repeats: int, warmup: int = 2,
+                    inner: int = 1) -> dict[str, dict[str, list[float]]]:
+    """Per-repeat CPU and wall ms of each function, timed in turn (the order rotates each repeat).
+
+    CPU time (``time.process_time``: every thread of this process) is what a function costs
+    however loaded the machine is; wall time is returned beside it.
+    """
+    names = list(fns)
+    for _ in range(warmup):
+        for name in names:
+            fns[name]()
+    out = {name: {"cpu": [], "wall": []} for name in names}
+    for r in range(repeats):
+        for name in names[r % len(names):] + names[:r % len(names)]:
+            c0, w0 = time.process_time(), time.perf_counter()
+            for _ in range(inner):
+                fns[name]()
+            out[name]["cpu"].append((time.process_time() - c0) * 1e3 / inner)
+            out[name]["wall"].append((time.perf_counter() - w0) * 1e3 / inner)
+    return out
+
+
+# Push-T low-dim layout (Diffusion Policy's): 9 keypoints (18) then the agent's xy (2)
+PUSHT_OBS, PUSHT_KEYPOINTS, PUSHT_ACT, T_O, T_P, T_A = 20, 18, 2, 2, 16, 8
+
+
+def lerobot_policy(lr: SimpleNamespace, down_dims: tuple[int, ...], K: int,
+                   scheduler: str = "DDPM", inference_steps: int | None = None):
+    """LeRobot's state-only DiffusionPolicy for Push-T low-dim at our DP's size."""
+    ft, pf = lr.FeatureType, lr.PolicyFeature
+    cfg = lr.DiffusionConfig(
+        n_obs_steps=T_O, horizon=T_P, n_action_steps=T_A,
+        input_features={
+            "observation.state": pf(type=ft.STATE, shape=(PUSHT_OBS - PUSHT_KEYPOINTS,)),
+            "observation.environment_state": pf(type=ft.ENV, shape=(PUSHT_KEYPOINTS,)),
+        },
+        output_features={"action": pf(type=ft.ACTION, shape=(PUSHT_ACT,))},
+        down_dims=tuple(down_dims), kernel_size=5, n_groups=8, diffusion_step_embed_dim=128,
+        use_film_scale_modulation=True, noise_scheduler_type=scheduler, num_train_timesteps=K,
+        beta_schedule="squaredcos_cap_v2", prediction_type="epsilon", clip_sample=True,
+        num_inference_steps=inference_steps, device="cpu", push_to_hub=False,
+    )
+    return lr.DiffusionPolicy(cfg), cfg
+
+
+def lerobot_batch(obs: Tensor, act: Tensor | None = None) -> dict[str, Tensor]:
+    """Our (B, T_o, 20) observation window (and (B, T_p, 2) chunk) as LeRobot's batch dict."""
+    batch = {"observation.state": obs[..., PUSHT_KEYPOINTS:],
+             "observation.environment_state": obs[..., :PUSHT_KEYPOINTS]}
+    if act is not None:
+        batch["action"] = act
+        batch["action_is_pad"] = torch.zeros(act.shape[:2], dtype=torch.bool)
+    return batch
+
+
+def _n_params(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+def bench_lerobot(lr: SimpleNamespace, batch: int, down_dims: tuple[int, ...], K: int,
+                  ddim_steps: int, repeats: int, inner: int) -> list[dict]:
+    """Training step and batch-1 sampling, ours vs LeRobot's, CPU ms per repeat."""
+    torch.manual_seed(0)
+    ours_actor = Actor(PUSHT_OBS, PUSHT_ACT, 0, T_O, T_P, down_dims=down_dims, n_res_blocks=2,
+                       kernel_size=5, n_groups=8, step_embed_dim=128, num_diffusion_steps=K)
+    ours = HDPActorLoss(ours_actor, None, eta=0.0)
+    policy, cfg = lerobot_policy(lr, down_dims, K)
+    policy_fused = copy.deepcopy(policy)
+    n_ours, n_lr = _n_params(ours_actor), _n_params(policy.diffusion)
+
+    g = torch.Generator().manual_seed(2)  # normalised data lies in [-1, 1] on both sides
+    obs = torch.rand(batch, T_O, PUSHT_OBS, generator=g) * 2 - 1
+    act = torch.rand(batch, T_P, PUSHT_ACT, generator=g) * 2 - 1
+    td = TensorDict({"observation": obs, "action": act}, [batch])
+    lr_batch = lerobot_batch(obs, act)
+
+    hp = dict(lr=1e-4, betas=(0.95, 0.999), weight_decay=1e-6)
+    opt_ours = torch.optim.AdamW(ours.parameters(), fused=True, **hp)  # the Trainer's
+    opt_default = cfg.get_optimizer_preset().build(policy.get_optim_params())
+    opt_fused = torch.optim.AdamW(policy_fused.get_optim_params(), fused=True, **hp)
+
+    def step_ours() -> float:
+        opt_ours.zero_grad(set_to_none=True)
+        out = ours(td)
+        loss = out["loss_actor_bc"] + out["loss_actor_q"]
+        loss.backward()
+        opt_ours.step()
+        return loss.item()
+
+    def lerobot_step(pol, opt) -> Callable[[], float]:
+        def step() -> float:
+            opt.zero_grad(set_to_none=True)
+            loss, _ = pol.forward(lr_batch)
+            loss.backward()
+            opt.step()
+            return loss.item()
+        return step
+
+    steps = {"ours": step_ours, "default": lerobot_step(policy, opt_default),
+             "fused": lerobot_step(policy_fused, opt_fused)}
+    policy.train()
+    policy_fused.train()
+    first = {name: fn() for name, fn in steps.items()}  # ε-MSE of an untrained net: about 1
+    train = interleaved_cpu(steps, repeats, warmup=2, inner=inner)
+    opt_label = f"{type(opt_default).__name__}, its preset"
+    rows = [dict(what=f"training step, batch {batch}", peer_label=f"LeRobot ({opt_label})",
+                 ours=train["ours"], peer=train["default"], target=None, first=first,
+                 peer_key="default"),
+            dict(what=f"training step, batch {batch}", peer_label="LeRobot (fused AdamW)",
+                 ours=train["ours"], peer=train["fused"], target=0.8, first=first,
+                 peer_key="fused")]
+
+    obs1 = obs[:1]
+    td1 = TensorDict({"observation": obs1}, [1])
+    for kind, n_steps in (("ddpm", K), ("ddim", ddim_steps)):
+        ours_actor.sampler = SamplerConfig(kind, None if kind == "ddpm" else n_steps)
+        lr_pol, _ = lerobot_policy(lr, down_dims, K, kind.upper(), n_steps)
+        lr_pol.load_state_dict(policy.state_dict())
+        lr_pol.eval()
+        ours_actor.eval()
+        b1 = lerobot_batch(obs1)
+
+        def sample_ours() -> Tensor:
+            with torch.no_grad():
+                return ours_actor(td1)["action"]
+
+        def sample_lr(pol=lr_pol, b1=b1) -> Tensor:
+            with torch.no_grad():  # what select_action runs on an empty action queue
+                return pol.diffusion.generate_actions(b1)
+
+        a_ours, a_lr = sample_ours(), sample_lr()
+        shapes_ok = (tuple(a_ours.shape) == (1, T_P, PUSHT_ACT)
+                     and tuple(a_lr.shape) == (1, T_A, PUSHT_ACT)
+                     and bool(a_ours.isfinite().all()) and bool(a_lr.isfinite().all()))
+        if not shapes_ok:
+            raise RuntimeError(f"unexpected samples: ours {tuple(a_ours.shape)}, LeRobot "
+                               f"{tuple(a_lr.shape)}")
+        res = interleaved_cpu({"ours": sample_ours, "peer": sample_lr}, repeats, warmup=2)
+        label = f"DDPM {K} steps" if kind == "ddpm" else f"DDIM {n_steps} of K={K}"
+        rows.append(dict(what=f"batch-1 sampling, {label}",
+                         peer_label="LeRobot (`generate_actions`)", ours=res["ours"],
+                         peer=res["peer"], target=0.8 if kind == "ddpm" else None,
+                         first=None, peer_key="peer"))
+    ours_actor.sampler = SamplerConfig()
+    for row in rows:
+        row.update(n_ours=n_ours, n_lr=n_lr)
+    return rows
+
+
+def lerobot_rows(lr: SimpleNamespace, rows: list[dict], dims: tuple[int, ...]) -> list[str]:
+    """Markdown table rows: CPU ms, per-repeat time ratio ours / LeRobot, wall ms beside."""
+    out = []
+    for row in rows:
+        ratios = [o / p for o, p in zip(row["ours"]["cpu"], row["peer"]["cpu"], strict=True)]
+        med = statistics.median(ratios)
+        target = f"≤ {row['target']}×" if row["target"] else "(none)"
+        met = ("yes" if med <= row["target"] else "no") if row["target"] else "—"
+        check = (f"UNet {dims}, 2 res blocks/level: {row['n_ours'] / 1e6:.3f} M params ours, "
+                 f"{row['n_lr'] / 1e6:.3f} M LeRobot; wall ms ours "
+                 f"{statistics.median(row['ours']['wall']):.1f}, LeRobot "
+                 f"{statistics.median(row['peer']['wall']):.1f}")
+        if row["first"]:
+            check += (f"; first-step loss ours {row['first']['ours']:.3f}, LeRobot "
+                      f"{row['first'][row['peer_key']]:.3f}")
+        out.append(
+            f"| {row['what']} | {_mmm(row['ours']['cpu'])} | {_mmm(row['peer']['cpu'])} "
+            f"({row['peer_label']}, lerobot {lr.version}) | time ratio {_mmm(ratios, '×')} | "
+            f"{', '.join(f'{r:.2f}' for r in ratios)} | {target} | {met} | {check} |"
+        )
+    return out
+
+
+LEROBOT_SETUP = (
+    "Setup (c). Both sides get the same batch of Push-T-shaped windows, already normalised "
+    "to [-1, 1] (uniform random values: the cost of these networks does not depend on the "
+    "values). Ours: `Actor(20, 2, contact_dim=0, down_dims, n_res_blocks=2)` (the `dp` "
+    "method's Actor at LeRobot's UNet shape) trained by `HDPActorLoss(actor, None, eta=0)` "
+    "with the Trainer's `AdamW(fused=True)`; its input checks are on (the default). LeRobot: "
+    "`DiffusionPolicy(DiffusionConfig(...))` with `observation.state` (agent xy, 2-D) and "
+    "`observation.environment_state` (the 9 keypoints, 18-D), `policy.forward(batch)` as its "
+    "training loss. What differs, and is not timed: LeRobot 0.4.4 normalises in a separate "
+    "preprocessor pipeline (`make_diffusion_pre_post_processors`), ours in the data pipeline "
+    "and env transforms, so neither normalisation is in the step; its training loop also "
+    "clips the gradient norm (10) and steps a cosine LR schedule, ours steps the LR schedule "
+    "and the Actor's EMA (LeRobot keeps no EMA): the timed step is zero_grad + loss + "
+    "backward + optimiser step on both. LeRobot's vision path (ResNet encoder, resize/crop) "
+    "is not built for a state-only policy; `do_mask_loss_for_padding` is off (its default, "
+    "and our loss has no padding mask). Sampling: our `actor(td)` returns all T_p = 16 "
+    "actions, LeRobot's `generate_actions` samples the same 16 and keeps n_action_steps = 8; "
+    "both under `torch.no_grad`, weights as initialised (DDIM rows: LeRobot's `DDIMScheduler` "
+    "defaults, ours `SamplerConfig('ddim', n)`). Timing: CPU time of this process "
+    "(`time.process_time`), since the machine may be running other jobs at higher priority; "
+    "the wall medians in the last column show how loaded it was.\n"
+)
+
+
+def check_lerobot(path: str | Path | None) -> int:
+    """Import LeRobot, build a tiny policy, take one step and one sample; 0 when all works."""
+    lr = import_lerobot(path)
+    if isinstance(lr, str):
+        print(lr, file=sys.stderr)
+        return 1
+    rows = bench_lerobot(lr, 4, (16, 32), 10, 5, repeats=1, inner=1)
+    print(f"LeRobot {lr.version} DiffusionPolicy works here (torch {torch.__version__}): "
+          f"{rows[0]['n_lr']} params at down dims (16, 32), first loss "
+          f"{rows[0]['first']['default']:.3f}")
+    return 0
+
+
 # ------------------------------------------------------------------------ main
 def main(argv: list[str] | None = None) -> str:
     parser = argparse.ArgumentParser(description=__doc__,
@@ -272,16 +561,65 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--batch", type=int, default=256, help="diffusion-BC batch")
     parser.add_argument("--quick", action="store_true", help="tiny nets, 3 repeats (CI)")
+    parser.add_argument("--parts", nargs="+", choices=PARTS, default=list(PARTS),
+                        help="which comparisons to run (default: all)")
+    parser.add_argument("--lerobot-path", default=str(LEROBOT_PATH),
+                        help="folder benchmarks/install_lerobot.sh installed LeRobot into")
+    parser.add_argument("--lerobot-inner", type=int, default=2,
+                        help="LeRobot comparison: training steps per timed repeat")
+    parser.add_argument("--check-lerobot", action="store_true",
+                        help="only check that LeRobot imports and runs here (exit 0/1)")
     args = parser.parse_args(argv)
+    if args.check_lerobot:
+        raise SystemExit(check_lerobot(args.lerobot_path))
     if args.threads:
         torch.set_num_threads(args.threads)
     repeats = 3 if args.quick else args.repeats
     batch = 16 if args.quick else args.batch
     inner = 1 if args.quick else 5
 
+    md = ""
+    if "sampler" in args.parts or "bc" in args.parts:
+        md = _sampler_and_bc(args, repeats, batch, inner)
+    if "lerobot" in args.parts:
+        md += _lerobot_section(args, repeats, batch)
+    print(md)
+    return md
+
+
+def _lerobot_section(args: argparse.Namespace, repeats: int, batch: int) -> str:
+    dims = (16, 32) if args.quick else (32, 64, 128)
+    K, ddim_steps = (10, 5) if args.quick else (100, 10)
+    md = header("LeRobot's DiffusionPolicy side by side (bench_peers)")
+    md += f"- threads: torch {torch.get_num_threads()}\n\n"
+    lr = import_lerobot(args.lerobot_path)
+    if isinstance(lr, str):
+        print(f"skipping LeRobot: {lr}", flush=True)
+        md += f"LeRobot's DiffusionPolicy was skipped: {lr}.\n\n"
+    else:
+        inner = 1 if args.quick else args.lerobot_inner
+        rows = bench_lerobot(lr, batch, dims, K, ddim_steps, repeats, inner)
+        lines = lerobot_rows(lr, rows, dims)
+        for line in lines:
+            print(line, flush=True)
+        md += (
+            f"Each side timed {repeats}× after 2 warm-up calls, in turn (the order rotates "
+            f"every repeat); CPU ms per call, median (min–max)"
+            + ("" if args.quick else f" (training: mean of {inner} steps per repeat)")
+            + ". Ratio = our time / LeRobot's, per repeat (< 1: ours is faster).\n\n"
+            "| comparison | ours CPU ms | peer CPU ms | ratio | ratio per repeat | target | met "
+            "| check |\n|---|---|---|---|---|---|---|---|\n" + "\n".join(lines) + "\n\n"
+            + LEROBOT_SETUP
+        )
+    if not args.quick:
+        write_result("peers_lerobot", md)
+    return md
+
+
+def _sampler_and_bc(args: argparse.Namespace, repeats: int, batch: int, inner: int) -> str:
     rows = []
     have_diffusers = diffusers_available()
-    if have_diffusers:
+    if have_diffusers and "sampler" in args.parts:
         import diffusers
 
         for case in sampler_cases(args.quick):
@@ -296,7 +634,7 @@ def main(argv: list[str] | None = None) -> str:
                 f"{res['max_err']:.1e} |"
             )
             print(rows[-1], flush=True)
-    for check in (True, False):  # our default (input checks on), then without them
+    for check in (True, False) if "bc" in args.parts else ():  # checks on (default), then off
         res = bench_bc(batch, 256, 100, repeats, inner, check_inputs=check)
         ratios = [o / p for o, p in zip(res["t_ours"], res["t_peer"], strict=True)]
         met = statistics.median(ratios) <= 1.0
@@ -349,9 +687,8 @@ def main(argv: list[str] | None = None) -> str:
         "and the timestep range; the second row turns them off) and computes ᾱ in float64; "
         "TorchRL's checks nothing. Both losses are asserted equal for the same seed.\n"
     )
-    if not args.quick:
+    if not args.quick and {"sampler", "bc"} <= set(args.parts):  # a whole page or none
         write_result("peers", md)
-    print(md)
     return md
 
 

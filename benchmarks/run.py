@@ -22,9 +22,9 @@ from pathlib import Path
 from torchrl_hdp._io import atomic_path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["modules", "planning", "peers", "objectives", "pointnet", "eval", "scaling", "ddp",
-         "profiles", "data", "pusht_env", "pusht_expert", "train_pusht", "robosuite_env",
-         "train_robomimic", "tilt", "train_tilt"]
+ORDER = ["modules", "planning", "peers", "peers_lerobot", "objectives", "pointnet", "eval",
+         "scaling", "ddp", "profiles", "data", "pusht_env", "pusht_expert", "train_pusht",
+         "robosuite_env", "train_robomimic", "tilt", "train_tilt"]
 SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
            "objectives": "bench_objectives.py", "pointnet": "bench_pointnet.py",
            "data": "bench_data.py", "pusht_env": "bench_pusht.py",

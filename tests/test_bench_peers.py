@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -53,3 +55,48 @@ def test_samples_equal_diffusers_for_same_noise(kind, K, steps):
                 bench_peers.diffusers_scheduler(kind, K), eps, (2, 4), steps,
                 torch.Generator().manual_seed(seed + 100))
             assert not torch.allclose(ours, other, atol=1e-3)
+
+
+def test_lerobot_missing_is_skipped_with_the_install_command(monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "lerobot", None)  # what an environment without it has
+    md = bench_peers.main(["--quick", "--parts", "lerobot", "--lerobot-path", str(tmp_path)])
+    assert "LeRobot's DiffusionPolicy was skipped" in md
+    assert "bash benchmarks/install_lerobot.sh" in md
+    assert "training step" not in md
+
+
+def test_interleaved_cpu_times_cpu_not_waiting_and_rotates_the_order():
+    calls = []
+
+    def busy():
+        calls.append("busy")
+        t0 = time.process_time()
+        while time.process_time() - t0 < 0.02:
+            pass
+
+    def idle():
+        calls.append("idle")
+        time.sleep(0.05)  # waiting costs no CPU time
+
+    def other():
+        calls.append("other")
+
+    res = bench_peers.interleaved_cpu({"busy": busy, "idle": idle, "other": other}, repeats=3,
+                                      warmup=0)
+    assert calls == ["busy", "idle", "other", "idle", "other", "busy", "other", "busy", "idle"]
+    assert all(t >= 20 for t in res["busy"]["cpu"])
+    assert all(t < 10 for t in res["idle"]["cpu"])
+    assert all(t >= 50 for t in res["idle"]["wall"])
+
+
+def test_lerobot_batch_splits_the_pusht_observation():
+    obs = torch.arange(3 * 2 * 20, dtype=torch.float32).view(3, 2, 20)
+    act = torch.zeros(3, 16, 2)
+    b = bench_peers.lerobot_batch(obs, act)
+    # Diffusion Policy's Push-T low-dim layout: 9 keypoints (18 values), then the agent's xy
+    assert torch.equal(b["observation.state"], obs[..., 18:20])
+    assert torch.equal(b["observation.environment_state"], obs[..., 0:18])
+    assert b["action"] is act
+    assert b["action_is_pad"].shape == (3, 16) and not b["action_is_pad"].any()
+    assert set(bench_peers.lerobot_batch(obs)) == {"observation.state",
+                                                   "observation.environment_state"}

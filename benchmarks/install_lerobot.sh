@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Install LeRobot 0.4.4's DiffusionPolicy for benchmarks/bench_peers.py, leaving torch alone.
+#
+#   bash benchmarks/install_lerobot.sh [DIR]      # default DIR: .peers/lerobot in the repository
+#
+# lerobot 0.4.4 declares torch<2.11, huggingface-hub<0.36 and diffusers<0.36; letting pip resolve
+# that would replace our torch 2.13 (CPU) with a CUDA build. So every package of the
+# `peers-lerobot` extra in pyproject.toml (lerobot and the few modules its diffusion policy
+# imports, each pinned) is installed with --no-deps into DIR, a folder of its own:
+# bench_peers.py appends DIR to sys.path, so whatever the environment already has (torch,
+# numpy, diffusers, huggingface-hub, ...) wins and nothing in the environment changes.
+# PyPI's torchvision 0.28 is a CUDA build whose compiled ops cannot load against the CPU torch;
+# bench_peers.py imports its Python part anyway (see `import_lerobot` there).
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+DIR="${1:-$ROOT/.peers/lerobot}"
+PY="${PYTHON:-python}"
+
+torch_before="$("$PY" -c 'import torch; print(torch.__version__)')"
+mapfile -t PKGS < <("$PY" - "$ROOT/pyproject.toml" <<'EOF'
+import sys
+try:
+    import tomllib
+except ImportError:  # Python 3.10
+    from pip._vendor import tomli as tomllib
+with open(sys.argv[1], "rb") as f:
+    print("\n".join(tomllib.load(f)["project"]["optional-dependencies"]["peers-lerobot"]))
+EOF
+)
+echo "installing ${#PKGS[@]} packages with --no-deps into $DIR: ${PKGS[*]}"
+"$PY" -m pip install --no-deps --upgrade --target "$DIR" "${PKGS[@]}"
+
+torch_after="$("$PY" -c 'import torch; print(torch.__version__)')"
+if [[ "$torch_before" != "$torch_after" ]]; then
+    echo "error: torch changed from $torch_before to $torch_after" >&2
+    exit 1
+fi
+if [[ -e "$DIR/torch" ]]; then
+    echo "error: a torch was installed into $DIR; remove that folder" >&2
+    exit 1
+fi
+echo "torch unchanged: $torch_after"
+cd "$ROOT"
+"$PY" benchmarks/bench_peers.py --check-lerobot --lerobot-path "$DIR"
