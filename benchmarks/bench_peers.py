@@ -449,10 +449,12 @@ def bench_lerobot(lr: SimpleNamespace, batch: int, down_dims: tuple[int, ...], K
     first = {name: fn() for name, fn in steps.items()}  # ε-MSE of an untrained net: about 1
     train = interleaved_cpu(steps, repeats, warmup=2, inner=inner)
     opt_label = f"{type(opt_default).__name__}, its preset"
-    rows = [dict(what=f"training step, batch {batch}", peer_label=f"LeRobot ({opt_label})",
+    rows = [dict(what=f"training step, batch {batch}, vs LeRobot's default optimiser "
+                      f"({type(opt_default).__name__})", peer_label=f"LeRobot ({opt_label})",
                  ours=train["ours"], peer=train["default"], target=None, first=first,
                  peer_key="default"),
-            dict(what=f"training step, batch {batch}", peer_label="LeRobot (fused AdamW)",
+            dict(what=f"training step, batch {batch}, vs LeRobot with fused AdamW",
+                 peer_label="LeRobot (fused AdamW)",
                  ours=train["ours"], peer=train["fused"], target=0.8, first=first,
                  peer_key="fused")]
 
@@ -533,10 +535,13 @@ LEROBOT_SETUP = (
     "is not built for a state-only policy; `do_mask_loss_for_padding` is off (its default, "
     "and our loss has no padding mask). Sampling: our `actor(td)` returns all T_p = 16 "
     "actions, LeRobot's `generate_actions` samples the same 16 and keeps n_action_steps = 8; "
-    "both under `torch.no_grad`, weights as initialised (DDIM rows: LeRobot's `DDIMScheduler` "
+    "both under `torch.no_grad`, weights as the timed training steps left them (DDIM rows: "
+    "LeRobot's `DDIMScheduler` "
     "defaults, ours `SamplerConfig('ddim', n)`). Timing: CPU time of this process "
     "(`time.process_time`), since the machine may be running other jobs at higher priority; "
-    "the wall medians in the last column show how loaded it was.\n"
+    "the wall medians in the last column show how loaded it was. CPU time still grows when the "
+    "cores are shared (caches, memory bandwidth), so compare the per-repeat ratios, not the "
+    "absolute ms of runs on differently loaded machines.\n"
 )
 
 

@@ -100,3 +100,19 @@ def test_lerobot_batch_splits_the_pusht_observation():
     assert b["action_is_pad"].shape == (3, 16) and not b["action_is_pad"].any()
     assert set(bench_peers.lerobot_batch(obs)) == {"observation.state",
                                                    "observation.environment_state"}
+
+
+def test_lerobot_policy_has_our_unet_size():
+    lr = bench_peers.import_lerobot()
+    if isinstance(lr, str):
+        pytest.skip(lr)
+    from torchrl_hdp.modules import Actor
+
+    dims = (16, 32)
+    policy, cfg = bench_peers.lerobot_policy(lr, dims, 10)
+    ours = Actor(20, 2, 0, 2, 16, down_dims=dims, n_res_blocks=2, num_diffusion_steps=10)
+    # the same Diffusion Policy UNet on both sides: two residual blocks per level, FiLM with
+    # scale and bias, a 2 x 20 observation condition
+    assert sum(p.numel() for p in policy.diffusion.parameters()) == sum(
+        p.numel() for p in ours.parameters())
+    assert (cfg.horizon, cfg.n_obs_steps, cfg.n_action_steps) == (16, 2, 8)
