@@ -5,8 +5,8 @@
 #
 # lerobot 0.4.4 declares torch<2.11, huggingface-hub<0.36 and diffusers<0.36; letting pip resolve
 # that would replace our torch 2.13 (CPU) with a CUDA build. So every package of the
-# `peers-lerobot` extra in pyproject.toml (lerobot and the few modules its diffusion policy
-# imports, each pinned) is installed with --no-deps into DIR, a folder of its own:
+# benchmarks/lerobot-pins.txt (lerobot and the few modules its diffusion policy imports, each
+# pinned) is installed with --no-deps into DIR, a folder of its own:
 # bench_peers.py appends DIR to sys.path, so whatever the environment already has (torch,
 # numpy, diffusers, huggingface-hub, ...) wins and nothing in the environment changes.
 # PyPI's torchvision 0.28 is a CUDA build whose compiled ops cannot load against the CPU torch;
@@ -18,16 +18,7 @@ DIR="${1:-$ROOT/.peers/lerobot}"
 PY="${PYTHON:-python}"
 
 torch_before="$("$PY" -c 'import torch; print(torch.__version__)')"
-mapfile -t PKGS < <("$PY" - "$ROOT/pyproject.toml" <<'EOF'
-import sys
-try:
-    import tomllib
-except ImportError:  # Python 3.10
-    from pip._vendor import tomli as tomllib
-with open(sys.argv[1], "rb") as f:
-    print("\n".join(tomllib.load(f)["project"]["optional-dependencies"]["peers-lerobot"]))
-EOF
-)
+mapfile -t PKGS < <(sed -e 's/#.*//' -e '/^[[:space:]]*$/d' -e 's/[[:space:]]*$//' "$ROOT/benchmarks/lerobot-pins.txt")
 echo "installing ${#PKGS[@]} packages with --no-deps into $DIR: ${PKGS[*]}"
 "$PY" -m pip install --no-deps --upgrade --target "$DIR" "${PKGS[@]}"
 
