@@ -117,11 +117,15 @@ def check_training_demos(run: Path) -> int:
     return want["episodes"]
 
 
-def train_guider(arm: str, run: Path, normaliser: dict) -> dict:
-    """``OUT/<arm>/guider.pt`` (trained now unless it exists; an interrupted run resumes)."""
-    path = OUT / arm / "guider.pt"
+def train_guider(arm: str, run: Path, normaliser: dict, *, cfg=None, mix=None) -> dict:
+    """``<out_dir>/guider.pt`` (trained now unless it exists; an interrupted run resumes).
+
+    ``cfg``: another config than ``guider_config(run, arm)`` (its ``train.out_dir`` is where the
+    Guider goes); ``mix``: ``mix(data)`` returns the buffer the Trainer samples instead of
+    ``data.replay_buffer`` (e.g. extra pairs mixed in)."""
+    cfg = guider_config(run, arm) if cfg is None else cfg
+    path = Path(cfg.train.out_dir) / "guider.pt"
     if not path.exists():
-        cfg = guider_config(run, arm)
         lock, state = start_run(cfg)
         try:
             torch.manual_seed(cfg.train.seed)
@@ -129,6 +133,8 @@ def train_guider(arm: str, run: Path, normaliser: dict) -> dict:
             # the checkpoint's map, not this data's refit (the buffer normalises on sample)
             data.normaliser.load_state_dict(normaliser)
             trainer = make_trainer(cfg, make_loss(cfg, data.obs_dim), data, None, state=state)
+            if mix is not None:
+                trainer.rb = mix(data)
             t0 = time.perf_counter()
             trainer.fit()
             atomic_save({"guider": trainer.ema_guider.state_dict(),
