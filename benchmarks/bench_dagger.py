@@ -205,7 +205,9 @@ def held_out_reference(run: Path, windows: int = 1024) -> dict[str, torch.Tensor
     label (env px). One set for all runs: their normalisers and task sections are identical."""
     path = OUT / "heldout_oracle.pt"
     if path.exists():
-        return torch.load(path, weights_only=False)
+        ref = torch.load(path, weights_only=False)
+        if "agent" in ref:  # older files lack the states
+            return ref
     from torchrl_hdp.data import PhasedContacts, make_replay_buffer
     from torchrl_hdp.envs.pusht_sim import t_outline_points
     from torchrl_hdp.experts.collect import pusht_demos
@@ -231,11 +233,77 @@ def held_out_reference(run: Path, windows: int = 1024) -> dict[str, torch.Tensor
     oracle = ContactProbe(policy, seed=0).oracle
     agent = held["fingers"][:, 0].tolist()
     pose = held["object_pose"].tolist()
-    ref = {"obs": held["observation"].clone(),
+    ref = {"obs": held["observation"].clone(), "agent": held["fingers"][:, 0].clone(),
+           "pose": held["object_pose"].clone(),
            "oracle": torch.tensor([oracle.contact(a, q) for a, q in zip(agent, pose)]),
            "label": policy.normaliser.normalise_contact(held["objective_contact"], inverse=True)}
     atomic_save(ref, path)
     return ref
+
+
+def guider_samples(run: Path, arm: str, obs: torch.Tensor, k: int = 1, seed: int = 0,
+                   hand_over: bool = True) -> torch.Tensor:
+    """``(k, n, 3)`` env-px contacts of the arm's Guider (in ``run``) on normalised windows
+    ``obs`` ``(n, T_o, obs_dim)``; generator ``seed`` as ``guider_error``. ``hand_over``: rounded
+    and masked as the Actor gets them; else raw positions read as flagged (for best-of-k)."""
+    from tensordict import TensorDict
+
+    policy, _ = load_policy(run)
+    weights = guider_weights(arm)
+    if weights is not None:
+        policy.planner.guider.load_state_dict(weights)
+    guider = policy.planner.guider
+    guider.generator = torch.Generator().manual_seed(seed)
+    n = obs.shape[0]
+    td = TensorDict(observation=obs, batch_size=[n]).expand(k, n).reshape(k * n).clone()
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        raw = guider(td)["objective_contact"].reshape(k, n, -1)
+    c = round_contact(raw) if hand_over else torch.cat([raw[..., :2], torch.ones_like(
+        raw[..., 2:])], -1)
+    return policy.normaliser.normalise_contact(c, inverse=True)
+
+
+def best_of(samples: torch.Tensor, oracle: torch.Tensor) -> float:
+    """Median over rows of the nearest of ``samples`` ``(k, n, 3)`` to ``oracle`` ``(n, 3)``
+    (px, positions only).
+
+    Example:
+        >>> s = torch.tensor([[[0.0, 5.0, 1.0], [9.0, 0.0, 1.0]],
+        ...                   [[0.0, 1.0, 1.0], [3.0, 0.0, 1.0]]])
+        >>> best_of(s, torch.zeros(2, 3))   # nearest per row: 1 and 3 (lower median)
+        1.0
+    """
+    d = (samples[..., :2] - oracle[None, :, :2]).norm(dim=-1).min(0).values
+    return round(float(d.median()), 2)
+
+
+def diagnostics() -> dict:
+    """``OUT/diagnostics.json``: how far apart two oracle draws are on the held-out states (the
+    reference's own spread), each Guider's best of 8 against the oracle there, and each Guider
+    on the pooled DAgger pairs (the states the own Guiders visited on ``TRAIN_SEEDS``; the
+    *dagger* Guider trained on them)."""
+    path = OUT / "diagnostics.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    ref = held_out_reference(RUNS[0])
+    policy, _ = load_policy(RUNS[0])
+    second = ContactProbe(policy, seed=1).oracle
+    agent, pose = ref["agent"].tolist(), ref["pose"].tolist()
+    oracle_b = torch.tensor([second.contact(a, q) for a, q in zip(agent, pose)])
+    pairs = [torch.load(OUT / f"{r.name}__own__train.pt", weights_only=False) for r in RUNS]
+    pair_obs = torch.cat([p["obs"] for p in pairs])
+    pair_oracle = torch.cat([p["oracle"] for p in pairs])
+    out = {"heldout_oracle_vs_oracle_seed1": contact_distances(oracle_b, ref["oracle"]),
+           "guiders": {}}
+    for run, arm in [(r, "own") for r in RUNS] + [(RUNS[0], a) for a in ARMS[1:]]:
+        name = arm if arm != "own" else f"own {run.name[-5:]}"
+        best = guider_samples(run, arm, ref["obs"], k=8, hand_over=False)
+        fit = guider_samples(run, arm, pair_obs)[0]
+        out["guiders"][name] = {"heldout_best8_vs_oracle": best_of(best, ref["oracle"]),
+                                "dagger_pairs": contact_distances(fit, pair_oracle)}
+        print(f"diagnostics {name}: {out['guiders'][name]}", flush=True)
+    write_json(out, path)
+    return out
 
 
 def held_out_error(run: Path, arm: str) -> dict:
@@ -246,18 +314,11 @@ def held_out_error(run: Path, arm: str) -> dict:
     if path.exists():
         return json.loads(path.read_text())
     ref = held_out_reference(RUNS[0])
+    handed = guider_samples(run, arm, ref["obs"])[0]
     policy, _ = load_policy(run)
     weights = guider_weights(arm)
     if weights is not None:
         policy.planner.guider.load_state_dict(weights)
-    guider = copy.deepcopy(policy.planner.guider)
-    guider.generator = torch.Generator().manual_seed(0)
-    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-        from tensordict import TensorDict
-
-        obs = TensorDict(observation=ref["obs"], batch_size=[ref["obs"].shape[0]])
-        raw = guider(obs)["objective_contact"]
-    handed = policy.normaliser.normalise_contact(round_contact(raw), inverse=True)
     cached = KEPT / run.name / "analysis.json"
     if arm == "own" and cached.exists():
         labels = json.loads(cached.read_text())["guider"]
@@ -432,14 +493,29 @@ def report() -> str:
             md += (f"| {a_arm} vs {b_arm} | {name} | {c['n']} | {c['mean_b']:.3f} | "
                    f"{c['mean_a']:.3f} | {c['mean_diff']:+.3f} ± {c['se']:.3f} | {c['wins']} / "
                    f"{c['ties']} / {c['losses']} | {c['sign_p']:.3g} |\n")
+    d = load("diagnostics.json")
+    if d:
+        r = d["heldout_oracle_vs_oracle_seed1"]
+        md += (f"\nDiagnostics (`--stage diagnose`). Two oracle draws (numpy seeds 0 and 1) from "
+               f"the same held-out states are {r['px_median']} px apart (median; mean "
+               f"{r['px_mean']}): the reference's own spread. Per Guider: the nearest of 8 "
+               f"samples to the oracle on the held-out windows (median px), and one handed-over "
+               f"sample against the oracle on the {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]} pairs (the "
+               f"states the own Guiders visited; *dagger* was trained on them):\n\n"
+               "| Guider | held-out best of 8 vs oracle (px) | DAgger pairs: px | flag | "
+               "pairs |\n|---|---|---|---|---|\n")
+        for name, g in d["guiders"].items():
+            p = g["dagger_pairs"]
+            md += (f"| {name} | {g['heldout_best8_vs_oracle']} | {p['px_median']} | "
+                   f"{p['flag_share']} | {p['n']} |\n")
     notes = ROOT / "benchmarks" / "results" / "dagger_notes.md"
     return md + ("\n" + notes.read_text() if notes.exists() else "")
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--stage", choices=["probe", "collect", "dagger", "all", "report"],
-                        default="all")
+    parser.add_argument("--stage", default="all",
+                        choices=["probe", "collect", "dagger", "diagnose", "all", "report"])
     args = parser.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     s = args.stage
@@ -451,6 +527,8 @@ def main(argv: list[str] | None = None) -> None:
     if s in ("collect", "all"):  # item 2's data: training seeds only
         for run in RUNS:
             probe(run, "own", "train")
+    if s in ("diagnose", "all"):
+        diagnostics()
     if s in ("dagger", "all"):
         train_dagger()
         for run in RUNS:
