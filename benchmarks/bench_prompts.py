@@ -201,8 +201,10 @@ def supervisor(args: argparse.Namespace) -> None:
         policy, cfg = load_policy(ROOT / ckpt)
         t = cfg["task"]
         prompted = PromptedPolicy(policy, PromptQueue(num_envs=None, tau_f=t["tau_f"]))
-        sup = PushTSupervisor(prompted, seed=args.seed, **({"stall_steps": 0} if args.no_stall
-                                                           else {})) if supervised else None
+        # rollouts counted in calls: an auto-reset of all 10 envs at once is not a new rollout
+        sup = PushTSupervisor(prompted, seed=args.seed, rollout_steps=t["max_steps"],
+                              **({"stall_steps": 0} if args.no_stall else {})
+                              ) if supervised else None
         t0 = time.perf_counter()
         def make_env(s: int, max_steps: int = t["max_steps"]) -> PushTEnv:
             return PushTEnv(seed=s, max_steps=max_steps)

@@ -96,10 +96,14 @@ def test_oscillating_guider_contacts_trigger_a_prompt():
         sup(_td((100.0, 100.0), pose, init=k == 0, contact=c, replanned=replan))
         fired += [k] if sup.events and not fired else []
     assert sup.events[0][2] == "oscillation"
-    assert fired == [24]  # the 4th plan: A, B, A, B
-    # the Guider agreeing with the prompt withdraws it (it stays counted)
+    # by hand: the plans at k = 0, 8, 16, 24 (A, B, A, B) are recorded from the policy's output,
+    # after that step's judgement; the 4th is first judged at k = 25: jumps 156 px > 40, plan 3
+    # back at plan 1, the block still (no progress since the oldest plan): oscillation
+    assert fired == [25]
+    # the Guider agreeing with the prompt withdraws it (it stays counted) at the next judgement
     prompt = sup.events[0][3]
-    sup(_td((100.0, 100.0), pose, contact=prompt, replanned=True))
+    sup(_td((100.0, 100.0), pose, contact=prompt, replanned=True))  # recorded after this step
+    sup(_td((100.0, 100.0), pose))
     assert sup.events[-1][2] == "agreed" and sup.queue.pending() == [0]
     assert sup.prompts_per_episode() == [1]
 
@@ -114,3 +118,37 @@ def test_touching_the_block_near_the_prompt_ends_it():
     assert sup.queue.pending() == [1]
     sup(_td((prompt[0] + 9, prompt[1] + 9), pose, touching=True))  # 12.7 px < agree = 20
     assert sup.events[-1][2] == "touched" and sup.queue.pending() == [0]
+
+
+def _td2(pose, *, init=(False, False)):
+    """One step of two envs, both blocks at ``pose``, both agents at (100, 100)."""
+    agent = [[100.0, 100.0]] * 2
+    return TensorDict(agent_pos=torch.tensor(agent), fingers=torch.tensor(agent)[:, None],
+                      block_pose=torch.tensor([pose] * 2), is_init=torch.tensor(init)[:, None],
+                      in_contact=torch.zeros(2, 1, dtype=torch.bool), batch_size=[2])
+
+
+def test_first_episodes_are_listed_in_env_order_whoever_finished_first():
+    sup = PushTSupervisor(_Stub(2), n_candidates=32, stall_steps=10, patience=3, cooldown=2)
+    pose = (300.0, 300.0, 0.5)
+    # env 1 auto-resets after 5 steps (too short for the 10-step stall rule: no prompt); env 0
+    # stalls for all 30 steps: stall at step 11, timeout 4 steps later, again at 16 and 21
+    for k in range(30):
+        sup(_td2(pose, init=(k == 0, k in (0, 5))))
+    first = sup.prompts_per_episode(first_only=True)
+    assert first == [3, 0]  # env 0's episode, then env 1's (not the order they ended in)
+
+
+def test_an_auto_reset_of_every_env_at_once_is_not_a_new_rollout():
+    sup = PushTSupervisor(_Stub(2), n_candidates=32, stall_steps=5, patience=3, cooldown=2,
+                          rollout_steps=30)
+    pose = (300.0, 300.0, 0.5)
+    # both envs succeed at the 10th step and auto-reset together (is_init on every env)
+    for k in range(30):
+        sup(_td2(pose, init=(k in (0, 10),) * 2))
+    # by hand: the first episodes (10 steps): stall at step 6, timed out at step 10 -> 1 each;
+    # the second (20 steps): stall at 6, 11, 16 (each timed out 4 steps on) -> 3 each
+    assert sup.prompts_per_episode() == [1, 1, 3, 3]
+    assert sup.prompts_per_episode(first_only=True) == [1, 1]  # only the first ones are scored
+    sup(_td2(pose, init=(True, True)))  # the 31st call: the next rollout's first step
+    assert sup.prompts_per_episode(first_only=True) == [1, 1, 0, 0]

@@ -135,7 +135,8 @@ class Supervisor(TensorDictModuleBase):
             ``max_steps``): a new rollout every that many calls. ``None``: a step where every env
             is at ``is_init`` starts one (also an auto-reset of all envs at the same step).
 
-    ``events`` lists what happened: ``(env, step, reason, prompt or None)``. Episodes restart
+    ``events`` lists what happened: ``(env, step, reason, prompt or None)``, the prompt as
+    :meth:`choose` gave it. Episodes restart
     (per env) when the rollout's ``is_init`` is set: counts and queue are reset. A new rollout
     (see ``rollout_steps``) starts a new set of scored first episodes (:meth:`episodes`).
 
@@ -277,12 +278,15 @@ class Supervisor(TensorDictModuleBase):
         k = self.rollout_steps
         new_rollout = (self._calls % k == 0) if k else bool(init.all())
         self._calls += 1
-        if len(self._envs) != n or new_rollout:
+        fresh = len(self._envs) != n or new_rollout
+        if fresh:
             self._episodes += [s for s in self._envs if s.step]
             self._rollouts += 1
             self._envs = [EpisodeState(key=(self._rollouts, i)) for i in range(n)]
         if self.queue.num_envs != n:
             self.queue.resize(n)
+        if fresh:  # nothing the last rollout queued carries over
+            self.queue.clear()
         F, D = self.queue.n_fingers, self.queue.dim
         fingers = tensordict.get(self.fingers_key).reshape(n, F, D).detach().cpu().double().numpy()
         touching = tensordict.get(self.contact_key, torch.zeros(n, F, dtype=torch.bool))
@@ -290,9 +294,10 @@ class Supervisor(TensorDictModuleBase):
         states = self.read(tensordict, n)
         for i in range(n):
             s = self._envs[i]
-            if bool(init[i]) and s.step:  # an auto-reset: a new, unscored episode
-                self._episodes.append(s)
-                self._envs[i] = s = EpisodeState(first=False, key=s.key)
+            if bool(init[i]):
+                if s.step:  # an auto-reset: a new, unscored episode
+                    self._episodes.append(s)
+                    self._envs[i] = s = EpisodeState(first=False, key=s.key)
                 self.queue.clear(i)
             s.states.append(states[i])
             s.costs.append(float(self.cost(states[i])))
@@ -323,7 +328,9 @@ class Supervisor(TensorDictModuleBase):
             s.issued_at, s.prompt = s.step, row.double().numpy()
             s.quiet_until = s.step + self.cooldown
             s.contacts.clear()
-            self.events.append((i, s.step, reason, row.tolist()))
+            # the prompt as the task chose it (Push-T: [x, y]; the queue's row adds the flag)
+            self.events.append((i, s.step, reason,
+                                [float(v) for v in np.asarray(prompt).reshape(-1)]))
         return tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
