@@ -52,7 +52,7 @@ from ..envs.movet_geometry import (
     yaw_of_quat,
 )
 from ..experts.movet import IOU_GOAL, YAW_RANGE, MoveTExpert
-from ..experts.movet_motion import _FACE, _PUSH_Z, _TRAVEL_Z
+from ..experts.movet_motion import FACE, PUSH_GAP, PUSH_Z, TRAVEL_Z
 from .prompts import PromptedPolicy, PromptQueue
 from .supervisor_base import EpisodeState, Supervisor
 
@@ -67,7 +67,7 @@ OPEN_PAD_OFFSET = 0.0435
 #: the pads' centres sit this far above the grip site (m, measured, gripper pointing down)
 PAD_ABOVE_SITE = 0.0036
 #: the closed fingers' outer face, from the grip site along the closing axis (m; MuJoCo's
-#: distance between the finger geoms and a T edge; the demonstrator's _FACE adds a margin)
+#: distance between the finger geoms and a T edge; the demonstrator's FACE adds a margin)
 FACE_FROM_SITE = 0.0244
 #: where a Move-T prompt may lie: over the table, up to 0.5 m above its top (x, y, z ranges)
 MOVET_WORKSPACE = ((-TABLE_FULL_SIZE[0] / 2, TABLE_FULL_SIZE[0] / 2),
@@ -131,33 +131,6 @@ class MoveTState(NamedTuple):
     pose: tuple[float, float, float]
     eef: tuple[float, float, float]
     eef_yaw: float
-
-
-class _PushPlanner(MoveTExpert):
-    """The push demonstrator's planner on a given state, without a simulator: its push
-    planning reads only the T's pose, the grip site and its speeds (those of the perfect
-    demonstrator)."""
-
-    def __init__(self, seed: int) -> None:
-        super().__init__("push", seed=seed)
-        self._rng = np.random.default_rng(seed)
-        self._target = np.asarray(TARGET_POSE, dtype=np.float64)
-        self.speed, self.slow, self.rot_speed = 0.02, 0.005, 0.3
-        self._here = np.zeros(3)
-
-    def _eef_pos(self) -> np.ndarray:
-        return self._here
-
-    def plan(self, pose, eef, eef_yaw: float):
-        """``(contact, normal, direction, wrist yaw)`` of the next push, or ``None``."""
-        self._here = np.asarray(eef, dtype=np.float64)
-        # the wrist's yaw is unwrapped inside YAW_RANGE (narrower than a turn: it is unique)
-        self._yaw = eef_yaw + 2 * math.pi if eef_yaw + 2 * math.pi <= YAW_RANGE[1] else eef_yaw
-        plan = self._plan_push(np.asarray(pose, dtype=np.float64))
-        if plan is None:
-            return None
-        contact, normal, direction, _ = plan
-        return contact, normal, direction, self._near_yaw(math.atan2(normal[1], normal[0]))
 
 
 class MoveTSupervisor(Supervisor):
@@ -227,7 +200,7 @@ class MoveTSupervisor(Supervisor):
             raise ValueError(f"edge_window must be >= 1 step, got {edge_window}")
         self.edge_margin, self.edge_window = float(edge_margin), int(edge_window)
         self.edge_approach = float(edge_approach)
-        self.planner = _PushPlanner(seed)
+        self.planner = MoveTExpert("push", seed=seed)  # plans without a simulator
 
     # ------------------------------------------------------------------ the task's part
     def read(self, tensordict: TensorDictBase, n: int) -> list[MoveTState]:
@@ -263,7 +236,7 @@ class MoveTSupervisor(Supervisor):
             >>> from shapely.geometry import Point
             >>> from torchrl_hdp.envs.movet import t_polygon
             >>> sup = MoveTSupervisor.__new__(MoveTSupervisor)  # the planner alone, no policy
-            >>> sup.planner = _PushPlanner(seed=0)
+            >>> sup.planner = MoveTExpert("push", seed=0)
             >>> pose = (0.0, 0.1, math.pi / 4)  # the target's heading, 10 cm off in y
             >>> row = sup.prompt_for(MoveTState(pose, (0.0, -0.1, 0.9), math.pi / 2))
             >>> front = row[0:3] if row[6] else row[3:6]  # the one flagged finger
@@ -276,22 +249,26 @@ class MoveTSupervisor(Supervisor):
         if footprint_iou(state.pose) >= IOU_GOAL:  # placed: the stage-2 contact comes next
             ex, ey, _ = END_ZONE
             axis = np.array([math.cos(state.eef_yaw), math.sin(state.eef_yaw)])
-            z = max(state.eef[2], _TRAVEL_Z) + PAD_ABOVE_SITE
+            z = max(state.eef[2], TRAVEL_Z) + PAD_ABOVE_SITE
             left = np.array([ex, ey]) - OPEN_PAD_OFFSET * axis
             right = np.array([ex, ey]) + OPEN_PAD_OFFSET * axis
             return [*map(float, left), z, *map(float, right), z, 1.0, 1.0]
-        plan = self.planner.plan(state.pose, state.eef, state.eef_yaw)
+        # the wrist's yaw is unwrapped inside YAW_RANGE (narrower than a turn: it is unique)
+        yaw = state.eef_yaw
+        yaw = yaw + 2 * math.pi if yaw + 2 * math.pi <= YAW_RANGE[1] else yaw
+        plan = self.planner.plan_push(np.asarray(state.pose, dtype=np.float64),
+                                      np.asarray(state.eef, dtype=np.float64), yaw)
         if plan is None:
             return None
-        contact, normal, direction, yaw = plan
-        # the demonstrator starts _FACE + 12 mm behind the contact and advances along
+        contact, normal, direction, _, yaw = plan
+        # the demonstrator starts FACE + PUSH_GAP behind the contact and advances along
         # `direction`; its outer face touches the edge once it has covered this
-        pre = contact - normal * (_FACE + 0.012)
-        site = pre + direction * (_FACE + 0.012 - FACE_FROM_SITE) / max(direction @ normal, 0.5)
+        pre = contact - normal * (FACE + PUSH_GAP)
+        site = pre + direction * (FACE + PUSH_GAP - FACE_FROM_SITE) / max(direction @ normal, 0.5)
         axis = np.array([math.cos(yaw), math.sin(yaw)])
         left = site - CLOSED_PAD_OFFSET * axis
         right = site + CLOSED_PAD_OFFSET * axis
-        z = _PUSH_Z + PAD_ABOVE_SITE
+        z = PUSH_Z + PAD_ABOVE_SITE
         right_front = float(axis @ normal) > 0  # the right pad lies along +axis, toward the T
         return [*map(float, left), z, *map(float, right), z, 0.0 if right_front else 1.0,
                 1.0 if right_front else 0.0]

@@ -53,17 +53,17 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from torchrl_hdp.envs.movet_geometry import HORIZONS, MAX_STEPS
+from torchrl_hdp.envs.movet_geometry import HORIZONS, MAX_STEPS, TARGET_POSE
 from torchrl_hdp.envs.movet_task import MoveT
 from torchrl_hdp.envs.robosuite_sim import finger_geom_ids, object_geom_ids
 from torchrl_hdp.experts.movet_grasp import GraspMode
 from torchrl_hdp.experts.movet_motion import (  # noqa: F401  (re-exported)
     _PHASE,
-    _TRAVEL_Z,
     IOU_GOAL,
     MISOPERATIONS,
     MODES,
     PHASE_NAMES,
+    TRAVEL_Z,
     YAW_RANGE,
     _rot,
 )
@@ -125,6 +125,11 @@ class MoveTExpert(PushMode, GraspMode):
         self._script = None
         self._env = None
         self._finished = False
+        # what plan_push reads before reset (a planner without a simulator): the perfect
+        # demonstrator's speeds, the task's target, the seed's stream; reset draws them anew
+        self.speed, self.slow, self.rot_speed = 0.02, 0.005, 0.3
+        self._target = np.asarray(TARGET_POSE, dtype=np.float64)
+        self._rng = np.random.default_rng(self.seed)
 
     # ------------------------------------------------------------------ interface
     def reset(self, env: Any, episode_seed: int | None = None) -> None:
@@ -201,7 +206,7 @@ class MoveTExpert(PushMode, GraspMode):
         ex, ey, _ = self._env.end_zone
         here = self._eef_pos()
         self._grip = -1.0
-        up = max(here[2], _TRAVEL_Z)
+        up = max(here[2], TRAVEL_Z)
         yield from self._to([*here[:2], up], self._yaw, "retreat", tol=0.01)
         yield from self._to([ex, ey, up], self._yaw, "end_zone", tol=0.006, max_steps=80)
         yield from self._hold("hold", self.hold_steps)

@@ -20,8 +20,8 @@ from torchrl_hdp.experts.movet_motion import (
     _GRASP_Z,
     _NO_OFFSET,
     _TOP,
-    _TRAVEL_Z,
     IOU_GOAL,
+    TRAVEL_Z,
     YAW_RANGE,
     MoveTMotion,
     _rot,
@@ -122,4 +122,4 @@ class GraspMode(MoveTMotion):
         yield from self._to(place, self._yaw, "place", speed=0.008, tol=0.004, max_steps=8)
         yield from self._release()
         here = self._eef_pos()
-        yield from self._to([*here[:2], _TRAVEL_Z], self._yaw, "retreat", speed=0.015, tol=0.01)
+        yield from self._to([*here[:2], TRAVEL_Z], self._yaw, "retreat", speed=0.015, tol=0.01)

@@ -29,7 +29,8 @@ from torchrl_hdp.envs.movet_geometry import (
 from torchrl_hdp.envs.robosuite_sim import contacts_from_data
 from torchrl_hdp.experts.base import PICK_AND_PLACE_PHASES, GeneratorExpert
 
-__all__ = ["PHASE_NAMES", "MODES", "MISOPERATIONS", "IOU_GOAL", "YAW_RANGE", "MoveTMotion"]
+__all__ = ["PHASE_NAMES", "MODES", "MISOPERATIONS", "IOU_GOAL", "YAW_RANGE", "PUSH_Z", "TRAVEL_Z",
+           "FACE", "PUSH_GAP", "MoveTMotion", "near_yaw"]
 
 PHASE_NAMES = dict(enumerate((*PICK_AND_PLACE_PHASES, "push", "retreat", "end_zone", "hold",
                                "touch", "overshoot")))  # fmt: skip
@@ -42,19 +43,42 @@ IOU_GOAL = 0.9
 YAW_RANGE = (-0.4, 5.0)
 
 _TOP = TABLE_TOP_Z
-_PUSH_Z = _TOP + 0.014  # fingertips 5 mm above the table (they reach 9 mm below the grip site)
+#: the grip site's height while pushing (m): fingertips 5 mm above the table (they reach 9 mm
+#: below the grip site)
+PUSH_Z = _TOP + 0.014
 _GRASP_Z = _TOP + 0.013  # pads centred on the T's mid-height
-_TRAVEL_Z = _TOP + 2 * T_HALF_HEIGHT + 0.045  # fingertips 3.5 cm over the T's top
+#: the grip site's height when travelling over the T (m): fingertips 3.5 cm over its top
+TRAVEL_Z = _TOP + 2 * T_HALF_HEIGHT + 0.045
 _CARRY_DZ = 0.025
 _MAX_LEAD = 0.015  # how far a push's command may run ahead of the grip site
 _NO_OFFSET = np.zeros(2)
-_FACE = 0.028  # the closed fingers' outer face, from the grip site along the closing axis
+#: the closed fingers' outer face, from the grip site along the closing axis (m, with a margin)
+FACE = 0.028
+#: a push starts with the face this far (m) off the T's edge, the grip site at
+#: ``contact - normal * (FACE + PUSH_GAP)``
+PUSH_GAP = 0.012
 _CLEAR = 0.036  # low travel keeps the grip site this far from the T's outline
 _OUTLINE = np.asarray(T_OUTLINE)
 
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def near_yaw(heading: float, yaw: float, period: float = math.pi) -> float:
+    """The unwrapped wrist yaw equal to ``heading`` modulo ``period`` (the gripper is symmetric
+    under half a turn) nearest the current unwrapped ``yaw``, inside :data:`YAW_RANGE` when one is.
+
+    Example:
+        >>> round(near_yaw(0.0, 4.0), 4)  # a closing axis at heading 0: half a turn less than 4
+        3.1416
+        >>> round(near_yaw(0.0, 4.0, period=2 * math.pi), 4)  # a full turn: 2 pi is out of range
+        0.0
+    """
+    base = yaw + _wrap((heading - yaw) * (2 * math.pi / period)) * (period / (2 * math.pi))
+    cands = [base + k * period for k in range(-4, 5)]
+    ok = [c for c in cands if YAW_RANGE[0] <= c <= YAW_RANGE[1]]
+    return min(ok or cands, key=lambda c: abs(c - yaw))
 
 
 def _rot(th: np.ndarray) -> np.ndarray:
@@ -119,12 +143,7 @@ class MoveTMotion(GeneratorExpert):
 
     def _near_yaw(self, heading: float, period: float = math.pi) -> float:
         """The yaw equal to ``heading`` modulo ``period`` nearest the current one, in range."""
-        base = self._yaw + _wrap((heading - self._yaw) * (2 * math.pi / period)) * (
-            period / (2 * math.pi)
-        )
-        cands = [base + k * period for k in range(-4, 5)]
-        ok = [c for c in cands if YAW_RANGE[0] <= c <= YAW_RANGE[1]]
-        return min(ok or cands, key=lambda c: abs(c - self._yaw))
+        return near_yaw(heading, self._yaw, period)
 
     def _move(self, goal: Callable[[], tuple[np.ndarray, float]], phase: str, speed: float,
               tol: float = 0.004, max_steps: int = 60, settle: int = 0) -> Generator:  # fmt: skip
@@ -163,8 +182,8 @@ class MoveTMotion(GeneratorExpert):
             if path.distance(t_polygon(self._t_pose())) > _CLEAR:
                 yield from self._to([*xy, z], yaw, phase, tol=0.004)
                 return
-            yield from self._to([*here[:2], _TRAVEL_Z], self._yaw, phase, tol=0.01)
-        up = max(self._cmd[2], _TRAVEL_Z)
+            yield from self._to([*here[:2], TRAVEL_Z], self._yaw, phase, tol=0.01)
+        up = max(self._cmd[2], TRAVEL_Z)
         yield from self._to([*xy, up], yaw, phase, tol=0.01)
         yield from self._to([*xy, z], yaw, "descend", speed=min(self.speed, 0.015))
 
@@ -197,7 +216,7 @@ class MoveTMotion(GeneratorExpert):
         grip = self._grip
         yaw = self._near_yaw(math.atan2(normal[1], normal[0]) + math.pi / 2)
         pre = contact - normal * 0.03
-        yield from self._travel(pre, _PUSH_Z, yaw, phase="touch")
+        yield from self._travel(pre, PUSH_Z, yaw, phase="touch")
         for _ in range(12):
             if self._touching():
                 break

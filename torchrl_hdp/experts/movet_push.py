@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Generator
+from typing import NamedTuple
 
 import numpy as np
 import shapely
@@ -21,17 +22,19 @@ from torchrl_hdp.envs.movet_geometry import footprint_iou, t_polygon
 from torchrl_hdp.experts.movet_motion import (
     _CAND_N,
     _CAND_PTS,
-    _FACE,
     _MAX_LEAD,
     _OUTLINE,
     _PHASE,
-    _PUSH_Z,
+    FACE,
     IOU_GOAL,
+    PUSH_GAP,
+    PUSH_Z,
     MoveTMotion,
     _rot,
+    near_yaw,
 )
 
-__all__ = ["PushMode", "push_model_rollout"]
+__all__ = ["PushMode", "PushPlan", "push_model_rollout"]
 
 #: the T's centre of mass in its frame: the bar's and the stem's centres weighted by area
 _COM = np.array([0.0, (0.0064 * 0.02 - 0.0048 * 0.06) / 0.0112])
@@ -140,6 +143,18 @@ def _edge_of(local: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.stack([-seg[:, 1], seg[:, 0]], -1), a[e], b[e]
 
 
+class PushPlan(NamedTuple):
+    """One planned push (world frame, m): the ``contact`` on the T's outline, the edge's inward
+    ``normal``, the pusher's unit ``direction``, the push's ``length`` and the unwrapped wrist
+    ``yaw`` it is made with (the closing axis along the normal, :func:`near_yaw`)."""
+
+    contact: np.ndarray
+    normal: np.ndarray
+    direction: np.ndarray
+    length: float
+    yaw: float
+
+
 class PushMode(MoveTMotion):
     """Push mode: plan a push on the model, push with the closed fingers' outer face, back off,
     plan again, until the IoU passes :data:`~torchrl_hdp.experts.movet_motion.IOU_GOAL`.
@@ -150,8 +165,8 @@ class PushMode(MoveTMotion):
         >>> env = make_robosuite("movet", seed=0, control_freq=5)
         >>> expert = MoveTExpert("push", seed=0)
         >>> _ = seeded_reset(env, 3); expert.reset(env, 3)
-        >>> contact, normal, direction, length = expert._plan_push(expert._t_pose())
-        >>> bool(direction @ normal > 0.9), bool(0.0 < length <= 0.08)  # within 0.3 rad, 40 steps
+        >>> plan = expert.plan_push(expert._t_pose(), expert._eef_pos(), expert._yaw)
+        >>> bool(plan.direction @ plan.normal > 0.9), bool(0.0 < plan.length <= 0.08)  # 0.3 rad
         (True, True)
     """
 
@@ -164,10 +179,10 @@ class PushMode(MoveTMotion):
             if self._misop("touch"):
                 yield from self._touch()
                 continue
-            plan = self._plan_push(pose)
+            plan = self.plan_push(pose, self._eef_pos(), self._yaw)
             if plan is None:
                 break
-            contact, normal, direction, length = plan
+            contact, normal, direction, length, _ = plan
             if self._misop("overshoot"):
                 start = len(self.phase)
                 yield from self._push(contact, normal, direction,
@@ -176,8 +191,26 @@ class PushMode(MoveTMotion):
             else:
                 yield from self._push(contact, normal, direction, length, "push")
 
-    def _plan_push(self, pose: np.ndarray):
-        """The next push (world contact, inward normal, direction, length) or ``None``."""
+    def plan_push(self, pose: np.ndarray, eef: np.ndarray, yaw: float) -> PushPlan | None:
+        """The next push on the T at planar ``pose`` ``(x, y, yaw)`` for the grip site at ``eef``
+        (its ``x, y`` read) with unwrapped wrist ``yaw``, or ``None`` when no push brings the T
+        closer to the target.
+
+        Draws from the demonstrator's stream; before :meth:`reset` it plans toward the task's
+        target at the perfect demonstrator's speeds (a planner without a simulator).
+
+        Example:
+            >>> from shapely.geometry import Point
+            >>> from torchrl_hdp.experts.movet import MoveTExpert
+            >>> pose = np.array([0.0, 0.1, 0.8])
+            >>> plan = MoveTExpert("push", seed=0).plan_push(pose, np.array([0.0, -0.1, 0.9]), 1.5)
+            >>> round(t_polygon(pose).exterior.distance(Point(plan.contact)), 9)  # on the outline
+            0.0
+            >>> bool(plan.direction @ plan.normal > math.cos(0.3))  # within 0.3 rad of the normal
+            True
+            >>> round(abs(math.cos(plan.yaw - math.atan2(plan.normal[1], plan.normal[0]))), 6)
+            1.0
+        """
         rng = self._rng
         r = _rot(pose[2])
         pts = _CAND_PTS @ r.T + pose[:2]
@@ -191,12 +224,12 @@ class PushMode(MoveTMotion):
         dirs = dirs.reshape(-1, 2)
         # keep pushes whose pre-push point is over the table and whose closed fingers (a box
         # 2 x 2.8 cm behind the face, 2.1 cm wide) start clear of the T
-        pre = contact - normal * (_FACE + 0.012)
+        pre = contact - normal * (FACE + PUSH_GAP)
         tang = np.stack([-normal[:, 1], normal[:, 0]], -1)
         ok = (np.abs(pre[:, 0]) < 0.27) & (np.abs(pre[:, 1]) < 0.37)
         poly = t_polygon(pose).buffer(0.003)
         for a, b in ((1, 1), (1, -1), (-1, 1), (-1, -1), (1, 0), (-1, 0)):
-            q = pre + normal * (a * (_FACE - 0.001)) + tang * (b * 0.0105)
+            q = pre + normal * (a * (FACE - 0.001)) + tang * (b * 0.0105)
             ok &= ~shapely.contains_xy(poly, q[:, 0], q[:, 1])
         contact, normal, dirs, pre = contact[ok], normal[ok], dirs[ok], pre[ok]
         steps = 40
@@ -206,7 +239,7 @@ class PushMode(MoveTMotion):
         best = cost[np.arange(len(cost)), best_s]
         c0 = float(_cost(pose, self._target))
         gain = c0 - best
-        here = self._eef_pos()[:2]
+        here = np.asarray(eef, dtype=np.float64)[:2]
         travel = np.linalg.norm(pre - here, axis=1) / self.speed + 6.0
         push_steps = (best_s + 1) * 0.002 / self.slow + 3.0
         score = gain / (travel + push_steps)
@@ -216,16 +249,17 @@ class PushMode(MoveTMotion):
         near = np.flatnonzero((score >= 0.8 * top) & (gain > 1e-4))
         i = int(rng.choice(near))
         length = (best_s[i] + 1) * 0.002
-        return contact[i], normal[i], dirs[i], float(length)
+        heading = math.atan2(normal[i][1], normal[i][0])
+        return PushPlan(contact[i], normal[i], dirs[i], float(length), near_yaw(heading, yaw))
 
     def _push(self, contact, normal, direction, length: float, phase: str) -> Generator:
         yaw = self._near_yaw(math.atan2(normal[1], normal[0]))
-        pre = contact - normal * (_FACE + 0.012)
-        yield from self._travel(pre, _PUSH_Z, yaw)
+        pre = contact - normal * (FACE + PUSH_GAP)
+        yield from self._travel(pre, PUSH_Z, yaw)
         # the face is 12 mm off the edge: advance that, then the push itself, until the grip
         # site (not the command: under load the arm lags it by a few mm) has covered both
         start = self._eef_pos()[:2]
-        total = 0.012 / max(float(direction @ normal), 0.5) + length
+        total = PUSH_GAP / max(float(direction @ normal), 0.5) + length
         cmd = start.copy()
         for _ in range(int(math.ceil(total / self.slow)) + 12):
             done = float((self._eef_pos()[:2] - start) @ direction)
@@ -235,9 +269,9 @@ class PushMode(MoveTMotion):
             if lead < _MAX_LEAD:
                 room = total + _MAX_LEAD - float((cmd - start) @ direction)
                 cmd = cmd + direction * min(self.slow, room)
-            self._cmd = np.array([*cmd, _PUSH_Z])
+            self._cmd = np.array([*cmd, PUSH_Z])
             yield _PHASE[phase], self._action()
         # back off along the normal before the next move
         xy = self._eef_pos()[:2] - normal * 0.012
-        yield from self._to([*xy, _PUSH_Z], self._yaw, "retreat", speed=self.slow * 2, tol=0.006,
+        yield from self._to([*xy, PUSH_Z], self._yaw, "retreat", speed=self.slow * 2, tol=0.006,
                             max_steps=4)  # fmt: skip
