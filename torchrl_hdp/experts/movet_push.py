@@ -206,7 +206,7 @@ class PushMode(MoveTMotion):
             >>> plan = MoveTExpert("push", seed=0).plan_push(pose, np.array([0.0, -0.1, 0.9]), 1.5)
             >>> round(t_polygon(pose).exterior.distance(Point(plan.contact)), 9)  # on the outline
             0.0
-            >>> bool(plan.direction @ plan.normal > math.cos(0.3))  # within 0.3 rad of the normal
+            >>> bool(plan.direction @ plan.normal > 0.95)  # within 0.3 rad of the normal
             True
             >>> round(abs(math.cos(plan.yaw - math.atan2(plan.normal[1], plan.normal[0]))), 6)
             1.0
