@@ -35,7 +35,7 @@ from tensordict import TensorDictBase
 from ..envs.pusht_sim import AGENT_RADIUS, WALL_HI, WALL_LO, WALL_RADIUS, PushTSim, t_polygon
 from ..experts.pusht import PushTExpert, plan_cost
 from .prompts import PromptedPolicy
-from .supervisor_base import EpisodeState, Supervisor
+from .supervisor_base import ApproachRule, EpisodeState, Supervisor
 
 __all__ = ["PushTState", "PushTSupervisor", "wall_distance"]
 
@@ -115,10 +115,7 @@ class PushTSupervisor(Supervisor):
                          osc_plans=osc_plans, osc_jump=osc_jump, min_progress=min_progress,
                          stall_steps=stall_steps, patience=patience, agree=agree,
                          cooldown=cooldown, rollout_steps=rollout_steps)
-        if int(wall_window) < 1:
-            raise ValueError(f"wall_window must be >= 1 step, got {wall_window}")
-        self.wall_margin, self.wall_window = float(wall_margin), int(wall_window)
-        self.wall_approach = float(wall_approach)
+        self.wall = ApproachRule("wall", float(wall_margin), wall_window, float(wall_approach))
         self.expert = PushTExpert(seed=seed, n_candidates=n_candidates)
         self.rng = np.random.default_rng(seed)
         self.sim = PushTSim()
@@ -135,13 +132,7 @@ class PushTSupervisor(Supervisor):
 
     def task_trouble(self, s: EpisodeState) -> str | None:
         """``"wall"`` when the T is near a wall and the last steps moved it toward it."""
-        w = self.wall_window
-        if len(s.states) <= w:
-            return None
-        now, before = wall_distance(s.states[-1][1]), wall_distance(s.states[-1 - w][1])
-        if now < self.wall_margin and before - now > self.wall_approach:
-            return "wall"
-        return None
+        return "wall" if self.wall.fires(s.states, lambda state: wall_distance(state[1])) else None
 
     def choose(self, s: EpisodeState, state: PushTState) -> list[float] | None:
         """The demonstrator's next push from this state: where its finger meets the T

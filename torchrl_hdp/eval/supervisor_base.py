@@ -12,7 +12,8 @@ subclass says what it sees and what it would point at:
 * :meth:`Supervisor.read` — the task state of every env at this step (e.g. the object's pose);
 * :meth:`Supervisor.cost` — how far that state is from the goal (the progress measure);
 * :meth:`Supervisor.task_trouble` — the task's own trigger(s) (Move-T: the T about to leave the
-  table), judged before the shared ones;
+  table; Push-T: the T heading into a wall; both an :class:`ApproachRule`), judged before the
+  shared ones;
 * :meth:`Supervisor.choose` — the prompt for this state (a full contact row, env units), or
   ``None`` when there is nothing to point at.
 
@@ -30,7 +31,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,7 +42,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from .prompts import PromptedPolicy
 
-__all__ = ["EpisodeState", "Supervisor", "contact_centre", "oscillating"]
+__all__ = ["ApproachRule", "EpisodeState", "Supervisor", "contact_centre", "oscillating"]
 
 
 def contact_centre(contact: Sequence[float], n_fingers: int, dim: int) -> np.ndarray | None:
@@ -88,6 +89,43 @@ def oscillating(points: Sequence[Sequence[float]], cost_drop: float, *, jump: fl
     back = np.linalg.norm(p[2:] - p[:-2], axis=-1)
     return bool((jumps > jump).sum() >= len(p) - 2 and (back < jump).any()
                 and cost_drop < min_progress)
+
+
+@dataclass(frozen=True)
+class ApproachRule:
+    """A task trigger of the form "the object is within ``margin`` of a boundary (a wall, a table
+    edge) and the last ``window`` steps brought it more than ``approach`` closer"; ``name`` is
+    the trigger's (and its arguments' prefix, in errors).
+
+    Example:
+        >>> rule = ApproachRule("edge", margin=3.0, window=2, approach=1.0)
+        >>> rule.fires([9.0, 5.0, 2.5], distance=float)  # 2.5 < 3, and 6.5 closer than 2 ago
+        True
+        >>> rule.fires([3.0, 2.8, 2.5], distance=float)  # near, but only 0.5 closer
+        False
+        >>> ApproachRule("wall", 20.0, 0, 3.0)
+        Traceback (most recent call last):
+        ...
+        ValueError: wall_window must be >= 1 step, got 0
+    """
+
+    name: str
+    margin: float
+    window: int
+    approach: float
+
+    def __post_init__(self) -> None:
+        if int(self.window) != self.window or self.window < 1:
+            raise ValueError(f"{self.name}_window must be >= 1 step, got {self.window}")
+
+    def fires(self, states: Sequence[Any], distance: Callable[[Any], float]) -> bool:
+        """Whether the rule fires on ``states`` (oldest first), ``distance`` mapping a state to
+        its distance from the boundary."""
+        w = int(self.window)
+        if len(states) <= w:
+            return False
+        now, before = distance(states[-1]), distance(states[-1 - w])
+        return bool(now < self.margin and before - now > self.approach)
 
 
 @dataclass

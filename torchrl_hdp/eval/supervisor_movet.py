@@ -54,7 +54,7 @@ from ..envs.movet_geometry import (
 from ..experts.movet import IOU_GOAL, YAW_RANGE, MoveTExpert
 from ..experts.movet_motion import FACE, PUSH_GAP, PUSH_Z, TRAVEL_Z
 from .prompts import PromptedPolicy, PromptQueue
-from .supervisor_base import EpisodeState, Supervisor
+from .supervisor_base import ApproachRule, EpisodeState, Supervisor
 
 __all__ = ["CLOSED_PAD_OFFSET", "FACE_FROM_SITE", "MOVET_WORKSPACE", "OPEN_PAD_OFFSET",
            "PAD_ABOVE_SITE", "MoveTState", "MoveTSupervisor", "goal_distance", "movet_queue",
@@ -196,10 +196,7 @@ class MoveTSupervisor(Supervisor):
                          osc_plans=osc_plans, osc_jump=osc_jump, min_progress=min_progress,
                          stall_steps=stall_steps, patience=patience, agree=agree,
                          cooldown=cooldown, rollout_steps=rollout_steps)
-        if int(edge_window) < 1:
-            raise ValueError(f"edge_window must be >= 1 step, got {edge_window}")
-        self.edge_margin, self.edge_window = float(edge_margin), int(edge_window)
-        self.edge_approach = float(edge_approach)
+        self.edge = ApproachRule("edge", float(edge_margin), edge_window, float(edge_approach))
         self.planner = MoveTExpert("push", seed=seed)  # plans without a simulator
 
     # ------------------------------------------------------------------ the task's part
@@ -215,14 +212,7 @@ class MoveTSupervisor(Supervisor):
 
     def task_trouble(self, s: EpisodeState) -> str | None:
         """``"edge"`` when the T is near a table edge and the last steps moved it toward it."""
-        w = self.edge_window
-        if len(s.states) <= w:
-            return None
-        now = table_edge_distance(s.states[-1].pose)
-        before = table_edge_distance(s.states[-1 - w].pose)
-        if now < self.edge_margin and before - now > self.edge_approach:
-            return "edge"
-        return None
+        return "edge" if self.edge.fires(s.states, lambda x: table_edge_distance(x.pose)) else None
 
     def choose(self, s: EpisodeState, state: MoveTState) -> list[float] | None:
         return self.prompt_for(state)
