@@ -12,7 +12,8 @@ subclass says what it sees and what it would point at:
 * :meth:`Supervisor.read` — the task state of every env at this step (e.g. the object's pose);
 * :meth:`Supervisor.cost` — how far that state is from the goal (the progress measure);
 * :meth:`Supervisor.task_trouble` — the task's own trigger(s) (Move-T: the T about to leave the
-  table), judged before the shared ones;
+  table; Push-T: the T heading into a wall; both an :class:`ApproachRule`), judged before the
+  shared ones;
 * :meth:`Supervisor.choose` — the prompt for this state (a full contact row, env units), or
   ``None`` when there is nothing to point at.
 
@@ -30,7 +31,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,7 +42,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from .prompts import PromptedPolicy
 
-__all__ = ["EpisodeState", "Supervisor", "contact_centre", "oscillating"]
+__all__ = ["ApproachRule", "EpisodeState", "Supervisor", "contact_centre", "oscillating"]
 
 
 def contact_centre(contact: Sequence[float], n_fingers: int, dim: int) -> np.ndarray | None:
@@ -90,6 +91,43 @@ def oscillating(points: Sequence[Sequence[float]], cost_drop: float, *, jump: fl
                 and cost_drop < min_progress)
 
 
+@dataclass(frozen=True)
+class ApproachRule:
+    """A task trigger of the form "the object is within ``margin`` of a boundary (a wall, a table
+    edge) and the last ``window`` steps brought it more than ``approach`` closer"; ``name`` is
+    the trigger's (and its arguments' prefix, in errors).
+
+    Example:
+        >>> rule = ApproachRule("edge", margin=3.0, window=2, approach=1.0)
+        >>> rule.fires([9.0, 5.0, 2.5], distance=float)  # 2.5 < 3, and 6.5 closer than 2 ago
+        True
+        >>> rule.fires([3.0, 2.8, 2.5], distance=float)  # near, but only 0.5 closer
+        False
+        >>> ApproachRule("wall", 20.0, 0, 3.0)
+        Traceback (most recent call last):
+        ...
+        ValueError: wall_window must be >= 1 step, got 0
+    """
+
+    name: str
+    margin: float
+    window: int
+    approach: float
+
+    def __post_init__(self) -> None:
+        if int(self.window) != self.window or self.window < 1:
+            raise ValueError(f"{self.name}_window must be >= 1 step, got {self.window}")
+
+    def fires(self, states: Sequence[Any], distance: Callable[[Any], float]) -> bool:
+        """Whether the rule fires on ``states`` (oldest first), ``distance`` mapping a state to
+        its distance from the boundary."""
+        w = int(self.window)
+        if len(states) <= w:
+            return False
+        now, before = distance(states[-1]), distance(states[-1 - w])
+        return bool(now < self.margin and before - now > self.approach)
+
+
 @dataclass
 class EpisodeState:
     """One env's episode as the supervisor saw it (read by the task's rules).
@@ -135,7 +173,8 @@ class Supervisor(TensorDictModuleBase):
             ``max_steps``): a new rollout every that many calls. ``None``: a step where every env
             is at ``is_init`` starts one (also an auto-reset of all envs at the same step).
 
-    ``events`` lists what happened: ``(env, step, reason, prompt or None)``. Episodes restart
+    ``events`` lists what happened: ``(env, step, reason, prompt or None)``, the prompt as
+    :meth:`choose` gave it. Episodes restart
     (per env) when the rollout's ``is_init`` is set: counts and queue are reset. A new rollout
     (see ``rollout_steps``) starts a new set of scored first episodes (:meth:`episodes`).
 
@@ -277,12 +316,15 @@ class Supervisor(TensorDictModuleBase):
         k = self.rollout_steps
         new_rollout = (self._calls % k == 0) if k else bool(init.all())
         self._calls += 1
-        if len(self._envs) != n or new_rollout:
+        fresh = len(self._envs) != n or new_rollout
+        if fresh:
             self._episodes += [s for s in self._envs if s.step]
             self._rollouts += 1
             self._envs = [EpisodeState(key=(self._rollouts, i)) for i in range(n)]
         if self.queue.num_envs != n:
             self.queue.resize(n)
+        if fresh:  # nothing the last rollout queued carries over
+            self.queue.clear()
         F, D = self.queue.n_fingers, self.queue.dim
         fingers = tensordict.get(self.fingers_key).reshape(n, F, D).detach().cpu().double().numpy()
         touching = tensordict.get(self.contact_key, torch.zeros(n, F, dtype=torch.bool))
@@ -290,9 +332,10 @@ class Supervisor(TensorDictModuleBase):
         states = self.read(tensordict, n)
         for i in range(n):
             s = self._envs[i]
-            if bool(init[i]) and s.step:  # an auto-reset: a new, unscored episode
-                self._episodes.append(s)
-                self._envs[i] = s = EpisodeState(first=False, key=s.key)
+            if bool(init[i]):
+                if s.step:  # an auto-reset: a new, unscored episode
+                    self._episodes.append(s)
+                    self._envs[i] = s = EpisodeState(first=False, key=s.key)
                 self.queue.clear(i)
             s.states.append(states[i])
             s.costs.append(float(self.cost(states[i])))
@@ -323,7 +366,9 @@ class Supervisor(TensorDictModuleBase):
             s.issued_at, s.prompt = s.step, row.double().numpy()
             s.quiet_until = s.step + self.cooldown
             s.contacts.clear()
-            self.events.append((i, s.step, reason, row.tolist()))
+            # the prompt as the task chose it (Push-T: [x, y]; the queue's row adds the flag)
+            self.events.append((i, s.step, reason,
+                                [float(v) for v in np.asarray(prompt).reshape(-1)]))
         return tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
