@@ -43,12 +43,12 @@ try:
     from benchmarks import bench_guider_swap as swap
     from benchmarks.bench_oracle import rollout_scores
     from benchmarks.common import header, write_result
-    from benchmarks.study import HELD_OUT, KEPT, guider_error
+    from benchmarks.study import KEPT, guider_error, held_out_buffer
 except ImportError:  # run as a script
     import bench_guider_swap as swap
     from bench_oracle import rollout_scores
     from common import header, write_result
-    from study import HELD_OUT, KEPT, guider_error
+    from study import KEPT, guider_error, held_out_buffer
 
 from torchrl_hdp.data import Normaliser
 from torchrl_hdp.eval import EnvPolicy, test_seeds, write_json
@@ -208,27 +208,7 @@ def held_out_reference(run: Path, windows: int = 1024) -> dict[str, torch.Tensor
         ref = torch.load(path, weights_only=False)
         if "agent" in ref:  # older files lack the states
             return ref
-    from torchrl_hdp.data import PhasedContacts, make_replay_buffer
-    from torchrl_hdp.envs.pusht_sim import t_outline_points
-    from torchrl_hdp.experts.collect import pusht_demos
-    from torchrl_hdp.recipe.parts import sense_contacts
-
-    # guider_error's buffer, rebuilt (study.py builds it inside guider_error and is not ours)
-    policy, cfg = load_policy(run)
-    t = cfg["task"]
-    episodes = pusht_demos(HELD_OUT["root"], HELD_OUT["n"], seed=HELD_OUT["data_seed"],
-                           max_steps=t["max_steps"], progress=False)
-    episodes = [e.select("observation", "action", "fingers", "in_contact", "object_pose")
-                for e in episodes]
-    episodes = sense_contacts(episodes, t["contact_sensing"], t_outline_points(1.0),
-                              radius=t["finger_radius"], margin=t["contact_margin"])
-    labeller = PhasedContacts(T_r=t["T_r"], R=t["R"], tau_l=t["tau_l"],
-                              tau_r=math.radians(t["tau_r_deg"]), tau_f=t["tau_f"],
-                              scheme=t["contact_scheme"])
-    rb = make_replay_buffer(episodes, T_o=t["T_o"], T_p=t["T_p"], T_r=t["T_r"],
-                            batch_size=windows, storage="tensor", seed=12345,
-                            transforms=[labeller, policy.normaliser],
-                            observation_keys=("observation",))
+    rb, policy = held_out_buffer(run, windows)
     held = rb.sample()
     oracle = ContactProbe(policy, seed=0).oracle
     agent = held["fingers"][:, 0].tolist()

@@ -108,11 +108,10 @@ def analysable(arm: str) -> bool:
     return arm.startswith("pusht") and "method=dp" not in ARMS[arm][1]
 
 
-def guider_error(run: Path, k: int = 8, windows: int = 1024, guider=None) -> dict[str, float]:
-    """A trained run's EMA Guider (or ``guider``, one trained in the run's normalised space) on
-    windows of the held-out demos (``HELD_OUT``), labelled by the run's own ``task`` settings
-    (sensing, scheme) and normalised by its normaliser: flag accuracy, median position error
-    (px) of one sample and of the best of ``k``."""
+def held_out_buffer(run: Path, windows: int = 1024):
+    """The held-out demos (``HELD_OUT``) as a replay buffer of ``windows``-sized batches,
+    labelled by ``run``'s own ``task`` settings (sensing, scheme) and normalised by its
+    normaliser; with the run's loaded policy."""
     import math
 
     from torchrl_hdp.data import PhasedContacts, make_replay_buffer
@@ -121,7 +120,6 @@ def guider_error(run: Path, k: int = 8, windows: int = 1024, guider=None) -> dic
     from torchrl_hdp.recipe import load_policy
     from torchrl_hdp.recipe.parts import sense_contacts
 
-    held_out_error = _bench("bench_guider").held_out_error
     policy, cfg = load_policy(run)
     t = cfg["task"]
     episodes = pusht_demos(HELD_OUT["root"], HELD_OUT["n"], seed=HELD_OUT["data_seed"],
@@ -137,9 +135,17 @@ def guider_error(run: Path, k: int = 8, windows: int = 1024, guider=None) -> dic
                             batch_size=windows, storage="tensor", seed=12345,
                             transforms=[labeller, policy.normaliser],
                             observation_keys=("observation",))
+    return rb, policy
+
+
+def guider_error(run: Path, k: int = 8, windows: int = 1024, guider=None) -> dict[str, float]:
+    """A trained run's EMA Guider (or ``guider``, one trained in the run's normalised space) on
+    windows of the held-out demos (:func:`held_out_buffer`): flag accuracy, median position
+    error (px) of one sample and of the best of ``k``."""
+    held_out_error = _bench("bench_guider").held_out_error
+    rb, policy = held_out_buffer(run, windows)
     guider = policy.planner.guider if guider is None else guider
     return held_out_error(guider, rb.sample(), policy.normaliser, k)
-
 
 def analyse(arm: str, seed: int) -> Path:
     """``analysis.json`` of a finished Push-T HDP run (its checkpoint must still be in outputs/):
