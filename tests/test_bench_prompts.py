@@ -4,11 +4,10 @@ import json
 import math
 from pathlib import Path
 
-import pytest
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-bench = pytest.importorskip("benchmarks.bench_prompts")
+from benchmarks import bench_prompts as bench  # noqa: E402
 
 
 def test_side_prompts_by_hand():

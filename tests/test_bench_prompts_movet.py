@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-bench = pytest.importorskip("benchmarks.bench_prompts_movet")
+from benchmarks import bench_prompts_movet as bench
 
 
 def _seed(seed, iou, s1, s2, fell=False):
