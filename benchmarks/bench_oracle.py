@@ -3,16 +3,18 @@ planned next contact instead (:class:`~torchrl_hdp.eval.oracle.PushTOracle`), pa
 
 Usage::
 
-    OMP_NUM_THREADS=1 python benchmarks/bench_oracle.py RUN [RUN ...] [--seeds 50]
+    OMP_NUM_THREADS=1 python benchmarks/bench_oracle.py RUN [RUN ...] [--seeds 50] [--modes ...]
 
 Each ``RUN`` is a ``recipes/pusht.py`` HDP run (``config.yaml`` + ``last.pt``; EMA weights). The
 gap between the two scores is what the Guider's contacts cost; the oracle's score is the upper
 bound of the hand-off. The same checkpoint is also scored with the Guider's sample handed over
 raw (``round_contacts=False``): what the authors' rounding and masking change; and with the
-medoid of 8 Guider samples handed over (``guider_samples=8``): a mode instead of one draw.
+medoid of 8 Guider samples handed over (``guider_samples=8``): a mode instead of one draw; and
+(``--modes guider choose8``) with the one of 8 Guider draws nearest the oracle's contact handed
+over (``PushTOracle(choose_among=8)``): the ceiling of choosing among the Guider's draws.
 Raw results go to
-``outputs/bench_oracle/*.json``, the table to ``benchmarks/results/oracle.md`` (rebuilt from
-every raw result present).
+``outputs/bench_oracle/*.json``, the tables to ``benchmarks/results/oracle.md`` and, for ``choose8``,
+``oracle_choice.md`` (each rebuilt from every raw result present).
 """
 
 from __future__ import annotations
@@ -40,21 +42,32 @@ ROOT = Path(__file__).resolve().parents[1]
 RAW = ROOT / "outputs" / "bench_oracle"
 
 
-def score(run: Path, n_seeds: int, seed: int) -> dict:
+MODES = ("guider", "raw", "oracle", "medoid8", "choose8")
+
+
+def score(run: Path, n_seeds: int, seed: int,
+          modes: tuple[str, ...] = ("guider", "raw", "oracle", "medoid8")) -> dict:
     policy, cfg = load_policy(run)
     t = cfg["task"]
     seeds = test_seeds(n_seeds)
     out = {"run": str(run), "seeds": seeds}
-    for name in ("guider", "raw", "oracle", "medoid8"):
+    for name in modes:
         torch.manual_seed(seed)
         # raw: the Guider's sample handed over as sampled (no rounding, no masking)
         policy.planner.round_contacts = name != "raw"
         # medoid8: the medoid of 8 Guider samples (a mode of its distribution, not one draw)
         policy.planner.guider_samples = 8 if name == "medoid8" else 1
-        actor = (PushTOracle(policy, seed=seed) if name == "oracle" else policy).multistep()
+        oracle = None
+        if name in ("oracle", "choose8"):
+            oracle = PushTOracle(policy, seed=seed, choose_among=8 if name == "choose8" else 0)
+        actor = (oracle or policy).multistep()
         t0 = time.perf_counter()
         out[name] = rollout_scores(actor, t, seeds)
         out[f"{name}_seconds"] = round(time.perf_counter() - t0, 1)
+        if name == "choose8":  # how far the chosen draw lies from the oracle's contact, px
+            gaps = [((c[0] - o[0]) ** 2 + (c[1] - o[1]) ** 2) ** 0.5 if c[2] else float("nan")
+                    for c, o in zip(oracle.chosen, oracle.contacts)]
+            out["choose8_gap_px"] = gaps
         print(f"{run} {name}: {sum(out[name]) / len(seeds):.3f} ({out[f'{name}_seconds']} s)",
               flush=True)
     return out
@@ -88,19 +101,53 @@ def report() -> str:
     return md
 
 
+def report_choice() -> str:
+    """The ``choose8`` table (``benchmarks/results/oracle_choice.md``)."""
+    chosen = [r for r in (json.loads(p.read_text()) for p in sorted(RAW.glob("*.json")))
+              if "choose8" in r]
+    md = header("Choosing among the Guider's draws (Push-T)")
+    if chosen:
+        md += ("*choose 8*: of 8 Guider draws (rounded and masked) the one nearest the "
+               "oracle's contact is handed over: the ceiling of choosing among the Guider's "
+               "draws with a perfect score (a run scored with `--modes guider choose8` gets its "
+               "own Guider scores in the same call).\n\n"
+               "| run | test seeds | Guider | choose 8 | chosen draw to oracle, median px | "
+               "choose 8 − Guider (± s.e., sign p) |\n|---|---|---|---|---|---|\n")
+        groups = [(r["run"], [r]) for r in chosen]
+        if len(chosen) > 1:
+            groups.append((f"pooled ({len(chosen)} runs)", chosen))
+        for name, rs in groups:
+            c = paired_comparison([r["choose8"] for r in rs], [r["guider"] for r in rs])
+            gaps = sorted(g for r in rs for g in r["choose8_gap_px"] if g == g)
+            med = gaps[len(gaps) // 2] if gaps else float("nan")
+            md += (f"| {name} | {c['n']} | {c['mean_b']:.3f} | {c['mean_a']:.3f} | {med:.1f} | "
+                   f"{c['mean_diff']:+.3f} ± {c['se']:.3f}, {c['sign_p']:.3g} |\n")
+    return md
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("runs", nargs="*", help="recipes/pusht.py HDP runs")
     parser.add_argument("--seeds", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--modes", nargs="+", choices=MODES,
+                        default=["guider", "raw", "oracle", "medoid8"])
     args = parser.parse_args(argv)
     RAW.mkdir(parents=True, exist_ok=True)
     for run in args.runs:
-        result = score(Path(run), args.seeds, args.seed)
-        write_json(result, RAW / f"{Path(run).name}.json")
-    md = report()
-    print(md)
-    print(write_result("oracle", md))
+        result = score(Path(run), args.seeds, args.seed, tuple(args.modes))
+        path = RAW / f"{Path(run).name}.json"
+        if path.exists():  # keep the modes scored before, replace the ones scored now
+            result = {**json.loads(path.read_text()), **result}
+        write_json(result, path)
+    if {"raw", "oracle"} & set(args.modes):
+        md = report()
+        print(md)
+        print(write_result("oracle", md))
+    if "choose8" in args.modes:
+        md = report_choice()
+        print(md)
+        print(write_result("oracle_choice", md))
 
 
 if __name__ == "__main__":

@@ -69,6 +69,31 @@ def test_every_step_of_a_rollout_carries_the_oracle_contact_in_force():
     assert not torch.allclose(td["guider_contact"][0], td["objective_contact"][0])
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_choose_among_hands_over_the_flagged_draw_nearest_the_oracle(seed):
+    torch.manual_seed(seed)
+    oracle = PushTOracle(EnvPolicy(_planner(), None), seed=seed, n_candidates=16, choose_among=6)
+    env = TransformedEnv(PushTEnv(), observation_history(2))
+    td = env.reset(reset_state=[60.0, 60.0, 256.0, 280.0, 0.7])
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        out = oracle(td.clone())
+    draws, (ox, oy, _) = oracle.draws[0], oracle.contacts[0]
+    assert len(draws) == 6
+    for x, y, flag in draws:  # the handed-over form: flags in {0, 1}, unflagged at the origin
+        assert flag in (0.0, 1.0) and (flag == 1.0 or (x, y) == (0.0, 0.0))
+    flagged = [d for d in draws if d[2] == 1.0]
+    # by hand: the flagged draw with the least Euclidean distance, else the first draw
+    expected = (min(flagged, key=lambda d: ((d[0] - ox) ** 2 + (d[1] - oy) ** 2) ** 0.5)
+                if flagged else draws[0])
+    assert oracle.chosen[0] == pytest.approx(expected)
+    torch.testing.assert_close(out["objective_contact"], torch.tensor(expected))
+
+
+def test_choose_among_rejects_a_negative_count():
+    with pytest.raises(ValueError, match="choose_among"):
+        PushTOracle(EnvPolicy(_planner(), None), choose_among=-1)
+
+
 def test_a_planner_without_a_guider_is_refused():
     with pytest.raises(ValueError, match="Guider"):
         PushTOracle(EnvPolicy(_planner(with_guider=False), None))

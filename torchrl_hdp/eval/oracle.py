@@ -10,6 +10,10 @@ the simulator as its model) from the env's current state and hands the Actor the
 push starts, ``[x, y, 1]`` in env units: the pre-push point just off the T for a fresh push, the
 agent's own position for a push it continues. Training labels are the agent's centre where it
 touches the T, in the same place to within a few px (below tau_f = 7.5 px).
+
+With ``choose_among=k`` the oracle does not replace the Guider: it draws k Guider samples and
+hands over the one nearest its own contact. That is the ceiling of choosing among the Guider's
+draws with a perfect score, the lever left once the draws themselves are what they are.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from ..envs.pusht_sim import PushTSim
 from ..experts.pusht import PushTExpert
-from ..modules.policy import ChunkExecutor
+from ..modules.policy import ChunkExecutor, round_contact
 from .policy import EnvPolicy
 
 __all__ = ["PushTOracle"]
@@ -41,6 +45,9 @@ class PushTOracle(TensorDictModuleBase):
             Diffusion Policy, cannot take a contact).
         seed: the demonstrator's random stream (its candidate pushes).
         n_candidates: candidate pushes per plan (the demonstrator's default: 64).
+        choose_among: 0 (default) hands over the oracle's contact; k > 0 hands over the one of k
+            Guider draws (rounded and masked, env units) whose position is nearest the oracle's
+            contact (a flagged draw before an unflagged one).
 
     Example:
         >>> from torchrl_hdp import Actor, Guider, HDPPolicy
@@ -52,13 +59,22 @@ class PushTOracle(TensorDictModuleBase):
         >>> res = evaluate(oracle.multistep(), lambda s: PushTEnv(seed=s), [0], max_steps=9)
         >>> len(oracle.contacts), oracle.contacts[0][2]   # two plans, each a flagged contact
         (2, 1.0)
+        >>> chooser = PushTOracle(EnvPolicy(planner, None), n_candidates=8, choose_among=4)
+        >>> res = evaluate(chooser.multistep(), lambda s: PushTEnv(seed=s), [0], max_steps=1)
+        >>> len(chooser.draws[0]), chooser.chosen[0] in chooser.draws[0]   # one of 4 draws
+        (4, True)
     """
 
-    def __init__(self, policy: EnvPolicy, *, seed: int = 0, n_candidates: int = 64) -> None:
+    def __init__(self, policy: EnvPolicy, *, seed: int = 0, n_candidates: int = 64,
+                 choose_among: int = 0) -> None:
         super().__init__()
         if policy.planner.guider is None:
             raise ValueError("PushTOracle needs an HDP planner with a Guider: a planner without "
                              "one (Diffusion Policy) takes no objective contact")
+        if int(choose_among) < 0:
+            raise ValueError(f"choose_among must be 0 (the oracle's contact) or a number of "
+                             f"Guider draws >= 1, got {choose_among}")
+        self.choose_among = int(choose_among)
         self.policy = policy
         self.expert = PushTExpert(seed=seed, n_candidates=n_candidates)
         self.rng = np.random.default_rng(seed)
@@ -69,6 +85,9 @@ class PushTOracle(TensorDictModuleBase):
         self.T_a = policy.T_a
         #: every contact handed over, ``[x, y, 1]`` (env units), in call order
         self.contacts: list[list[float]] = []
+        #: with ``choose_among``: each plan's Guider draws (env units) and the one handed over
+        self.draws: list[list[list[float]]] = []
+        self.chosen: list[list[float]] = []
 
     def contact(self, agent: list[float], pose: list[float]) -> list[float]:
         """The demonstrator's next contact ``[x, y, 1]`` from the state (agent xy, block pose).
@@ -96,8 +115,30 @@ class PushTOracle(TensorDictModuleBase):
         rows = [self.contact(a, p) for a, p in zip(agent, pose)]
         self.contacts += rows
         prompt = torch.tensor(rows, dtype=torch.float32, device=tensordict.device)
+        if self.choose_among:
+            prompt = self._nearest_draw(tensordict, prompt)
         tensordict.set(self.policy.planner.prompt_key, prompt.reshape(*batch, 3))
         return self.policy(tensordict)
+
+    def _nearest_draw(self, tensordict: TensorDictBase, target: torch.Tensor) -> torch.Tensor:
+        """Of ``choose_among`` Guider draws per row (handed-over form, env units), the one whose
+        position is nearest ``target``'s (n, 3); unflagged draws only where none is flagged."""
+        p, k, n = self.policy, self.choose_among, target.shape[0]
+        guider = p.planner.guider
+        obs = tensordict.select(*guider.in_keys).reshape(n).clone(recurse=False)
+        if p.normaliser is not None:
+            for key in p.observation_keys:
+                obs.set(key, p.normaliser.normalise_observation(obs.get(key)))
+        _, raw = guider.sample_from(obs.expand(k, n).reshape(k * n))
+        draws = round_contact(raw.reshape(k, n, -1).transpose(0, 1), p.planner.n_fingers)
+        if p.normaliser is not None:
+            draws = p.normaliser.normalise_contact(draws, inverse=True)
+        gap = (draws[..., :2] - target[:, None, :2]).norm(dim=-1)  # (n, k)
+        gap = torch.where(draws[..., 2] > 0.5, gap, torch.full_like(gap, 1e12))
+        chosen = draws[torch.arange(n), gap.argmin(-1)]
+        self.draws += draws.tolist()
+        self.chosen += chosen.tolist()
+        return chosen.to(target.dtype)
 
     def multistep(self, action_key="action") -> ChunkExecutor:
         """Receding-horizon execution: the oracle plans once per chunk of T_a actions."""
