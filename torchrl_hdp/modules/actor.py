@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import InteractionType
 from tensordict.utils import NestedKey
 from torch import Tensor
 
-from ..diffusion import NoiseSchedule, SamplerConfig
 from ..nets import ConditionalUnet1D
-from .base import ConditionalDiffusionModule
+from .base import ConditionalDiffusionModule, DiffusionOptions
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 __all__ = ["Actor"]
 
@@ -31,14 +34,13 @@ class Actor(ConditionalDiffusionModule):
     Args:
         obs_dim, action_dim, contact_dim: sizes (contact_dim 0 = no-OC).
         T_o, T_p: observation frames and predicted actions.
-        point_cloud: condition on an object point cloud too.
         down_dims, n_res_blocks, kernel_size, n_groups, step_embed_dim: UNet shape
             (paper: (128, 256, 512), one residual block per level, kernel 5).
         num_diffusion_steps: K (paper: 10).
-        sampler: reverse process at inference (DDPM over all K by default).
-        observation_key, point_cloud_key, contact_key, out_key: TensorDict keys.
-        default_interaction_type, deterministic_seed, generator: see
-            :class:`~torchrl_hdp.modules.base.ConditionalDiffusionModule`.
+        contact_key, out_key: TensorDict keys.
+        **options: what the Guider takes too (:class:`~torchrl_hdp.modules.base.DiffusionOptions`):
+            ``point_cloud`` (condition on an object point cloud too), its encoder, the
+            observation keys, the schedule, the ``sampler`` at inference, the exploration mode.
 
     Example:
         >>> from tensordict import TensorDict
@@ -57,36 +59,22 @@ class Actor(ConditionalDiffusionModule):
         T_o: int = 2,
         T_p: int = 16,
         *,
-        point_cloud: bool = False,
         down_dims: tuple[int, ...] = (128, 256, 512),
         n_res_blocks: int = 1,
         kernel_size: int = 5,
         n_groups: int = 8,
         step_embed_dim: int = 128,
         num_diffusion_steps: int = 10,
-        beta_schedule: str = "squaredcos_cap_v2",
-        clip_sample: bool = True,
-        sampler: SamplerConfig | None = None,
-        point_encoder: str = "pointnet_hdp",
-        point_embed_dim: int = 256,
-        observation_key: NestedKey = "observation",
-        point_cloud_key: NestedKey = "point_cloud",
         contact_key: NestedKey = "objective_contact",
         out_key: NestedKey = "action",
-        default_interaction_type: InteractionType = InteractionType.RANDOM,
-        deterministic_seed: int = 0,
-        generator: torch.Generator | None = None,
+        **options: Unpack[DiffusionOptions],
     ) -> None:
-        super().__init__(sampler, default_interaction_type, deterministic_seed, generator)
         if contact_dim < 0:
             raise ValueError(f"contact_dim must be >= 0 (0 = no-OC), got {contact_dim}")
+        super().__init__(obs_dim, T_o, num_diffusion_steps, **options)
         self.action_dim = int(action_dim)
         self.contact_dim = int(contact_dim)
         self.T_p = int(T_p)
-        self._set_observation(
-            obs_dim, T_o, point_cloud, point_encoder, point_embed_dim, observation_key,
-            point_cloud_key,
-        )
         self.denoiser = ConditionalUnet1D(
             self.action_dim,
             self.encoder.out_dim + self.contact_dim,
@@ -97,7 +85,6 @@ class Actor(ConditionalDiffusionModule):
             n_res_blocks=n_res_blocks,
         )
         self.denoiser.check_horizon(self.T_p)  # fail at construction, not at first call
-        self.schedule = NoiseSchedule(num_diffusion_steps, beta_schedule, clip_sample=clip_sample)
         self.sample_shape = (self.T_p, self.action_dim)
         self.contact_key = contact_key
         self.out_key = out_key

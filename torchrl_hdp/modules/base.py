@@ -4,6 +4,7 @@ Actor, Critic); the schedule, sampler and exploration mode (Guider, Actor)."""
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING, TypedDict
 
 import torch
 from tensordict import TensorDictBase
@@ -18,7 +19,60 @@ from ..diffusion.samplers import ddim_timesteps
 from .encoder import ObservationEncoder
 from .planning import DenoiserPlans
 
-__all__ = ["ConditionalDiffusionModule", "ObservationModule"]
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
+
+__all__ = ["ConditionalDiffusionModule", "DiffusionOptions", "ObservationModule",
+           "ObservationOptions"]
+
+
+class ObservationOptions(TypedDict, total=False):
+    """The keyword options of the observation every HDP module reads (Guider, Actor, Critic).
+
+    ``point_cloud``: condition on an object point cloud too (default ``False``);
+    ``point_encoder`` / ``point_embed_dim``: its encoder (``"pointnet_hdp"``, 256);
+    ``observation_key`` / ``point_cloud_key``: the TensorDict keys (``"observation"``,
+    ``"point_cloud"``). The defaults live in :class:`ObservationModule` alone.
+
+    Example:
+        >>> from torchrl_hdp.modules import Critic
+        >>> opts: ObservationOptions = {"point_cloud": True, "point_embed_dim": 64}
+        >>> Critic(20, 2, 3, hidden_dims=(32,), **opts).encoder.point_cloud
+        True
+    """
+
+    point_cloud: bool
+    point_encoder: str
+    point_embed_dim: int
+    observation_key: NestedKey
+    point_cloud_key: NestedKey
+
+
+class DiffusionOptions(ObservationOptions, total=False):
+    """:class:`ObservationOptions` and the sampling options the Guider and the Actor share.
+
+    ``beta_schedule`` / ``clip_sample``: the :class:`~torchrl_hdp.diffusion.NoiseSchedule`
+    (``"squaredcos_cap_v2"``, ``True``); ``sampler``: the reverse process at inference (DDPM
+    over all K when ``None``); ``default_interaction_type``, ``deterministic_seed`` and
+    ``generator``: the exploration mode and noise sources (see
+    :class:`ConditionalDiffusionModule`). The defaults live in
+    :class:`ConditionalDiffusionModule` alone.
+
+    Example:
+        >>> from torchrl_hdp.diffusion import SamplerConfig
+        >>> from torchrl_hdp.modules import Guider
+        >>> opts: DiffusionOptions = {"sampler": SamplerConfig("ddim", 5), "clip_sample": False}
+        >>> guider = Guider(20, 3, hidden_dims=(32,), **opts)
+        >>> guider.sampler.kind, guider.schedule.num_steps, guider.schedule.clip_sample
+        ('ddim', 100, False)
+    """
+
+    beta_schedule: str
+    clip_sample: bool
+    sampler: SamplerConfig | None
+    default_interaction_type: InteractionType
+    deterministic_seed: int
+    generator: torch.Generator | None
 
 _DETERMINISTIC = (
     InteractionType.DETERMINISTIC, InteractionType.MODE, InteractionType.MEAN,
@@ -32,8 +86,9 @@ class ObservationModule(TensorDictModuleBase):
     Holds the :class:`ObservationEncoder` (``self.encoder``) and the keys of the
     observation and of the point cloud, and reads those entries (and the
     objective contact, for the modules that take one) from a TensorDict with
-    errors that name the module and the key. Subclasses call
-    :meth:`_set_observation` in their constructor.
+    errors that name the module and the key. The constructor builds the encoder
+    for ``obs_dim``-wide frames, ``T_o`` of them, and the options of
+    :class:`ObservationOptions` (their defaults are here).
 
     Example:
         >>> from torchrl_hdp.modules import Critic
@@ -46,16 +101,18 @@ class ObservationModule(TensorDictModuleBase):
     encoder: ObservationEncoder
     contact_dim: int
 
-    def _set_observation(
+    def __init__(
         self,
         obs_dim: int,
         T_o: int,
-        point_cloud: bool,
-        point_encoder: str,
-        point_embed_dim: int,
-        observation_key: NestedKey,
-        point_cloud_key: NestedKey,
+        *,
+        point_cloud: bool = False,
+        point_encoder: str = "pointnet_hdp",
+        point_embed_dim: int = 256,
+        observation_key: NestedKey = "observation",
+        point_cloud_key: NestedKey = "point_cloud",
     ) -> None:
+        super().__init__()
         self.encoder = ObservationEncoder(
             obs_dim, T_o, point_cloud=point_cloud, point_encoder=point_encoder,
             point_embed_dim=point_embed_dim,
@@ -113,11 +170,12 @@ class ObservationModule(TensorDictModuleBase):
 class ConditionalDiffusionModule(ObservationModule):
     """Base of :class:`Guider` and :class:`Actor`: a conditional DDPM over one key.
 
-    Subclasses call :meth:`~ObservationModule._set_observation`, set
-    ``self.denoiser``, ``self.schedule`` and ``self.sample_shape``, and implement
+    The constructor builds the observation encoder (:class:`ObservationModule`)
+    and the :class:`~torchrl_hdp.diffusion.NoiseSchedule` of ``num_diffusion_steps``
+    steps, and holds the options of :class:`DiffusionOptions` (their defaults are
+    here). Subclasses set ``self.denoiser`` and ``self.sample_shape``, and implement
     :meth:`condition_from` (reads the conditioning entries of a TensorDict and
-    returns the flattened batch shape and the conditioning vector) and
-    :meth:`predict_noise`.
+    returns the flattened batch shape and the conditioning vector).
 
     Exploration: under ``set_exploration_type(RANDOM)`` (and by default, see
     ``default_interaction_type``) each call draws fresh noise from ``generator``
@@ -133,12 +191,20 @@ class ConditionalDiffusionModule(ObservationModule):
 
     def __init__(
         self,
-        sampler: SamplerConfig | None,
-        default_interaction_type: InteractionType,
-        deterministic_seed: int,
-        generator: torch.Generator | None,
+        obs_dim: int,
+        T_o: int,
+        num_diffusion_steps: int,
+        *,
+        beta_schedule: str = "squaredcos_cap_v2",
+        clip_sample: bool = True,
+        sampler: SamplerConfig | None = None,
+        default_interaction_type: InteractionType = InteractionType.RANDOM,
+        deterministic_seed: int = 0,
+        generator: torch.Generator | None = None,
+        **observation: Unpack[ObservationOptions],
     ) -> None:
-        super().__init__()
+        super().__init__(obs_dim, T_o, **observation)
+        self.schedule = NoiseSchedule(num_diffusion_steps, beta_schedule, clip_sample=clip_sample)
         self.sampler = sampler or SamplerConfig()
         self.default_interaction_type = InteractionType(default_interaction_type)
         self.deterministic_seed = int(deterministic_seed)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
@@ -9,7 +11,10 @@ from torch import Tensor
 
 from .._checks import check_trailing, fetch
 from ..nets import CriticMLP
-from .base import ObservationModule
+from .base import ObservationModule, ObservationOptions
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 __all__ = ["Critic"]
 
@@ -31,6 +36,15 @@ class Critic(ObservationModule):
     :class:`~torchrl_hdp.objectives.HDPCriticLoss`), so one definition serves
     both heads and both targets.
 
+    Args:
+        obs_dim, action_dim, contact_dim: sizes (contact_dim 0 = no-OC).
+        T_o, T_r: observation frames and scored actions.
+        hidden_dims: widths of the Q MLP.
+        action_offset: first scored index of a whole chunk (default ``T_o − 1``).
+        contact_key, action_key, out_key: TensorDict keys.
+        **options: the observation's (:class:`~torchrl_hdp.modules.base.ObservationOptions`):
+            ``point_cloud`` (condition on an object point cloud too), its encoder, the keys.
+
     Example:
         >>> from tensordict import TensorDict
         >>> critic = Critic(obs_dim=20, action_dim=2, contact_dim=3, T_r=8,
@@ -50,28 +64,20 @@ class Critic(ObservationModule):
         T_o: int = 2,
         T_r: int = 8,
         *,
-        point_cloud: bool = False,
         hidden_dims: tuple[int, ...] = (512, 256, 128),
-        point_encoder: str = "pointnet_hdp",
-        point_embed_dim: int = 256,
         action_offset: int | None = None,
-        observation_key: NestedKey = "observation",
-        point_cloud_key: NestedKey = "point_cloud",
         contact_key: NestedKey = "objective_contact",
         action_key: NestedKey = "action",
         out_key: NestedKey = "state_action_value",
+        **options: Unpack[ObservationOptions],
     ) -> None:
-        super().__init__()
         if T_r < 1:
             raise ValueError(f"T_r must be >= 1, got {T_r}")
+        super().__init__(obs_dim, T_o, **options)
         self.action_dim = int(action_dim)
         self.contact_dim = int(contact_dim)
         self.T_r = int(T_r)
         self.action_offset = T_o - 1 if action_offset is None else int(action_offset)
-        self._set_observation(
-            obs_dim, T_o, point_cloud, point_encoder, point_embed_dim, observation_key,
-            point_cloud_key,
-        )
         in_dim = self.encoder.out_dim + self.contact_dim + self.T_r * self.action_dim
         self.q_net = CriticMLP(in_dim, hidden_dims)
         self.contact_key = contact_key

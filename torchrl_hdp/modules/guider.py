@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import InteractionType
 from tensordict.utils import NestedKey
 from torch import Tensor
 
-from ..diffusion import NoiseSchedule, SamplerConfig
 from ..nets import DenoisingMLP
-from .base import ConditionalDiffusionModule
+from .base import ConditionalDiffusionModule, DiffusionOptions
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 __all__ = ["Guider"]
 
@@ -29,16 +32,12 @@ class Guider(ConditionalDiffusionModule):
         obs_dim: size of one frame of low-dim state.
         contact_dim: size of the objective contact (F·D positions + F flags).
         T_o: observation frames.
-        point_cloud: condition on an object point cloud too.
-        hidden_dims: widths of the denoising MLP.
+        hidden_dims, step_embed_dim: widths of the denoising MLP and of its step embedding.
         num_diffusion_steps: K (paper: 100).
-        beta_schedule: see :class:`~torchrl_hdp.diffusion.NoiseSchedule`.
-        sampler: reverse process at inference (DDPM over all K by default).
-        point_encoder: point-cloud encoder name.
-        observation_key, point_cloud_key, out_key: TensorDict keys.
-        default_interaction_type: exploration mode when none is set.
-        deterministic_seed: noise seed used under DETERMINISTIC exploration.
-        generator: noise source under RANDOM exploration (global RNG if None).
+        out_key: TensorDict key of the sample.
+        **options: what the Actor takes too (:class:`~torchrl_hdp.modules.base.DiffusionOptions`):
+            ``point_cloud`` (condition on an object point cloud too), its encoder, the
+            observation keys, the schedule, the ``sampler`` at inference, the exploration mode.
 
     Example:
         >>> from tensordict import TensorDict
@@ -55,34 +54,19 @@ class Guider(ConditionalDiffusionModule):
         contact_dim: int,
         T_o: int = 2,
         *,
-        point_cloud: bool = False,
         hidden_dims: tuple[int, ...] = (1024, 512, 256),
         step_embed_dim: int = 128,
         num_diffusion_steps: int = 100,
-        beta_schedule: str = "squaredcos_cap_v2",
-        clip_sample: bool = True,
-        sampler: SamplerConfig | None = None,
-        point_encoder: str = "pointnet_hdp",
-        point_embed_dim: int = 256,
-        observation_key: NestedKey = "observation",
-        point_cloud_key: NestedKey = "point_cloud",
         out_key: NestedKey = "objective_contact",
-        default_interaction_type: InteractionType = InteractionType.RANDOM,
-        deterministic_seed: int = 0,
-        generator: torch.Generator | None = None,
+        **options: Unpack[DiffusionOptions],
     ) -> None:
-        super().__init__(sampler, default_interaction_type, deterministic_seed, generator)
         if contact_dim < 1:
             raise ValueError(f"Guider needs contact_dim >= 1, got {contact_dim}")
+        super().__init__(obs_dim, T_o, num_diffusion_steps, **options)
         self.contact_dim = int(contact_dim)
-        self._set_observation(
-            obs_dim, T_o, point_cloud, point_encoder, point_embed_dim, observation_key,
-            point_cloud_key,
-        )
         self.denoiser = DenoisingMLP(
             self.contact_dim, self.encoder.out_dim, hidden_dims, step_embed_dim
         )
-        self.schedule = NoiseSchedule(num_diffusion_steps, beta_schedule, clip_sample=clip_sample)
         self.sample_shape = (self.contact_dim,)
         self.out_key = out_key
         self.in_keys = self._condition_keys()
