@@ -7,6 +7,7 @@ public API; the losses document the behaviour.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypedDict
 
 import torch
 from tensordict import TensorDictBase
@@ -18,6 +19,7 @@ __all__ = [
     "ConditionKeys",
     "HDPLossBase",
     "LazyInKeys",
+    "LossOptions",
     "SelectableOutKeys",
     "flatten_batch",
     "module_key",
@@ -117,13 +119,24 @@ class ConditionKeys:
     objective_contact: NestedKey = "objective_contact"
 
 
+class LossOptions(TypedDict, total=False):
+    """The keyword options every HDP loss takes (defaults in :class:`HDPLossBase` alone):
+    ``reduction`` (``"mean"``), ``check_inputs`` (``True``), ``use_prioritized_weights``
+    (``"auto"``); each loss's docstring says what they mean for it."""
+
+    reduction: str | None
+    check_inputs: bool
+    use_prioritized_weights: str | bool
+
+
 class HDPLossBase(LazyInKeys, SelectableOutKeys, LossModule):
-    """What the Guider, critic and actor losses share: the ``reduction``, ``check_inputs``
-    and ``use_prioritized_weights`` options, lazy ``in_keys`` rebuilt by ``_set_in_keys``
-    after :meth:`set_keys`, and the weighted reduction of per-sample losses."""
+    """What the Guider, critic and actor losses share: the options of :class:`LossOptions`,
+    lazy ``in_keys`` rebuilt by ``_set_in_keys`` after :meth:`set_keys`, and the weighted
+    reduction of per-sample losses."""
 
     def __init__(
-        self, reduction: str | None, check_inputs: bool, use_prioritized_weights: str | bool
+        self, *, reduction: str | None = None, check_inputs: bool = True,
+        use_prioritized_weights: str | bool = "auto",
     ) -> None:
         super().__init__()
         self.reduction = "mean" if reduction is None else reduction

@@ -17,9 +17,11 @@ from torchrl_hdp.diffusion import SamplerConfig, sample
 
 from .._checks import check_finite, check_last_dim, fetch
 from ..distributed import batch_mean, batch_randn_like
-from ._utils import ConditionKeys, HDPLossBase, flatten_batch, uses_point_cloud
+from ._utils import ConditionKeys, HDPLossBase, LossOptions, flatten_batch, uses_point_cloud
 
 if TYPE_CHECKING:  # pragma: no cover
+    from typing_extensions import Unpack
+
     from .critic import HDPCriticLoss
 
 __all__ = ["HDPActorLoss"]
@@ -140,14 +142,12 @@ class HDPActorLoss(HDPLossBase):
         clip_denoised: bool | None = None,
         q_norm_eps: float = 1e-6,
         sampler: SamplerConfig | None = None,
-        reduction: str | None = None,
-        check_inputs: bool = True,
         deactivate_vmap: bool = False,
-        use_prioritized_weights: str | bool = "auto",
+        **options: Unpack[LossOptions],
     ) -> None:
         from .critic import HDPCriticLoss
 
-        super().__init__(reduction, check_inputs, use_prioritized_weights)
+        super().__init__(**options)
         if denoising not in _DENOISING:
             raise ValueError(f"denoising must be one of {_DENOISING}, got {denoising!r}")
         self.denoising = denoising

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
@@ -18,7 +19,17 @@ from torchrl.objectives.utils import (
 )
 
 from .._checks import check_finite, check_last_dim, fetch
-from ._utils import ConditionKeys, HDPLossBase, flatten_batch, module_key, uses_point_cloud
+from ._utils import (
+    ConditionKeys,
+    HDPLossBase,
+    LossOptions,
+    flatten_batch,
+    module_key,
+    uses_point_cloud,
+)
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 __all__ = ["HDPCriticLoss", "MAJOR_NOISE"]
 
@@ -170,12 +181,10 @@ class HDPCriticLoss(HDPLossBase):
         num_qvalue_nets: int = 2,
         gamma: float = 0.95,
         loss_function: str = "l2",
-        reduction: str | None = None,
-        check_inputs: bool = True,
         deactivate_vmap: bool = False,
-        use_prioritized_weights: str | bool = "auto",
+        **options: Unpack[LossOptions],
     ) -> None:
-        super().__init__(reduction, check_inputs, use_prioritized_weights)
+        super().__init__(**options)
         if loss_function not in ("l2", "l1", "smooth_l1"):
             raise ValueError(f"unknown loss_function {loss_function!r}")
         if isinstance(critic, (list, tuple)):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModuleBase, dispatch
@@ -10,7 +11,10 @@ from tensordict.utils import NestedKey
 
 from .._checks import check_finite, check_last_dim, fetch
 from ..distributed import batch_randn_like
-from ._utils import ConditionKeys, HDPLossBase, flatten_batch, uses_point_cloud
+from ._utils import ConditionKeys, HDPLossBase, LossOptions, flatten_batch, uses_point_cloud
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 __all__ = ["GuiderLoss"]
 
@@ -87,12 +91,9 @@ class GuiderLoss(HDPLossBase):
     def __init__(
         self,
         guider: TensorDictModuleBase,
-        *,
-        reduction: str | None = None,
-        check_inputs: bool = True,
-        use_prioritized_weights: str | bool = "auto",
+        **options: Unpack[LossOptions],
     ) -> None:
-        super().__init__(reduction, check_inputs, use_prioritized_weights)
+        super().__init__(**options)
         self._use_pc = uses_point_cloud(guider)
         self.contact_dim = int(guider.contact_dim) if hasattr(guider, "contact_dim") else None
         self.convert_to_functional(guider, "guider_network")
