@@ -7,9 +7,10 @@ Usage::
 
 1. **On-policy error.** Each HDP run ``outputs/study/pusht_hdp_seed{0,1,2}`` is rolled out on the
    50 test seeds with a Guider (its own, or a swapped one from ``bench_guider_swap``); at every
-   plan :class:`ContactProbe` also asks :class:`~torchrl_hdp.eval.oracle.PushTOracle` what it
-   would hand over from that state, without using it (the oracle draws from numpy, not torch:
-   the rollout and its scores are those of the plain policy). Distance (px) between the
+   plan :class:`~torchrl_hdp.eval.oracle.ContactProbe` also asks
+   :class:`~torchrl_hdp.eval.oracle.PushTOracle` what it would hand over from that state,
+   without using it (the oracle draws from numpy, not torch: the rollout and its scores are
+   those of the plain policy). Distance (px) between the
    Guider's handed-over contact and the oracle's where the Guider flags one, and the share of
    plans where it flags one (the oracle always does). The same on the held-out demo windows of
    ``study.guider_error`` (the oracle's planner run from each window's state), beside
@@ -30,31 +31,29 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import math
 import statistics
 from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 try:
     from benchmarks import bench_guider_swap as swap
     from benchmarks.bench_oracle import rollout_scores
-    from benchmarks.common import header, write_result
+    from benchmarks.common import header, md_row, paired_cells, write_result
     from benchmarks.study import KEPT, guider_error, held_out_buffer
 except ImportError:  # run as a script
     import bench_guider_swap as swap
     from bench_oracle import rollout_scores
-    from common import header, write_result
+    from common import header, md_row, paired_cells, write_result
     from study import KEPT, guider_error, held_out_buffer
 
 from torchrl_hdp.data import Normaliser
-from torchrl_hdp.eval import EnvPolicy, test_seeds, write_json
-from torchrl_hdp.eval.oracle import PushTOracle
+from torchrl_hdp.eval import test_seeds, write_json
+from torchrl_hdp.eval.oracle import ContactProbe, PushTOracle
 from torchrl_hdp.eval.stats import paired_comparison
-from torchrl_hdp.modules.policy import ChunkExecutor, round_contact
+from torchrl_hdp.modules.policy import round_contact
 from torchrl_hdp.recipe import load_policy
 from torchrl_hdp.train import read_checkpoint
 from torchrl_hdp.train.checkpoint import atomic_save
@@ -110,63 +109,6 @@ def contact_distances(guider: torch.Tensor, oracle: torch.Tensor) -> dict[str, f
             "px_mean": round(float(d.mean()), 2) if d.numel() else nan}
 
 
-class ContactProbe(TensorDictModuleBase):
-    """An :class:`EnvPolicy` run unchanged that, at every plan, records what its Guider saw and
-    handed over and what :class:`PushTOracle` would have handed over from the same state.
-
-    Per plan row: ``obs`` (the normalised observation window, as the Guider reads it),
-    ``guider`` (the handed-over contact, env px), ``raw`` (the Guider's sample) and ``oracle``
-    (``[x, y, 1]``). The oracle draws from numpy only, so the torch stream (and the rollout) is
-    that of the policy alone.
-
-    Example:
-        >>> from torchrl_hdp import Actor, Guider, HDPPolicy
-        >>> from torchrl_hdp.envs.pusht import PushTEnv
-        >>> from torchrl_hdp.eval import evaluate
-        >>> planner = HDPPolicy(Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=2),
-        ...                     Actor(20, 2, 3, down_dims=(8, 16)), T_a=8)
-        >>> probe = ContactProbe(EnvPolicy(planner, None), n_candidates=8)
-        >>> res = evaluate(probe.multistep(), lambda s: PushTEnv(seed=s), [0], max_steps=9)
-        >>> {k: tuple(v.shape) for k, v in probe.stacked().items()}  # two plans
-        {'obs': (2, 2, 20), 'guider': (2, 3), 'raw': (2, 3), 'oracle': (2, 3)}
-    """
-
-    def __init__(self, policy: EnvPolicy, *, seed: int = 0, n_candidates: int = 64) -> None:
-        super().__init__()
-        self.policy = policy
-        self.oracle = PushTOracle(policy, seed=seed, n_candidates=n_candidates)
-        self.in_keys = list(dict.fromkeys([*policy.in_keys, "agent_pos", "block_pose"]))
-        self.out_keys = list(policy.out_keys)
-        self.T_a = policy.T_a
-        self.rows: dict[str, list[torch.Tensor]] = {"obs": [], "guider": [], "raw": [],
-                                                     "oracle": []}
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        n = math.prod(tensordict.batch_size) if tensordict.batch_dims else 1
-        obs = tensordict.get("observation")
-        norm = self.policy.normaliser
-        obs = norm.normalise_observation(obs) if norm is not None else obs
-        agent = tensordict.get("agent_pos").reshape(n, 2).tolist()
-        pose = tensordict.get("block_pose").reshape(n, 3).tolist()
-        tensordict = self.policy(tensordict)
-        p = self.policy.planner
-        self.rows["obs"].append(obs.reshape(n, *obs.shape[-2:]).clone())
-        self.rows["guider"].append(tensordict.get(p.actor.contact_key).reshape(n, -1).clone())
-        self.rows["raw"].append(tensordict.get(p.guider_contact_key).reshape(n, -1).clone())
-        self.rows["oracle"].append(torch.tensor([self.oracle.contact(a, q)
-                                                 for a, q in zip(agent, pose)]))
-        return tensordict
-
-    def stacked(self) -> dict[str, torch.Tensor]:
-        """Every plan's record, one row per plan (call order)."""
-        return {k: torch.cat(v) for k, v in self.rows.items()}
-
-    def multistep(self, action_key="action") -> ChunkExecutor:
-        """Receding-horizon execution: the policy plans (and the probe records) per T_a steps."""
-        return ChunkExecutor(self, n_steps=self.T_a, action_keys=[action_key],
-                             chunk_keys=[self.policy.planner.chunk_key])
-
-
 def guider_weights(arm: str) -> dict | None:
     """The Guider state dict of a swapped arm (``None``: the run's own)."""
     if arm == "own":
@@ -210,7 +152,7 @@ def held_out_reference(run: Path, windows: int = 1024) -> dict[str, torch.Tensor
             return ref
     rb, policy = held_out_buffer(run, windows)
     held = rb.sample()
-    oracle = ContactProbe(policy, seed=0).oracle
+    oracle = PushTOracle(policy, seed=0)
     agent = held["fingers"][:, 0].tolist()
     pose = held["object_pose"].tolist()
     ref = {"obs": held["observation"].clone(), "agent": held["fingers"][:, 0].clone(),
@@ -267,7 +209,7 @@ def diagnostics() -> dict:
         return json.loads(path.read_text())
     ref = held_out_reference(RUNS[0])
     policy, _ = load_policy(RUNS[0])
-    second = ContactProbe(policy, seed=1).oracle
+    second = PushTOracle(policy, seed=1)
     agent, pose = ref["agent"].tolist(), ref["pose"].tolist()
     oracle_b = torch.tensor([second.contact(a, q) for a, q in zip(agent, pose)])
     pairs = [torch.load(OUT / f"{r.name}__own__train.pt", weights_only=False) for r in RUNS]
@@ -470,9 +412,7 @@ def report() -> str:
         groups += [("pooled", [(a, b) for _, a, b in pairs])] if len(pairs) > 1 else []
         for name, ps in groups:
             c = paired_comparison([a for a, _ in ps], [b for _, b in ps])
-            md += (f"| {a_arm} vs {b_arm} | {name} | {c['n']} | {c['mean_b']:.3f} | "
-                   f"{c['mean_a']:.3f} | {c['mean_diff']:+.3f} ± {c['se']:.3f} | {c['wins']} / "
-                   f"{c['ties']} / {c['losses']} | {c['sign_p']:.3g} |\n")
+            md += md_row(f"{a_arm} vs {b_arm}", name, c["n"], *paired_cells(c, means="ba"))
     d = load("diagnostics.json")
     if d:
         r = d["heldout_oracle_vs_oracle_seed1"]

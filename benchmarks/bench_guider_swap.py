@@ -31,11 +31,11 @@ from omegaconf import OmegaConf
 
 try:
     from benchmarks.bench_oracle import rollout_scores
-    from benchmarks.common import header, write_result
+    from benchmarks.common import header, md_row, paired_cells, write_result
     from benchmarks.study import KEPT, guider_error
 except ImportError:  # run as a script
     from bench_oracle import rollout_scores
-    from common import header, write_result
+    from common import header, md_row, paired_cells, write_result
     from study import KEPT, guider_error
 
 from torchrl_hdp.data.episodes import dataset_identity
@@ -218,22 +218,18 @@ def report(arms: list[str]) -> str:
         rows = [(Path(o["run"]).name[-5:], [(o, s)]) for o, s in pairs]
         for name, ps in rows + ([("pooled", pairs)] if len(pairs) > 1 else []):
             c = paired_comparison([s["scores"] for _, s in ps], [o["scores"] for o, _ in ps])
-            md += (f"| {arm} | {name} | {c['n']} | {c['mean_b']:.3f} | {c['mean_a']:.3f} | "
-                   f"{c['mean_diff']:+.3f} ± {c['se']:.3f} | {c['wins']} / {c['ties']} / "
-                   f"{c['losses']} | {c['sign_p']:.3g} |\n")
+            md += md_row(arm, name, c["n"], *paired_cells(c, means="ba"))
     rows = []
     for label, a_arms, b_arms in CONTRASTS:
         a_runs = [load(r, arm) for arm in a_arms for r in RUNS]
         b_runs = [load(r, arm) for arm in b_arms for r in RUNS]
         if all(a_runs) and all(b_runs):
             c = paired_comparison([x["scores"] for x in a_runs], [x["scores"] for x in b_runs])
-            rows.append(f"| {label} | {c['n']} | {c['mean_b']:.3f} | {c['mean_a']:.3f} | "
-                        f"{c['mean_diff']:+.3f} ± {c['se']:.3f} | {c['wins']} / {c['ties']} / "
-                        f"{c['losses']} | {c['sign_p']:.3g} |")
+            rows.append(md_row(label, c["n"], *paired_cells(c, means="ba")))
     if rows:
         md += ("\nSwapped against swapped (the same Actors and test seeds; only the Guider's demos "
                "or steps differ):\n\n| A vs B | pairs | B | A | A − B (± s.e.) | wins / ties / "
-               "losses | sign p |\n" + "|---" * 7 + "|\n" + "\n".join(rows) + "\n")
+               "losses | sign p |\n" + "|---" * 7 + "|\n" + "".join(rows))
     notes = ROOT / "benchmarks" / "results" / "guider_swap_notes.md"
     return md + ("\n" + notes.read_text() if notes.exists() else "")
 

@@ -34,9 +34,9 @@ import torch
 from tensordict import TensorDictBase
 
 try:
-    from benchmarks.common import header, write_result
+    from benchmarks.common import header, md_row, paired_cells, write_result
 except ImportError:  # run as a script
-    from common import header, write_result
+    from common import header, md_row, paired_cells, write_result
 
 from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.eval import evaluate, test_seeds, write_json
@@ -176,11 +176,8 @@ def report() -> str:
         if not a:
             continue
         c = paired_comparison(a, b)
-        per = ", ".join(f"{d:+.3f}" for d in c["per_run_diff"])
         share = f"{held[0] / held[1]:.0%}" if held[1] else "–"
-        md += (f"| {mode} | {len(a)} | {c['mean_a']:.3f} | {c['mean_b']:.3f} | "
-               f"{c['mean_diff']:+.3f} ± {c['se']:.3f} | {per} | {c['wins']} / {c['ties']} / "
-               f"{c['losses']} | {c['sign_p']:.3g} | {share} |\n")
+        md += md_row(mode, len(a), *paired_cells(c, per_run=True), share)
     return md
 
 

@@ -25,9 +25,9 @@ from pathlib import Path
 import torch
 
 try:
-    from benchmarks.common import header, write_result
+    from benchmarks.common import header, md_row, paired_diff, write_result
 except ImportError:  # run as a script
-    from common import header, write_result
+    from common import header, md_row, paired_diff, write_result
 
 from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.eval import evaluate, test_seeds, write_json
@@ -82,9 +82,8 @@ def report() -> str:
             continue
         o = paired_comparison([r["oracle"] for r in rs], [r["guider"] for r in rs])
         g = paired_comparison([r["guider"] for r in rs], [r["raw"] for r in rs])
-        md += (f"| {name} | {o['n']} | {o['mean_b']:.3f} | {g['mean_b']:.3f} | {o['mean_a']:.3f} "
-               f"| {o['mean_diff']:+.3f} ± {o['se']:.3f}, {o['sign_p']:.3g} | "
-               f"{g['mean_diff']:+.3f} ± {g['se']:.3f}, {g['sign_p']:.3g} |\n")
+        md += md_row(name, o["n"], f"{o['mean_b']:.3f}", f"{g['mean_b']:.3f}",
+                     f"{o['mean_a']:.3f}", paired_diff(o, p=True), paired_diff(g, p=True))
     return md
 
 

@@ -36,9 +36,9 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 try:
-    from benchmarks.common import header, machine_line, write_result
+    from benchmarks.common import header, machine_line, md_row, paired_cells, write_result
 except ImportError:  # run as a script
-    from common import header, machine_line, write_result
+    from common import header, machine_line, md_row, paired_cells, write_result
 
 from torchrl_hdp import Actor, Guider, HDPPolicy, SamplerConfig
 
@@ -213,9 +213,7 @@ def scores_section(rows: list[dict]) -> str:
     names = [n for n in SETTINGS if n != "default" and all(n in r for r in rows)]
     for n in names:
         c = paired_comparison([r[n] for r in rows], [r["default"] for r in rows])
-        md += (f"| {DESCRIPTION[n]} | {c['n']} | {c['mean_b']:.3f} | {c['mean_a']:.3f} | "
-               f"{c['mean_diff']:+.3f} ± {c['se']:.3f} | {c['wins']} / {c['ties']} / "
-               f"{c['losses']} | {c['sign_p']:.3g} |\n")
+        md += md_row(DESCRIPTION[n], c["n"], *paired_cells(c, means="ba"))
     return md
 
 

@@ -69,6 +69,33 @@ def md_table(columns: Sequence[str], rows: Iterable[Sequence[object]]) -> list[s
     return lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
 
 
+def md_row(*cells: object) -> str:
+    """One markdown table line, newline included: ``md_row("a", 1)`` is ``"| a | 1 |\\n"``."""
+    return "| " + " | ".join(str(c) for c in cells) + " |\n"
+
+
+def paired_diff(c: dict, *, p: bool = False) -> str:
+    """A :func:`~torchrl_hdp.eval.stats.paired_comparison`'s A − B with its standard error,
+    ``"+0.012 ± 0.031"``; with ``p`` the sign test's p-value after a comma (``", 0.4"``)."""
+    cell = f"{c['mean_diff']:+.3f} ± {c['se']:.3f}"
+    return f"{cell}, {c['sign_p']:.3g}" if p else cell
+
+
+def paired_cells(
+    c: dict, *, means: str = "ab", per_run: bool = False, record: bool = True
+) -> list[str]:
+    """The cells a results table gives one paired comparison ``c``: the means (``means="ab"``:
+    A's then B's, ``"ba"``: B's then A's, ``""``: none), A − B ± s.e., the per-run differences
+    (``per_run``), wins / ties / losses (``record``) and the sign test's p."""
+    mean = {"a": f"{c['mean_a']:.3f}", "b": f"{c['mean_b']:.3f}"}
+    cells = [mean[m] for m in means] + [paired_diff(c)]
+    if per_run:
+        cells.append(", ".join(f"{d:+.3f}" for d in c["per_run_diff"]))
+    if record:
+        cells.append(f"{c['wins']} / {c['ties']} / {c['losses']}")
+    return cells + [f"{c['sign_p']:.3g}"]
+
+
 def fmt(t: tuple[float, ...]) -> str:
     """'median (min–max)' in ms."""
     return f"{t[0]:.1f} ({t[1]:.1f}–{t[2]:.1f})"

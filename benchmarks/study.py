@@ -31,9 +31,9 @@ import sys
 from pathlib import Path
 
 try:
-    from benchmarks.common import header, write_result
+    from benchmarks.common import header, md_row, paired_cells, write_result
 except ImportError:  # run as a script
-    from common import header, write_result
+    from common import header, md_row, paired_cells, write_result
 
 from torchrl_hdp._io import atomic_path
 from torchrl_hdp.eval import protocol_summary
@@ -237,10 +237,7 @@ def report(plot: bool = True) -> str:
         success = a.startswith("can")
         c = paired_comparison([_scores(ra[s], success) for s in common],
                               [_scores(rb[s], success) for s in common])
-        per = ", ".join(f"{d:+.3f}" for d in c["per_run_diff"])
-        md += (f"| {a} | {b} | {len(common)} | {c['n']} | {c['mean_a']:.3f} | {c['mean_b']:.3f} "
-               f"| {c['mean_diff']:+.3f} ± {c['se']:.3f} | {per} | {c['wins']} / {c['ties']} / "
-               f"{c['losses']} | {c['sign_p']:.3g} |\n")
+        md += md_row(a, b, len(common), c["n"], *paired_cells(c, per_run=True))
     md += analysis_table()
     md += ablation_table()
     notes = ROOT / "benchmarks" / "results" / "study_notes.md"
@@ -283,8 +280,7 @@ def analysis_table() -> str:
     md += "\n| arm | runs | oracle − Guider (± s.e.) | sign p |\n|---|---|---|---|\n"
     for arm, os_ in pooled.items():
         c = paired_comparison([o["oracle"] for o in os_], [o["guider"] for o in os_])
-        md += (f"| {arm} | {len(os_)} | {c['mean_diff']:+.3f} ± {c['se']:.3f} | "
-               f"{c['sign_p']:.3g} |\n")
+        md += md_row(arm, len(os_), *paired_cells(c, means="", record=False))
     return md
 
 
@@ -314,15 +310,13 @@ def ablation_table(base: str = "pusht_hdp") -> str:
             continue
         for name in pairs[0][0]:
             c = paired_comparison([a[name] for a, _ in pairs], [b[name] for _, b in pairs])
-            rows.append(f"| {arm} | {len(pairs)} | {name} | {c['mean_a']:.3f} | {c['mean_b']:.3f} "
-                        f"| {c['mean_diff']:+.3f} ± {c['se']:.3f} | {c['sign_p']:.3g} |")
+            rows.append(md_row(arm, len(pairs), name, *paired_cells(c, record=False)))
     if not rows:
         return ""
     return (f"\nAblations against `{base}` on each evaluation of the same checkpoints (paired per "
             "test seed over the seeds both have analysed; one 50-seed evaluation is good to "
             "about ±0.05):\n\n| arm | seeds | evaluation | arm | "
-            f"{base} | difference (± s.e.) | sign p |\n" + "|---" * 7 + "|\n"
-            + "\n".join(rows) + "\n")
+            f"{base} | difference (± s.e.) | sign p |\n" + "|---" * 7 + "|\n" + "".join(rows))
 
 
 def plot_curves() -> Path | None:

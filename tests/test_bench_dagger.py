@@ -1,5 +1,5 @@
 """benchmarks/bench_dagger.py: the oracle contact -> training label conversion, the contact
-distances, the demo/on-policy mixing, and a probe that leaves the rollout as it was."""
+distances and the demo/on-policy mixing (the probe: tests/eval/test_oracle.py)."""
 
 import pytest
 import torch
@@ -7,10 +7,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from benchmarks import bench_dagger as dagger
-from torchrl_hdp import Actor, Guider, HDPPolicy
 from torchrl_hdp.data import Normaliser
-from torchrl_hdp.envs.pusht import PushTEnv
-from torchrl_hdp.eval import EnvPolicy, evaluate
 
 
 def _pusht_like_normaliser() -> Normaliser:
@@ -65,22 +62,3 @@ def test_mixing_is_uniform_over_demo_windows_and_pairs():
 def test_mixing_refuses_mismatched_pairs():
     with pytest.raises(ValueError, match="3 observation windows vs 2 labels"):
         dagger.MixedBuffer(None, torch.zeros(3, 2, 20), torch.zeros(2, 3), n_windows=5)
-
-
-def test_probe_leaves_the_rollout_unchanged():
-    torch.manual_seed(0)
-    planner = HDPPolicy(Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=2),
-                        Actor(20, 2, 3, down_dims=(8, 16)), T_a=8)
-    policy = EnvPolicy(planner, None)
-
-    def run(actor):
-        res = evaluate(actor, lambda s: PushTEnv(seed=s), [3, 4], max_steps=20, num_envs=2,
-                       return_rollouts=True)
-        return res["rollouts"]["action"]
-
-    probe = dagger.ContactProbe(policy, n_candidates=4)
-    assert torch.equal(run(policy.multistep()), run(probe.multistep()))
-    rows = probe.stacked()
-    # 20 steps at T_a = 8: plans at steps 0, 8, 16, for each of the 2 envs
-    assert rows["oracle"].shape == (6, 3) and bool((rows["oracle"][:, 2] == 1).all())
-    assert rows["obs"].shape == (6, 2, 20)

@@ -15,8 +15,8 @@ from torchrl_hdp import Actor, Guider, HDPPolicy
 from torchrl_hdp.envs.history import observation_history
 from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.envs.pusht_sim import AGENT_RADIUS, t_polygon
-from torchrl_hdp.eval import EnvPolicy
-from torchrl_hdp.eval.oracle import PushTOracle
+from torchrl_hdp.eval import EnvPolicy, evaluate
+from torchrl_hdp.eval.oracle import ContactProbe, PushTOracle
 
 
 def _planner(with_guider=True):
@@ -72,6 +72,41 @@ def test_every_step_of_a_rollout_carries_the_oracle_contact_in_force():
 def test_a_planner_without_a_guider_is_refused():
     with pytest.raises(ValueError, match="Guider"):
         PushTOracle(EnvPolicy(_planner(with_guider=False), None))
+
+
+def test_probe_leaves_the_rollout_unchanged():
+    torch.manual_seed(0)
+    planner = HDPPolicy(Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=2),
+                        Actor(20, 2, 3, down_dims=(8, 16)), T_a=8)
+    policy = EnvPolicy(planner, None)
+
+    def run(actor):
+        res = evaluate(actor, lambda s: PushTEnv(seed=s), [3, 4], max_steps=20, num_envs=2,
+                       return_rollouts=True)
+        return res["rollouts"]["action"]
+
+    probe = ContactProbe(policy, n_candidates=4)
+    assert torch.equal(run(policy.multistep()), run(probe.multistep()))
+    rows = probe.stacked()
+    # 20 steps at T_a = 8: plans at steps 0, 8, 16, for each of the 2 envs
+    assert rows["oracle"].shape == (6, 3) and bool((rows["oracle"][:, 2] == 1).all())
+    assert rows["obs"].shape == (6, 2, 20)
+
+
+def test_probe_records_the_contacts_the_policy_handed_over_and_the_oracle_would_have():
+    probe = ContactProbe(EnvPolicy(_planner(), None), n_candidates=16)
+    plain = PushTOracle(EnvPolicy(_planner(), None), n_candidates=16)  # same seed: same draws
+    env = TransformedEnv(PushTEnv(), observation_history(2))
+    td = env.reset(reset_state=[60.0, 60.0, 256.0, 280.0, 0.7])
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        out = probe(td.clone())
+    rows = probe.stacked()
+    torch.testing.assert_close(rows["oracle"][0], torch.tensor(plain.contact([60.0, 60.0],
+                                                                         [256.0, 280.0, 0.7])))
+    # nothing handed over: the Actor's contact is the Guider's rounded sample, not the oracle's
+    torch.testing.assert_close(rows["guider"], out["objective_contact"].reshape(1, 3))
+    torch.testing.assert_close(rows["raw"], out["guider_contact"].reshape(1, 3))
+    assert not torch.allclose(rows["guider"], rows["oracle"])
 
 
 def test_docstring_examples():

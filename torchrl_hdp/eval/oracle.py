@@ -26,7 +26,7 @@ from ..experts.pusht import PushTExpert
 from ..modules.policy import ChunkExecutor
 from .policy import EnvPolicy
 
-__all__ = ["PushTOracle"]
+__all__ = ["ContactProbe", "PushTOracle"]
 
 
 class PushTOracle(TensorDictModuleBase):
@@ -88,18 +88,74 @@ class PushTOracle(TensorDictModuleBase):
             return [float(agent[0]), float(agent[1]), 1.0]
         return [float(push.p0[0]), float(push.p0[1]), 1.0]
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def contacts_for(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The oracle's contact for each env of ``tensordict``'s state, ``(*batch, 3)``, float32
+        (each row appended to :attr:`contacts`)."""
         batch = tensordict.batch_size
         n = math.prod(batch) if len(batch) else 1
         agent = tensordict.get("agent_pos").reshape(n, 2).tolist()
         pose = tensordict.get("block_pose").reshape(n, 3).tolist()
         rows = [self.contact(a, p) for a, p in zip(agent, pose)]
         self.contacts += rows
-        prompt = torch.tensor(rows, dtype=torch.float32, device=tensordict.device)
-        tensordict.set(self.policy.planner.prompt_key, prompt.reshape(*batch, 3))
+        return torch.tensor(rows, dtype=torch.float32, device=tensordict.device).reshape(*batch, 3)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict.set(self.policy.planner.prompt_key, self.contacts_for(tensordict))
         return self.policy(tensordict)
 
     def multistep(self, action_key="action") -> ChunkExecutor:
-        """Receding-horizon execution: the oracle plans once per chunk of T_a actions."""
+        """Receding-horizon execution: one plan (and one oracle contact) per chunk of T_a
+        actions."""
         return ChunkExecutor(self, n_steps=self.T_a, action_keys=[action_key],
                              chunk_keys=[self.policy.planner.chunk_key])
+
+
+class ContactProbe(PushTOracle):
+    """The policy run unchanged (its own Guider's contacts) while, at every plan, the oracle
+    says what it would have handed over from the same state: the Guider's on-policy error.
+
+    Per plan row: ``obs`` (the normalised observation window, as the Guider reads it),
+    ``guider`` (the handed-over contact, env px), ``raw`` (the Guider's sample) and ``oracle``
+    (``[x, y, 1]``). The oracle draws from numpy only, so the torch stream (and the rollout) is
+    that of the policy alone. Arguments: those of :class:`PushTOracle`.
+
+    Example:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_hdp import Actor, Guider, HDPPolicy
+        >>> from torchrl_hdp.envs.history import observation_history
+        >>> from torchrl_hdp.envs.pusht import PushTEnv
+        >>> planner = HDPPolicy(Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=2),
+        ...                     Actor(20, 2, 3, down_dims=(8, 16)), T_a=8)
+        >>> probe = ContactProbe(EnvPolicy(planner, None), n_candidates=8)
+        >>> env = TransformedEnv(PushTEnv(), observation_history(2))
+        >>> out = probe(env.reset(reset_state=[60.0, 60.0, 256.0, 280.0, 0.7]))
+        >>> {k: tuple(v.shape) for k, v in probe.stacked().items()}  # one plan
+        {'obs': (1, 2, 20), 'guider': (1, 3), 'raw': (1, 3), 'oracle': (1, 3)}
+        >>> bool((probe.stacked()["guider"] == out["objective_contact"]).all())  # the Guider's
+        True
+    """
+
+    def __init__(self, policy: EnvPolicy, *, seed: int = 0, n_candidates: int = 64) -> None:
+        super().__init__(policy, seed=seed, n_candidates=n_candidates)
+        # the policy's own inputs (a prompt included): the probe hands nothing over
+        self.in_keys = list(dict.fromkeys([*policy.in_keys, "agent_pos", "block_pose"]))
+        self.rows: dict[str, list[torch.Tensor]] = {"obs": [], "guider": [], "raw": [],
+                                                     "oracle": []}
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        n = math.prod(tensordict.batch_size) if tensordict.batch_dims else 1
+        obs = tensordict.get("observation")
+        norm = self.policy.normaliser
+        obs = norm.normalise_observation(obs) if norm is not None else obs
+        oracle = self.contacts_for(tensordict).reshape(n, 3).cpu()
+        tensordict = self.policy(tensordict)
+        p = self.policy.planner
+        self.rows["obs"].append(obs.reshape(n, *obs.shape[-2:]).clone())
+        self.rows["guider"].append(tensordict.get(p.actor.contact_key).reshape(n, -1).clone())
+        self.rows["raw"].append(tensordict.get(p.guider_contact_key).reshape(n, -1).clone())
+        self.rows["oracle"].append(oracle)
+        return tensordict
+
+    def stacked(self) -> dict[str, torch.Tensor]:
+        """Every plan's record, one row per plan (call order)."""
+        return {k: torch.cat(v) for k, v in self.rows.items()}
