@@ -138,3 +138,17 @@ def test_bad_shapes_raise(fn, shape):
 def test_docstring_examples():
     result = doctest.testmod(rotation, extraglobs={"torch": torch})
     assert result.attempted > 0 and result.failed == 0
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7, -2.5])
+def test_down_rotation_points_down_with_the_closing_axis_at_yaw(yaw):
+    from torchrl_hdp.envs.movet import down_rotation as reexported
+    from torchrl_hdp.envs.rotation import down_rotation
+
+    r = down_rotation(yaw)
+    # by construction: x = (cos, sin, 0), z = (0, 0, -1), a proper rotation
+    np.testing.assert_allclose(r[:, 0], [np.cos(yaw), np.sin(yaw), 0.0], atol=1e-12)
+    np.testing.assert_allclose(r[:, 2], [0.0, 0.0, -1.0], atol=1e-12)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(r) == pytest.approx(1.0)
+    assert reexported is down_rotation  # Move-T's public name is kept

@@ -613,3 +613,22 @@ def test_docstring_examples(name):
         runner.run(test)
     result = runner.summarize(verbose=False)
     assert result.attempted > 0 and result.failed == 0
+
+
+def test_a_nan_goal_ends_the_attempt_with_its_reason_and_the_arm_held():
+    """The degenerate case built by hand: a NaN standoff puts the push's first goal at NaN."""
+    from torchrl_hdp.envs.robosuite_sim import eef_pose
+
+    env = make_robosuite("tilt", seed=0, absolute=True)
+    expert = TiltExpert()
+    expert.reset(env, 0)
+    expert.push.standoff = float("nan")
+    hold = eef_pose(env)[:3]
+    action = expert.act(env)
+    assert expert.done and expert.failure.startswith("non-finite goal")
+    assert "'approach'" in expert.failure  # the phase it failed in
+    assert np.isfinite(action).all()
+    np.testing.assert_allclose(action[:3], hold)  # holds still where the arm is
+    np.testing.assert_array_equal(expert.act(env), action)  # ... and keeps holding
+    expert.reset(env, 0)
+    assert expert.failure is None and not expert.done

@@ -21,7 +21,7 @@ import numpy as np
 from shapely import affinity
 from shapely.geometry import Polygon
 
-from torchrl_hdp.envs.rotation import matrix_to_rot6d, rot6d_to_matrix
+from torchrl_hdp.envs.rotation import down_rotation, matrix_to_rot6d, rot6d_to_matrix
 
 __all__ = [
     "TABLE_FULL_SIZE",
@@ -52,7 +52,7 @@ __all__ = [
     "footprint_iou",
     "yaw_of_quat",
     "t_point_cloud",
-    "down_rotation",
+    "down_rotation",  # envs.rotation's, re-exported: the task's orientation
     "movet_action_to_robosuite",
     "robosuite_to_movet_action",
     "movet_action_to_action10",
@@ -191,22 +191,6 @@ def t_point_cloud(n: int = N_POINTS, seed: int = 0) -> np.ndarray:
             out[sel, :2] = outline[e] + s[:, None] * edges[e]
             out[sel, 2] = v[sel] * T_HALF_HEIGHT
     return out
-
-
-def down_rotation(yaw: float | np.ndarray) -> np.ndarray:
-    """The grip site's orientation pointing down with the fingers' closing axis at ``yaw``.
-
-    Columns: x = (cos yaw, sin yaw, 0) (the closing axis), y = z x x, z = (0, 0, -1) (the
-    approach axis, down). ``(..., 3, 3)``.
-
-    Example:
-        >>> down_rotation(0.0).round(6).tolist()
-        [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
-    """
-    yaw = np.asarray(yaw, dtype=np.float64)
-    c, s, z = np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)
-    cols = [np.stack([c, s, z], -1), np.stack([s, -c, z], -1), np.stack([z, z, z - 1.0], -1)]
-    return np.stack(cols, -1)
 
 
 def _check_action(a: np.ndarray, n: int, what: str) -> np.ndarray:

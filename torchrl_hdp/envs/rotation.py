@@ -54,6 +54,7 @@ __all__ = [
     "axis_angle_to_quat",
     "action10_to_robosuite",
     "robosuite_to_action10",
+    "down_rotation",
 ]
 
 Array = TypeVar("Array", torch.Tensor, np.ndarray)
@@ -305,3 +306,20 @@ def robosuite_to_action10(action7: Array) -> Array:
     """
     pos, aa, grip = _split_action(action7, 7, "7-D")
     return _cat([pos, matrix_to_rot6d(axis_angle_to_matrix(aa)), grip], action7)
+
+
+def down_rotation(yaw: float | np.ndarray) -> np.ndarray:
+    """The grip site's orientation pointing down with the fingers' closing axis at ``yaw``.
+
+    Columns: x = (cos yaw, sin yaw, 0) (the closing axis), y = z x x, z = (0, 0, -1) (the
+    approach axis, down). ``(..., 3, 3)``, numpy float64 (the tabletop experts' and Move-T's
+    commanded orientation).
+
+    Example:
+        >>> down_rotation(0.0).round(6).tolist()
+        [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
+    """
+    yaw = np.asarray(yaw, dtype=np.float64)
+    c, s, z = np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)
+    cols = [np.stack([c, s, z], -1), np.stack([s, -c, z], -1), np.stack([z, z, z - 1.0], -1)]
+    return np.stack(cols, -1)

@@ -120,15 +120,15 @@ class ContactProbe(PushTOracle):
     that of the policy alone. Arguments: those of :class:`PushTOracle`.
 
     Example:
-        >>> from torchrl.envs import TransformedEnv
+        >>> from tensordict import TensorDict
         >>> from torchrl_hdp import Actor, Guider, HDPPolicy
-        >>> from torchrl_hdp.envs.history import observation_history
-        >>> from torchrl_hdp.envs.pusht import PushTEnv
-        >>> planner = HDPPolicy(Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=2),
-        ...                     Actor(20, 2, 3, down_dims=(8, 16)), T_a=8)
-        >>> probe = ContactProbe(EnvPolicy(planner, None), n_candidates=8)
-        >>> env = TransformedEnv(PushTEnv(), observation_history(2))
-        >>> out = probe(env.reset(reset_state=[60.0, 60.0, 256.0, 280.0, 0.7]))
+        >>> probe = ContactProbe(EnvPolicy(HDPPolicy(
+        ...     Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=2),
+        ...     Actor(20, 2, 3, down_dims=(8, 16)), T_a=8), None), n_candidates=8)
+        >>> state = TensorDict(observation=torch.zeros(1, 2, 20),  # one env's state, by hand
+        ...     agent_pos=torch.tensor([[60.0, 60.0]]),
+        ...     block_pose=torch.tensor([[256.0, 280.0, 0.7]]), batch_size=[1])
+        >>> out = probe(state)
         >>> {k: tuple(v.shape) for k, v in probe.stacked().items()}  # one plan
         {'obs': (1, 2, 20), 'guider': (1, 3), 'raw': (1, 3), 'oracle': (1, 3)}
         >>> bool((probe.stacked()["guider"] == out["objective_contact"]).all())  # the Guider's

@@ -77,9 +77,13 @@ def _work(job: tuple) -> dict:
             pts = sample_object_points(env, N_POINTS, seed=seed).astype(np.float32)
             _save_npy(episode_points_path(root, k), pts)
         write_episode(root, k, ep, overwrite=True)
-    return {"attempt": k, "seed": seed, "success": ok, "length": int(len(ep["action"])),
-            "seconds": round(seconds, 3), "retries": expert.retries,
-            "misoperations": [list(m) for m in expert.misoperations]}
+    rec = {"attempt": k, "seed": seed, "success": ok, "length": int(len(ep["action"])),
+           "seconds": round(seconds, 3), "retries": expert.retries,
+           "misoperations": [list(m) for m in expert.misoperations]}
+    failure = getattr(expert, "failure", None)
+    if failure:  # the script gave up, and said why (TiltExpert)
+        rec["failure"] = failure
+    return rec
 
 
 def read_attempts(root: str | Path) -> dict[int, dict]:

@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from torchrl_hdp.envs.movet_geometry import down_rotation
 from torchrl_hdp.envs.robosuite_sim import finger_contacts, object_pose
+from torchrl_hdp.envs.rotation import down_rotation
 from torchrl_hdp.experts.base import PICK_AND_PLACE_PHASES, GeneratorExpert
 
 __all__ = ["PHASE_NAMES", "MISOPERATIONS", "OperatorStyle", "RobosuiteMotion"]

@@ -26,9 +26,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from torchrl_hdp.envs.robosuite_sim import eef_pose
 from torchrl_hdp.experts.base import ScriptedExpert
 from torchrl_hdp.experts.tilt.geometry import box_state, tilt_angle
-from torchrl_hdp.experts.tilt.phases import CLOSE, PHASE_NAMES
+from torchrl_hdp.experts.tilt.phases import CLOSE, PHASE_NAMES, StageFailed
 from torchrl_hdp.experts.tilt.pinch import THICK_PINCH, THIN_PINCH, THINNEST_PINCH, PinchLift
 from torchrl_hdp.experts.tilt.push import PushToWall
 from torchrl_hdp.experts.tilt.tilt_up import TiltUp
@@ -126,6 +127,8 @@ class TiltExpert(ScriptedExpert):
         self.pinch: PinchLift | None = None
         self.upright = False
         self._gave_up = False
+        #: why the expert gave up (``None`` while it has not): the attempt then fails
+        self.failure: str | None = None
         self._env = None
         self._last: np.ndarray | None = None
 
@@ -185,6 +188,7 @@ class TiltExpert(ScriptedExpert):
         self.upright = False
         self.retries = 0
         self._gave_up = False
+        self.failure = None
         self.phase = []
         self._env = env
         self._last = None
@@ -206,9 +210,20 @@ class TiltExpert(ScriptedExpert):
         if self.push is None or env is not self._env:
             self.reset(env)
         if self.done:
-            action = self._last
             self.phase.append(self.phase[-1])
-        elif not self.push.done:
+            return self._last.copy()
+        try:
+            return self._act(env)
+        except StageFailed as err:  # the attempt fails, named; the arm holds still
+            self._gave_up = True
+            self.failure = err.reason
+            if self._last is None:
+                self._last = np.concatenate([eef_pose(env)[:3], self.push.rotvec, [1.0]])
+            self.phase.append(self.phase[-1] if self.phase else 0)
+            return self._last.copy()
+
+    def _act(self, env) -> np.ndarray:
+        if not self.push.done:
             action = self.push.act()
             self.phase.append(self.push.phases[-1])
         elif self.tilt is None or not self.tilt.done:
@@ -228,6 +243,7 @@ class TiltExpert(ScriptedExpert):
                     return self.act(env)
                 if not self.upright:  # fallen back or stalled: nothing to grasp
                     self._gave_up = True
+                    self.failure = "not upright after the tilt"
                     self.phase.append(self.phase[-1])
                     self._last = self._last if self._last is not None else self.tilt.act()
                     return self._last.copy()

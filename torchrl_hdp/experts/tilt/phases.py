@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["PUSH_PHASES", "PINCH_PHASES", "TILT_PHASES", "PHASE_NAMES", "Stage"]
+__all__ = ["PUSH_PHASES", "PINCH_PHASES", "TILT_PHASES", "PHASE_NAMES", "Stage", "StageFailed"]
 
 #: phase names of :class:`~torchrl_hdp.experts.tilt.PushToWall`, in order
 PUSH_PHASES = ("approach", "descend", "push")
@@ -26,6 +26,20 @@ TILT_PHASES = (*PUSH_PHASES, "tilt", "hold", *PINCH_PHASES)
 PHASE_NAMES = dict(enumerate(TILT_PHASES))
 #: the first phase that grasps the box (``close``; ``lift`` follows)
 CLOSE = TILT_PHASES.index("close")
+
+
+class StageFailed(RuntimeError):
+    """A stage cannot go on; :attr:`reason` says why. :class:`~torchrl_hdp.experts.tilt.TiltExpert`
+    then gives up the attempt with that reason (its ``failure``).
+
+    Example:
+        >>> StageFailed("non-finite goal").reason
+        'non-finite goal'
+    """
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
 
 
 class Stage:
@@ -58,7 +72,15 @@ class Stage:
         return TILT_PHASES[self.phase]
 
     def toward(self, goal: np.ndarray, speed: float) -> float:
-        """Move :attr:`target` toward ``goal`` by at most ``speed``; the distance before."""
+        """Move :attr:`target` toward ``goal`` by at most ``speed``; the distance before.
+
+        A goal that is not finite (the box's pose read from a degenerate state) raises
+        :class:`StageFailed` and leaves :attr:`target` where it was: a NaN target would be
+        commanded to the arm from then on.
+        """
+        if not np.isfinite(goal).all():
+            raise StageFailed(f"non-finite goal {np.asarray(goal).tolist()} in phase "
+                              f"{self.phase_name!r}")
         step = goal - self.target
         dist = float(np.linalg.norm(step))
         self.target = goal.copy() if dist <= speed else self.target + step / dist * speed

@@ -36,8 +36,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from torchrl_hdp.envs.movet_geometry import down_rotation
 from torchrl_hdp.envs.robosuite_sim import eef_pose
+from torchrl_hdp.envs.rotation import down_rotation
 from torchrl_hdp.envs.tilt import TABLE_TOP_Z, WALL_FACE_Y
 from torchrl_hdp.experts.tilt.geometry import (
     _extent_y,
