@@ -13,8 +13,8 @@ medoid of 8 Guider samples handed over (``guider_samples=8``): a mode instead of
 (``--modes guider choose8``) with the one of 8 Guider draws nearest the oracle's contact handed
 over (``PushTOracle(choose_among=8)``): the ceiling of choosing among the Guider's draws.
 Raw results go to
-``outputs/bench_oracle/*.json``, the tables to ``benchmarks/results/oracle.md`` and, for ``choose8``,
-``oracle_choice.md`` (each rebuilt from every raw result present).
+``outputs/bench_oracle/*.json``, the tables to ``benchmarks/results/oracle.md`` and, for
+``choose8``, ``oracle_choice.md`` (each rebuilt from every raw result present).
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from pathlib import Path
 import torch
 
 try:
-    from benchmarks.common import header, write_result
+    from benchmarks.common import header, md_row, paired_diff, write_result
 except ImportError:  # run as a script
-    from common import header, write_result
+    from common import header, md_row, paired_diff, write_result
 
 from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.eval import evaluate, test_seeds, write_json
@@ -60,7 +60,7 @@ def score(run: Path, n_seeds: int, seed: int,
         oracle = None
         if name in ("oracle", "choose8"):
             oracle = PushTOracle(policy, seed=seed, choose_among=8 if name == "choose8" else 0)
-        actor = (oracle or policy).multistep()
+        actor = (policy if oracle is None else oracle).multistep()
         t0 = time.perf_counter()
         out[name] = rollout_scores(actor, t, seeds)
         out[f"{name}_seconds"] = round(time.perf_counter() - t0, 1)
@@ -95,9 +95,8 @@ def report() -> str:
             continue
         o = paired_comparison([r["oracle"] for r in rs], [r["guider"] for r in rs])
         g = paired_comparison([r["guider"] for r in rs], [r["raw"] for r in rs])
-        md += (f"| {name} | {o['n']} | {o['mean_b']:.3f} | {g['mean_b']:.3f} | {o['mean_a']:.3f} "
-               f"| {o['mean_diff']:+.3f} ± {o['se']:.3f}, {o['sign_p']:.3g} | "
-               f"{g['mean_diff']:+.3f} ± {g['se']:.3f}, {g['sign_p']:.3g} |\n")
+        md += md_row(name, o["n"], f"{o['mean_b']:.3f}", f"{g['mean_b']:.3f}",
+                     f"{o['mean_a']:.3f}", paired_diff(o, p=True), paired_diff(g, p=True))
     return md
 
 
@@ -120,8 +119,8 @@ def report_choice() -> str:
             c = paired_comparison([r["choose8"] for r in rs], [r["guider"] for r in rs])
             gaps = sorted(g for r in rs for g in r["choose8_gap_px"] if g == g)
             med = gaps[len(gaps) // 2] if gaps else float("nan")
-            md += (f"| {name} | {c['n']} | {c['mean_b']:.3f} | {c['mean_a']:.3f} | {med:.1f} | "
-                   f"{c['mean_diff']:+.3f} ± {c['se']:.3f}, {c['sign_p']:.3g} |\n")
+            md += md_row(name, c["n"], f"{c['mean_b']:.3f}", f"{c['mean_a']:.3f}", f"{med:.1f}",
+                         paired_diff(c, p=True))
     return md
 
 

@@ -30,7 +30,7 @@ from ..experts.pusht import PushTExpert
 from ..modules.policy import ChunkExecutor, round_contact
 from .policy import EnvPolicy
 
-__all__ = ["PushTOracle"]
+__all__ = ["ContactProbe", "PushTOracle"]
 
 
 class PushTOracle(TensorDictModuleBase):
@@ -107,17 +107,23 @@ class PushTOracle(TensorDictModuleBase):
             return [float(agent[0]), float(agent[1]), 1.0]
         return [float(push.p0[0]), float(push.p0[1]), 1.0]
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def contacts_for(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The oracle's contact for each env of ``tensordict``'s state, ``(*batch, 3)``, float32
+        (each row appended to :attr:`contacts`)."""
         batch = tensordict.batch_size
         n = math.prod(batch) if len(batch) else 1
         agent = tensordict.get("agent_pos").reshape(n, 2).tolist()
         pose = tensordict.get("block_pose").reshape(n, 3).tolist()
         rows = [self.contact(a, p) for a, p in zip(agent, pose)]
         self.contacts += rows
-        prompt = torch.tensor(rows, dtype=torch.float32, device=tensordict.device)
+        return torch.tensor(rows, dtype=torch.float32, device=tensordict.device).reshape(*batch, 3)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        prompt = self.contacts_for(tensordict)
         if self.choose_among:
-            prompt = self._nearest_draw(tensordict, prompt)
-        tensordict.set(self.policy.planner.prompt_key, prompt.reshape(*batch, 3))
+            batch = prompt.shape[:-1]
+            prompt = self._nearest_draw(tensordict, prompt.reshape(-1, 3)).reshape(*batch, 3)
+        tensordict.set(self.policy.planner.prompt_key, prompt)
         return self.policy(tensordict)
 
     def _nearest_draw(self, tensordict: TensorDictBase, target: torch.Tensor) -> torch.Tensor:
@@ -141,6 +147,58 @@ class PushTOracle(TensorDictModuleBase):
         return chosen.to(target.dtype)
 
     def multistep(self, action_key="action") -> ChunkExecutor:
-        """Receding-horizon execution: the oracle plans once per chunk of T_a actions."""
+        """Receding-horizon execution: one plan (and one oracle contact) per chunk of T_a
+        actions."""
         return ChunkExecutor(self, n_steps=self.T_a, action_keys=[action_key],
                              chunk_keys=[self.policy.planner.chunk_key])
+
+
+class ContactProbe(PushTOracle):
+    """The policy run unchanged (its own Guider's contacts) while, at every plan, the oracle
+    says what it would have handed over from the same state: the Guider's on-policy error.
+
+    Per plan row: ``obs`` (the normalised observation window, as the Guider reads it),
+    ``guider`` (the handed-over contact, env px), ``raw`` (the Guider's sample) and ``oracle``
+    (``[x, y, 1]``). The oracle draws from numpy only, so the torch stream (and the rollout) is
+    that of the policy alone. Arguments: those of :class:`PushTOracle`.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> from torchrl_hdp import Actor, Guider, HDPPolicy
+        >>> probe = ContactProbe(EnvPolicy(HDPPolicy(
+        ...     Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=2),
+        ...     Actor(20, 2, 3, down_dims=(8, 16)), T_a=8), None), n_candidates=8)
+        >>> state = TensorDict(observation=torch.zeros(1, 2, 20),  # one env's state, by hand
+        ...     agent_pos=torch.tensor([[60.0, 60.0]]),
+        ...     block_pose=torch.tensor([[256.0, 280.0, 0.7]]), batch_size=[1])
+        >>> out = probe(state)
+        >>> {k: tuple(v.shape) for k, v in probe.stacked().items()}  # one plan
+        {'obs': (1, 2, 20), 'guider': (1, 3), 'raw': (1, 3), 'oracle': (1, 3)}
+        >>> bool((probe.stacked()["guider"] == out["objective_contact"]).all())  # the Guider's
+        True
+    """
+
+    def __init__(self, policy: EnvPolicy, *, seed: int = 0, n_candidates: int = 64) -> None:
+        super().__init__(policy, seed=seed, n_candidates=n_candidates)
+        # the policy's own inputs (a prompt included): the probe hands nothing over
+        self.in_keys = list(dict.fromkeys([*policy.in_keys, "agent_pos", "block_pose"]))
+        self.rows: dict[str, list[torch.Tensor]] = {"obs": [], "guider": [], "raw": [],
+                                                     "oracle": []}
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        n = math.prod(tensordict.batch_size) if tensordict.batch_dims else 1
+        obs = tensordict.get("observation")
+        norm = self.policy.normaliser
+        obs = norm.normalise_observation(obs) if norm is not None else obs
+        oracle = self.contacts_for(tensordict).reshape(n, 3).cpu()
+        tensordict = self.policy(tensordict)
+        p = self.policy.planner
+        self.rows["obs"].append(obs.reshape(n, *obs.shape[-2:]).clone())
+        self.rows["guider"].append(tensordict.get(p.actor.contact_key).reshape(n, -1).clone())
+        self.rows["raw"].append(tensordict.get(p.guider_contact_key).reshape(n, -1).clone())
+        self.rows["oracle"].append(oracle)
+        return tensordict
+
+    def stacked(self) -> dict[str, torch.Tensor]:
+        """Every plan's record, one row per plan (call order)."""
+        return {k: torch.cat(v) for k, v in self.rows.items()}
