@@ -113,3 +113,49 @@ def test_film_bias_only():
     bias = block.cond_encoder(cond)[..., None]
     expected = block.blocks[1](block.blocks[0](x) + bias) + x
     torch.testing.assert_close(block(x, cond), expected)
+
+
+def _ncw_reference(net: ConditionalUnet1D, x, k, g):
+    """The formulation the channels-last forward replaced: the blocks' own (B, C, T) forward."""
+    layout, net.layout = net.layout, "ncw"
+    try:
+        return net(x, k, g)
+    finally:
+        net.layout = layout
+
+
+@pytest.mark.parametrize("down_dims, n_res_blocks, scale",
+                         [((8,), 1, True), ((8, 16), 2, True), ((8, 16, 16), 1, False)])
+def test_channels_last_forward_equals_the_ncw_blocks_with_gradients(down_dims, n_res_blocks,
+                                                                    scale):
+    """float64: the time-major (channels-last 2-D) forward and the (B, C, T) module forward
+    agree on outputs and on every gradient (input and parameters) to rounding."""
+    torch.manual_seed(0)
+    net = ConditionalUnet1D(3, 6, 16, down_dims, n_groups=4, n_res_blocks=n_res_blocks,
+                            cond_predict_scale=scale, layout="channels_last").double()
+    x = torch.randn(5, 8, 3, dtype=torch.float64, requires_grad=True)
+    k, g = torch.randint(0, 10, (5,)), torch.randn(5, 6, dtype=torch.float64)
+    weights = torch.randn(5, 8, 3, dtype=torch.float64)  # a loss that weighs every output
+
+    def grads(fn):
+        net.zero_grad()
+        x.grad = None
+        y = fn(net, x, k, g)
+        (y * weights).sum().backward()
+        return [y.detach(), x.grad.clone()] + [p.grad.clone() for p in net.parameters()]
+
+    ours = grads(lambda n, *a: n(*a))
+    ref = grads(_ncw_reference)
+    assert ours[0].shape == (5, 8, 3)
+    for a, b in zip(ours, ref, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-10)
+
+
+def test_layout_auto_and_bad_layout():
+    net = ConditionalUnet1D(2, 0, 16, (8,), n_groups=4)
+    assert net.layout == "auto"
+    x = torch.randn(2, 4, 2)
+    torch.testing.assert_close(net(x, 1), _ncw_reference(net, x, 1, None), atol=1e-6, rtol=1e-5)
+    with pytest.raises(ValueError, match=r"layout must be one of \('auto', 'channels_last', "
+                                         r"'ncw'\), got 'nwc'"):
+        ConditionalUnet1D(2, 0, layout="nwc")

@@ -15,10 +15,13 @@ import torch
 from torch import Tensor, nn
 
 from torchrl_hdp.nets.embeddings import DiffusionStepEncoder, as_timestep_batch
-from torchrl_hdp.nets.unet1d_blocks import ConditionalResidualBlock1D, Conv1dBlock
+from torchrl_hdp.nets.unet1d_blocks import ConditionalResidualBlock1D, Conv1dBlock, conv_cl, to_cl
 from torchrl_hdp.nets.unet1d_inference import prepare_unet
 
-__all__ = ["Conv1dBlock", "ConditionalResidualBlock1D", "ConditionalUnet1D"]
+__all__ = ["LAYOUTS", "Conv1dBlock", "ConditionalResidualBlock1D", "ConditionalUnet1D"]
+
+#: the forward's activation layouts (see :class:`ConditionalUnet1D`)
+LAYOUTS = ("auto", "channels_last", "ncw")
 
 
 class ConditionalUnet1D(nn.Module):
@@ -47,6 +50,11 @@ class ConditionalUnet1D(nn.Module):
     With ``n_res_blocks=2`` this is Diffusion Policy's UNet; HDP's Actor uses 1.
     The horizon T must be divisible by ``2 ** L`` (see :meth:`check_horizon`).
 
+    On the CPU the forward keeps its activations time-major, as channels-last
+    ``(B, C, 1, T)`` 2-D convolutions (the blocks' ``forward_cl``): the same function,
+    25-30 % less convolution time in training (``layout="ncw"`` runs the blocks' own
+    ``(B, C, T)`` forward instead, the formulation it replaced).
+
     Args:
         input_dim: action dimension A.
         global_cond_dim: size of ``global_cond`` (0 for an unconditional net).
@@ -74,8 +82,13 @@ class ConditionalUnet1D(nn.Module):
         n_groups: int = 8,
         n_res_blocks: int = 1,
         cond_predict_scale: bool = True,
+        layout: str = "auto",
     ) -> None:
         super().__init__()
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
+        #: ``"auto"`` (channels-last on the CPU), ``"channels_last"`` or ``"ncw"``
+        self.layout = layout
         down_dims = tuple(int(d) for d in down_dims)
         if len(down_dims) < 1:
             raise ValueError("down_dims must have at least one level")
@@ -199,6 +212,10 @@ class ConditionalUnet1D(nn.Module):
         if global_cond is not None and self.global_cond_dim:
             cond = torch.cat((cond, global_cond.to(cond.dtype)), dim=-1)
 
+        channels_last = self.layout == "channels_last" or (
+            self.layout == "auto" and sample.device.type == "cpu")
+        if channels_last:
+            return self._forward_cl(sample, cond)
         x = sample.transpose(1, 2)  # convolutions run over time: (B, A, T)
         skips = []
         for level in self.down_modules:
@@ -214,3 +231,23 @@ class ConditionalUnet1D(nn.Module):
                 x = block(x, cond)
             x = level["upsample"](x)
         return self.final_conv(x).transpose(1, 2)
+
+    def _forward_cl(self, sample: Tensor, cond: Tensor) -> Tensor:
+        """The forward on channels-last ``(B, C, 1, T)`` activations (time-major storage)."""
+        x = to_cl(sample.transpose(1, 2))  # a view: (B, T, A) is already time-major
+        skips = []
+        for level in self.down_modules:
+            for block in level["blocks"]:
+                x = block.forward_cl(x, cond)
+            skips.append(x)
+            if not isinstance(level["downsample"], nn.Identity):
+                x = conv_cl(level["downsample"], x)
+        for block in self.mid_modules:
+            x = block.forward_cl(x, cond)
+        for level in self.up_modules:
+            x = torch.cat((x, skips.pop()), dim=1)
+            for block in level["blocks"]:
+                x = block.forward_cl(x, cond)
+            x = conv_cl(level["upsample"], x)
+        head, out = self.final_conv
+        return conv_cl(out, head.forward_cl(x)).squeeze(2).transpose(1, 2)

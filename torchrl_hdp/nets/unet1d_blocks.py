@@ -3,6 +3,10 @@
 Both run over ``(B, C, T)`` sequences (channels first, time last); :class:`ConditionalUnet1D
 <torchrl_hdp.nets.unet1d.ConditionalUnet1D>` stacks them, and its sampling-loop form
 (:mod:`torchrl_hdp.nets.unet1d_inference`) reads their weights, so they live here, below both.
+Each also has ``forward_cl``, the same function on ``(B, C, 1, T)`` activations stored
+channels-last (time-major): the UNet's training path on the CPU, where oneDNN's convolutions
+run 25-30 % faster, forward and backward, in that layout than on ``(B, C, T)``
+(benchmarks/results/profiles.md).
 
 Example:
     >>> block = ConditionalResidualBlock1D(4, 8, cond_dim=3, kernel_size=3, n_groups=2)
@@ -16,9 +20,27 @@ Example:
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["Conv1dBlock", "ConditionalResidualBlock1D"]
+__all__ = ["Conv1dBlock", "ConditionalResidualBlock1D", "conv_cl", "to_cl"]
+
+
+def to_cl(x: Tensor) -> Tensor:
+    """``(B, C, T)`` as ``(B, C, 1, T)`` in channels-last storage (a view when ``x`` is
+    already time-major, e.g. ``sample.transpose(1, 2)``)."""
+    return x.unsqueeze(2).contiguous(memory_format=torch.channels_last)
+
+
+def conv_cl(conv: nn.Conv1d | nn.ConvTranspose1d, x: Tensor) -> Tensor:
+    """``conv`` applied to channels-last ``(B, C, 1, T)`` activations, as a 2-D convolution
+    with a height-1 kernel (the module's own weight, viewed)."""
+    w = conv.weight.unsqueeze(2)
+    if isinstance(conv, nn.ConvTranspose1d):
+        return F.conv_transpose2d(x, w, conv.bias, (1, conv.stride[0]), (0, conv.padding[0]),
+                                  (0, conv.output_padding[0]), conv.groups, (1, conv.dilation[0]))
+    return F.conv2d(x, w, conv.bias, (1, conv.stride[0]), (0, conv.padding[0]),
+                    (1, conv.dilation[0]), conv.groups)
 
 
 class Conv1dBlock(nn.Module):
@@ -52,6 +74,11 @@ class Conv1dBlock(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         return self.block(x)
+
+    def forward_cl(self, x: Tensor) -> Tensor:
+        """:meth:`forward` on channels-last ``(B, C, 1, T)`` activations."""
+        conv, gn, _ = self.block
+        return F.mish(F.group_norm(conv_cl(conv, x), gn.num_groups, gn.weight, gn.bias, gn.eps))
 
 
 class ConditionalResidualBlock1D(nn.Module):
@@ -116,3 +143,11 @@ class ConditionalResidualBlock1D(nn.Module):
         scale, bias = self.film(cond)
         h = self.blocks[1](scale * h + bias)
         return h + self.residual_conv(x)
+
+    def forward_cl(self, x: Tensor, cond: Tensor) -> Tensor:
+        """:meth:`forward` on channels-last ``(B, C, 1, T)`` activations."""
+        h = self.blocks[0].forward_cl(x)
+        scale, bias = self.film(cond)
+        h = self.blocks[1].forward_cl(scale.unsqueeze(-1) * h + bias.unsqueeze(-1))
+        res = x if isinstance(self.residual_conv, nn.Identity) else conv_cl(self.residual_conv, x)
+        return h + res
