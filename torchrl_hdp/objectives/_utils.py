@@ -135,6 +135,16 @@ class HDPLossBase(LazyInKeys, SelectableOutKeys, LossModule):
     def _set_in_keys(self) -> None:
         raise NotImplementedError
 
+    def _check(self, tensordict: TensorDictBase) -> None:
+        """Raise a ``ValueError``/``KeyError`` naming the first bad input entry."""
+        raise NotImplementedError
+
+    def _checks_here(self) -> bool:
+        """Whether the forward runs the input checks: ``check_inputs``, and not while
+        ``torch.compile`` traces it (each check would break the graph; a compiled step runs
+        them eagerly first, :meth:`HDPLoss.check <torchrl_hdp.objectives.HDPLoss.check>`)."""
+        return self.check_inputs and not torch.compiler.is_compiling()
+
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         self._set_in_keys()
 

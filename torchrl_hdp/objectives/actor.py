@@ -315,7 +315,7 @@ class HDPActorLoss(HDPLossBase):
         """:meth:`forward`, optionally with the critic's embeddings of this batch's O_t
         (``HDPCriticLoss.loss_and_features``; same parameters, so the same Q values)."""
         k = self.tensor_keys
-        if self.check_inputs:
+        if self._checks_here():
             self._check(tensordict)
         action = fetch(tensordict, k.action, "HDPActorLoss")
         batch_shape = action.shape[:-2]
@@ -373,14 +373,17 @@ class HDPActorLoss(HDPLossBase):
             q = self._critic_q(a0_hat, obs, pc, contact, critic_features)  # critic frozen
             heads = q.shape[0]
             if heads > 1:  # Diffusion-QL: score with one head, normalise by the other
-                # a host-side draw from the CPU generator, whatever the default device
-                i = int(torch.randint(heads, (), device="cpu"))
-                j = (i + 1 + int(torch.randint(heads - 1, (), device="cpu"))) % heads
+                # a draw from the CPU generator, whatever the default device; 0-d CPU tensors
+                # index like ints in eager, and a compiled step neither breaks its graph nor
+                # specialises on the draw
+                i = torch.randint(heads, (), device="cpu")
+                j = (i + 1 + torch.randint(heads - 1, (), device="cpu")) % heads
+                q_i, q_j = q[i], q[j]
             else:
-                i = j = 0
+                q_i = q_j = q[0]
             # over the global batch under DDP: every rank scales by the same number
-            scale = batch_mean(q[j].abs().detach()).clamp_min(self.q_norm_eps)
-            loss_q = -self.eta * q[i] / scale  # eq. 45
+            scale = batch_mean(q_j.abs().detach()).clamp_min(self.q_norm_eps)
+            loss_q = -self.eta * q_i / scale  # eq. 45
             q_metric = q.detach().mean()
         else:  # already in its reduced shape: a scalar, or one zero per sample
             reduced = self.reduction in ("mean", "sum")

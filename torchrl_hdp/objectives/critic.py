@@ -409,7 +409,7 @@ class HDPCriticLoss(HDPLossBase):
         ``None`` for a TensorDict-module critic), which :class:`HDPLoss` hands to the actor
         loss's Q term on the same batch."""
         k = self.tensor_keys
-        if self.check_inputs:
+        if self._checks_here():
             self._check(tensordict)
         reward = fetch(tensordict, ("next", k.reward), "HDPCriticLoss")
         action = fetch(tensordict, k.action, "HDPCriticLoss")

@@ -113,16 +113,21 @@ class GuiderLoss(HDPLossBase):
         return self.guider_network.schedule
 
     @dispatch
+    def _check(self, tensordict: TensorDictBase) -> None:
+        keys = self.tensor_keys
+        if self.contact_dim is not None:
+            contact = fetch(tensordict, keys.objective_contact, "GuiderLoss")
+            check_last_dim(contact, self.contact_dim, keys.objective_contact, "Guider")
+        check_finite(tensordict, self.in_keys)
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Compute ``loss_guider`` (eq. 42) on a batch of demo tuples."""
         keys = self.tensor_keys
         contact = fetch(tensordict, keys.objective_contact, "GuiderLoss")
         obs = fetch(tensordict, keys.observation, "GuiderLoss")
         pc = fetch(tensordict, keys.point_cloud, "GuiderLoss") if self._use_pc else None
-        if self.check_inputs:
-            if self.contact_dim is not None:
-                check_last_dim(contact, self.contact_dim, keys.objective_contact, "Guider")
-            check_finite(tensordict, self.in_keys)
+        if self._checks_here():
+            self._check(tensordict)
         batch_shape = contact.shape[:-1]
         n = batch_shape.numel()
         # flatten any batch dims: the networks take one flat batch

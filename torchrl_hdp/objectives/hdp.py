@@ -184,9 +184,16 @@ class HDPLoss(SelectableOutKeys, LossModule):
 
     @property
     def in_keys(self) -> list[NestedKey]:
+        # read at every call (tensordict's dispatch): kept while the parts' own lists stay
+        lists = [part.in_keys for part in self._parts()]
+        cached = self.__dict__.get("_in_keys_cache")
+        if cached is not None and len(cached[0]) == len(lists) and all(
+                a is b for a, b in zip(cached[0], lists)):
+            return cached[1]
         keys: list[NestedKey] = []
-        for part in self._parts():
-            keys += [k for k in part.in_keys if k not in keys]
+        for part_keys in lists:
+            keys += [k for k in part_keys if k not in keys]
+        self.__dict__["_in_keys_cache"] = (lists, keys)
         return keys
 
     def set_keys(self, **kwargs: NestedKey) -> None:
@@ -256,6 +263,9 @@ class HDPLoss(SelectableOutKeys, LossModule):
     ) -> TensorDictBase:
         """The selected parts (default: all) on the same batch, in the order of ``PARTS``."""
         active = self._active(parts)
+        if active == ("actor",):  # one part (the Actor phase, Diffusion Policy): its own output
+            return self._select_out(
+                self.actor_loss._select_out(self.actor_loss.loss_from(tensordict)))
         out = TensorDict({}, batch_size=[])
         features = None
         if "guider" in active:
@@ -275,6 +285,30 @@ class HDPLoss(SelectableOutKeys, LossModule):
                 )
             )
         return self._select_out(out)
+
+    def check(self, tensordict: TensorDictBase, parts: Sequence[str] | None = None) -> None:
+        """Run the input checks of the parts a call with ``parts`` runs (those with
+        ``check_inputs``), raising the error that call would raise for a bad entry.
+
+        Inside a ``torch.compile`` trace the parts skip their checks (each would break the
+        graph): call this eagerly before a compiled call, as the Trainer does.
+
+        Example:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> from torchrl_hdp.modules import Actor
+            >>> loss = HDPLoss(None, Actor(5, 2, 0, T_p=8, down_dims=(16, 32)), None, eta=0.0)
+            >>> bad = TensorDict({"observation": torch.randn(3, 2, 5),
+            ...                   "action": torch.full((3, 8, 2), float("nan"))}, [3])
+            >>> loss.check(bad)
+            Traceback (most recent call last):
+            ...
+            ValueError: entry 'action' holds 48 non-finite value(s) (NaN or inf); clean ...
+        """
+        named = self._named_parts()
+        for name in self._active(parts):
+            if named[name].check_inputs:
+                named[name]._check(tensordict)
 
     def update_targets(self) -> None:
         """Step every updater (the critic's SoftUpdate first)."""

@@ -28,6 +28,8 @@ from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from torchrl_hdp.train.config import COMPILE_MODES
+
 __all__ = ["CONFIG_DIR", "DATASETS", "METHODS", "MOVET_DATASETS", "PRESETS", "TASKS", "compose",
            "parse_cli", "point_encoder", "validate_config"]
 
@@ -67,6 +69,7 @@ _RANGES: dict[str, Any] = {
     "contact_scheme": ("phased", "nearest", "none"),
     "contact_sensing": ("collision", "distance"),
     "noise": ("official", "paper"),
+    "compile@train": (False, True, *COMPILE_MODES),
 }
 _RANGE_TEXT = {"pos": "> 0", "nonneg": ">= 0", "unit": "in [0, 1]", "nonempty": "(non-empty)"}
 
@@ -276,7 +279,11 @@ def validate_config(cfg: DictConfig, defaults: DictConfig) -> None:
         section, _, leaf = key.rpartition(".")
         top = key.split(".", 1)[0]
         kind = _RANGES.get(f"{leaf}@{top}", _RANGES.get(leaf))
-        if not _type_ok(value, default) or (kind is not None and not _range_ok(kind, value)):
+        if isinstance(kind, tuple) and len({type(c) for c in kind}) > 1:
+            ok = any(type(value) is type(c) and value == c for c in kind)  # flag or mode
+        else:
+            ok = _type_ok(value, default) and (kind is None or _range_ok(kind, value))
+        if not ok:
             problems.append(f"{key}={value!r}: expected {_expected(default, kind)}")
     t = cfg.get("task")
     horizons = [t.get(k) for k in ("T_o", "T_p", "T_a")] if t is not None else []

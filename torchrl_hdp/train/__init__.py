@@ -32,7 +32,7 @@ from torchrl_hdp.train.checkpoint import (
     read_checkpoint,
 )
 from torchrl_hdp.train.config import TrainConfig, cosine_with_warmup, resolve_device
-from torchrl_hdp.train.trainer import Trainer
+from torchrl_hdp.train.trainer import Trainer, make_loss_step
 
 __all__ = [
     "CheckpointError",
@@ -41,6 +41,7 @@ __all__ = [
     "atomic_save",
     "check_signature",
     "cosine_with_warmup",
+    "make_loss_step",
     "nonfinite_tensors",
     "read_checkpoint",
     "resolve_device",

@@ -16,7 +16,11 @@ import torch
 
 from torchrl_hdp import distributed
 
-__all__ = ["TrainConfig", "cosine_with_warmup", "resolve_device"]
+__all__ = ["COMPILE_MODES", "TrainConfig", "compile_mode", "cosine_with_warmup",
+           "resolve_device"]
+
+#: the values ``TrainConfig.compile`` takes besides ``False``/``True`` (torch.compile's modes)
+COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
 
 
 @dataclass
@@ -26,6 +30,11 @@ class TrainConfig:
     ``pretrain_steps`` Guider + Critic steps, then ``actor_steps`` Actor steps
     (``schedule="sequential"``); with ``schedule="joint"`` all three train for
     ``actor_steps`` steps and ``pretrain_steps`` is ignored.
+
+    ``compile``: run each phase's loss forward + backward through ``torch.compile``
+    (``False``: eager; ``True`` or a mode name from :data:`COMPILE_MODES`: compiled with
+    ``compile_backend``, built once per phase at its first step); see
+    :class:`~torchrl_hdp.train.Trainer`.
     """
 
     seed: int = 0
@@ -48,6 +57,8 @@ class TrainConfig:
     out_dir: str = "outputs/run"
     progress: bool = True
     device: str = "cpu"
+    compile: bool | str = False
+    compile_backend: str = "inductor"
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -88,10 +99,31 @@ def _check_fields(cfg: TrainConfig) -> None:
         if not ok or v < 0 or (v == 0 and name != "weight_decay"):
             bad.append(f"{name}={v!r} (expected a finite number "
                        f"{'>= 0' if name == 'weight_decay' else '> 0'})")
+    if compile_mode(cfg.compile) == "?":
+        bad.append(f"compile={cfg.compile!r} (expected false, true or one of "
+                   f"{list(COMPILE_MODES)})")
+    if not isinstance(cfg.compile_backend, str) or not cfg.compile_backend:
+        bad.append(f"compile_backend={cfg.compile_backend!r} (expected a torch.compile "
+                   f"backend name such as 'inductor' or 'aot_eager')")
     if not isinstance(cfg.out_dir, (str, os.PathLike)) or not str(cfg.out_dir).strip():
         bad.append(f"out_dir={cfg.out_dir!r} (expected a non-empty path)")
     if bad:
         raise ValueError("invalid TrainConfig: " + "; ".join(bad))
+
+
+def compile_mode(value: object) -> str | None:
+    """The torch.compile mode ``TrainConfig.compile`` asks for: ``None`` (eager), a mode of
+    :data:`COMPILE_MODES` (``True`` is ``"default"``), or ``"?"`` for an invalid value.
+
+    Example:
+        >>> compile_mode(False), compile_mode(True), compile_mode("max-autotune"), compile_mode(1)
+        (None, 'default', 'max-autotune', '?')
+    """
+    if value is False:
+        return None
+    if value is True:
+        return "default"
+    return value if isinstance(value, str) and value in COMPILE_MODES else "?"
 
 
 def resolve_device(name: str) -> torch.device:

@@ -34,9 +34,78 @@ from torchrl_hdp.train.checkpoint import (
     nonfinite_tensors,
     read_checkpoint,
 )
-from torchrl_hdp.train.config import TrainConfig, cosine_with_warmup, resolve_device
+from torchrl_hdp.train.config import (
+    COMPILE_MODES,
+    TrainConfig,
+    compile_mode,
+    cosine_with_warmup,
+    resolve_device,
+)
 
-__all__ = ["Trainer"]
+__all__ = ["Trainer", "make_loss_step"]
+
+
+def make_loss_step(
+    loss: HDPLoss,
+    parts: tuple[str, ...],
+    *,
+    compile: bool | str = False,
+    backend: str = "inductor",
+    call: Callable[[TensorDictBase], Any] | None = None,
+) -> Callable[[TensorDictBase], Any]:
+    """The Trainer's loss call of one phase, ``batch -> loss(batch, parts=parts)``.
+
+    ``compile`` (``False``, ``True`` or a mode of
+    :data:`~torchrl_hdp.train.config.COMPILE_MODES`) runs that call through ``torch.compile``
+    with ``backend``: dynamo traces the loss forward and AOTAutograd compiles its backward
+    with it, compiled at the first call. The input checks then run eagerly
+    before each compiled call (:meth:`HDPLoss.check`: same errors, no graph break per
+    entry); with inductor, torch's own random ops stay in the graph (``fallback_random``),
+    so a seed draws the eager step's k and ε. ``call`` replaces the loss call (the
+    Trainer's DDP module).
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_hdp.modules import Actor
+        >>> loss = HDPLoss(None, Actor(5, 2, 0, T_p=8, down_dims=(16, 32)), None, eta=0.0)
+        >>> batch = TensorDict({"observation": torch.randn(3, 2, 5),
+        ...                     "action": torch.rand(3, 8, 2) * 2 - 1}, [3])
+        >>> step = make_loss_step(loss, ("actor",), compile=True, backend="aot_eager")
+        >>> _ = torch.manual_seed(0); compiled = step(batch)["loss_actor_bc"]
+        >>> _ = torch.manual_seed(0); eager = loss(batch)["loss_actor_bc"]
+        >>> bool(torch.isclose(compiled, eager, rtol=1e-5))
+        True
+    """
+    mode = compile_mode(compile)
+    if mode == "?":
+        raise ValueError(f"compile must be False, True or one of {list(COMPILE_MODES)}, "
+                         f"got {compile!r}")
+    if call is None:
+        def call(batch: TensorDictBase) -> TensorDictBase:
+            return loss(batch, parts=parts)
+
+    if mode is None:
+        return call
+    kwargs: dict[str, Any] = {}
+    if backend == "inductor":
+        from torch._inductor import list_mode_options
+
+        # torch's own random ops inside the graph: the eager step's k and ε for a seed
+        kwargs["options"] = {**list_mode_options(mode), "fallback_random": True}
+    elif mode != "default":
+        kwargs["mode"] = mode
+    _ = loss.in_keys  # built lazily: before tracing, or the second call would recompile
+    compiled = torch.compile(call, backend=backend, **kwargs)
+
+    def step(batch: TensorDictBase) -> Any:
+        loss.check(batch, parts=parts)  # eagerly: no graph break per input entry
+        # int attributes the modules update per call (their call counters) are graph inputs,
+        # not constants: otherwise every call would be a recompile
+        with torch._dynamo.config.patch(allow_unspec_int_on_nn_module=True):
+            return compiled(batch)
+
+    return step
 
 
 def _buffer_action_noise(replay_buffer: Any, given: ActionNoise | None) -> ActionNoise | None:
@@ -78,6 +147,17 @@ class Trainer:
     (``"auto"``: a GPU when one is visible); the replay buffer stays where it
     is and each sampled batch is moved to the device. Checkpoints load onto
     whatever device the resuming run uses.
+
+    ``config.compile`` (``train.compile``: ``false``, ``true`` or a torch.compile mode such
+    as ``"max-autotune-no-cudagraphs"``) runs each phase's loss call through
+    ``torch.compile`` (backend ``config.compile_backend``, inductor by default): the loss
+    forward and, through AOTAutograd, its backward are compiled once per phase at the
+    phase's first step (the first steps take the compile time; later batches reuse the
+    graphs). The input checks then run eagerly before each compiled call
+    (:meth:`~torchrl_hdp.objectives.HDPLoss.check`), with the same errors; inductor keeps
+    torch's own random draws (``fallback_random``), so a seed draws the same k and ε as
+    the eager step and the losses agree to float rounding. The optimisers are torch's fused
+    AdamW whatever the setting.
 
     Under ``torchrun`` the trainer joins the job's process group (gloo on CPUs, NCCL on
     GPUs, :func:`torchrl_hdp.distributed.init_from_env`). The networks a phase trains are
@@ -127,6 +207,8 @@ class Trainer:
         self.normaliser = normaliser
         self.action_noise = _buffer_action_noise(replay_buffer, action_noise)
         self._ddp: dict[tuple[str, ...], nn.Module] = {}
+        #: the loss call of each phase (compiled under ``config.compile``), built at its first step
+        self.loss_steps: dict[tuple[str, ...], Callable[[TensorDictBase], TensorDictBase]] = {}
         self._share_batch()
         self.eval_fn = eval_fn
         self.out_dir = Path(config.out_dir)
@@ -202,6 +284,16 @@ class Trainer:
                         params += [p for p in group["params"] if all(p is not q for q in params)]
             self._ddp[phase] = distributed.wrap_ddp(self.loss, phase, params, self.device)
         return self._ddp[phase]
+
+    def _loss_step(self, phase: tuple[str, ...]) -> Callable[[TensorDictBase], TensorDictBase]:
+        """``batch -> loss(batch, parts=phase)``: eager, or compiled once (``config.compile``)."""
+        step = self.loss_steps.get(phase)
+        if step is None:
+            step = make_loss_step(self.loss, phase, compile=self.cfg.compile,
+                                  backend=self.cfg.compile_backend,
+                                  call=self._step_module(phase))
+            self.loss_steps[phase] = step
+        return step
 
     def _mean_over_ranks(self, logs: dict[str, torch.Tensor]) -> dict[str, float]:
         """The global batch's value of each logged scalar: the mean of the ranks' values."""
@@ -399,10 +491,10 @@ class Trainer:
         """One gradient step of every network in the current phase; returns the losses."""
         phase = self._phase(self.step)
         batch = batch.to(self.device)
-        ddp = self._step_module(phase)
+        step = self._loss_step(phase)
         # the step: the parts of this phase, once (under DDP: this rank's share of the batch)
         with distributed.global_batch(self.dist.shard if self.dist is not None else None):
-            out = self.loss(batch, parts=phase) if ddp is None else ddp(batch)
+            out = step(batch)
         scalars: dict[str, torch.Tensor] = {}
         losses: dict[str, torch.Tensor] = {}
         for key, value in out.items():

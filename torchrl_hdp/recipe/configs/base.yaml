@@ -56,6 +56,12 @@ train:
   logger: csv
   progress: true
   device: cpu          # cpu, cuda, cuda:N, or auto (a GPU when one is visible)
+  # torch.compile of each phase's loss forward + backward (built once per phase, at its
+  # first step): false (eager), true (= default), or a mode: default, reduce-overhead,
+  # max-autotune, max-autotune-no-cudagraphs. Same losses as eager for a seed; the first
+  # steps pay the compile (benchmarks/results/trainstep.md: its time and the speed-up)
+  compile: false
+  compile_backend: inductor   # any torch.compile backend (aot_eager: no codegen, for tests)
 eval:
   n_seeds: 50          # test seeds 100000 ... 100049
   periodic_seeds: 50   # the paper's protocol: 50 initialisations per checkpoint
