@@ -373,12 +373,13 @@ class HDPActorLoss(HDPLossBase):
             q = self._critic_q(a0_hat, obs, pc, contact, critic_features)  # critic frozen
             heads = q.shape[0]
             if heads > 1:  # Diffusion-QL: score with one head, normalise by the other
-                # a draw from the CPU generator, whatever the default device; 0-d CPU tensors
-                # index like ints in eager, and a compiled step neither breaks its graph nor
-                # specialises on the draw
+                # a draw from the CPU generator, whatever the default device
                 i = torch.randint(heads, (), device="cpu")
                 j = (i + 1 + torch.randint(heads - 1, (), device="cpu")) % heads
-                q_i, q_j = q[i], q[j]
+                if torch.compiler.is_compiling():  # in the graph: no break, no specialising
+                    q_i, q_j = q.index_select(0, torch.stack((i, j)).to(q.device)).unbind(0)
+                else:  # host-side ints: no device sync
+                    q_i, q_j = q[int(i)], q[int(j)]
             else:
                 q_i = q_j = q[0]
             # over the global batch under DDP: every rank scales by the same number
