@@ -153,7 +153,8 @@ def profile_section(dims_dp: tuple[int, ...], dims_hdp: tuple[int, ...], batch: 
                     rows: int) -> str:
     text = (f"{PROFILE_TITLE}\n\n" + header("x").split("\n", 2)[2]
             + "Top ops by self CPU time of one step (zero_grad + loss + backward + fused AdamW "
-              "step) after two warm-up steps (`torch.profiler`, CPU, one thread).\n")
+              "step) after two warm-up steps (`torch.profiler`, CPU, one thread). Where the "
+              "time goes and what was changed: `trainstep_notes.md`.\n")
     cases = [(f"Diffusion Policy step, UNet {dims_dp} x 2 res blocks (LeRobot's shape), "
               f"batch {batch}, previous (B, C, T) layout", dp_loss(dims_dp, 100, "ncw"), False),
              (f"Diffusion Policy step, UNet {dims_dp} x 2 res blocks, batch {batch}, "
@@ -212,7 +213,7 @@ def bench_dp(lr, dims, K, batch, repeats, inner) -> str:
         "ours compiled": Step(dp_loss(dims, K, "auto"), b, compile=True),
     }
     notes = {"compile": f"{steps['ours compiled'].first_s:.1f} s wall for the first compiled "
-                        f"step ({BACKEND[0]}, default mode, cold cache)",
+                        f"step ({BACKEND[0]}, default mode; see the cache line above)",
              "same first loss (same weights, same seed)": same_loss(steps)}
     have_lerobot = not isinstance(lr, str)
     if have_lerobot:
@@ -338,7 +339,8 @@ def main(argv: list[str] | None = None) -> str:
     K = 10 if q else 100
     t0 = time.perf_counter()
     md = header("Training step: eager, compiled and the peers (bench_trainstep)")
-    md += (f"- threads: torch {torch.get_num_threads()}; inductor cache {cache} (cold), "
+    state = "given: warm if an earlier run filled it" if args.cache_dir else "fresh: cold"
+    md += (f"- threads: torch {torch.get_num_threads()}; inductor cache {cache} ({state}), "
            f"compile_threads 1\n\nEach step timed {repeats}× after warm-up, the variants in "
            f"turn within each round (the order rotates every round); CPU ms per step "
            f"(`time.process_time`, mean of {inner} steps per round for DP/HDP, 5 for BC), "

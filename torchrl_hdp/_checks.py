@@ -6,6 +6,7 @@ independent layers, check their inputs with the same functions and the same mess
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 
 import torch
@@ -88,9 +89,10 @@ def check_finite(tensordict: TensorDictBase, keys: Iterable[NestedKey]) -> None:
     for key in keys:
         value = tensordict.get(key, None)
         if isinstance(value, Tensor) and value.is_floating_point():
-            # a NaN/inf anywhere makes the sum non-finite: one reduction, no bool mask;
-            # only a non-finite sum (or a finite one that overflowed) pays the exact check
-            if not bool(torch.isfinite(value.sum())) and not bool(torch.isfinite(value).all()):
+            # a NaN/inf anywhere makes the sum non-finite: one reduction and one host read,
+            # the test in Python (torch.isfinite of a scalar is four more ops per entry); only
+            # a non-finite sum (or a finite one that overflowed) pays the exact check
+            if not math.isfinite(value.sum().item()) and not bool(torch.isfinite(value).all()):
                 n_bad = int((~torch.isfinite(value)).sum())
                 raise ValueError(
                     f"entry {key!r} holds {n_bad} non-finite value(s) (NaN or inf); "
