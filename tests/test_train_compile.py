@@ -89,9 +89,11 @@ def test_compiled_step_still_checks_its_inputs(episodes, tmp_path):
     trainer = _trainer(episodes, tmp_path, "hdp", compile=True, compile_backend="aot_eager")
     batch = trainer.rb.sample()
     batch["observation"][0, 0, 0] = float("nan")
+    counters = torch._dynamo.utils.counters
+    graphs = counters["stats"]["unique_graphs"]
     with pytest.raises(ValueError, match=r"entry 'observation' holds 1 non-finite value"):
         trainer.train_step(batch)
-    assert torch._dynamo.utils.counters["stats"]["unique_graphs"] == 0  # failed before tracing
+    assert counters["stats"]["unique_graphs"] == graphs  # it failed before any tracing
 
 
 def test_hdp_loss_check_runs_the_parts_checks():

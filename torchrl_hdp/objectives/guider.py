@@ -112,7 +112,6 @@ class GuiderLoss(HDPLossBase):
         """The Guider's :class:`~torchrl_hdp.diffusion.NoiseSchedule`."""
         return self.guider_network.schedule
 
-    @dispatch
     def _check(self, tensordict: TensorDictBase) -> None:
         keys = self.tensor_keys
         if self.contact_dim is not None:
@@ -120,6 +119,7 @@ class GuiderLoss(HDPLossBase):
             check_last_dim(contact, self.contact_dim, keys.objective_contact, "Guider")
         check_finite(tensordict, self.in_keys)
 
+    @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Compute ``loss_guider`` (eq. 42) on a batch of demo tuples."""
         keys = self.tensor_keys
