@@ -108,10 +108,10 @@ def analysable(arm: str) -> bool:
     return arm.startswith("pusht") and "method=dp" not in ARMS[arm][1]
 
 
-def held_out_buffer(run: Path, windows: int = 1024):
-    """The held-out demos (``HELD_OUT``) as a replay buffer of ``windows``-sized batches,
-    labelled by ``run``'s own ``task`` settings (sensing, scheme) and normalised by its
-    normaliser; with the run's loaded policy."""
+def held_out_buffer(run: Path, windows: int = 1024, demos: dict | None = None):
+    """The held-out demos (``HELD_OUT``, or ``demos``: the same keys) as a replay buffer of
+    ``windows``-sized batches, labelled by ``run``'s own ``task`` settings (sensing, scheme) and
+    normalised by its normaliser; with the run's loaded policy."""
     import math
 
     from torchrl_hdp.data import PhasedContacts, make_replay_buffer
@@ -122,7 +122,8 @@ def held_out_buffer(run: Path, windows: int = 1024):
 
     policy, cfg = load_policy(run)
     t = cfg["task"]
-    episodes = pusht_demos(HELD_OUT["root"], HELD_OUT["n"], seed=HELD_OUT["data_seed"],
+    demos = HELD_OUT if demos is None else demos
+    episodes = pusht_demos(demos["root"], demos["n"], seed=demos["data_seed"],
                            max_steps=t["max_steps"], progress=False)
     keep_keys = ("observation", "action", "fingers", "in_contact", "object_pose")
     episodes = [e.select(*keep_keys) for e in episodes]

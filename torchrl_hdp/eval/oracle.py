@@ -27,7 +27,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from ..envs.pusht_sim import PushTSim
 from ..experts.pusht import PushTExpert
-from ..modules.policy import ChunkExecutor, round_contact
+from ..modules.policy import ChunkExecutor
 from .policy import EnvPolicy
 
 __all__ = ["ContactProbe", "PushTOracle"]
@@ -129,14 +129,8 @@ class PushTOracle(TensorDictModuleBase):
     def _nearest_draw(self, tensordict: TensorDictBase, target: torch.Tensor) -> torch.Tensor:
         """Of ``choose_among`` Guider draws per row (handed-over form, env units), the one whose
         position is nearest ``target``'s (n, 3); unflagged draws only where none is flagged."""
-        p, k, n = self.policy, self.choose_among, target.shape[0]
-        guider = p.planner.guider
-        obs = tensordict.select(*guider.in_keys).reshape(n).clone(recurse=False)
-        if p.normaliser is not None:
-            for key in p.observation_keys:
-                obs.set(key, p.normaliser.normalise_observation(obs.get(key)))
-        _, raw = guider.sample_from(obs.expand(k, n).reshape(k * n))
-        draws = round_contact(raw.reshape(k, n, -1).transpose(0, 1), p.planner.n_fingers)
+        p, n = self.policy, target.shape[0]
+        _, draws = p.guider_draws(tensordict, self.choose_among)
         if p.normaliser is not None:
             draws = p.normaliser.normalise_contact(draws, inverse=True)
         gap = (draws[..., :2] - target[:, None, :2]).norm(dim=-1)  # (n, k)

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+
+import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
@@ -9,7 +12,7 @@ from tensordict.utils import NestedKey
 from ..data import Normaliser
 from ..data.normaliser import NORMALISED_KEY
 from ..modules import HDPPolicy
-from ..modules.policy import ChunkExecutor
+from ..modules.policy import ChunkExecutor, round_contact
 
 __all__ = ["EnvPolicy"]
 
@@ -82,6 +85,37 @@ class EnvPolicy(TensorDictModuleBase):
                     k, norm.normalise_contact(value, inverse=True) if norm is not None else value
                 )
         return tensordict
+
+    def guider_draws(self, tensordict: TensorDictBase, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """``k`` Guider samples per row of ``tensordict`` (raw env observations), in the form the
+        Actor is handed them (rounded and masked, :func:`~torchrl_hdp.modules.policy.round_contact`)
+        and in the normalised space: ``(observation window (n, T_o, obs_dim), draws (n, k, D))``,
+        both normalised. ``normaliser.normalise_contact(draws, inverse=True)`` gives env units.
+
+        Example:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> from torchrl_hdp import Actor, Guider, HDPPolicy
+            >>> planner = HDPPolicy(Guider(20, 3, hidden_dims=(16,), num_diffusion_steps=2),
+            ...                     Actor(20, 2, 3, down_dims=(8, 16)), T_a=8)
+            >>> obs, draws = EnvPolicy(planner, None).guider_draws(
+            ...     TensorDict(observation=torch.zeros(2, 2, 20), batch_size=[2]), k=5)
+            >>> obs.shape, draws.shape, sorted(set(draws[..., 2].flatten().tolist())) <= [0.0, 1.0]
+            (torch.Size([2, 2, 20]), torch.Size([2, 5, 3]), True)
+        """
+        guider = self.planner.guider
+        if guider is None:
+            raise ValueError("guider_draws needs a planner with a Guider (Diffusion Policy has "
+                             "none)")
+        n = math.prod(tensordict.batch_size) if tensordict.batch_dims else 1
+        sub = tensordict.select(*guider.in_keys).reshape(n).clone(recurse=False)
+        if self.normaliser is not None:
+            for key in self.observation_keys:
+                if key in sub.keys():
+                    sub.set(key, self.normaliser.normalise_observation(sub.get(key)))
+        _, raw = guider.sample_from(sub.expand(k, n).reshape(k * n))
+        draws = round_contact(raw.reshape(k, n, -1).transpose(0, 1), self.planner.n_fingers)
+        return sub.get(self.observation_keys[0]), draws
 
     def multistep(self, action_key: NestedKey = "action") -> ChunkExecutor:
         """Receding-horizon execution in an env: T_a actions per plan."""
