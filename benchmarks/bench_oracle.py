@@ -27,9 +27,9 @@ from pathlib import Path
 import torch
 
 try:
-    from benchmarks.common import header, md_row, paired_diff, write_result
+    from benchmarks import common
 except ImportError:  # run as a script
-    from common import header, md_row, paired_diff, write_result
+    import common
 
 from torchrl_hdp.envs.pusht import PushTEnv
 from torchrl_hdp.eval import evaluate, test_seeds, write_json
@@ -81,30 +81,27 @@ def rollout_scores(actor, task: dict, seeds: list[int]) -> list[float]:
 
 
 def report() -> str:
-    rows = [json.loads(p.read_text()) for p in sorted(RAW.glob("*.json"))]
-    md = header("Oracle contacts (Push-T)")
+    rows = common.raw_results(RAW)
+    md = common.header("Oracle contacts (Push-T)")
     md += ("*Guider*: the Guider's sample rounded and masked (the authors' hand-off, the "
            "default); *raw*: handed over as sampled; *oracle*: the demonstrator's next contact.\n\n"
            "| run | test seeds | Guider | raw | oracle | oracle − Guider (± s.e., sign p) | "
            "Guider − raw (± s.e., sign p) |\n|---|---|---|---|---|---|---|\n")
-    groups = [(r["run"], [r]) for r in rows]
-    if len(rows) > 1:
-        groups.append((f"pooled ({len(rows)} runs)", rows))
-    for name, rs in groups:
+    for name, rs in common.per_run_and_pooled(rows):
         if not all("raw" in r for r in rs):
             continue
         o = paired_comparison([r["oracle"] for r in rs], [r["guider"] for r in rs])
         g = paired_comparison([r["guider"] for r in rs], [r["raw"] for r in rs])
-        md += md_row(name, o["n"], f"{o['mean_b']:.3f}", f"{g['mean_b']:.3f}",
-                     f"{o['mean_a']:.3f}", paired_diff(o, p=True), paired_diff(g, p=True))
+        md += common.md_row(name, o["n"], f"{o['mean_b']:.3f}", f"{g['mean_b']:.3f}",
+                            f"{o['mean_a']:.3f}", common.paired_diff(o, p=True),
+                            common.paired_diff(g, p=True))
     return md
 
 
 def report_choice() -> str:
     """The ``choose8`` table (``benchmarks/results/oracle_choice.md``)."""
-    chosen = [r for r in (json.loads(p.read_text()) for p in sorted(RAW.glob("*.json")))
-              if "choose8" in r]
-    md = header("Choosing among the Guider's draws (Push-T)")
+    chosen = [r for r in common.raw_results(RAW) if "choose8" in r]
+    md = common.header("Choosing among the Guider's draws (Push-T)")
     if chosen:
         md += ("*choose 8*: of 8 Guider draws (rounded and masked) the one nearest the "
                "oracle's contact is handed over: the ceiling of choosing among the Guider's "
@@ -112,15 +109,12 @@ def report_choice() -> str:
                "own Guider scores in the same call).\n\n"
                "| run | test seeds | Guider | choose 8 | chosen draw to oracle, median px | "
                "choose 8 − Guider (± s.e., sign p) |\n|---|---|---|---|---|---|\n")
-        groups = [(r["run"], [r]) for r in chosen]
-        if len(chosen) > 1:
-            groups.append((f"pooled ({len(chosen)} runs)", chosen))
-        for name, rs in groups:
+        for name, rs in common.per_run_and_pooled(chosen):
             c = paired_comparison([r["choose8"] for r in rs], [r["guider"] for r in rs])
             gaps = sorted(g for r in rs for g in r["choose8_gap_px"] if g == g)
             med = gaps[len(gaps) // 2] if gaps else float("nan")
-            md += md_row(name, c["n"], f"{c['mean_b']:.3f}", f"{c['mean_a']:.3f}", f"{med:.1f}",
-                         paired_diff(c, p=True))
+            md += common.md_row(name, c["n"], f"{c['mean_b']:.3f}", f"{c['mean_a']:.3f}",
+                                f"{med:.1f}", common.paired_diff(c, p=True))
     return md
 
 
@@ -142,11 +136,11 @@ def main(argv: list[str] | None = None) -> None:
     if {"raw", "oracle"} & set(args.modes):
         md = report()
         print(md)
-        print(write_result("oracle", md))
+        print(common.write_result("oracle", md))
     if "choose8" in args.modes:
         md = report_choice()
         print(md)
-        print(write_result("oracle_choice", md))
+        print(common.write_result("oracle_choice", md))
 
 
 if __name__ == "__main__":

@@ -22,7 +22,6 @@ table in ``benchmarks/results/rerank.md``.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -33,11 +32,11 @@ from torch import nn
 
 try:
     from benchmarks.bench_oracle import rollout_scores
-    from benchmarks.common import header, md_row, paired_diff, write_result
+    from benchmarks.common import header, md_row, paired_diff, raw_results, write_result
     from benchmarks.study import held_out_buffer
 except ImportError:  # run as a script
     from bench_oracle import rollout_scores
-    from common import header, md_row, paired_diff, write_result
+    from common import header, md_row, paired_diff, raw_results, write_result
     from study import held_out_buffer
 
 from torchrl_hdp.eval import EnvPolicy, test_seeds, write_json
@@ -186,7 +185,7 @@ def run_one(run: Path, k: int, n_seeds: int, n_train: int) -> dict:
 
 
 def report() -> str:
-    rows = [json.loads(p.read_text()) for p in sorted(OUT.glob("*.json"))]
+    rows = raw_results(OUT)
     md = header("A learnt re-ranker of the Guider's draws (Push-T)")
     md += ("`D(o, c)` (MLP 256-256 over the normalised observation window and contact) trained "
            "on each run's 100 training demos (4096 windows, those with a flagged label) to rank "

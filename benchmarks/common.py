@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import os
 import platform
 import statistics
@@ -79,6 +80,25 @@ def paired_diff(c: dict, *, p: bool = False) -> str:
     ``"+0.012 ± 0.031"``; with ``p`` the sign test's p-value after a comma (``", 0.4"``)."""
     cell = f"{c['mean_diff']:+.3f} ± {c['se']:.3f}"
     return f"{cell}, {c['sign_p']:.3g}" if p else cell
+
+
+def raw_results(folder: Path) -> list[dict]:
+    """Every ``*.json`` raw result in ``folder``, in name order (none if it does not exist)."""
+    return [json.loads(p.read_text()) for p in sorted(Path(folder).glob("*.json"))]
+
+
+def per_run_and_pooled(rows: list[dict], name_key: str = "run") -> list[tuple[str, list[dict]]]:
+    """Table groups: each row alone (named by ``row[name_key]``), then all of them pooled when
+    there are several.
+
+    Example:
+        >>> [n for n, _ in per_run_and_pooled([{"run": "a"}, {"run": "b"}])]
+        ['a', 'b', 'pooled (2 runs)']
+    """
+    groups = [(str(r[name_key]), [r]) for r in rows]
+    if len(rows) > 1:
+        groups.append((f"pooled ({len(rows)} runs)", rows))
+    return groups
 
 
 def paired_cells(
