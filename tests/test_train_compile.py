@@ -68,19 +68,20 @@ def test_compiled_step_equals_eager_and_graphs_stay_bounded(episodes, tmp_path, 
     eager = _losses(_trainer(episodes, tmp_path / "eager", method), 8)
     torch._dynamo.reset()
     counters = torch._dynamo.utils.counters
+    before = counters["stats"]["unique_graphs"]  # the counter is per process, not per reset
     trainer = _trainer(episodes, tmp_path / "compiled", method, compile=True,
                        compile_backend="aot_eager")
     # each phase's first step compiles; its second one recompiles once, the modules' call
     # counters (ints they update per call) becoming graph inputs
     first = _losses(trainer, 4 if method == "hdp" else 2)
-    graphs = counters["stats"]["unique_graphs"]
+    graphs = counters["stats"]["unique_graphs"] - before
     assert graphs >= 1
     rest = _losses(trainer, 8 - len(first))
-    assert counters["stats"]["unique_graphs"] == graphs  # fresh batches reuse the graphs
+    assert counters["stats"]["unique_graphs"] - before == graphs  # fresh batches reuse them
     phases = {("guider", "critic"), ("actor",)} if method == "hdp" else {("actor",)}
     assert set(trainer.loss_steps) == phases
     _assert_close(first + rest, eager)
-    assert counters["stats"]["unique_graphs"] <= 12  # the pieces between graph breaks, bounded
+    assert graphs <= 12  # the pieces between graph breaks, bounded
 
 
 def test_compiled_step_still_checks_its_inputs(episodes, tmp_path):
