@@ -18,7 +18,7 @@ def _problem(n: int, seed: int) -> dict:
 
 
 def test_the_score_learns_to_pick_the_draw_where_the_demonstrator_would_touch():
-    score = train_score(_problem(2048, 0), steps=1500)
+    score = train_score(_problem(1024, 0), steps=500, batch=128)
     test = _problem(512, 1)
     with torch.no_grad():
         pick = flagged_scores(score, test["obs"], test["draws"]).argmax(-1)
