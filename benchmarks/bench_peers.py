@@ -44,14 +44,15 @@ its action queue is empty) with DDPM 100 steps and DDIM 10 of 100. These rows
 are timed in CPU time (``time.process_time``) of this process, since the
 machine may be shared with jobs at higher priority; wall time is reported
 beside. LeRobot is optional: install it with ``bash
-benchmarks/install_lerobot.sh`` (pinned, ``--no-deps``, into ``.peers/lerobot``;
-see that script); without it these rows are skipped with the reason.
+benchmarks/install_lerobot.sh`` (pinned, ``--no-deps``, into ``.peers/lerobot``, registered
+after site-packages by a ``.pth`` file; see that script); without it these rows are skipped
+with the reason.
 
 Timings are interleaved (ours, peer, ours, peer, … with the order changing
 each repeat) and every ratio is per repeat; the table gives median (min–max).
 
     OMP_NUM_THREADS=2 python benchmarks/bench_peers.py [--repeats 10] [--threads N] [--quick]
-        [--parts sampler bc lerobot] [--lerobot-path DIR] [--check-lerobot]
+        [--parts sampler bc lerobot] [--check-lerobot]
 """
 
 from __future__ import annotations
@@ -62,7 +63,6 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 from types import SimpleNamespace
 
 import torch
@@ -82,8 +82,6 @@ except ImportError:  # run as a script
 SAMPLE_ATOL = 1e-5
 SAMPLE_RTOL = 1e-5
 LEROBOT_VERSION = "0.4.4"
-#: where benchmarks/install_lerobot.sh puts LeRobot and its pinned imports by default
-LEROBOT_PATH = Path(__file__).resolve().parents[1] / ".peers" / "lerobot"
 PARTS = ("sampler", "bc", "lerobot")
 
 
@@ -322,14 +320,13 @@ def _import_torchvision() -> None:
     import torchvision  # noqa: F401
 
 
-def import_lerobot(path: str | Path | None = LEROBOT_PATH) -> SimpleNamespace | str:
+def import_lerobot() -> SimpleNamespace | str:
     """LeRobot's DiffusionPolicy classes, or why they cannot be imported (a message).
 
-    ``path`` (the folder benchmarks/install_lerobot.sh installs into) is appended to
-    ``sys.path``, so the environment's own packages (torch, diffusers, ...) take precedence.
+    benchmarks/install_lerobot.sh puts LeRobot in a folder of its own that a ``.pth`` file
+    places after site-packages, so the environment's own packages (torch, diffusers, ...)
+    take precedence over the copies in that folder.
     """
-    if path is not None and Path(path).is_dir() and str(path) not in sys.path:
-        sys.path.append(str(path))
     try:
         _import_torchvision()
         import lerobot
@@ -545,9 +542,9 @@ LEROBOT_SETUP = (
 )
 
 
-def check_lerobot(path: str | Path | None) -> int:
+def check_lerobot() -> int:
     """Import LeRobot, build a tiny policy, take one step and one sample; 0 when all works."""
-    lr = import_lerobot(path)
+    lr = import_lerobot()
     if isinstance(lr, str):
         print(lr, file=sys.stderr)
         return 1
@@ -568,15 +565,13 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--quick", action="store_true", help="tiny nets, 3 repeats (CI)")
     parser.add_argument("--parts", nargs="+", choices=PARTS, default=list(PARTS),
                         help="which comparisons to run (default: all)")
-    parser.add_argument("--lerobot-path", default=str(LEROBOT_PATH),
-                        help="folder benchmarks/install_lerobot.sh installed LeRobot into")
     parser.add_argument("--lerobot-inner", type=int, default=2,
                         help="LeRobot comparison: training steps per timed repeat")
     parser.add_argument("--check-lerobot", action="store_true",
                         help="only check that LeRobot imports and runs here (exit 0/1)")
     args = parser.parse_args(argv)
     if args.check_lerobot:
-        raise SystemExit(check_lerobot(args.lerobot_path))
+        raise SystemExit(check_lerobot())
     if args.threads:
         torch.set_num_threads(args.threads)
     repeats = 3 if args.quick else args.repeats
@@ -597,7 +592,7 @@ def _lerobot_section(args: argparse.Namespace, repeats: int, batch: int) -> str:
     K, ddim_steps = (10, 5) if args.quick else (100, 10)
     md = header("LeRobot's DiffusionPolicy side by side (bench_peers)")
     md += f"- threads: torch {torch.get_num_threads()}\n\n"
-    lr = import_lerobot(args.lerobot_path)
+    lr = import_lerobot()
     if isinstance(lr, str):
         print(f"skipping LeRobot: {lr}", flush=True)
         md += f"LeRobot's DiffusionPolicy was skipped: {lr}.\n\n"

@@ -28,7 +28,7 @@ The machine may be shared: launch as ``setsid nohup python benchmarks/bench_trai
 it starts; ``--cache-dir`` to reuse one), compiled with one thread (``compile_threads=1``).
 
     python benchmarks/bench_trainstep.py [--repeats 7] [--inner 2] [--parts profile dp bc hdp]
-        [--lerobot-path DIR] [--quick]
+        [--quick]
 """
 
 from __future__ import annotations
@@ -322,7 +322,6 @@ def main(argv: list[str] | None = None) -> str:
     p.add_argument("--inner", type=int, default=2, help="steps per timed round (DP, HDP)")
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--parts", nargs="+", choices=PARTS, default=list(PARTS))
-    p.add_argument("--lerobot-path", default=str(bp.LEROBOT_PATH))
     p.add_argument("--cache-dir", default=None, help="inductor cache (default: a fresh one)")
     p.add_argument("--rows", type=int, default=10, help="profile rows")
     p.add_argument("--backend", default="inductor", help="torch.compile backend")
@@ -347,7 +346,7 @@ def main(argv: list[str] | None = None) -> str:
            "median (min–max); ratios per round.\n\n")
     full = not q and {"dp", "bc", "hdp"} <= set(args.parts)
     jobs = [("profile", lambda: profile_section(dims_dp, dims_hdp, batch, args.rows)),
-            ("dp", lambda: bench_dp(bp.import_lerobot(args.lerobot_path), dims_dp, K, batch,
+            ("dp", lambda: bench_dp(bp.import_lerobot(), dims_dp, K, batch,
                                     repeats, inner)),
             ("bc", lambda: bench_bc(batch, repeats, 1 if q else 5)),
             ("hdp", lambda: bench_hdp(dims_hdp, batch, repeats, max(1, inner // 2)))]

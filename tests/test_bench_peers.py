@@ -57,9 +57,9 @@ def test_samples_equal_diffusers_for_same_noise(kind, K, steps):
             assert not torch.allclose(ours, other, atol=1e-3)
 
 
-def test_lerobot_missing_is_skipped_with_the_install_command(monkeypatch, tmp_path):
+def test_lerobot_missing_is_skipped_with_the_install_command(monkeypatch):
     monkeypatch.setitem(sys.modules, "lerobot", None)  # what an environment without it has
-    md = bench_peers.main(["--quick", "--parts", "lerobot", "--lerobot-path", str(tmp_path)])
+    md = bench_peers.main(["--quick", "--parts", "lerobot"])
     assert "LeRobot's DiffusionPolicy was skipped" in md
     assert "bash benchmarks/install_lerobot.sh" in md
     assert "training step" not in md
