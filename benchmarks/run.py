@@ -3,18 +3,25 @@
     python -m benchmarks.run                 # run every benchmark, then rebuild RESULTS.md
     python -m benchmarks.run --only modules  # one benchmark
     python -m benchmarks.run --skip tilt     # every benchmark but one
-    python -m benchmarks.run --collect       # only rebuild RESULTS.md from the saved tables
+    python -m benchmarks.run --collect       # only rebuild RESULTS.md from the saved pages
 
-Each script writes its own table (with date, machine, thread count and the
-exact command) to ``benchmarks/results/<name>.md``; RESULTS.md is those tables
-in a fixed order. The machines are shared and noisy: every speed figure is a
-median (min–max) of repeats, and comparisons are ratios measured side by side
-in one run.
+Each script writes its own page (with date, machine, thread count and the exact
+command) to ``benchmarks/results/<name>.md``; RESULTS.md is the pages of
+``INLINED`` in that order, each shifted to one ``## `` section, after a
+"Targets at a glance" table drawn from them, and then a list of links to the
+other pages. The pages are the source of truth: to change RESULTS.md, edit the
+page (or rerun its script), then ``python -m benchmarks.run --collect``;
+``tests/test_benchmarks_run.py`` fails when the two disagree. Links in a page are
+relative to ``results/``; :func:`render` rebases them for RESULTS.md. The
+machines are shared and noisy: every speed figure is a median (min–max) of
+repeats, and comparisons are ratios measured side by side in one run.
 """
 
 from __future__ import annotations
 
 import argparse
+import posixpath
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -22,15 +29,22 @@ from pathlib import Path
 from torchrl_hdp._io import atomic_path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["modules", "planning", "peers", "peers_lerobot", "objectives", "pointnet", "eval",
-         "scaling", "ddp", "profiles", "data", "pusht_env", "pusht_expert", "train_pusht",
-         "robosuite_env", "train_robomimic", "tilt", "train_tilt"]
+RESULTS = HERE / "results"
+# The pages RESULTS.md inlines, in its order; every other page is only linked at the end.
+INLINED = ["modules", "planning", "peers", "peers_lerobot", "trainstep", "objectives",
+           "pointnet", "eval", "scaling", "ddp", "profiles", "data", "pusht_env",
+           "pusht_expert", "study", "train_pusht", "robosuite_env", "train_robomimic", "tilt",
+           "train_tilt", "train_movet", "compile", "prompts", "robosuite_experts", "suite_run"]
 SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
            "objectives": "bench_objectives.py", "pointnet": "bench_pointnet.py",
            "data": "bench_data.py", "pusht_env": "bench_pusht.py",
            "robosuite_env": "bench_robosuite.py", "scaling": "bench_scaling.py",
            "eval": "bench_eval.py", "ddp": "bench_ddp.py", "profiles": "bench_profiles.py",
            "tilt": "bench_tilt.py", "planning": "bench_planning.py"}
+HEAD = ("# Benchmark results\n\n"
+        "Written by `python -m benchmarks.run` from `benchmarks/results/*.md`; each "
+        "section names the command, machine, thread count and date that produced it.\n")
+_LINK = re.compile(r"\]\(([^)\s]+)\)")
 
 
 def targets_table(texts: dict[str, str]) -> str:
@@ -51,26 +65,60 @@ def targets_table(texts: dict[str, str]) -> str:
             + "\n".join(rows) + "\n")
 
 
+def rebase_link(target: str, folder: str = "results") -> str:
+    """A page's link as seen from RESULTS.md: ``study.md`` -> ``results/study.md``."""
+    if re.match(r"[a-z]+:|#|/", target):  # URLs, anchors and absolute paths stay
+        return target
+    return posixpath.normpath(posixpath.join(folder, target))
+
+
+def as_section(text: str) -> str:
+    """A page as one ``## `` section of RESULTS.md: headings shifted, links rebased."""
+    lines = text.strip().splitlines()
+    fence, heads = False, []
+    for i, line in enumerate(lines):  # headings outside code blocks
+        fence ^= line.startswith("```")
+        if not fence and line.startswith("#"):
+            heads.append(i)
+    top = min((len(lines[i]) - len(lines[i].lstrip("#")) for i in heads), default=2)
+    shift = "#" * max(0, 2 - top)  # a page whose title is `# ` moves down one level
+    for i in heads:
+        lines[i] = shift + lines[i]
+    body = "\n".join(lines) + "\n"
+    return _LINK.sub(lambda m: f"]({rebase_link(m.group(1))})", body)
+
+
+def title(text: str) -> str:
+    """A page's first heading, without the #s ("" when it has none)."""
+    return next((x.lstrip("#").strip() for x in text.splitlines() if x.startswith("#")), "")
+
+
+def other_pages() -> list[str]:
+    """The pages in results/ that RESULTS.md does not inline, in name order."""
+    return sorted(p.stem for p in RESULTS.glob("*.md") if p.stem not in INLINED)
+
+
+def render() -> str:
+    """The text of RESULTS.md, from the pages in results/ (reads only)."""
+    texts = {name: (RESULTS / f"{name}.md").read_text().strip() for name in INLINED}
+    parts = [HEAD, targets_table(texts)]
+    parts += [as_section(text) for text in texts.values()]
+    links = []
+    for name in other_pages():
+        head = title((RESULTS / f"{name}.md").read_text())
+        links.append(f"- [{name}.md](results/{name}.md)" + (f": {head}" if head else ""))
+    parts.append("## Other result pages\n\nNot inlined above: notes and side studies. This file "
+                 "is generated: edit a page in `results/`, then run "
+                 "`python -m benchmarks.run --collect`.\n\n" + "\n".join(links) + "\n")
+    return "\n".join(parts)
+
+
 def collect() -> Path:
-    """Concatenate the saved tables into RESULTS.md (atomically)."""
-    results = HERE / "results"
-    names = sorted(p.stem for p in results.glob("*.md"))
-    names = [n for n in ORDER if n in names] + [n for n in names if n not in ORDER]
-    parts = ["# Benchmark results\n\n"
-             "Written by `python -m benchmarks.run` from `benchmarks/results/*.md`; each "
-             "section names the command, machine, thread count and date that produced it.\n"]
-    texts = {name: (results / f"{name}.md").read_text().strip() for name in names}
-    parts.append(targets_table(texts))
-    for name in names:
-        text = texts[name]
-        # one top-level section per table, whatever heading level the script used
-        lines = text.splitlines()
-        top = min((len(x) - len(x.lstrip("#")) for x in lines if x.startswith("#")), default=2)
-        shift = "#" * max(0, 2 - top)
-        parts.append("\n".join(shift + x if x.startswith("#") else x for x in lines) + "\n")
+    """Write :func:`render`'s text to RESULTS.md (atomically)."""
     out = HERE / "RESULTS.md"
+    text = render()
     with atomic_path(out) as tmp:
-        tmp.write_text("\n".join(parts))
+        tmp.write_text(text)
     return out
 
 
