@@ -279,7 +279,7 @@ def report() -> None:
                "`hit` = fraction of trajectories passing within τ_f of the prompt; `closest` = "
                "mean closest distance (px). `no prompt` = the same policy unprompted, measured "
                "against the same points.\n\n"
-               f"![prompt guidance](../docs/images/{PNG.name})\n\n"
+               f"![prompt guidance](../../docs/images/{PNG.name})\n\n"
                "| policy | train step | state | prompt | hit | closest (px) | no prompt: hit | "
                "no prompt: closest |\n|---|---|---|---|---|---|---|---|\n")
         order = list(POLICIES)

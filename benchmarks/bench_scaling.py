@@ -112,7 +112,7 @@ def main() -> None:
               "| varied | steps | latency ms |", "|---|---|---|"]
     lines += [f"| Actor (Guider DDIM 10) | {s} | {_m(v)} |" for s, v in by_a.items()]
     lines += [f"| Guider (Actor DDIM 5) | {s} | {_m(v)} |" for s, v in by_g.items()]
-    lines += ["", "![scaling](scaling.png)"]
+    lines += ["", "![scaling](../scaling.png)"]
     text = "\n".join(lines) + "\n"
     print(text)
     if q:
