@@ -24,6 +24,7 @@ last 10) and a final 50-seed evaluation, whose per-test-seed scores are compared
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
 import subprocess
@@ -31,9 +32,9 @@ import sys
 from pathlib import Path
 
 try:
-    from benchmarks.common import header, md_row, paired_cells, write_result
+    from benchmarks.common import md_row, paired_cells, write_result
 except ImportError:  # run as a script
-    from common import header, md_row, paired_cells, write_result
+    from common import md_row, paired_cells, write_result
 
 from torchrl_hdp._io import atomic_path
 from torchrl_hdp.eval import protocol_summary
@@ -207,8 +208,15 @@ def _scores(run: dict, success: bool) -> list[float]:
 
 
 def report(plot: bool = True) -> str:
-    md = "# HDP vs Diffusion Policy: the study\n\n"
-    md += header("Status and results").replace("## ", "", 1).split("\n", 1)[1]
+    # the title and commands RESULTS.md showed by hand, so that a report keeps them
+    md = ("# The study: HDP vs Diffusion Policy over training seeds (`cpu` preset, "
+          f"{datetime.date.today().isoformat()})\n\n")
+    md += ("Commands: `python benchmarks/study.py list` (each arm: `python recipes/pusht.py "
+           "preset=cpu [overrides] train.seed=K`, K = 0, 1, 2; Diffusion Policy: `method=dp`; "
+           "Can-ph: `python recipes/robomimic.py preset=cpu task=can data.dataset=ph "
+           "data.n_demos=100 train.eval_every=800`); runs: `OMP_NUM_THREADS=1 python "
+           "benchmarks/study.py run ARM`; report: `python benchmarks/study.py report`; machine: "
+           "the 2-core AMD EPYC, 1 thread a run, two runs at a time next to test jobs.\n\n")
     md += ("Protocol: the `cpu` presets, training seeds 0, 1, 2; 50-seed evaluations at 10 "
            "checkpoints of the Actor's training (max and mean of the last 10) and a final "
            "50-seed evaluation (test seeds 100000..100049). Commands: "
