@@ -99,6 +99,7 @@ def _row(name: str, run: str, cfg: dict, meta: dict, res: dict, seconds: float,
         eps = sup.episodes(first_only=True)
         out["prompts_per_episode"] = [e.used for e in eps]
         out["prompt_reasons"] = [dict(e.reasons) for e in eps]
+        out["prompt_ends"] = [dict(e.ends) for e in eps]
         out["supervisor"] = sup.summary()
         out["events"] = [list(e) for e in sup.events]
     return out
@@ -170,9 +171,14 @@ def _counts(row: dict) -> tuple[str, str]:
         for k, v in r.items():
             reasons[k] = reasons.get(k, 0) + v
     ends: dict[str, int] = {}
-    for e in row["events"]:
-        if e[3] is None:
-            ends[e[2]] = ends.get(e[2], 0) + 1
+    if "prompt_ends" in row:  # the scored (first) episodes' prompts, as prompts / episode
+        for r in row["prompt_ends"]:
+            for k, v in r.items():
+                ends[k] = ends.get(k, 0) + v
+    else:  # an older raw result: every episode's, auto-reset ones after a fall included
+        for e in row["events"]:
+            if e[3] is None:
+                ends[e[2]] = ends.get(e[2], 0) + 1
     n = len(per)
     by = ", ".join(f"{k} {v / n:.2f}" for k, v in sorted(reasons.items())) or "none"
     how = ", ".join(f"{k} {v}" for k, v in sorted(ends.items())) or "–"

@@ -71,3 +71,21 @@ def test_the_page_pairs_prompts_with_hdp(tmp_path):
     # paired: IoU +0.4 on seed 0, 0 on seed 1 -> +0.2 ± 0.2; one stage-2 success gained
     assert "| HDP w/ prompts | 1.00 | 1.00 | 0.900 | 0.00 | +0.200 ± 0.200; +1 / −0 | " in md
     assert "1.00, 2 (edge 0.50, oscillation 0.50) | timeout 1, touched 1 | 0.71, 0.74 |" in md
+
+
+def test_prompt_ends_count_only_the_scored_episodes(tmp_path):
+    """Events include the prompts of episodes auto-reset after a fall (unscored); the ends
+    column counts the scored episodes' (``prompt_ends``), like prompts / episode."""
+    args = _args(tmp_path)
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    per = [_seed(0, 0.5, False, False), _seed(1, 0.9, True, True)]
+    events = [[0, 5, "edge", [0.0] * 8], [0, 9, "touched", None],  # seed 0's episode
+              [0, 4, "oscillation", [0.0] * 8], [0, 60, "timeout", None]]  # after its reset
+    for name, extra in (("HDP", {}), ("HDP w/ prompts", {
+            "prompts_per_episode": [1, 0], "prompt_reasons": [{"edge": 1}, {}],
+            "prompt_ends": [{"touched": 1}, {}], "events": events})):
+        (raw / f"{name.replace(' ', '_').replace('/', '')}.json").write_text(
+            json.dumps(_row(name, per, **extra)))
+    md = bench.report(args).read_text()
+    assert "0.50, 1 (edge 0.50) | touched 1 |" in md and "timeout" not in md.split("\n| HDP w/")[1]

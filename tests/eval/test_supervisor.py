@@ -118,6 +118,7 @@ def test_touching_the_block_near_the_prompt_ends_it():
     assert sup.queue.pending() == [1]
     sup(_td((prompt[0] + 9, prompt[1] + 9), pose, touching=True))  # 12.7 px < agree = 20
     assert sup.events[-1][2] == "touched" and sup.queue.pending() == [0]
+    assert sup.episodes()[0].ends == {"touched": 1}
 
 
 def _td2(pose, *, init=(False, False)):
@@ -150,5 +151,7 @@ def test_an_auto_reset_of_every_env_at_once_is_not_a_new_rollout():
     # the second (20 steps): stall at 6, 11, 16 (each timed out 4 steps on) -> 3 each
     assert sup.prompts_per_episode() == [1, 1, 3, 3]
     assert sup.prompts_per_episode(first_only=True) == [1, 1]  # only the first ones are scored
+    # each prompt's end is its episode's: 1 timeout in each first episode, 3 in each second
+    assert [e.ends for e in sup.episodes()] == [{"timeout": 1}] * 2 + [{"timeout": 3}] * 2
     sup(_td2(pose, init=(True, True)))  # the 31st call: the next rollout's first step
     assert sup.prompts_per_episode(first_only=True) == [1, 1, 0, 0]

@@ -134,7 +134,8 @@ class EpisodeState:
 
     ``states`` / ``costs``: :meth:`Supervisor.read`'s state and its cost at every step (newest
     last); ``contacts``: ``(step, centre)`` of the Guider's contact at each fresh plan; ``used``:
-    prompts given; ``reasons``: prompts per trigger; ``prompt``: the active prompt row.
+    prompts given; ``reasons``: prompts per trigger; ``ends``: how its prompts ended
+    (``reached``, ``agreed``, ``touched``, ``timeout``); ``prompt``: the active prompt row.
     """
 
     states: deque = field(default_factory=lambda: deque(maxlen=512))
@@ -143,6 +144,7 @@ class EpisodeState:
     guess: np.ndarray | None = None  # the Guider's latest contact row
     used: int = 0
     reasons: dict = field(default_factory=dict)
+    ends: dict = field(default_factory=dict)
     issued_at: int | None = None
     prompt: np.ndarray | None = None
     quiet_until: int = 0
@@ -346,6 +348,7 @@ class Supervisor(TensorDictModuleBase):
                     if why != "reached":
                         self.queue.clear(i)
                     self.events.append((i, s.step, why, None))
+                    s.ends[why] = s.ends.get(why, 0) + 1
                     s.issued_at = s.prompt = None
                 continue
             if s.used >= self.max_prompts or s.step < s.quiet_until:
