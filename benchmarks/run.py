@@ -34,7 +34,8 @@ RESULTS = HERE / "results"
 INLINED = ["modules", "planning", "peers", "peers_lerobot", "trainstep", "objectives",
            "pointnet", "eval", "scaling", "ddp", "profiles", "data", "pusht_env",
            "pusht_expert", "study", "train_pusht", "robosuite_env", "train_robomimic", "tilt",
-           "train_tilt", "train_movet", "compile", "prompts", "robosuite_experts", "suite_run"]
+           "train_tilt", "train_movet", "prompts_movet", "movet_experts", "compile", "prompts",
+           "robosuite_experts", "suite_run"]
 SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
            "objectives": "bench_objectives.py", "pointnet": "bench_pointnet.py",
            "data": "bench_data.py", "pusht_env": "bench_pusht.py",
