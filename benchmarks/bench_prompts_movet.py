@@ -205,7 +205,8 @@ def report(args: argparse.Namespace | None = None) -> Path:
            "timeout).\n\n")
     if not real:
         md += ("**Not measured yet**: no trained Move-T push runs of the `cpu` preset exist. "
-               "Train them (`python recipes/movet.py preset=cpu dataset=push` and `python "
+               "Train them (`python recipes/movet.py preset=cpu dataset=push "
+               "train.out_dir=outputs/movet_cpu_push` and `python "
                "recipes/movet.py preset=cpu dataset=push method=dp "
                "train.out_dir=outputs/movet_cpu_push_dp`), then run\n\n"
                f"    {COMMAND}\n\n")
