@@ -40,9 +40,9 @@ from torchrl_hdp.recipe import load_policy
 from torchrl_hdp.recipe import movet as movet_recipe
 
 try:
-    from benchmarks.common import header, write_result
+    from benchmarks.common import header, raw_results, write_result
 except ImportError:  # run as a script
-    from common import header, write_result
+    from common import header, raw_results, write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 RAW = ROOT / "outputs" / "bench_prompts_movet"
@@ -187,7 +187,7 @@ def _counts(row: dict) -> tuple[str, str]:
 
 def report(args: argparse.Namespace | None = None) -> Path:
     raw = Path(args.raw) if args is not None else RAW
-    rows = [json.loads(p.read_text()) for p in sorted(raw.glob("*.json"))] if raw.exists() else []
+    rows = raw_results(raw)
     rows.sort(key=lambda r: ORDER.index(r["policy"]) if r["policy"] in ORDER else 9)
     real = [r for r in rows if r["preset"] != "smoke"]
     md = header("Prompt guidance (Move-T)")

@@ -134,7 +134,7 @@ class PushTOracle(TensorDictModuleBase):
         if p.normaliser is not None:
             draws = p.normaliser.normalise_contact(draws, inverse=True)
         gap = (draws[..., :2] - target[:, None, :2]).norm(dim=-1)  # (n, k)
-        gap = torch.where(draws[..., 2] > 0.5, gap, torch.full_like(gap, 1e12))
+        gap = torch.where(draws[..., 2] > 0.5, gap, gap + torch.inf)  # flagged first
         chosen = draws[torch.arange(n), gap.argmin(-1)]
         self.draws += draws.tolist()
         self.chosen += chosen.tolist()

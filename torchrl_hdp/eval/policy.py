@@ -65,11 +65,9 @@ class EnvPolicy(TensorDictModuleBase):
         keys = [k for k in p.in_keys if k in tensordict.keys(True)]
         if p.prompt_key in tensordict.keys(True):
             keys.append(p.prompt_key)
-        sub = tensordict.select(*keys).clone(recurse=False)
+        sub = self._normalised(tensordict.select(*keys).clone(recurse=False))
         norm = self.normaliser
         if norm is not None:
-            for k in self.observation_keys:
-                sub.set(k, norm.normalise_observation(sub.get(k)))
             if p.prompt_key in sub.keys():
                 sub.set(p.prompt_key, norm.normalise_contact(sub.get(p.prompt_key)))
         home = sub.get(keys[0]).device
@@ -85,6 +83,15 @@ class EnvPolicy(TensorDictModuleBase):
                     k, norm.normalise_contact(value, inverse=True) if norm is not None else value
                 )
         return tensordict
+
+    def _normalised(self, sub: TensorDictBase) -> TensorDictBase:
+        """``sub`` (a shallow copy) with its observation entries in the planner's normalised
+        space."""
+        if self.normaliser is not None:
+            for key in self.observation_keys:
+                if key in sub.keys():
+                    sub.set(key, self.normaliser.normalise_observation(sub.get(key)))
+        return sub
 
     def guider_draws(self, tensordict: TensorDictBase, k: int) -> tuple[torch.Tensor, torch.Tensor]:
         """``k`` Guider samples per row of ``tensordict`` (raw env observations), in the form the
@@ -108,11 +115,7 @@ class EnvPolicy(TensorDictModuleBase):
             raise ValueError("guider_draws needs a planner with a Guider (Diffusion Policy has "
                              "none)")
         n = math.prod(tensordict.batch_size) if tensordict.batch_dims else 1
-        sub = tensordict.select(*guider.in_keys).reshape(n).clone(recurse=False)
-        if self.normaliser is not None:
-            for key in self.observation_keys:
-                if key in sub.keys():
-                    sub.set(key, self.normaliser.normalise_observation(sub.get(key)))
+        sub = self._normalised(tensordict.select(*guider.in_keys).reshape(n).clone(recurse=False))
         _, raw = guider.sample_from(sub.expand(k, n).reshape(k * n))
         draws = round_contact(raw.reshape(k, n, -1).transpose(0, 1), self.planner.n_fingers)
         return sub.get(self.observation_keys[0]), draws

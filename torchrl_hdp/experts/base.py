@@ -61,6 +61,8 @@ class ScriptedExpert(abc.ABC):
     phase_names: ClassVar[Mapping[int, str]]
     #: the phase code of every action :meth:`act` returned since :meth:`reset`
     phase: list[int]
+    #: why the script gave up on this episode, or ``None`` (the demo-collection log records it)
+    failure: str | None = None
 
     @abc.abstractmethod
     def reset(self, env: Any, episode_seed: int | None = None) -> None:

@@ -80,9 +80,8 @@ def _work(job: tuple) -> dict:
     rec = {"attempt": k, "seed": seed, "success": ok, "length": int(len(ep["action"])),
            "seconds": round(seconds, 3), "retries": expert.retries,
            "misoperations": [list(m) for m in expert.misoperations]}
-    failure = getattr(expert, "failure", None)
-    if failure:  # the script gave up, and said why (TiltExpert)
-        rec["failure"] = failure
+    if expert.failure:  # the script gave up, and said why
+        rec["failure"] = expert.failure
     return rec
 
 
