@@ -43,16 +43,21 @@ except ImportError:  # run as a script
 from torchrl_hdp import Actor, Guider, HDPPolicy, SamplerConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-RAW = ROOT / "outputs" / "bench_planning"
+RAW = ROOT / "benchmarks" / "results" / "planning_raw"  # kept: the page rebuilds anywhere
 
-#: setting -> (Actor plan_weights, plan_compile, Guider DDIM steps or None = DDPM over all K)
-SETTINGS: dict[str, tuple[str, bool, int | None]] = {
-    "default": ("fp32", False, None),
-    "fp16": ("fp16", False, None),
-    "int8": ("int8", False, None),
-    "guider_ddim10": ("fp32", False, 10),
-    "guider_ddim10+fp16": ("fp16", False, 10),
-    "compiled": ("fp32", True, None),
+#: setting -> (Actor plan_weights, plan_compile, Guider DDIM steps, Actor DDIM steps); a DDIM
+#: count of None keeps that module's DDPM over all its K steps
+SETTINGS: dict[str, tuple[str, bool, int | None, int | None]] = {
+    "default": ("fp32", False, None, None),
+    "fp16": ("fp16", False, None, None),
+    "int8": ("int8", False, None, None),
+    "guider_ddim10": ("fp32", False, 10, None),
+    "guider_ddim10+fp16": ("fp16", False, 10, None),
+    "guider_ddim50": ("fp32", False, 50, None),
+    "actor_ddim5": ("fp32", False, None, 5),
+    "actor_ddim5+fp16": ("fp16", False, None, 5),
+    "actor_ddim5+fp16+guider_ddim50": ("fp16", False, 50, 5),
+    "compiled": ("fp32", True, None, None),
 }
 DESCRIPTION = {
     "per-call plan": "plans built at every call (before this change)",
@@ -61,9 +66,16 @@ DESCRIPTION = {
     "int8": "Actor UNet weights int8, dynamic activations (`plan_weights=int8`)",
     "guider_ddim10": "Guider DDIM 10 of K=100, fp32",
     "guider_ddim10+fp16": "Guider DDIM 10 + Actor fp16",
+    "guider_ddim50": "Guider DDIM 50 of K=100, fp32 (`model.guider_ddim=50`)",
+    "actor_ddim5": "Actor DDIM 5 of K=10, fp32 (`model.actor_ddim=5`)",
+    "actor_ddim5+fp16": "Actor DDIM 5 + Actor fp16",
+    "actor_ddim5+fp16+guider_ddim50": "Actor DDIM 5 + Actor fp16 + Guider DDIM 50",
     "compiled": "fp32, `plan_compile=True` (inductor)",
 }
-SCORED = ["fp16", "int8", "guider_ddim10", "guider_ddim10+fp16"]
+SCORED = ["fp16", "int8", "guider_ddim10", "guider_ddim10+fp16", "guider_ddim50", "actor_ddim5",
+          "actor_ddim5+fp16", "actor_ddim5+fp16+guider_ddim50"]
+#: the latency table's rows, in order
+TIMED = ["default", "per-call plan", *SCORED]
 
 
 def apply_setting(planner: HDPPolicy, name: str) -> HDPPolicy:
@@ -76,13 +88,17 @@ def apply_setting(planner: HDPPolicy, name: str) -> HDPPolicy:
     """
     if name not in SETTINGS:
         raise ValueError(f"unknown setting {name!r}; valid settings: {list(SETTINGS)}")
-    weights, compile_, ddim = SETTINGS[name]
+    weights, compile_, guider_ddim, actor_ddim = SETTINGS[name]
     planner.actor.set_plan(weights, compile_)
+    planner.actor.sampler = _sampler(actor_ddim)
     if planner.guider is not None:
         planner.guider.set_plan("fp32", compile_)
-        planner.guider.sampler = (SamplerConfig("ddim", ddim) if ddim is not None
-                                  else SamplerConfig())
+        planner.guider.sampler = _sampler(guider_ddim)
     return planner
+
+
+def _sampler(ddim: int | None) -> SamplerConfig:
+    return SamplerConfig("ddim", ddim) if ddim is not None else SamplerConfig()
 
 
 # -- latency -------------------------------------------------------------------------------------
@@ -114,7 +130,7 @@ def measure(quick: bool = False, repeats: int = 15, compile_: bool = False) -> d
         >>> r["settings"]["default"]["ratio"]  # doctest: +SKIP
         1.0
     """
-    names = ["default", "per-call plan", "fp16", "int8", "guider_ddim10", "guider_ddim10+fp16"]
+    names = list(TIMED)
     if compile_:
         names.append("compiled")
     policies = _policies(quick, names)

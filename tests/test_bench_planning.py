@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.bench_planning import SETTINGS, apply_setting, scores_section
+from benchmarks.bench_planning import SETTINGS, TIMED, apply_setting, scores_section
 from torchrl_hdp import Actor, Guider, HDPPolicy
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -21,7 +21,7 @@ def test_latency_quick_prints_every_setting():
     assert out.returncode == 0, out.stderr[-3000:]
     rows = [r for r in out.stdout.splitlines() if r.startswith("| ") and "ms" not in r
             and not r.startswith("|---")]
-    assert len(rows) == 6  # default, per-call plans, fp16, int8, DDIM 10, DDIM 10 + fp16
+    assert len(rows) == len(TIMED)  # default, per-call plans and every scored setting
     for r in rows:
         cells = [c.strip() for c in r.strip("|").split("|")]
         assert float(cells[1].split()[0]) > 0 and float(cells[3]) > 0  # CPU ms, ratio
@@ -43,4 +43,9 @@ def test_unknown_setting_lists_the_valid_ones():
     with pytest.raises(ValueError, match=r"unknown setting 'bf16'; valid settings: \['default'"):
         apply_setting(p, "bf16")
     assert apply_setting(p, "int8").actor.plans.weights == "int8"
+    both = apply_setting(p, "actor_ddim5+fp16+guider_ddim50")
+    assert (both.actor.sampler.num_inference_steps, both.guider.sampler.num_inference_steps,
+            both.actor.plans.weights) == (5, 50, "fp16")
+    back = apply_setting(p, "default")  # every setting sets both samplers: nothing carries over
+    assert back.actor.sampler.kind == back.guider.sampler.kind == "ddpm"
     assert set(SETTINGS) >= {"default", "fp16", "int8", "guider_ddim10"}

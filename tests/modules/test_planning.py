@@ -218,3 +218,26 @@ def test_config_keys_are_checked():
         compose("pusht", "hdp", "smoke", ["model.plan_weights=bf16"])
     with pytest.raises(SystemExit, match=r"model.plan_compile"):
         compose("pusht", "hdp", "smoke", ["model.plan_compile=3"])
+
+
+def test_config_ddim_keys_pick_the_samplers():
+    from torchrl_hdp.diffusion import sample
+    from torchrl_hdp.recipe import compose
+    from torchrl_hdp.recipe.parts import make_modules
+
+    guider, actor, _ = make_modules(compose("pusht", "hdp", "smoke"), 20)
+    assert guider.sampler.kind == actor.sampler.kind == "ddpm"  # null: DDPM over all K
+    cfg = compose("pusht", "hdp", "smoke", ["model.actor_ddim=5", "model.guider_ddim=2"])
+    guider, actor, _ = make_modules(cfg, 20)
+    assert (actor.sampler.kind, actor.sampler.num_inference_steps) == ("ddim", 5)
+    assert (guider.sampler.kind, guider.sampler.num_inference_steps) == ("ddim", 2)
+    # DDIM 5 of the Actor's K = 10 queries the ε-network at k = 8, 6, 4, 2, 0 (leading spacing)
+    seen = []
+    denoise = actor.denoiser_for(torch.zeros(1, actor.denoiser.global_cond_dim), grad=False)
+    sample(lambda x, k: seen.append(int(k[0])) or denoise(x, k), (1, actor.T_p, 2),
+           actor.schedule, actor.sampler)
+    assert seen == [8, 6, 4, 2, 0]
+    with pytest.raises(ValueError, match=r"model.actor_ddim=11 must be <= model.actor_steps=10"):
+        make_modules(compose("pusht", "hdp", "smoke", ["model.actor_ddim=11"]), 20)
+    with pytest.raises(SystemExit, match=r"model.guider_ddim"):
+        compose("pusht", "hdp", "smoke", ["model.guider_ddim=0"])

@@ -21,6 +21,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 # DenoisingMLP's attributes are read, never its class imported: mlp.py imports this module.
@@ -64,8 +65,9 @@ class MlpPlan:
         table = first.weight.new_zeros(num_steps, first.out_features)
         self.table = table.index_copy(0, visited, emb @ w_step.t())  # rows of visited steps
         self.w_xt = w_x.t()  # x_dim columns: tiny, kept as they are
-        self.layers = [PackedLinear(m.weight, m.bias, fmt) if isinstance(m, nn.Linear) else m
-                       for m in rest]
+        # the functional Mish spares a Module call per layer and step (~1 ms of a 100-step plan)
+        self.layers = [PackedLinear(m.weight, m.bias, fmt) if isinstance(m, nn.Linear)
+                       else F.mish if type(m) is nn.Mish else m for m in rest]
 
     def condition(self, cond: Tensor) -> Tensor:
         """The first layer's per-call part ``W_cond cond + b`` (B, H)."""

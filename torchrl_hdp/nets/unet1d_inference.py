@@ -63,7 +63,7 @@ def _conv(x: Tensor, spec: tuple) -> Tensor:
     B, T, C = x.shape
     if K == 1:
         return lin(x.reshape(B * T, C)).view(B, T, -1)
-    xp = F.pad(x, (0, 0, pad, pad))
+    xp = F.pad(x, (0, 0, pad, pad)).contiguous()  # the windows below assume (B, T, C) strides
     T_out = (T + 2 * pad - K) // stride + 1
     cols = xp.as_strided((B, T_out, C, K), ((T + 2 * pad) * C, stride * C, 1, C))
     return lin(cols.reshape(B * T_out, C * K)).view(B, T_out, -1)
@@ -86,16 +86,19 @@ def _upsample(x: Tensor, spec: tuple) -> Tensor:
 
 
 def _group_norm_mish(x: Tensor, gn: nn.GroupNorm) -> Tensor:
-    """Mish(GroupNorm(x)) on time-major ``x`` (statistics over time and each group's channels)."""
-    B, T, C = x.shape
-    xg = x.view(B, T, gn.num_groups, C // gn.num_groups)
-    var, mean = torch.var_mean(xg, dim=(1, 3), unbiased=False, keepdim=True)
-    y = ((xg - mean) * torch.rsqrt(var + gn.eps)).view(B, T, C)
-    return F.mish(torch.addcmul(gn.bias, y, gn.weight))
+    """Mish(GroupNorm(x)) on time-major ``x`` (statistics over time and each group's channels).
+
+    The native kernel on the ``(B, C, T)`` view: one fused op where the statistics, the
+    normalisation and the affine written out are six (bench_planning: ~0.3 ms of a paper-size
+    step); the result is that view transposed back, which the next op reads as it is.
+    """
+    y = F.group_norm(x.transpose(1, 2), gn.num_groups, gn.weight, gn.bias, gn.eps)
+    return F.mish(y).transpose(1, 2)
 
 
 class _Block:
-    """One residual block with its FiLM head split into a per-call and a per-step part."""
+    """One residual block; its FiLM head's weights, split into the condition's and the step's
+    columns, are gathered by :class:`UnetPlan` into one GEMM and one table for all blocks."""
 
     def __init__(self, block: ConditionalResidualBlock1D, step_mish: Tensor, visited: Tensor,
                  num_steps: int, fmt: str) -> None:
@@ -112,12 +115,8 @@ class _Block:
         table = step_mish.new_zeros(num_steps, lin.out_features)
         self.table = table.index_copy(0, visited, step_mish @ w_step.t())
 
-    def film_of(self, g_mish: Tensor | None) -> Tensor:
-        """The FiLM head's per-call part ``W_g Mish(g) + b``: (B, F), or (F,) without ``g``."""
-        return self.bias if g_mish is None else torch.addmm(self.bias, g_mish, self.w_g.t())
-
-    def __call__(self, x: Tensor, k: Tensor, g_part: Tensor) -> Tensor:
-        film = (g_part + self.table.index_select(0, k)).unsqueeze(1)  # (B, 1, F)
+    def __call__(self, x: Tensor, film: Tensor) -> Tensor:
+        """The block on ``x`` (B, T, C_in) with its FiLM head's output ``film`` (B, 1, F)."""
         (c0, gn0), (c1, gn1) = self.convs
         h = _group_norm_mish(_conv(x, c0), gn0)
         if self.scale:
@@ -180,10 +179,16 @@ class UnetPlan:
                      _conv_weight(head_out, fmt))
         self.blocks = [b for level in self.down for b in level[0]] + self.mid + [
             b for level in self.up for b in level[0]]
+        # every block's FiLM head at once: one GEMM per call, one table row per step
+        self.film_sizes = [b.bias.shape[0] for b in self.blocks]
+        self.film_w_g = torch.cat([b.w_g for b in self.blocks])
+        self.film_bias = torch.cat([b.bias for b in self.blocks])
+        self.film_table = torch.cat([b.table for b in self.blocks], 1)
         self._horizon_ok: set[int] = set()
 
-    def condition(self, global_cond: Tensor | None) -> list[Tensor]:
-        """Each block's FiLM condition part for ``global_cond`` (B, cond) (``None``: no cond)."""
+    def condition(self, global_cond: Tensor | None) -> Tensor:
+        """The FiLM heads' condition part ``W_g Mish(g) + b`` for ``global_cond`` (B, cond),
+        every block's side by side: (B, F), or (F,) without a condition (``None``)."""
         net = self.net
         if global_cond is not None and global_cond.ndim != 2:
             raise ValueError(f"global_cond must have shape (B, {net.global_cond_dim}), "
@@ -193,9 +198,9 @@ class UnetPlan:
             shape = None if global_cond is None else tuple(global_cond.shape)
             raise ValueError(f"global_cond of shape (B, {net.global_cond_dim}) is required, "
                              f"got {shape}")
-        g_mish = (F.mish(global_cond.to(self.dtype))
-                  if global_cond is not None and net.global_cond_dim else None)
-        return [b.film_of(g_mish) for b in self.blocks]
+        if global_cond is None or not net.global_cond_dim:
+            return self.film_bias
+        return torch.addmm(self.film_bias, F.mish(global_cond.to(self.dtype)), self.film_w_g.t())
 
     def check(self, x: Tensor) -> None:
         """Raise unless the net takes ``x``'s horizon (checked once per horizon)."""
@@ -204,30 +209,32 @@ class UnetPlan:
             self.net.check_horizon(T)
             self._horizon_ok.add(T)
 
-    def denoise(self, x: Tensor, k: Tensor, film: list[Tensor]) -> Tensor:
+    def denoise(self, x: Tensor, k: Tensor, film: Tensor) -> Tensor:
         """ε̂ for ``x`` (B, T, A) at steps ``k`` (B,) or (1,), with :meth:`condition`'s parts."""
         self.check(x)
         return self.forward(x, k, film)
 
-    def forward(self, x: Tensor, k: Tensor, film: list[Tensor]) -> Tensor:
+    def forward(self, x: Tensor, k: Tensor, film: Tensor) -> Tensor:
         """:meth:`denoise` without the horizon check (the body a compiler traces)."""
         B = x.shape[0]
         k = k.reshape(-1).expand(B) if k.numel() == 1 else k.reshape(-1)
         h = x.to(self.dtype)
-        parts = iter(film)
+        # this step's FiLM outputs, (B, 1, F) per block: views of one sum
+        parts = iter((film + self.film_table.index_select(0, k)).unsqueeze(1)
+                     .split(self.film_sizes, -1))
         skips = []
         for blocks, downsample in self.down:
             for b in blocks:
-                h = b(h, k, next(parts))
+                h = b(h, next(parts))
             skips.append(h)
             if downsample is not None:
                 h = _conv(h, downsample)
         for b in self.mid:
-            h = b(h, k, next(parts))
+            h = b(h, next(parts))
         for blocks, upsample in self.up:
             h = torch.cat((h, skips.pop()), dim=-1)
             for b in blocks:
-                h = b(h, k, next(parts))
+                h = b(h, next(parts))
             h = _upsample(h, upsample)
         conv, gn, out = self.head
         return _conv(_group_norm_mish(_conv(h, conv), gn), out)

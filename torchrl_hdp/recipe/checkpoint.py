@@ -35,7 +35,8 @@ __all__ = ["INFERENCE_KEYS", "SIGNATURE_SECTIONS", "load_policy", "make_trainer"
 #: the checkpoint's configuration signature (the dataset's identity is added by make_trainer)
 SIGNATURE_SECTIONS = ["task", "model", "loss"]
 #: ``model`` keys that only change inference: not part of a checkpoint's signature
-INFERENCE_KEYS = ("round_contacts", "guider_samples", "plan_weights", "plan_compile")
+INFERENCE_KEYS = ("round_contacts", "guider_samples", "plan_weights", "plan_compile",
+                  "guider_ddim", "actor_ddim")
 
 
 def signature_of(cfg: DictConfig) -> dict[str, Any]:

@@ -53,7 +53,8 @@ SHORTCUTS = {"dataset": "data.dataset"}
 _RANGES: dict[str, Any] = {
     **dict.fromkeys(["batch_size", "log_every", "ckpt_every", "n_seeds", "num_envs", "T_o",
                      "T_p", "T_a", "T_r", "max_steps", "n_demos", "n_res_blocks",
-                     "guider_steps", "guider_samples", "actor_steps", "actor_epochs", "n_points",
+                     "guider_steps", "guider_samples", "actor_steps", "guider_ddim", "actor_ddim",
+                     "actor_epochs", "n_points",
                      "point_embed_dim", "workers", "n_fingers", "contact_dim", "obs_dim",
                      "action_dim", "down_dims", "guider_hidden", "critic_hidden"], "pos"),
     **dict.fromkeys(["pretrain_steps", "eval_every", "warmup_steps",

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from torchrl_hdp import Actor, Critic, Guider, HDPPolicy
+from torchrl_hdp import Actor, Critic, Guider, HDPPolicy, SamplerConfig
 from torchrl_hdp.data import ActionNoise, Normaliser, PhasedContacts, make_replay_buffer
 from torchrl_hdp.data.contacts import SENSING, distance_contacts
 from torchrl_hdp.data.replay_buffer import rank_scratch_dir
@@ -124,13 +124,26 @@ def make_modules(cfg: DictConfig, obs_dim: int) -> tuple[Guider | None, Actor, C
                   point_embed_dim=m.point_embed_dim)
     contact_dim = t.contact_dim if m.use_guider else 0
     guider = Guider(obs_dim, t.contact_dim, t.T_o, hidden_dims=tuple(m.guider_hidden),
-                    num_diffusion_steps=m.guider_steps, **pc) if m.use_guider else None
+                    num_diffusion_steps=m.guider_steps, sampler=_sampler(m, "guider"),
+                    **pc) if m.use_guider else None
     actor = Actor(obs_dim, t.action_dim, contact_dim, t.T_o, t.T_p,
                   down_dims=tuple(m.down_dims), n_res_blocks=m.n_res_blocks,
-                  num_diffusion_steps=m.actor_steps, **pc)
+                  num_diffusion_steps=m.actor_steps, sampler=_sampler(m, "actor"), **pc)
     critic = Critic(obs_dim, t.action_dim, contact_dim, t.T_o, t.T_r,
                     hidden_dims=tuple(m.critic_hidden), **pc) if cfg.loss.eta > 0 else None
     return guider, actor, critic
+
+
+def _sampler(m: DictConfig, which: str) -> SamplerConfig:
+    """``model.<which>_ddim`` as the module's sampler: DDIM over that many of its
+    ``<which>_steps``, or DDPM over all of them (null; configs before the key: DDPM)."""
+    n, K = m.get(f"{which}_ddim"), m[f"{which}_steps"]
+    if n is None:
+        return SamplerConfig()
+    if n > K:
+        raise ValueError(f"model.{which}_ddim={n} must be <= model.{which}_steps={K} (DDIM "
+                         "visits a subset of the steps the net was trained on), or null")
+    return SamplerConfig("ddim", int(n))
 
 
 def make_loss(cfg: DictConfig, obs_dim: int) -> HDPLoss:

@@ -33,6 +33,9 @@ model:
                        # quantised per call); inference only, benchmarks/results/planning.md
   plan_compile: false  # torch.compile each denoising step's body (compiled at the first plan:
                        # tens of seconds on a small CPU); inference only
+  guider_ddim: null    # n: the Guider samples by DDIM over n of its guider_steps (null: DDPM
+                       # over all of them); inference only, benchmarks/results/planning.md
+  actor_ddim: null     # the same for the Actor and actor_steps
 loss:
   eta: 0.001           # weight of the Critic's Q in the Actor's loss (eq. 45)
   denoising: oneshot   # oneshot (eq. 47) | iterative (eq. 46)
