@@ -53,9 +53,10 @@ def summarise(root: Path, seeds: int) -> dict | None:
     """Numbers for one dataset folder (None if it has no attempts yet)."""
     from torchrl_hdp.data.contacts import phased_objective_contacts
     from torchrl_hdp.experts import collect as rd
+    from torchrl_hdp.experts.collect_loop import read_attempts
     from torchrl_hdp.viz.demos import merge_counts
 
-    recs = rd.read_attempts(root)
+    recs = read_attempts(root)
     if not recs:
         return None
     first = [recs[k] for k in range(seeds) if k in recs]

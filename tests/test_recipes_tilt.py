@@ -253,7 +253,7 @@ def test_tilt_demo_ends_at_the_pinch_lift_not_a_lip_lift():
     Constructed: the env's success flag is forced on in every tilt and hold step (which box the
     lip carries up is chaotic and differs across CPUs)."""
     from torchrl_hdp.envs.robosuite_sim import make_robosuite
-    from torchrl_hdp.experts.collect import run_demo
+    from torchrl_hdp.experts.collect_record import run_demo
     from torchrl_hdp.experts.tilt import PHASE_NAMES, TiltExpert
 
     env = make_robosuite("tilt", seed=0, horizon=320)

@@ -180,11 +180,11 @@ def test_can_square_succeed(task: str, mode: str) -> None:
 
 def test_trim_drops_only_this_runs_surplus_episodes(tmp_path) -> None:
     """Asking for fewer demos than a folder holds must not delete the older ones."""
-    from torchrl_hdp.experts import collect as rd
+    from torchrl_hdp.experts.collect_loop import _trim
     for k in range(4):
         (tmp_path / "episodes" / f"episode_{k:06d}").mkdir(parents=True)
     done = {k: {"success": k != 1} for k in range(4)}  # attempt 1 failed: no episode kept
-    rd._trim(tmp_path, done, n=1, fresh={3})
+    _trim(tmp_path, done, n=1, fresh={3})
     left = sorted(p.name for p in (tmp_path / "episodes").iterdir())
     # successes 0, 2, 3: only 3 is both surplus (beyond n = 1) and made by this run
     assert left == ["episode_000000", "episode_000001", "episode_000002"]

@@ -10,6 +10,7 @@ pytest.importorskip("pymunk")
 
 MODULES = [
     "torchrl_hdp.viz._io",
+    "torchrl_hdp.viz._pusht",
     "torchrl_hdp.viz.demos",
     pytest.param("torchrl_hdp.viz.rerun_log", marks=pytest.mark.skipif(
         importlib.util.find_spec("rerun") is None, reason="rerun-sdk not installed")),

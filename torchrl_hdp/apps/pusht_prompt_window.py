@@ -71,16 +71,8 @@ class PushTPromptWindow:
         >>> PushTPromptWindow(policy, fps=0).close()  # doctest: +SKIP
     """
 
-    def __init__(
-        self,
-        policy: Any,
-        *,
-        T_o: int = 2,
-        tau_f: float = 7.5,
-        fps: int = 10,
-        max_steps: int = 300,
-        window_size: int = 512,
-    ) -> None:
+    def __init__(self, policy: Any, *, T_o: int = 2, tau_f: float = 7.5, fps: int = 10,
+                 max_steps: int = 300, window_size: int = 512) -> None:
         os.environ.setdefault("SDL_AUDIODRIVER", "dummy")  # no sound: keep ALSA quiet
         import pygame
 

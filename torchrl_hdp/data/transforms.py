@@ -133,47 +133,24 @@ class PhasedContacts(Transform):
         torch.Size([5, 3])
     """
 
-    def __init__(
-        self,
-        *,
-        T_r: int,
-        R: float,
-        tau_l: float,
-        tau_r: float,
-        tau_f: float,
-        scheme: str = "phased",
-        final_contact: bool = False,
-        quat_order: str = "xyzw",
-        fingers_key: NestedKey = "fingers",
-        in_contact_key: NestedKey = "in_contact",
-        object_pose_key: NestedKey = "object_pose",
-        contact_points_key: NestedKey | None = None,
-        out_keys: Sequence[NestedKey] = LABEL_KEYS,
-        episode_key: NestedKey | None = "episode",
-    ) -> None:
+    def __init__(self, *, T_r: int, R: float, tau_l: float, tau_r: float, tau_f: float,
+                 scheme: str = "phased", final_contact: bool = False, quat_order: str = "xyzw",
+                 fingers_key: NestedKey = "fingers", in_contact_key: NestedKey = "in_contact",
+                 object_pose_key: NestedKey = "object_pose",
+                 contact_points_key: NestedKey | None = None,
+                 out_keys: Sequence[NestedKey] = LABEL_KEYS,
+                 episode_key: NestedKey | None = "episode") -> None:
         in_keys = [fingers_key, in_contact_key, object_pose_key]
         if contact_points_key is not None:
             in_keys.append(contact_points_key)
         super().__init__(in_keys=[], out_keys=[], in_keys_inv=in_keys, out_keys_inv=list(out_keys))
         if len(out_keys) != 4:
             raise ValueError(f"out_keys must name 4 entries, got {out_keys!r}")
-        self.label_kwargs = dict(
-            T_r=T_r,
-            R=R,
-            tau_l=tau_l,
-            tau_r=tau_r,
-            tau_f=tau_f,
-            scheme=scheme,
-            final_contact=final_contact,
-            quat_order=quat_order,
-        )
-        self.keys = dict(
-            fingers_key=fingers_key,
-            in_contact_key=in_contact_key,
-            object_pose_key=object_pose_key,
-            contact_points_key=contact_points_key,
-            out_keys=tuple(out_keys),
-        )
+        self.label_kwargs = dict(T_r=T_r, R=R, tau_l=tau_l, tau_r=tau_r, tau_f=tau_f, scheme=scheme,
+                                 final_contact=final_contact, quat_order=quat_order)
+        self.keys = dict(fingers_key=fingers_key, in_contact_key=in_contact_key,
+                         object_pose_key=object_pose_key, contact_points_key=contact_points_key,
+                         out_keys=tuple(out_keys))
         self.episode_key = episode_key
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

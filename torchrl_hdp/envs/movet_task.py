@@ -135,18 +135,14 @@ class MoveT(TableTask, ManipulationEnv):
         )  # fmt: skip
         self._table_model(arena, self.tblock)
 
-    def _setup_references(self) -> None:
-        super()._setup_references()
-        m = self.sim.model._model
+    def _object_references(self, m: mujoco.MjModel) -> None:
+        """The T's body and the addresses of its free joint in ``qpos`` / ``qvel``."""
         self.tblock_body_id = int(m.body(self.tblock.root_body).id)
         self._t_qadr = int(m.jnt_qposadr[m.joint(self.tblock.joints[0]).id])
         self._t_vadr = int(m.jnt_dofadr[m.joint(self.tblock.joints[0]).id])
 
     def _setup_observables(self) -> OrderedDict:
-        observables = super()._setup_observables()
-        if not self.use_object_obs:
-            return observables
-        return self._object_observables(observables, "tblock", self.tblock_body_id)
+        return self._object_observables(super()._setup_observables(), "tblock", self.tblock_body_id)
 
     # ------------------------------------------------------------------ state
     def _sample_t_pose(self) -> tuple[float, float, float]:

@@ -160,22 +160,11 @@ def make_robosuite(
     # by worker processes are reproducible
     with _numpy_global_seed(MODEL_SEED):
         env = robosuite.make(
-            env_name,
-            robots=robot,
-            controller_configs=cfg,
-            has_renderer=False,
-            has_offscreen_renderer=bool(camera),
-            use_camera_obs=bool(camera),
-            use_object_obs=True,
-            camera_names=cams,
-            camera_heights=camera_size,
-            camera_widths=camera_size,
-            reward_shaping=False,
-            control_freq=control_freq,
-            horizon=horizon,
-            ignore_done=True,
-            hard_reset=hard_reset,
-            **kwargs,
+            env_name, robots=robot, controller_configs=cfg, has_renderer=False,
+            has_offscreen_renderer=bool(camera), use_camera_obs=bool(camera), use_object_obs=True,
+            camera_names=cams, camera_heights=camera_size, camera_widths=camera_size,
+            reward_shaping=False, control_freq=control_freq, horizon=horizon, ignore_done=True,
+            hard_reset=hard_reset, **kwargs,
         )
     seeded_reset(env, seed)
     if fast_control:

@@ -14,6 +14,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
 
+import mujoco
 import numpy as np
 from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.observables import Observable, sensor
@@ -28,8 +29,9 @@ class TableTask:
     The constructor takes ``use_object_obs``, ``reward_scale`` and ``reward_shaping`` (kept as
     attributes, as robosuite's ``Lift`` does) and passes every other keyword to
     ``ManipulationEnv`` over :attr:`robosuite_defaults`, the defaults the task sets. A subclass
-    builds its arena and object in ``_load_model`` and hands them to :meth:`_table_model`, and
-    reports the object through :meth:`_object_observables`.
+    builds its arena and object in ``_load_model`` and hands them to :meth:`_table_model`, looks
+    the object up in the compiled model in :meth:`_object_references` and reports it through
+    :meth:`_object_observables`.
 
     Example:
         >>> import robosuite
@@ -71,6 +73,16 @@ class TableTask:
             mujoco_objects=obj,
         )
 
+    def _setup_references(self) -> None:
+        """robosuite's references, then the task's own (:meth:`_object_references`)."""
+        super()._setup_references()
+        self._object_references(self.sim.model._model)
+
+    def _object_references(self, m: mujoco.MjModel) -> None:
+        """Keep the ids the task reads of the compiled MuJoCo model ``m`` (its object's body,
+        joints, geoms), after robosuite's own references."""
+        raise NotImplementedError
+
     def _object_observables(
         self,
         observables: OrderedDict,
@@ -79,7 +91,10 @@ class TableTask:
         extra: Sequence[Callable] = (),
     ) -> OrderedDict:
         """Add ``{name}_pos``, ``{name}_quat`` (xyzw) of body ``body_id``, the ``extra`` sensors
-        and ``gripper_to_{name}_pos`` to ``observables`` (modality ``object``), in that order."""
+        and ``gripper_to_{name}_pos`` to ``observables`` (modality ``object``), in that order;
+        ``observables`` as they are without ``use_object_obs``."""
+        if not self.use_object_obs:
+            return observables
         modality = "object"
 
         @sensor(modality=modality)

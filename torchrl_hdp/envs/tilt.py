@@ -204,9 +204,8 @@ class Tilt(TableTask, ManipulationEnv):
         )  # fmt: skip
         self._table_model(arena, self.box)
 
-    def _setup_references(self) -> None:
-        super()._setup_references()
-        m = self.sim.model._model
+    def _object_references(self, m: mujoco.MjModel) -> None:
+        """The box's body and geoms, the table's and the wall's collision geoms."""
         self.box_body_id = int(m.body(self.box.root_body).id)
         self._box_geom_ids = [int(m.geom(n).id) for n in (*self.box.contact_geoms,
                                                          *self.box.visual_geoms)]  # fmt: skip
@@ -215,15 +214,12 @@ class Tilt(TableTask, ManipulationEnv):
                                          m.geom("wall_collision").id])  # fmt: skip
 
     def _setup_observables(self) -> OrderedDict:
-        observables = super()._setup_observables()
-        if not self.use_object_obs:
-            return observables
-
         @sensor(modality="object")
         def box_size(obs_cache):
-            return 2.0 * self._box_half_size
+            return self.box_size
 
-        return self._object_observables(observables, "box", self.box_body_id, [box_size])
+        return self._object_observables(super()._setup_observables(), "box", self.box_body_id,
+                                        [box_size])
 
     # ------------------------------------------------------------------ box size
     @property
@@ -239,14 +235,8 @@ class Tilt(TableTask, ManipulationEnv):
 
     @property
     def box_size(self) -> np.ndarray:
-        """The current box full size ``(3,)`` = 2 x :attr:`box_half_size` (m).
-
-        Example:
-            >>> env = make_robosuite("tilt", seed=1)  # doctest: +SKIP
-            >>> env.box_size.shape  # doctest: +SKIP
-            (3,)
-        """
-        return 2.0 * self._box_half_size
+        """The current box full size ``(3,)`` (m): 2 x :attr:`box_half_size`."""
+        return 2.0 * self.box_half_size
 
     def set_box_half_size(self, half_size: np.ndarray) -> None:
         """Resize the box in the compiled model (collision + visual geoms, mass, inertia).

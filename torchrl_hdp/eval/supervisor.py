@@ -92,25 +92,11 @@ class PushTSupervisor(Supervisor):
         (2, True)
     """
 
-    def __init__(
-        self,
-        policy: PromptedPolicy,
-        *,
-        max_prompts: int = 3,
-        wall_margin: float = 20.0,
-        wall_window: int = 4,
-        wall_approach: float = 3.0,
-        osc_plans: int = 4,
-        osc_jump: float = 40.0,
-        min_progress: float = 3.0,
-        stall_steps: int = 100,
-        patience: int = 40,
-        agree: float = 20.0,
-        cooldown: int = 24,
-        seed: int = 0,
-        n_candidates: int = 64,
-        rollout_steps: int | None = None,
-    ) -> None:
+    def __init__(self, policy: PromptedPolicy, *, max_prompts: int = 3, wall_margin: float = 20.0,
+                 wall_window: int = 4, wall_approach: float = 3.0, osc_plans: int = 4,
+                 osc_jump: float = 40.0, min_progress: float = 3.0, stall_steps: int = 100,
+                 patience: int = 40, agree: float = 20.0, cooldown: int = 24, seed: int = 0,
+                 n_candidates: int = 64, rollout_steps: int | None = None) -> None:
         super().__init__(policy, state_keys=("agent_pos", "block_pose"), max_prompts=max_prompts,
                          osc_plans=osc_plans, osc_jump=osc_jump, min_progress=min_progress,
                          stall_steps=stall_steps, patience=patience, agree=agree,

@@ -40,24 +40,12 @@ import numpy as np
 from torchrl_hdp._io import DirectoryLock, die_with_parent
 from torchrl_hdp.data import load_dataset, load_meta, write_episode, write_meta
 from torchrl_hdp.data.episodes import remove_incomplete_writes
-from torchrl_hdp.experts.collect_loop import (  # noqa: F401  (re-exported)
-    N_POINTS,
-    _trim,
-    collect_demos,
-    episode_points_path,
-    read_attempts,
-)
-from torchrl_hdp.experts.collect_record import (  # noqa: F401  (re-exported)
-    KEYS,
-    MOVET_KEYS,
-    TILT_KEYS,
-    run_demo,
-    run_movet_demo,
-)
+from torchrl_hdp.experts.collect_loop import N_POINTS, collect_demos, episode_points_path
+from torchrl_hdp.experts.collect_record import KEYS, MOVET_KEYS, TILT_KEYS, run_movet_demo
 
 __all__ = ["KEYS", "MODE_SEEDS", "MOVET_KEYS", "N_POINTS", "TASK_MAX_STEPS", "base_seed",
            "collect_demos", "contact_args", "episode_points_path", "make_expert", "pusht_demos",
-           "read_attempts", "robosuite_demos", "run_demo", "run_movet_demo"]
+           "robosuite_demos", "run_movet_demo"]
 
 
 #: the paper's tasks table: 400 steps (Tilt: 200, Move-T: 800 = envs.movet.MAX_STEPS)

@@ -51,24 +51,11 @@ class Actor(ConditionalDiffusionModule):
         torch.Size([4, 16, 2])
     """
 
-    def __init__(
-        self,
-        obs_dim: int,
-        action_dim: int,
-        contact_dim: int,
-        T_o: int = 2,
-        T_p: int = 16,
-        *,
-        down_dims: tuple[int, ...] = (128, 256, 512),
-        n_res_blocks: int = 1,
-        kernel_size: int = 5,
-        n_groups: int = 8,
-        step_embed_dim: int = 128,
-        num_diffusion_steps: int = 10,
-        contact_key: NestedKey = "objective_contact",
-        out_key: NestedKey = "action",
-        **options: Unpack[DiffusionOptions],
-    ) -> None:
+    def __init__(self, obs_dim: int, action_dim: int, contact_dim: int, T_o: int = 2, T_p: int = 16,
+                 *, down_dims: tuple[int, ...] = (128, 256, 512), n_res_blocks: int = 1,
+                 kernel_size: int = 5, n_groups: int = 8, step_embed_dim: int = 128,
+                 num_diffusion_steps: int = 10, contact_key: NestedKey = "objective_contact",
+                 out_key: NestedKey = "action", **options: Unpack[DiffusionOptions]) -> None:
         if contact_dim < 0:
             raise ValueError(f"contact_dim must be >= 0 (0 = no-OC), got {contact_dim}")
         super().__init__(obs_dim, T_o, num_diffusion_steps, **options)

@@ -56,21 +56,11 @@ class Critic(ObservationModule):
         torch.Size([4, 1])
     """
 
-    def __init__(
-        self,
-        obs_dim: int,
-        action_dim: int,
-        contact_dim: int,
-        T_o: int = 2,
-        T_r: int = 8,
-        *,
-        hidden_dims: tuple[int, ...] = (512, 256, 128),
-        action_offset: int | None = None,
-        contact_key: NestedKey = "objective_contact",
-        action_key: NestedKey = "action",
-        out_key: NestedKey = "state_action_value",
-        **options: Unpack[ObservationOptions],
-    ) -> None:
+    def __init__(self, obs_dim: int, action_dim: int, contact_dim: int, T_o: int = 2, T_r: int = 8,
+                 *, hidden_dims: tuple[int, ...] = (512, 256, 128),
+                 action_offset: int | None = None, contact_key: NestedKey = "objective_contact",
+                 action_key: NestedKey = "action", out_key: NestedKey = "state_action_value",
+                 **options: Unpack[ObservationOptions]) -> None:
         if T_r < 1:
             raise ValueError(f"T_r must be >= 1, got {T_r}")
         super().__init__(obs_dim, T_o, **options)

@@ -34,15 +34,8 @@ class ObservationEncoder(nn.Module):
         torch.Size([4, 282])
     """
 
-    def __init__(
-        self,
-        obs_dim: int,
-        T_o: int = 2,
-        *,
-        point_cloud: bool = False,
-        point_encoder: str = "pointnet_hdp",
-        point_embed_dim: int = 256,
-    ) -> None:
+    def __init__(self, obs_dim: int, T_o: int = 2, *, point_cloud: bool = False,
+                 point_encoder: str = "pointnet_hdp", point_embed_dim: int = 256) -> None:
         super().__init__()
         self.obs_dim = int(obs_dim)
         self.T_o = int(T_o)

@@ -7,11 +7,14 @@ import copy
 import torch
 from torch import nn
 
-__all__ = ["PowerEMA", "power_ema_decay"]
+__all__ = ["EMA_MAX", "EMA_POWER", "PowerEMA", "power_ema_decay"]
+
+#: the paper's (Diffusion Policy's) EMA schedule: power 3/4, decay capped at 0.9999
+EMA_POWER, EMA_MAX = 0.75, 0.9999
 
 
 def power_ema_decay(
-    step: int, power: float = 0.75, max_value: float = 0.9999, min_value: float = 0.0
+    step: int, power: float = EMA_POWER, max_value: float = EMA_MAX, min_value: float = 0.0
 ) -> float:
     """Decay after ``step`` previous updates: 1 − (1 + s)^−σ, clipped (appendix EMA eq.).
 
@@ -52,8 +55,8 @@ class PowerEMA(nn.Module):
     def __init__(
         self,
         module: nn.Module,
-        power: float = 0.75,
-        max_value: float = 0.9999,
+        power: float = EMA_POWER,
+        max_value: float = EMA_MAX,
         min_value: float = 0.0,
         update_after_step: int = 0,
     ) -> None:

@@ -140,14 +140,8 @@ class HDPLoss(SelectableOutKeys, LossModule):
             else None
         )
         self.actor_loss = HDPActorLoss(
-            actor,
-            self.critic_loss,
-            eta=eta,
-            denoising=denoising,
-            T_r=T_r,
-            clip_denoised=clip_denoised,
-            q_norm_eps=q_norm_eps,
-            deactivate_vmap=deactivate_vmap,
+            actor, self.critic_loss, eta=eta, denoising=denoising, T_r=T_r,
+            clip_denoised=clip_denoised, q_norm_eps=q_norm_eps, deactivate_vmap=deactivate_vmap,
             **common,
         )
         self.target_updater: SoftUpdate | None = None

@@ -15,6 +15,7 @@ from typing import Any
 import torch
 
 from torchrl_hdp import distributed
+from torchrl_hdp.objectives.ema import EMA_MAX, EMA_POWER
 
 __all__ = ["COMPILE_MODES", "TrainConfig", "compile_mode", "cosine_with_warmup",
            "resolve_device"]
@@ -48,8 +49,8 @@ class TrainConfig:
     weight_decay: float = 1e-6
     betas: tuple[float, float] = (0.95, 0.999)
     warmup_steps: int = 500
-    ema_power: float = 0.75
-    ema_max: float = 0.9999
+    ema_power: float = EMA_POWER
+    ema_max: float = EMA_MAX
     log_every: int = 50
     ckpt_every: int = 500
     eval_every: int = 0

@@ -65,7 +65,6 @@ def make_loss_step(
     Trainer's DDP module).
 
     Example:
-        >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl_hdp.modules import Actor
         >>> loss = HDPLoss(None, Actor(5, 2, 0, T_p=8, down_dims=(16, 32)), None, eta=0.0)

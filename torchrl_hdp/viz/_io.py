@@ -1,11 +1,10 @@
-"""Small helpers shared by the rerun loggers and the plots: atomic writes, scalar CSVs, Push-T's
-scene, and the reading of a rollout (its scored length, the steps where a plan was made)."""
+"""Small helpers shared by the rerun loggers and the plots: atomic writes, scalar CSVs and the
+reading of a rollout (its scored length, the steps where a plan was made); Push-T's scene is
+:mod:`torchrl_hdp.viz._pusht`'s."""
 
 from __future__ import annotations
 
-import math
 import os
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -14,39 +13,7 @@ from tensordict import TensorDictBase
 
 from .._io import atomic_path
 
-__all__ = ["atomic_path", "contact_points", "default_block_polygons", "episode_length",
-           "plan_steps", "read_scalar_csvs", "to_numpy"]
-
-#: Push-T's goal pose (x, y, theta) and workspace side (REFERENCE.md)
-GOAL_POSE: tuple[float, float, float] = (256.0, 256.0, math.pi / 4)
-WORKSPACE = 512.0
-AGENT_RADIUS = 15.0
-
-
-def default_block_polygons(pose: Sequence[float]) -> list[np.ndarray]:
-    """Push-T's T at ``pose``: two ``(4, 2)`` polygons (``PushTEnv.block_polygons``)."""
-    from torchrl_hdp.envs.pusht_sim import block_polygons  # lazy: pymunk only when needed
-
-    return block_polygons(pose)
-
-
-def contact_points(contact: np.ndarray) -> np.ndarray:
-    """Finite points in contact, ``(K, 2)``, of a 2-D contact vector.
-
-    Push-T's ``[x, y, flag]``, or ``[x_1, y_1, …, x_F, y_F, flag_1, …, flag_F]`` for F fingers.
-
-    Example:
-        >>> contact_points(np.array([10.0, 20.0, 1.0])).tolist()
-        [[10.0, 20.0]]
-    """
-    c = contact.reshape(-1)
-    if c.size == 3:
-        pts, flags = c[:2].reshape(1, 2), c[2:]
-    else:
-        n = c.size // 3
-        pts, flags = c[: 2 * n].reshape(n, 2), c[2 * n:]
-    keep = np.isfinite(pts).all(-1) & ((flags > 0.5) if flags.size == len(pts) else True)
-    return pts[keep]
+__all__ = ["atomic_path", "episode_length", "plan_steps", "read_scalar_csvs", "to_numpy"]
 
 
 def to_numpy(x: torch.Tensor) -> np.ndarray:

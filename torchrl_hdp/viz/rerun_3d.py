@@ -63,13 +63,9 @@ ENTITY_PATHS_3D: dict[str, str] = {
     # the same names as the 2-D Push-T recordings where the thing is the same
     **{k: ENTITY_PATHS[k] for k in ("trail", "action", "guider_contact", "objective_contact",
                                     "plan_predicted", "plan_executed", "reward", "replanned")},
-    "object": "world/object",
+    **{k: f"world/{k}" for k in ("object", "fingers", "eef")},
     "object_frame": "world/object/frame",
-    "fingers": "world/fingers",
-    "eef": "world/eef",
-    "success": "metrics/success",
-    "in_contact": "metrics/in_contact",
-    "gripper": "metrics/gripper",
+    **{k: f"metrics/{k}" for k in ("success", "in_contact", "gripper")},
 }
 
 #: the 2-D logger's colours for the shared entities (plans, contacts, trail, action) + 3-D ones

@@ -55,18 +55,8 @@ import rerun.blueprint as rrb
 from tensordict import TensorDictBase
 
 from ..distributed import is_main
-from ._io import (
-    AGENT_RADIUS,
-    GOAL_POSE,
-    WORKSPACE,
-    atomic_path,
-    contact_points,
-    default_block_polygons,
-    episode_length,
-    plan_steps,
-    read_scalar_csvs,
-    to_numpy,
-)
+from ._io import atomic_path, episode_length, plan_steps, read_scalar_csvs, to_numpy
+from ._pusht import AGENT_RADIUS, GOAL_POSE, WORKSPACE, contact_points, default_block_polygons
 
 __all__ = ["ENTITY_PATHS", "log_pusht_rollout", "log_training_curves"]
 

@@ -111,29 +111,14 @@ class TiltUp(Stage):
         (['tilt', 'tilt', 'tilt', 'hold', 'hold', 'hold', 'hold'], True, False)
     """
 
-    def __init__(
-        self,
-        env,
-        target: np.ndarray,
-        rotvec: np.ndarray,
-        *,
-        tilt_target: float = np.radians(45.0),
-        rise: float = 0.003,
-        depth: float = 0.007,
-        cap: float = 0.008,
-        hold_steps: int = 20,
-        max_steps: int = 120,
-        stall_steps: int = 15,
-        scoop: bool = True,
-        scoop_from: float = np.radians(6.0),
-        scoop_low: float = 0.002,
-        scoop_in: float = 0.008,
-        scoop_press: float = 0.006,
-        scoop_speed: float = 0.004,
-        scoop_pitch_margin: float = np.radians(15.0),
-        scoop_max_pitch: float = np.radians(50.0),
-        past_tipping: float | None = None,
-    ) -> None:
+    def __init__(self, env, target: np.ndarray, rotvec: np.ndarray, *,
+                 tilt_target: float = np.radians(45.0), rise: float = 0.003, depth: float = 0.007,
+                 cap: float = 0.008, hold_steps: int = 20, max_steps: int = 120,
+                 stall_steps: int = 15, scoop: bool = True, scoop_from: float = np.radians(6.0),
+                 scoop_low: float = 0.002, scoop_in: float = 0.008, scoop_press: float = 0.006,
+                 scoop_speed: float = 0.004, scoop_pitch_margin: float = np.radians(15.0),
+                 scoop_max_pitch: float = np.radians(50.0),
+                 past_tipping: float | None = None) -> None:
         self.env = env
         self.scoop = bool(scoop)
         self.scoop_from, self.scoop_low = float(scoop_from), float(scoop_low)
