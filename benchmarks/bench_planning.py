@@ -27,6 +27,7 @@ import argparse
 import copy
 import json
 import statistics
+import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -54,6 +55,8 @@ SETTINGS: dict[str, tuple[str, bool, int | None, int | None]] = {
     "guider_ddim10": ("fp32", False, 10, None),
     "guider_ddim10+fp16": ("fp16", False, 10, None),
     "guider_ddim50": ("fp32", False, 50, None),
+    "guider_ddim50+fp16": ("fp16", False, 50, None),
+    "guider_ddim25+fp16": ("fp16", False, 25, None),
     "actor_ddim5": ("fp32", False, None, 5),
     "actor_ddim5+fp16": ("fp16", False, None, 5),
     "actor_ddim5+fp16+guider_ddim50": ("fp16", False, 50, 5),
@@ -67,13 +70,16 @@ DESCRIPTION = {
     "guider_ddim10": "Guider DDIM 10 of K=100, fp32",
     "guider_ddim10+fp16": "Guider DDIM 10 + Actor fp16",
     "guider_ddim50": "Guider DDIM 50 of K=100, fp32 (`model.guider_ddim=50`)",
+    "guider_ddim50+fp16": "Guider DDIM 50 + Actor fp16",
+    "guider_ddim25+fp16": "Guider DDIM 25 + Actor fp16",
     "actor_ddim5": "Actor DDIM 5 of K=10, fp32 (`model.actor_ddim=5`)",
     "actor_ddim5+fp16": "Actor DDIM 5 + Actor fp16",
     "actor_ddim5+fp16+guider_ddim50": "Actor DDIM 5 + Actor fp16 + Guider DDIM 50",
     "compiled": "fp32, `plan_compile=True` (inductor)",
 }
-SCORED = ["fp16", "int8", "guider_ddim10", "guider_ddim10+fp16", "guider_ddim50", "actor_ddim5",
-          "actor_ddim5+fp16", "actor_ddim5+fp16+guider_ddim50"]
+SCORED = ["fp16", "int8", "guider_ddim10", "guider_ddim10+fp16", "guider_ddim50",
+          "guider_ddim50+fp16", "guider_ddim25+fp16", "actor_ddim5", "actor_ddim5+fp16",
+          "actor_ddim5+fp16+guider_ddim50"]
 #: the latency table's rows, in order
 TIMED = ["default", "per-call plan", *SCORED]
 
@@ -201,7 +207,9 @@ def score(run: Path, n_seeds: int, seed: int, settings: list[str]) -> dict:
     policy, cfg = load_policy(run)  # reads the run folder, writes nothing there
     t = cfg["task"]
     seeds = test_seeds(n_seeds)
-    out = {"run": str(run), "seeds": seeds}
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True, cwd=ROOT).stdout.strip()
+    out = {"run": str(run), "seeds": seeds, f"commit_{'_'.join(settings)}": commit}
     for name in ["default", *settings]:
         apply_setting(policy.planner, name)
         torch.manual_seed(seed)
@@ -270,7 +278,12 @@ def main(argv: list[str] | None = None) -> None:
             parser.error("score mode needs at least one run folder")
         for run in args.runs:
             result = score(Path(run), args.seeds, args.seed, args.settings)
-            write_json(result, RAW / f"scores_{Path(run).name}.json")
+            raw = RAW / f"scores_{Path(run).name}.json"
+            if raw.exists():  # settings scored before on the same seeds are kept
+                kept = json.loads(raw.read_text())
+                if kept.get("seeds") == result["seeds"]:
+                    result = {**kept, **result}
+            write_json(result, raw)
     md = report()
     print(md)
     print(write_result("planning", md))
