@@ -173,9 +173,10 @@ def test_int8_linear_is_fbgemms_dynamic_quantisation_by_hand():
 
 
 def test_compiled_plan_equals_eager_and_recompiles_boundedly():
-    """torch.compile of the step body (the eager backend: dynamo's tracing and guards are the
-    same as inductor's, without its minutes of codegen here): same numbers, and the compiled
-    graphs stay bounded while observations and batch sizes change."""
+    """torch.compile of the whole sampling chain (the eager backend: dynamo's tracing and
+    guards are the same as inductor's, without its minutes of codegen here): the eager path's
+    numbers (its noise drawn in the same order), and the compiled graphs stay bounded while
+    observations and batch sizes change."""
     torch._dynamo.reset()
     guider, actor = _modules()
     policy = HDPPolicy(guider, actor, T_a=8)
@@ -191,7 +192,7 @@ def test_compiled_plan_equals_eager_and_recompiles_boundedly():
             torch.testing.assert_close(out["action_plan"], plan, atol=1e-5, rtol=1e-5)
             if i == 2:
                 graphs = counters["stats"]["unique_graphs"]
-    # two frames (the Guider's and the Actor's body), each static once then dynamic in B
+    # two frames (the Guider's and the Actor's chain), each static once then dynamic in B
     assert 2 <= counters["stats"]["unique_graphs"] == graphs <= 4
     assert (guider.plans.builds, actor.plans.builds) == (1, 1)
 
@@ -241,3 +242,17 @@ def test_config_ddim_keys_pick_the_samplers():
         make_modules(compose("pusht", "hdp", "smoke", ["model.actor_ddim=11"]), 20)
     with pytest.raises(SystemExit, match=r"model.guider_ddim"):
         compose("pusht", "hdp", "smoke", ["model.guider_ddim=0"])
+
+
+def test_compile_applies_to_fp32_plans_only():
+    """Packed fp16/int8 GEMMs break a compiled graph (slower than eager): those plans keep the
+    eager chain even with compile=True, and sample the same numbers as without it."""
+    guider, actor = _modules()
+    actor.set_plan("fp16", True, backend="eager")
+    assert not actor.plans.compiles and DenoiserPlans("fp32", True).compiles
+    td = _obs(2, 3)
+    td["objective_contact"] = torch.zeros(2, 3)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        a = actor.sample_from(td.clone())[1]
+        actor.set_plan("fp16", False)
+        torch.testing.assert_close(actor.sample_from(td.clone())[1], a, atol=0, rtol=0)

@@ -18,7 +18,8 @@ from torch import Tensor
 from ..distributed import batch_randn
 from .schedule import NoiseSchedule
 
-__all__ = ["Denoiser", "SamplerConfig", "ddpm_sample", "ddim_sample", "ddim_timesteps", "sample"]
+__all__ = ["Denoiser", "SamplerConfig", "ddim_loop", "ddim_sample", "ddim_timesteps", "ddpm_loop",
+           "ddpm_sample", "initial_noise", "noise_draws", "sample", "sampler_loop"]
 
 Denoiser = Callable[[Tensor, Tensor], Tensor]
 
@@ -28,10 +29,11 @@ def _randn(shape: Sequence[int], like: Tensor, generator: torch.Generator | None
     return batch_randn(shape, generator=generator, device=like.device, dtype=like.dtype)
 
 
-def _init_noise(
+def initial_noise(
     shape: Sequence[int], schedule: NoiseSchedule, x_init: Tensor | None,
     generator: torch.Generator | None, dtype: torch.dtype | None,
 ) -> Tensor:
+    """x^K: ``x_init`` (checked against ``shape``), else a draw from N(0, I) in ``dtype``."""
     if x_init is not None:
         if tuple(x_init.shape) != tuple(shape):
             raise ValueError(f"x_init has shape {tuple(x_init.shape)}, expected {tuple(shape)}")
@@ -41,6 +43,55 @@ def _init_noise(
     return batch_randn(
         shape, generator=generator, device=schedule.betas.device, dtype=dtype
     )
+
+
+Noise = Callable[[int], Tensor]
+
+
+def ddpm_loop(
+    schedule: NoiseSchedule, *, clip_sample: bool | None = None, variance: str = "fixed_small",
+) -> Callable[[Denoiser, Tensor, Noise], Tensor]:
+    """The DDPM reverse chain of :func:`ddpm_sample` as ``loop(denoise, x_K, noise) -> x⁰``.
+
+    ``noise(i)`` is the N(0, I) draw added after the chain's ``i``-th denoising step (K − 1
+    of them; none after the last). Every coefficient is a python float computed here, so the
+    loop is only tensor ops: ``torch.compile`` traces it whole (the planning path's compiled
+    loop, :class:`~torchrl_hdp.modules.planning.DenoiserPlans`).
+
+    Example:
+        >>> import torch
+        >>> loop = ddpm_loop(NoiseSchedule(3))
+        >>> loop(lambda x, k: torch.zeros_like(x), torch.ones(1, 2), lambda i: torch.zeros(1, 2))
+        tensor([[1., 1.]])
+    """
+    if variance not in ("fixed_small", "fixed_large"):
+        raise ValueError(f"variance must be 'fixed_small' or 'fixed_large', got {variance!r}")
+    clip = schedule.clip_sample if clip_sample is None else clip_sample
+    bound = schedule.clip_range
+    abar, betas = schedule.alphas_cumprod.tolist(), schedule.betas.tolist()
+    coeffs = []  # per step, noisiest first: k, then the floats of eq. 34 and the posterior
+    for step in range(schedule.num_steps - 1, -1, -1):
+        ab, ab_prev, beta = abar[step], (abar[step - 1] if step else 1.0), betas[step]
+        var = beta if variance == "fixed_large" else (1 - ab_prev) / (1 - ab) * beta
+        coeffs.append((step, -((1 - ab) ** 0.5), ab**-0.5, ab_prev**0.5 * beta / (1 - ab),
+                       (1 - beta) ** 0.5 * (1 - ab_prev) / (1 - ab),
+                       max(var, 1e-20) ** 0.5 if step else None))
+
+    def loop(denoise: Denoiser, x: Tensor, noise: Noise) -> Tensor:
+        batch = x.shape[0] if x.ndim else 1
+        for i, (step, c_eps, c_x0, c_mean_x0, c_mean_x, sigma) in enumerate(coeffs):
+            k = torch.full((batch,), step, dtype=torch.long, device=x.device)
+            eps = denoise(x, k)
+            # eq. 34; fused scalar forms (add with alpha): at batch 1 the loop is op-bound
+            x0 = torch.add(x, eps, alpha=c_eps).mul_(c_x0)
+            if clip:
+                x0 = x0.clamp(-bound, bound)
+            # posterior mean of q(x^{k-1} | x^k, x̂⁰); unclipped it is eq. 33's mean
+            mean = torch.add(x0 * c_mean_x0, x, alpha=c_mean_x)
+            x = mean if sigma is None else torch.add(mean, noise(i), alpha=sigma)
+        return x
+
+    return loop
 
 
 def ddpm_sample(
@@ -83,35 +134,10 @@ def ddpm_sample(
         >>> x.shape
         torch.Size([2, 3])
     """
-    if variance not in ("fixed_small", "fixed_large"):
-        raise ValueError(f"variance must be 'fixed_small' or 'fixed_large', got {variance!r}")
-    clip = schedule.clip_sample if clip_sample is None else clip_sample
-    bound = schedule.clip_range
-    # The step k is the same for the whole batch, so every coefficient is a python
-    # float computed once here; the loop is then a handful of tensor ops per step.
-    abar = schedule.alphas_cumprod.tolist()
-    betas = schedule.betas.tolist()
-    ctx = contextlib.nullcontext() if grad else torch.no_grad()
-    with ctx:
-        x = _init_noise(shape, schedule, x_init, generator, dtype)
-        batch = shape[0] if len(shape) else 1
-        for step in range(schedule.num_steps - 1, -1, -1):
-            ab, ab_prev, beta = abar[step], (abar[step - 1] if step else 1.0), betas[step]
-            k = torch.full((batch,), step, dtype=torch.long, device=x.device)
-            eps = denoise(x, k)
-            # eq. 34; fused scalar forms (add with alpha): at batch 1 the loop is op-bound
-            x0 = torch.add(x, eps, alpha=-((1 - ab) ** 0.5)).mul_(ab**-0.5)
-            if clip:
-                x0 = x0.clamp(-bound, bound)
-            # posterior mean of q(x^{k-1} | x^k, x̂⁰); unclipped it is eq. 33's mean
-            mean = torch.add(x0 * (ab_prev**0.5 * beta / (1 - ab)), x,
-                             alpha=(1 - beta) ** 0.5 * (1 - ab_prev) / (1 - ab))
-            if step > 0:
-                var = beta if variance == "fixed_large" else (1 - ab_prev) / (1 - ab) * beta
-                x = torch.add(mean, _randn(x.shape, x, generator), alpha=max(var, 1e-20) ** 0.5)
-            else:
-                x = mean
-    return x
+    loop = ddpm_loop(schedule, clip_sample=clip_sample, variance=variance)
+    with contextlib.nullcontext() if grad else torch.no_grad():
+        x = initial_noise(shape, schedule, x_init, generator, dtype)
+        return loop(denoise, x, lambda i: _randn(x.shape, x, generator))
 
 
 def ddim_timesteps(num_train_steps: int, num_inference_steps: int) -> list[int]:
@@ -126,6 +152,48 @@ def ddim_timesteps(num_train_steps: int, num_inference_steps: int) -> list[int]:
         )
     ratio = num_train_steps // num_inference_steps
     return [i * ratio for i in range(num_inference_steps)][::-1]
+
+
+def ddim_loop(
+    schedule: NoiseSchedule, num_inference_steps: int | None = None, *, eta: float = 0.0,
+    clip_sample: bool | None = None,
+) -> Callable[[Denoiser, Tensor, Noise], Tensor]:
+    """The DDIM chain of :func:`ddim_sample` as ``loop(denoise, x_K, noise) -> x⁰``
+    (``noise(i)``: the draw after step ``i``, only with ``eta > 0``; see :func:`ddpm_loop`).
+
+    Example:
+        >>> import torch
+        >>> loop = ddim_loop(NoiseSchedule(10), 2)
+        >>> loop(lambda x, k: torch.zeros_like(x), torch.ones(1, 2), None).shape
+        torch.Size([1, 2])
+    """
+    steps = ddim_timesteps(schedule.num_steps, num_inference_steps or schedule.num_steps)
+    clip = schedule.clip_sample if clip_sample is None else clip_sample
+    bound = schedule.clip_range
+    abar = schedule.alphas_cumprod.tolist()
+    coeffs = []  # per step: k, eq. 34's floats, √ᾱ_{k'}, the ε̂ weight, σ (None: no draw)
+    for i, step in enumerate(steps):
+        ab = abar[step]
+        ab_prev = abar[steps[i + 1]] if i + 1 < len(steps) else 1.0
+        sigma2 = eta**2 * (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
+        coeffs.append((step, -((1 - ab) ** 0.5), ab**-0.5, ab_prev**0.5,
+                       max(1 - ab_prev - sigma2, 0.0) ** 0.5,
+                       sigma2**0.5 if eta > 0 and i + 1 < len(steps) else None))
+
+    def loop(denoise: Denoiser, x: Tensor, noise: Noise | None) -> Tensor:
+        batch = x.shape[0] if x.ndim else 1
+        for i, (step, c_eps, c_x0, c_prev, c_dir, sigma) in enumerate(coeffs):
+            k = torch.full((batch,), step, dtype=torch.long, device=x.device)
+            eps = denoise(x, k)
+            x0 = torch.add(x, eps, alpha=c_eps).mul_(c_x0)  # eq. 34
+            if clip:
+                x0 = x0.clamp(-bound, bound)
+            x = torch.add(x0 * c_prev, eps, alpha=c_dir)
+            if sigma is not None:
+                x = torch.add(x, noise(i), alpha=sigma)
+        return x
+
+    return loop
 
 
 def ddim_sample(
@@ -156,27 +224,10 @@ def ddim_sample(
         >>> x.shape
         torch.Size([2, 3])
     """
-    steps = ddim_timesteps(schedule.num_steps, num_inference_steps or schedule.num_steps)
-    clip = schedule.clip_sample if clip_sample is None else clip_sample
-    bound = schedule.clip_range
-    abar = schedule.alphas_cumprod.tolist()
-    ctx = contextlib.nullcontext() if grad else torch.no_grad()
-    with ctx:
-        x = _init_noise(shape, schedule, x_init, generator, dtype)
-        batch = shape[0] if len(shape) else 1
-        for i, step in enumerate(steps):
-            ab = abar[step]
-            ab_prev = abar[steps[i + 1]] if i + 1 < len(steps) else 1.0
-            k = torch.full((batch,), step, dtype=torch.long, device=x.device)
-            eps = denoise(x, k)
-            x0 = torch.add(x, eps, alpha=-((1 - ab) ** 0.5)).mul_(ab**-0.5)  # eq. 34
-            if clip:
-                x0 = x0.clamp(-bound, bound)
-            sigma2 = eta**2 * (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
-            x = torch.add(x0 * ab_prev**0.5, eps, alpha=max(1 - ab_prev - sigma2, 0.0) ** 0.5)
-            if eta > 0 and i + 1 < len(steps):
-                x = torch.add(x, _randn(x.shape, x, generator), alpha=sigma2**0.5)
-    return x
+    loop = ddim_loop(schedule, num_inference_steps, eta=eta, clip_sample=clip_sample)
+    with contextlib.nullcontext() if grad else torch.no_grad():
+        x = initial_noise(shape, schedule, x_init, generator, dtype)
+        return loop(denoise, x, lambda i: _randn(x.shape, x, generator))
 
 
 @dataclass
@@ -201,6 +252,39 @@ class SamplerConfig:
     def __post_init__(self) -> None:
         if self.kind not in ("ddpm", "ddim"):
             raise ValueError(f"sampler kind must be 'ddpm' or 'ddim', got {self.kind!r}")
+
+
+def sampler_loop(
+    schedule: NoiseSchedule, config: SamplerConfig | None = None,
+) -> Callable[[Denoiser, Tensor, Noise | None], Tensor]:
+    """The reverse chain ``config`` names (DDPM by default) as ``loop(denoise, x_K, noise)``
+    (:func:`ddpm_loop`, :func:`ddim_loop`).
+
+    >>> import torch
+    >>> loop = sampler_loop(NoiseSchedule(4), SamplerConfig("ddim", 2))
+    >>> loop(lambda x, k: torch.zeros_like(x), torch.ones(1, 2), None).shape
+    torch.Size([1, 2])
+    """
+    config = config or SamplerConfig()
+    if config.kind == "ddim":
+        return ddim_loop(schedule, config.num_inference_steps, eta=config.eta,
+                         clip_sample=config.clip_sample)
+    return ddpm_loop(schedule, clip_sample=config.clip_sample)
+
+
+def noise_draws(schedule: NoiseSchedule, config: SamplerConfig | None = None) -> int:
+    """How many N(0, I) draws :func:`sampler_loop`'s chain takes after x^K (its ``noise(i)``
+    for ``i`` in ``range(n)``): K − 1 for DDPM, none for DDIM with ``eta = 0``.
+
+    >>> noise_draws(NoiseSchedule(10)), noise_draws(NoiseSchedule(10), SamplerConfig("ddim", 5))
+    (9, 0)
+    """
+    config = config or SamplerConfig()
+    if config.kind == "ddim":
+        n = len(ddim_timesteps(schedule.num_steps, config.num_inference_steps
+                               or schedule.num_steps))
+        return n - 1 if config.eta > 0 else 0
+    return schedule.num_steps - 1
 
 
 def sample(

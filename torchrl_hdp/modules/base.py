@@ -218,9 +218,9 @@ class ConditionalDiffusionModule(ObservationModule):
 
         The plan (:class:`~torchrl_hdp.modules.planning.DenoiserPlans`) holds what no call
         changes - the step tables, ``weights`` in ``"fp32"``, ``"fp16"`` or ``"int8"``
-        (:mod:`torchrl_hdp.nets.quant`), a ``torch.compile``d step when ``compile`` - and is
-        rebuilt only when the weights change. ``sample_from(..., grad=True)`` keeps the
-        differentiable per-call path.
+        (:mod:`torchrl_hdp.nets.quant`), with ``compile`` the whole sampling chain as one
+        ``torch.compile``d call - and is rebuilt only when the weights change.
+        ``sample_from(..., grad=True)`` keeps the differentiable per-call path.
 
         Example:
             >>> from tensordict import TensorDict
@@ -281,6 +281,11 @@ class ConditionalDiffusionModule(ObservationModule):
         """Encode once, run the reverse process, return ``(batch_shape, x⁰)`` flat."""
         batch, cond = self.condition_from(td)
         B = cond.shape[0]
+        if self.plans is not None and self.plans.compiles and not grad:
+            # the compiled chain (set_plan(compile=True)): one call for every step
+            return batch, self.plans.sample(
+                self.denoiser, cond, (B, *self.sample_shape), self.schedule, self.sampler,
+                generator=self._generator(cond.device), x_init=x_init, dtype=cond.dtype)
         x0 = sample(
             self.denoiser_for(cond, grad=grad),
             (B, *self.sample_shape),

@@ -2,9 +2,9 @@
 
 A sampler queries the ε-network at every step with the same condition; everything that does
 not depend on the call (the FiLM and first-layer step tables, fp16/int8 packed weights, a
-``torch.compile``d body) is built once here and reused by every call, and rebuilt only when
-the network's weights change (any parameter's storage or in-place version counter), so an
-optimiser step or ``load_state_dict`` is never served stale weights.
+``torch.compile``d sampling chain) is built once here and reused by every call, and rebuilt
+only when the network's weights change (any parameter's storage or in-place version counter),
+so an optimiser step or ``load_state_dict`` is never served stale weights.
 
 Example:
     >>> from torchrl_hdp.nets import DenoisingMLP
@@ -26,6 +26,15 @@ from collections.abc import Callable, Sequence
 import torch
 from torch import Tensor, nn
 
+from ..diffusion import NoiseSchedule, SamplerConfig
+from ..diffusion.samplers import (
+    ddim_timesteps,
+    initial_noise,
+    noise_draws,
+    sample,
+    sampler_loop,
+)
+from ..distributed import batch_randn
 from ..nets import ConditionalUnet1D, DenoisingMLP
 from ..nets.mlp_inference import MlpPlan
 from ..nets.quant import WEIGHT_FORMATS, check_weight_format
@@ -69,8 +78,11 @@ class DenoiserPlans:
     Args:
         weights: the plan's weight format (``"fp32"``, ``"fp16"``, ``"int8"``;
             :mod:`torchrl_hdp.nets.quant`).
-        compile: run the plan's per-step body through ``torch.compile`` (built with the plan;
-            the sampler loop itself stays in Python).
+        compile: run the whole sampling chain (every step's network and sampler update)
+            as one ``torch.compile``d call (:meth:`sample`; compiled at the first call with a
+            new plan, sampler or batch size): at batch 1 the eager chain is bound by the
+            per-op dispatch, which the compiled one pays once. fp32 plans only
+            (:attr:`compiles`): packed weights keep the eager chain.
         backend: the ``torch.compile`` backend (``"inductor"``; tests use ``"eager"``).
 
     ``builds`` counts the plans built (a test can check "once, not per call").
@@ -92,13 +104,20 @@ class DenoiserPlans:
         self.builds = 0
         self._key: tuple | None = None
         self._plan: UnetPlan | MlpPlan | None = None
-        self._body: Callable | None = None
+        self._chain: tuple[tuple, Callable] | None = None  # (its key, the compiled chain)
+
+    @property
+    def compiles(self) -> bool:
+        """Whether :meth:`sample` runs the compiled chain: ``compile`` with fp32 weights (the
+        packed fp16/int8 GEMMs are opaque to dynamo: each breaks the graph, and the broken
+        chain runs slower than the eager one, 84 vs 42 ms at paper size)."""
+        return self.compile and self.weights == "fp32"
 
     def __getstate__(self) -> dict:
         # a copy (deepcopy, pickling) keeps the options and builds its own plan: packed
         # weights and compiled code are neither copyable nor the copy's weights
         state = dict(self.__dict__)
-        state.update(_key=None, _plan=None, _body=None, builds=0)
+        state.update(_key=None, _plan=None, _chain=None, builds=0)
         return state
 
     def __repr__(self) -> str:
@@ -111,9 +130,6 @@ class DenoiserPlans:
         if key != self._key:
             with torch.no_grad():  # a plan holds no autograd graph
                 self._plan = make_plan(net, steps, num_steps, self.weights)
-            body = self._plan.forward
-            self._body = (torch.compile(body, backend=self.backend, dynamic=None)
-                          if self.compile else body)
             self._key = key
             self.builds += 1
         return self._plan
@@ -122,12 +138,47 @@ class DenoiserPlans:
                  num_steps: int) -> Callable[[Tensor, Tensor], Tensor]:
         """The sampler's ``(x_k, k) -> ε̂`` for ``cond`` (no gradients: inference only)."""
         plan = self.plan(net, steps, num_steps)
-        body = self._body
         with torch.no_grad():
             part = plan.condition(cond)
 
         def denoise(x: Tensor, k: Tensor) -> Tensor:
             plan.check(x)
-            return body(x, k, part)
+            return plan.forward(x, k, part)
 
         return denoise
+
+    def sample(self, net: nn.Module, cond: Tensor | None, shape: Sequence[int],
+               schedule: NoiseSchedule, config: SamplerConfig, *,
+               generator: torch.Generator | None = None, x_init: Tensor | None = None,
+               dtype: torch.dtype | None = None) -> Tensor:
+        """x⁰ by ``config``'s chain (:func:`~torchrl_hdp.diffusion.sample`) over this plan, no
+        gradients. With ``compile`` the chain is one compiled call; its noise is drawn first,
+        in the chain's order, so the numbers are the eager sampler's (to float rounding)."""
+        K = schedule.num_steps
+        steps = (ddim_timesteps(K, config.num_inference_steps or K) if config.kind == "ddim"
+                 else range(K))
+        if not self.compiles:
+            return sample(self.denoiser(net, cond, steps, K), shape, schedule, config,
+                          generator=generator, x_init=x_init, dtype=dtype)
+        plan = self.plan(net, steps, K)
+        with torch.no_grad():
+            part = plan.condition(cond)
+            x = initial_noise(shape, schedule, x_init, generator, dtype)
+            plan.check(x)
+            draws = [batch_randn(x.shape, generator=generator, device=x.device, dtype=x.dtype)
+                     for _ in range(noise_draws(schedule, config))]
+            noise = torch.stack(draws) if draws else x.new_zeros((0, *x.shape))
+            return self._compiled_chain(plan, schedule, config)(x, part, noise)
+
+    def _compiled_chain(self, plan: UnetPlan | MlpPlan, schedule: NoiseSchedule,
+                        config: SamplerConfig) -> Callable[[Tensor, object, Tensor], Tensor]:
+        key = (id(plan), schedule.num_steps, schedule.beta_schedule, schedule.clip_sample,
+               config.kind, config.num_inference_steps, config.eta, config.clip_sample)
+        if self._chain is None or self._chain[0] != key:
+            chain, body = sampler_loop(schedule, config), plan.forward
+
+            def run(x: Tensor, part: object, noise: Tensor) -> Tensor:
+                return chain(lambda x_k, k: body(x_k, k, part), x, lambda i: noise[i])
+
+            self._chain = (key, torch.compile(run, backend=self.backend, dynamic=None))
+        return self._chain[1]

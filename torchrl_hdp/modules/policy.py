@@ -196,8 +196,9 @@ class HDPPolicy(TensorDictModuleBase):
     (``"fp32"`` default, ``"fp16"``, ``"int8"``; :mod:`torchrl_hdp.nets.quant`) is the format
     of the Actor's UNet weights, whose traffic bounds a batch-1 step; the Guider's MLP stays
     fp32 (its weights sit in cache, and the packed kernels lose at one row).
-    ``plan_compile=True`` runs each step's body through ``torch.compile`` (inductor), compiled
-    at the first call (tens of seconds on a small CPU; benchmarks/results/planning.md).
+    ``plan_compile=True`` runs each module's whole sampling chain as one ``torch.compile``d
+    (inductor) call, compiled at the first call with new weights or a new batch size (minutes
+    on a small CPU; benchmarks/results/planning.md).
 
     For an environment, :meth:`multistep` wraps the planner in TorchRL's
     :class:`~torchrl.modules.MultiStepActorWrapper`: it plans once every T_a

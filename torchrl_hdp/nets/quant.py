@@ -5,8 +5,11 @@ have one row per time step), so the bytes of the weights, not the FLOPs, set the
 (benchmarks/RESULTS.md, "Batch-1 inference latency"). Fewer bytes per weight is the lever:
 
 * ``"fp32"``: ``addmm`` with the stored weight (no copy), the exact path;
-* ``"fp16"``: weight-only half precision: fbgemm's ``linear_dynamic_fp16`` keeps the weight
-  packed in fp16 and computes in fp32 (activations stay fp32), half the bytes;
+* ``"fp16"``: weight-only half precision: fbgemm keeps the weight packed in fp16 and computes
+  in fp32 (activations stay fp32), half the bytes. Called through torch's
+  ``fbgemm_linear_fp16_weight_fp32_activation`` (the packed matrix held by a tensor), the same
+  kernel and numbers as ``quantized::linear_dynamic_fp16`` for 25 µs less per call
+  (bench_planning: ~0.7 ms of a paper-size Actor step);
 * ``"int8"``: fbgemm's dynamic int8 ``linear_dynamic``: the weight is int8 with one
   symmetric scale per output row (``max |w_row| / 127``), the activation is quantised to 8 bits
   per call (one affine scale per call, 7-bit range as fbgemm wants on x86), int32 accumulation;
@@ -37,6 +40,11 @@ __all__ = ["WEIGHT_FORMATS", "PackedLinear", "check_weight_format", "int8_scales
 
 #: the weight formats a prepared sampling path accepts
 WEIGHT_FORMATS = ("fp32", "fp16", "int8")
+
+# torch marks its tensor-held fbgemm fp16 ops deprecated (a warning at their first call) but
+# still ships them; where a release drops them, quantized::linear_dynamic_fp16 takes over
+_TENSOR_FP16 = hasattr(torch, "fbgemm_linear_fp16_weight_fp32_activation")
+warnings.filterwarnings("ignore", message=r"fbgemm_(pack_gemm_matrix|linear)_fp16\w* is deprecated")
 
 
 def check_weight_format(value: str, key: str = "weights") -> str:
@@ -82,7 +90,11 @@ class PackedLinear:
         w = weight.detach().float().contiguous()
         b = None if bias is None else bias.detach().float().contiguous()
         if fmt == "fp16":
-            self.packed = torch.ops.quantized.linear_prepack_fp16(w, b)
+            if _TENSOR_FP16:
+                self.packed = torch.fbgemm_pack_gemm_matrix_fp16(w)
+                self.bias = b if b is not None else w.new_zeros(w.shape[0])  # it needs one
+            else:
+                self.packed = torch.ops.quantized.linear_prepack_fp16(w, b)
             return
         scales = int8_scales(w)
         zeros = torch.zeros(len(scales), dtype=torch.long)
@@ -102,5 +114,7 @@ class PackedLinear:
             raise TypeError(f"a {self.fmt} PackedLinear takes float32 input, got {x.dtype}")
         x = x.contiguous()
         if self.fmt == "fp16":
+            if _TENSOR_FP16:
+                return torch.fbgemm_linear_fp16_weight_fp32_activation(x, self.packed, self.bias)
             return torch.ops.quantized.linear_dynamic_fp16(x, self.packed)
         return torch.ops.quantized.linear_dynamic(x, self.packed, True)  # reduce_range (x86)

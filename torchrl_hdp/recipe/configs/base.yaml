@@ -31,8 +31,8 @@ model:
   plan_weights: fp32   # fp32 | fp16 | int8: the Actor UNet's weights while planning (fp16:
                        # weight-only half precision; int8: fbgemm's dynamic int8, activations
                        # quantised per call); inference only, benchmarks/results/planning.md
-  plan_compile: false  # torch.compile each denoising step's body (compiled at the first plan:
-                       # tens of seconds on a small CPU); inference only
+  plan_compile: false  # torch.compile each module's whole sampling chain (compiled at the
+                       # first plan: minutes on a small CPU); inference only
   guider_ddim: null    # n: the Guider samples by DDIM over n of its guider_steps (null: DDPM
                        # over all of them); inference only, benchmarks/results/planning.md
   actor_ddim: null     # the same for the Actor and actor_steps
