@@ -61,6 +61,7 @@ SETTINGS: dict[str, tuple[str, bool, int | None, int | None]] = {
     "actor_ddim5+fp16": ("fp16", False, None, 5),
     "actor_ddim5+fp16+guider_ddim50": ("fp16", False, 50, 5),
     "compiled": ("fp32", True, None, None),
+    "fp16+compiled": ("fp16", True, None, None),
 }
 DESCRIPTION = {
     "per-call plan": "plans built at every call (before this change)",
@@ -75,7 +76,9 @@ DESCRIPTION = {
     "actor_ddim5": "Actor DDIM 5 of K=10, fp32 (`model.actor_ddim=5`)",
     "actor_ddim5+fp16": "Actor DDIM 5 + Actor fp16",
     "actor_ddim5+fp16+guider_ddim50": "Actor DDIM 5 + Actor fp16 + Guider DDIM 50",
-    "compiled": "fp32, `plan_compile=True` (inductor)",
+    "compiled": "fp32, `plan_compile=True`: both chains compiled (inductor)",
+    "fp16+compiled": "Actor fp16 + `plan_compile=True`: the Guider's chain compiled, the "
+                     "Actor's fp16 chain eager",
 }
 SCORED = ["fp16", "int8", "guider_ddim10", "guider_ddim10+fp16", "guider_ddim50",
           "guider_ddim50+fp16", "guider_ddim25+fp16", "actor_ddim5", "actor_ddim5+fp16",
@@ -138,7 +141,7 @@ def measure(quick: bool = False, repeats: int = 15, compile_: bool = False) -> d
     """
     names = list(TIMED)
     if compile_:
-        names.append("compiled")
+        names += ["compiled", "fp16+compiled"]
     policies = _policies(quick, names)
     td = TensorDict(observation=torch.randn(1, 2, 20, generator=torch.Generator().manual_seed(0)),
                     batch_size=[1])
@@ -241,13 +244,50 @@ def scores_section(rows: list[dict]) -> str:
     return md
 
 
+#: the settings that run the default's chains (Guider DDPM over all K, Actor DDPM over all K):
+#: only the weights' format or the compiling differ
+DEFAULT_CHAINS = ["default", "fp16", "int8", "compiled", "fp16+compiled"]
+TARGET_MS, STRETCH_MS = 40.0, 25.0
+NOTES = ROOT / "benchmarks" / "results" / "planning_notes.md"
+
+
+def targets_section(lat: dict, rows: list[dict]) -> str:
+    """The issue's targets: the fastest setting of default quality (the default's chains, and
+    a score measured within two standard errors of the default's) against 40 and 25 ms."""
+    from torchrl_hdp.eval.stats import paired_comparison
+
+    ok = {"default": "the default"}
+    for n in DEFAULT_CHAINS[1:]:
+        if n in lat["settings"] and rows and all(n in r for r in rows):
+            c = paired_comparison([r[n] for r in rows], [r["default"] for r in rows])
+            if abs(c["mean_diff"]) <= 2 * c["se"]:
+                ok[n] = f"{c['mean_diff']:+.3f} ± {c['se']:.3f} over {c['n']} episodes"
+    best = min(ok, key=lambda n: lat["settings"][n]["cpu"][0])
+    ms = lat["settings"][best]["cpu"][0]
+    md = ("### Targets\n\nDefault quality: the default's chains (Guider DDPM 100, Actor DDPM "
+          "10), the score paired within two standard errors of the default's.\n\n"
+          "| plan | setting | CPU ms (median) | score − default | target | met |\n"
+          "|---|---|---|---|---|---|\n")
+    for label, target in (("default-quality plan, batch 1", TARGET_MS),
+                          ("default-quality plan, batch 1 (stretch)", STRETCH_MS)):
+        md += (f"| {label} | {DESCRIPTION.get(best, best)} | {ms:.1f} | {ok[best]} | "
+               f"≤ {target:.0f} ms | {'yes' if ms <= target else 'no'} |\n")
+    return md + "\n"
+
+
 def report() -> str:
-    """``planning.md`` from the raw results under ``outputs/bench_planning/``."""
+    """``planning.md`` from the raw results in ``results/planning_raw/`` and the reading in
+    ``results/planning_notes.md``."""
     md = header("Planning speed settings (bench_planning)")
-    lat = RAW / "latency.json"
-    md += latency_section(json.loads(lat.read_text())) if lat.exists() else ""
+    lat_path = RAW / "latency.json"
+    lat = json.loads(lat_path.read_text()) if lat_path.exists() else None
     rows = [json.loads(p.read_text()) for p in sorted(RAW.glob("scores_*.json"))]
-    return md + scores_section(rows)
+    if lat is not None:
+        md += targets_section(lat, rows) + latency_section(lat)
+    md += scores_section(rows)
+    if NOTES.exists():
+        md += "\n" + NOTES.read_text()
+    return md
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -262,7 +302,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="tiny nets, print only")
     parser.add_argument("--seeds", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--settings", nargs="+", default=SCORED, choices=list(SETTINGS)[1:])
+    parser.add_argument("--settings", nargs="+", default=SCORED, choices=list(SETTINGS)[1:],
+                        help="score: the settings (default: all but the compiled ones)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     if args.mode == "latency":

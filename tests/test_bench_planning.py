@@ -49,3 +49,23 @@ def test_unknown_setting_lists_the_valid_ones():
     back = apply_setting(p, "default")  # every setting sets both samplers: nothing carries over
     assert back.actor.sampler.kind == back.guider.sampler.kind == "ddpm"
     assert set(SETTINGS) >= {"default", "fp16", "int8", "guider_ddim10"}
+
+
+def test_targets_pick_the_fastest_setting_of_default_quality():
+    from benchmarks.bench_planning import targets_section
+
+    def lat(**ms):
+        return {"settings": {n.replace("_", "+"): {"cpu": (v, v, v)} for n, v in ms.items()}}
+
+    # default 0.5 on four seeds; fp16 ties (+0.0), fp16+compiled loses 0.2 on every seed: its
+    # paired s.e. is 0, so -0.2 lies far outside two of them and it is not default quality
+    rows = [{"seeds": [1, 2, 3, 4], "default": [0.5] * 4, "fp16": [0.5, 0.6, 0.4, 0.5],
+             "fp16+compiled": [0.3] * 4}]
+    md = targets_section(lat(default=75.0, fp16=45.0, fp16_compiled=39.0), rows)
+    first = next(r for r in md.splitlines() if r.startswith("| default-quality plan, batch 1 |"))
+    assert "`plan_weights=fp16`" in first and "| 45.0 |" in first and first.endswith("| no |")
+    rows[0]["fp16+compiled"] = [0.5, 0.5, 0.6, 0.4]  # now a tie: the faster one is picked
+    md = targets_section(lat(default=75.0, fp16=45.0, fp16_compiled=39.0), rows)
+    first, stretch = [r for r in md.splitlines() if r.startswith("| default-quality")]
+    assert "| 39.0 |" in first and first.endswith("| ≤ 40 ms | yes |")
+    assert stretch.endswith("| ≤ 25 ms | no |")
