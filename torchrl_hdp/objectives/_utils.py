@@ -6,6 +6,8 @@ public API; the losses document the behaviour.
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TypedDict
 
@@ -160,6 +162,38 @@ class HDPLossBase(LazyInKeys, SelectableOutKeys, LossModule):
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         self._set_in_keys()
+
+    def _keep_live(self, module: nn.Module, params_name: str) -> None:
+        """Keep ``module``, whose parameters ``convert_to_functional`` just took into
+        ``params_name``, for :meth:`_network` (not as a submodule: they would count twice)."""
+        self.__dict__["_live"] = (module, params_name, None)
+
+    @contextlib.contextmanager
+    def _network(self, functional: nn.Module) -> Iterator[nn.Module]:
+        """The network to call: the module itself while the loss's parameters are still its
+        own tensors (the same Parameters, buffers on the same storage), else TorchRL's
+        functional call, the parameters swapped into the parameter-less copy ``functional``.
+
+        The swap changes nothing while the tensors are the module's, and costs ~0.1 ms a call
+        (bench_trainstep, the diffusion-BC step). Checked at every call, so parameters
+        replaced or converted (``loss.double()``, a new ``TensorDictParams``) take the swap;
+        so does a ``torch.compile`` trace."""
+        module, name, own = self.__dict__["_live"]
+        params = getattr(self, name)
+        if not torch.compiler.is_compiling():
+            if own is None:
+                named = {**dict(module.named_parameters()), **dict(module.named_buffers())}
+                own = [named.get(".".join(k)) for k in params.keys(True, True)]
+                self.__dict__["_live"] = (module, name, own)
+            leaves = list(params.values(True, True))
+            if len(leaves) == len(own) and all(
+                    a is b or (b is not None and a.data_ptr() == b.data_ptr()
+                               and a.dtype == b.dtype and a.shape == b.shape)
+                    for a, b in zip(leaves, own)):
+                yield module
+                return
+        with params.to_module(functional, preserve_module_state=False):
+            yield functional
 
     def _weights(self, tensordict: TensorDictBase, batch_shape: torch.Size) -> Tensor | None:
         """The prioritized-replay weights shaped like the batch, or ``None``."""

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -201,36 +200,9 @@ class HDPActorLoss(HDPLossBase):
                 )
 
         self.convert_to_functional(actor, "actor_network")
-        # the module the parameters came from (not a submodule: they would count twice)
-        self.__dict__["_live_actor"] = actor
+        self._keep_live(actor, "actor_network_params")
         self._in_keys = None
         self._make_vmap()
-
-    def _live_network(self) -> TensorDictModuleBase | None:
-        """The Actor module itself when ``actor_network_params`` still hold its own tensors
-        (the same Parameters, buffers on the same storage), else ``None``.
-
-        TorchRL's functional call swaps those parameters into a parameter-less copy of the
-        module at every call; when they are the module's own the swap changes nothing and
-        costs ~0.1 ms a step (bench_trainstep, diffusion-BC). Checked at every call, so
-        parameters replaced or converted (``loss.double()``, a new ``TensorDictParams``)
-        take the swap again."""
-        live = self.__dict__["_live_actor"]
-        own = self.__dict__.get("_live_tensors")
-        if own is None or own[0] is not live:
-            named = {**dict(live.named_parameters()), **dict(live.named_buffers())}
-            own = (live, [named.get(".".join(k)) for k in
-                          self.actor_network_params.keys(True, True)])
-            self.__dict__["_live_tensors"] = own
-        leaves = list(self.actor_network_params.values(True, True))
-        if len(leaves) != len(own[1]):
-            return None
-        for mine, theirs in zip(leaves, own[1]):
-            if mine is not theirs and (theirs is None or mine.data_ptr() != theirs.data_ptr()
-                                       or mine.dtype != theirs.dtype
-                                       or mine.shape != theirs.shape):
-                return None
-        return live
 
     _CRITIC_PREFIXES = ("critic_loss.", "critic_network.")
 
@@ -360,12 +332,7 @@ class HDPActorLoss(HDPLossBase):
 
         schedule = self.schedule
         use_q = float(self.eta) != 0.0
-        live = None if torch.compiler.is_compiling() else self._live_network()
-        # the live module needs no swap; otherwise TorchRL's functional call (its
-        # DiffusionBCLoss's too): the parameters swapped into the parameter-less copy
-        with (contextlib.nullcontext() if live is not None else self.actor_network_params
-              .to_module(self.actor_network, preserve_module_state=False)):
-            net = live if live is not None else self.actor_network
+        with self._network(self.actor_network) as net:
             kwargs = {}
             if self._use_pc:
                 kwargs["point_cloud"] = pc

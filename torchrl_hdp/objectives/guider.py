@@ -97,6 +97,7 @@ class GuiderLoss(HDPLossBase):
         self._use_pc = uses_point_cloud(guider)
         self.contact_dim = int(guider.contact_dim) if hasattr(guider, "contact_dim") else None
         self.convert_to_functional(guider, "guider_network")
+        self._keep_live(guider, "guider_network_params")
         self._in_keys = None
 
     def _make_vmap(self) -> None:
@@ -142,13 +143,9 @@ class GuiderLoss(HDPLossBase):
         noise = batch_randn_like(contact)  # this rank's rows of the global batch's ε
         c_k = schedule.add_noise(contact, k, noise, check_range=False)  # eq. 32
         # its own Parameters: the plain swap, as TorchRL's DiffusionBCLoss does
-        with self.guider_network_params.to_module(self.guider_network, preserve_module_state=False):
-            cond = (
-                self.guider_network.condition(obs, pc)
-                if self._use_pc
-                else (self.guider_network.condition(obs))
-            )
-            eps = self.guider_network.predict_noise(c_k, k, cond)
+        with self._network(self.guider_network) as net:
+            cond = net.condition(obs, pc) if self._use_pc else net.condition(obs)
+            eps = net.predict_noise(c_k, k, cond)
         loss = (eps - noise).pow(2).mean(-1).reshape(batch_shape)  # eq. 42
         weights = self._weights(tensordict, batch_shape)
         loss = self._reduce_loss(loss, tensordict=tensordict, weights=weights)
