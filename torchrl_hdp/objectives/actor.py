@@ -352,7 +352,6 @@ class HDPActorLoss(HDPLossBase):
             )
             loss_bc = F.mse_loss(eps, noise) if fused else (eps - noise).pow(2).mean((-2, -1))
 
-            q_metric = torch.zeros((), device=a0.device)
             if use_q:
                 if self.denoising == "oneshot":
                     a0_hat = schedule.predict_x0(a_k, k_t, eps, check_range=False)  # eq. 47
@@ -390,6 +389,7 @@ class HDPActorLoss(HDPLossBase):
             loss_q = torch.zeros(
                 () if reduced else batch_shape, dtype=loss_bc.dtype, device=a0.device
             )
+            q_metric = torch.zeros((), device=a0.device)
 
         if not fused:
             loss_bc = self._reduce_loss(
@@ -403,12 +403,14 @@ class HDPActorLoss(HDPLossBase):
                     loss_q.reshape(batch_shape), tensordict=tensordict, weights=weights
                 )
             )
-        return TensorDict(
+        # built without TensorDict's per-entry checks: four tensors of known shapes on one
+        # device (TorchRL's SAC loss does the same)
+        return TensorDict._new_unsafe(
             {
                 "loss_actor_bc": loss_bc,
                 "loss_actor_q": loss_q,
                 "q_actor": q_metric,
                 "eta": self.eta.detach().clone(),
             },
-            batch_size=[],
+            batch_size=torch.Size([]),
         )
