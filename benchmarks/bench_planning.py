@@ -13,12 +13,16 @@ thread waited for a core), and the per-round ratio to the default. ``--compile``
 Scores (150 Push-T episodes = 3 checkpoints x 50 test seeds, paired per seed with the default)::
 
     OMP_NUM_THREADS=1 python -m benchmarks.bench_planning score \\
-        /work/study/outputs/study/pusht_hdp_seed0 /work/study/outputs/study/pusht_hdp_seed1 \\
-        /work/study/outputs/study/pusht_hdp_seed2 [--seeds 50] [--settings fp16 int8 ...]
+        outputs/pusht_cpu_cl outputs/pusht_cpu_s1 outputs/pusht_cpu_s2 [--seeds 50] \\
+        [--settings fp16 int8 ...]
+
+(``recipes/pusht.py`` runs of the ``cpu`` preset, training seeds 0, 1, 2; the compiled
+settings are scored only when named: minutes of compiling per checkpoint.)
 
 Each run folder is only read (``load_policy``). Raw results go to
-``outputs/bench_planning/*.json``; both modes rebuild ``benchmarks/results/planning.md`` from
-every raw result present (``--quick``: tiny nets, prints only, writes nothing).
+``benchmarks/results/planning_raw/*.json`` (kept: the page rebuilds anywhere); both modes
+rebuild ``benchmarks/results/planning.md`` from every raw result there and the reading in
+``results/planning_notes.md`` (``--quick``: tiny nets, prints only, writes nothing).
 """
 
 from __future__ import annotations
@@ -37,9 +41,9 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 try:
-    from benchmarks.common import header, machine_line, md_row, paired_cells, write_result
+    from benchmarks.common import machine_line, md_row, paired_cells, write_result
 except ImportError:  # run as a script
-    from common import header, machine_line, md_row, paired_cells, write_result
+    from common import machine_line, md_row, paired_cells, write_result
 
 from torchrl_hdp import Actor, Guider, HDPPolicy, SamplerConfig
 
@@ -212,7 +216,8 @@ def score(run: Path, n_seeds: int, seed: int, settings: list[str]) -> dict:
     seeds = test_seeds(n_seeds)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True, cwd=ROOT).stdout.strip()
-    out = {"run": str(run), "seeds": seeds, f"commit_{'_'.join(settings)}": commit}
+    out = {"run": str(run), "seeds": seeds, f"commit_{'_'.join(settings)}": commit,
+           "date": time.strftime("%Y-%m-%d"), "machine": machine_line()}
     for name in ["default", *settings]:
         apply_setting(policy.planner, name)
         torch.manual_seed(seed)
@@ -233,7 +238,11 @@ def scores_section(rows: list[dict]) -> str:
     from torchrl_hdp.eval.stats import paired_comparison
 
     runs = ", ".join(Path(r["run"]).name for r in rows)
+    when = sorted({f"{r['date']} on {r['machine']}" for r in rows if "date" in r})
     md = ("### Scores: Push-T, paired per test seed with the default\n\n"
+          f"- measured {'; '.join(when) or '(date not recorded)'}, with the code of commits "
+          f"{', '.join(sorted({v for r in rows for k, v in r.items() if k.startswith('commit')}))}"
+          " (the planning changes between them keep the numbers: tests)\n"
           f"- checkpoints: {runs}; {len(rows[0]['seeds'])} test seeds each\n\n"
           "| setting | episodes | default | setting | setting − default (± s.e.) | "
           "wins / ties / losses | sign p |\n|---|---|---|---|---|---|---|\n")
@@ -278,7 +287,12 @@ def targets_section(lat: dict, rows: list[dict]) -> str:
 def report() -> str:
     """``planning.md`` from the raw results in ``results/planning_raw/`` and the reading in
     ``results/planning_notes.md``."""
-    md = header("Planning speed settings (bench_planning)")
+    md = ("## Planning speed settings (bench_planning)\n\n"
+          "- commands: latency `python -m benchmarks.bench_planning --repeats 15 --compile`; "
+          "scores `python -m benchmarks.bench_planning score RUN ...` (the runs named below; "
+          "the compiled setting with `--settings fp16+compiled`); this page "
+          "`python -m benchmarks.bench_planning report` from the raw results in "
+          "`results/planning_raw/`\n- each section says when and where it was measured\n\n")
     lat_path = RAW / "latency.json"
     lat = json.loads(lat_path.read_text()) if lat_path.exists() else None
     rows = [json.loads(p.read_text()) for p in sorted(RAW.glob("scores_*.json"))]
@@ -295,7 +309,8 @@ def main(argv: list[str] | None = None) -> None:
     from torchrl_hdp.eval import write_json
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("mode", nargs="?", default="latency", choices=("latency", "score"))
+    parser.add_argument("mode", nargs="?", default="latency",
+                        choices=("latency", "score", "report"))
     parser.add_argument("runs", nargs="*", help="score: recipes/pusht.py HDP run folders")
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--compile", action="store_true", help="latency: add plan_compile")
@@ -306,6 +321,9 @@ def main(argv: list[str] | None = None) -> None:
                         help="score: the settings (default: all but the compiled ones)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
+    if args.mode == "report":
+        print(write_result("planning", report()))
+        return
     if args.mode == "latency":
         if args.runs:
             parser.error("latency mode takes no run folders (did you mean `score`?)")
