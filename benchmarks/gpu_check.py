@@ -8,7 +8,14 @@ carried wheels. In one process, on ``--device``:
    against dense autograd, so the custom ``embedding_bag`` backward is checked on the device;
 2. planning latency at batch 1 of paper-size ``HDPPolicy`` calls (Guider MLP 1024-512-256,
    DDPM 100; Actor UNet (128, 256, 512), DDPM 10), Push-T and 3-D (1024-point cloud);
-3. a short paper-size Push-T training run through :class:`~torchrl_hdp.train.Trainer` with
+3. the same Push-T plan with the fast settings (Actor fp16 where the device has the fbgemm
+   kernel, i.e. the CPU; the Guider's compiled chain), and on CUDA the whole plan captured
+   once as a CUDA graph and replayed per call (issue 25's <= 5 ms target at paper size): the
+   replayed plan against the eager one on the same noise is checked to float tolerance;
+4. the Diffusion Policy training step (paper-size Actor, batch 256), eager and
+   ``torch.compile``d (``make_loss_step``, inductor; ``eager`` backend with ``--quick``):
+   ms per step and the first losses of both from the same weights and seed;
+5. a short paper-size Push-T training run through :class:`~torchrl_hdp.train.Trainer` with
    ``device`` set (scripted demos, phased contacts, minor/major action noise, batch 256):
    steps per second of each phase, first and last losses, then an evaluation of the EMA policy
    on test seeds in a ``BatchedPushTEnv`` (a pipeline check: a few hundred steps learn little).
@@ -46,10 +53,12 @@ import platform
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
 from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_hdp import Actor, Critic, Guider, HDPPolicy
 from torchrl_hdp._io import atomic_path
@@ -109,6 +118,105 @@ def planning_latency(device: torch.device, quick: bool, calls: int) -> dict[str,
                 if i >= 2:
                     times.append((time.perf_counter() - t0) * 1e3)
         out[name] = times
+    return out
+
+
+def _median_ms(fn: Callable[[], object], device: torch.device, calls: int) -> list[float]:
+    times = []
+    for i in range(calls + 2):  # two warm-up calls
+        _sync(device)
+        t0 = time.perf_counter()
+        fn()
+        _sync(device)
+        if i >= 2:
+            times.append((time.perf_counter() - t0) * 1e3)
+    return times
+
+
+def fast_planning(device: torch.device, quick: bool, calls: int) -> dict:
+    """Batch-1 Push-T plans with the fast settings, and on CUDA the plan as a CUDA graph.
+
+    The graph is captured from one ``HDPPolicy`` call on a static input TensorDict (RANDOM
+    exploration: the default generator, which CUDA graphs replay safely); a replay after
+    copying a new observation in recomputes the whole plan without launching from Python.
+    """
+    torch.manual_seed(0)
+    guider, actor, _ = _nets(quick, 20, 2, 3, False)
+    fp16 = "fp16" if device.type == "cpu" else "fp32"  # the packed fp16 kernel is fbgemm's
+    policy = HDPPolicy(guider.to(device).eval(), actor.to(device).eval(), T_a=T_A,
+                       plan_weights=fp16, plan_compile=True)
+    for m in (policy.guider, policy.actor):  # the eager backend keeps --quick fast in CI
+        m.set_plan(m.plans.weights, True, backend="eager" if quick else "inductor")
+    td = TensorDict(observation=torch.randn(1, T_O, 20), batch_size=[1]).to(device)
+    out: dict = {"weights": fp16}
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        t0 = time.perf_counter()
+        policy(td.clone())
+        out["first_call_s"] = time.perf_counter() - t0
+        out["eager_fast_ms"] = _median_ms(lambda: policy(td.clone()), device, calls)
+        if device.type != "cuda":
+            out["graph"] = "skipped: CUDA graphs need a CUDA device"
+            return out
+        try:
+            plain = HDPPolicy(policy.guider, policy.actor, T_a=T_A)  # eager chains, fp32
+            static = td.clone()
+            side = torch.cuda.Stream()
+            side.wait_stream(torch.cuda.current_stream())
+            with torch.cuda.stream(side):  # warm-up off the capture stream, as torch asks
+                for _ in range(3):
+                    plain(static.clone())
+            torch.cuda.current_stream().wait_stream(side)
+            graph = torch.cuda.CUDAGraph()
+            with torch.cuda.graph(graph):
+                captured = plain(static)
+            new_obs = torch.randn(1, T_O, 20, device=device)
+
+            def replay() -> torch.Tensor:
+                static["observation"].copy_(new_obs)
+                graph.replay()
+                return captured["action_chunk"]
+
+            torch.manual_seed(5)
+            replayed = replay().clone()
+            torch.manual_seed(5)
+            eager = plain(TensorDict(observation=new_obs.clone(), batch_size=[1]))
+            out["graph_max_diff"] = float((replayed - eager["action_chunk"]).abs().max())
+            out["graph_ms"] = _median_ms(replay, device, calls)
+        except Exception as err:  # keep the rest of the check's numbers; say what failed
+            out["graph"] = f"failed: {err!r}"[:500]
+    return out
+
+
+def compiled_training_step(device: torch.device, quick: bool, steps: int) -> dict:
+    """ms per Diffusion Policy training step (Actor only, eta 0, AdamW), eager vs compiled."""
+    from torchrl_hdp.train import make_loss_step
+
+    batch = 8 if quick else 256
+    g = torch.Generator().manual_seed(2)
+    data = TensorDict({"observation": torch.rand(batch, T_O, 20, generator=g) * 2 - 1,
+                       "action": torch.rand(batch, T_P, 2, generator=g) * 2 - 1},
+                      [batch]).to(device)
+    out = {"batch": batch, "backend": "eager" if quick else "inductor"}
+    for name, compile_ in (("eager", False), ("compiled", True)):
+        torch.manual_seed(0)
+        actor = Actor(20, 2, 0, T_O, T_P, down_dims=(8, 16) if quick else (128, 256, 512),
+                      n_res_blocks=1, num_diffusion_steps=3 if quick else 100)
+        loss = HDPLoss(None, actor, None, eta=0.0).to(device)
+        fn = make_loss_step(loss, ("actor",), compile=compile_, backend=out["backend"])
+        opt = torch.optim.AdamW(loss.actor_loss.parameters(), lr=1e-4)
+
+        def step(fn=fn, opt=opt) -> torch.Tensor:
+            opt.zero_grad(set_to_none=True)
+            value = fn(data)["loss_actor_bc"]
+            value.backward()
+            opt.step()
+            return value.detach()
+
+        torch.manual_seed(3)
+        t0 = time.perf_counter()
+        out[f"{name}_first_loss"] = float(step())
+        out[f"{name}_first_s"] = time.perf_counter() - t0
+        out[f"{name}_ms"] = _median_ms(step, device, steps)
     return out
 
 
@@ -175,6 +283,25 @@ def report(result: dict) -> str:
               "| task | ms per call, median (min–max) |", "|---|---|"]
     for name, t in result["planning_ms"].items():
         lines.append(f"| {name} | {statistics.median(t):.1f} ({min(t):.1f}–{max(t):.1f}) |")
+    fast = result["fast_planning"]
+    ms = lambda t: f"{statistics.median(t):.1f} ({min(t):.1f}–{max(t):.1f})"  # noqa: E731
+    lines += ["", "## Push-T plan, batch 1, fast settings", "",
+              "| path | ms per call, median (min–max) | note |", "|---|---|---|",
+              f"| Actor {fast['weights']}, compiled chains | {ms(fast['eager_fast_ms'])} | "
+              f"first call {fast['first_call_s']:.1f} s (compiling) |"]
+    if "graph_ms" in fast:
+        lines.append(f"| the whole plan as a CUDA graph, replayed | {ms(fast['graph_ms'])} | "
+                     f"max diff to eager {fast['graph_max_diff']:.1e}; target ≤ 5 ms |")
+    else:
+        lines.append(f"| the whole plan as a CUDA graph | – | {fast['graph']} |")
+    ts = result["train_step"]
+    lines += ["", f"## Diffusion Policy training step (batch {ts['batch']}, paper-size Actor)",
+              "", "| step | ms, median (min–max) | first loss | first step s |",
+              "|---|---|---|---|"]
+    for name in ("eager", "compiled"):
+        lines.append(f"| {name} ({ts['backend'] if name == 'compiled' else 'autograd'}) | "
+                     f"{ms(ts[name + '_ms'])} | {ts[name + '_first_loss']:.6f} | "
+                     f"{ts[name + '_first_s']:.1f} |")
     tr = result["training"]
     lines += ["", f"## Short Push-T training run (batch {tr['batch']}, {tr['demos']} demos)", "",
               "| phase | steps/s | first losses | last losses |", "|---|---|---|---|"]
@@ -211,6 +338,10 @@ def main(argv: list[str] | None = None) -> dict:
     result["planning_ms"] = planning_latency(device, args.quick, 3 if args.quick else 20)
     result["planning_steps"] = (5, 3) if args.quick else (100, 10)
     print("planning done", flush=True)
+    result["fast_planning"] = fast_planning(device, args.quick, 3 if args.quick else 50)
+    print("fast planning done", flush=True)
+    result["train_step"] = compiled_training_step(device, args.quick, 2 if args.quick else 20)
+    print("training step done", flush=True)
     result["training"] = short_training(
         str(device), args.quick, n_demos=2 if args.quick else 10,
         steps=3 if args.quick else 200, eval_seeds=2 if args.quick else 10)

@@ -77,6 +77,11 @@ def test_gpu_check_quick(tmp_path):
     assert "loss_actor_bc" in phases["actor"]["last"]
     assert all(math.isfinite(v) for ph in phases.values() for v in ph["last"].values())
     assert 0.0 <= res["training"]["eval_score"] <= 1.0
+    # the fast-plan and compiled-step sections: the CUDA graph says why it did not run here,
+    # and the compiled step starts from the eager step's loss (same weights, same seed)
+    assert res["fast_planning"]["graph"].startswith("skipped")
+    step = res["train_step"]
+    assert math.isclose(step["compiled_first_loss"], step["eager_first_loss"], rel_tol=1e-5)
 
 
 def test_count_flops_matches_hand_count():
