@@ -7,6 +7,7 @@ from collections.abc import Callable, Sequence
 import torch
 from torch import Tensor, nn
 
+from torchrl_hdp.nets.activations import Mish
 from torchrl_hdp.nets.embeddings import DiffusionStepEncoder, SinusoidalPosEmb, as_timestep_batch
 from torchrl_hdp.nets.mlp_inference import MlpPlan
 
@@ -33,7 +34,7 @@ class MLP(nn.Sequential):
         in_dim: int,
         out_dim: int,
         hidden_dims: Sequence[int],
-        activation: Callable[[], nn.Module] = nn.Mish,
+        activation: Callable[[], nn.Module] = Mish,
     ) -> None:
         layers: list[nn.Module] = []
         last = in_dim
@@ -76,7 +77,7 @@ class CriticMLP(MLP):
         self,
         in_dim: int,
         hidden_dims: Sequence[int] = (512, 256, 128),
-        activation: Callable[[], nn.Module] = nn.Mish,
+        activation: Callable[[], nn.Module] = Mish,
     ) -> None:
         super().__init__(in_dim, 1, hidden_dims, activation)
 
@@ -113,7 +114,7 @@ class DenoisingMLP(nn.Module):
         cond_dim: int,
         hidden_dims: Sequence[int] = (1024, 512, 256),
         step_embed_dim: int = 128,
-        activation: Callable[[], nn.Module] = nn.Mish,
+        activation: Callable[[], nn.Module] = Mish,
         *,
         step_mlp: bool = True,
     ) -> None:

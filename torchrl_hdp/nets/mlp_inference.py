@@ -67,7 +67,7 @@ class MlpPlan:
         self.w_xt = w_x.t()  # x_dim columns: tiny, kept as they are
         # the functional Mish spares a Module call per layer and step (~1 ms of a 100-step plan)
         self.layers = [PackedLinear(m.weight, m.bias, fmt) if isinstance(m, nn.Linear)
-                       else F.mish if type(m) is nn.Mish else m for m in rest]
+                       else F.mish if isinstance(m, nn.Mish) else m for m in rest]
 
     def condition(self, cond: Tensor) -> Tensor:
         """The first layer's per-call part ``W_cond cond + b`` (B, H)."""

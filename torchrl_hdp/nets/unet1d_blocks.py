@@ -23,6 +23,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from torchrl_hdp.nets.activations import Mish, mish
+
 __all__ = ["Conv1dBlock", "ConditionalResidualBlock1D", "conv_cl", "to_cl"]
 
 
@@ -69,7 +71,7 @@ class Conv1dBlock(nn.Module):
         self.block = nn.Sequential(
             nn.Conv1d(in_channels, out_channels, kernel_size, padding=kernel_size // 2),
             nn.GroupNorm(n_groups, out_channels),
-            nn.Mish(),
+            Mish(),
         )
 
     def forward(self, x: Tensor) -> Tensor:
@@ -78,7 +80,7 @@ class Conv1dBlock(nn.Module):
     def forward_cl(self, x: Tensor) -> Tensor:
         """:meth:`forward` on channels-last ``(B, C, 1, T)`` activations."""
         conv, gn, _ = self.block
-        return F.mish(F.group_norm(conv_cl(conv, x), gn.num_groups, gn.weight, gn.bias, gn.eps))
+        return mish(F.group_norm(conv_cl(conv, x), gn.num_groups, gn.weight, gn.bias, gn.eps))
 
 
 class ConditionalResidualBlock1D(nn.Module):
@@ -123,7 +125,7 @@ class ConditionalResidualBlock1D(nn.Module):
             ]
         )
         film_dim = 2 * out_channels if cond_predict_scale else out_channels
-        self.cond_encoder = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, film_dim))
+        self.cond_encoder = nn.Sequential(Mish(), nn.Linear(cond_dim, film_dim))
         self.residual_conv: nn.Module = (
             nn.Conv1d(in_channels, out_channels, 1)
             if in_channels != out_channels
