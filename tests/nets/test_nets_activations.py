@@ -51,3 +51,13 @@ def test_small_tensors_take_torchs_kernel():
     x = torch.randn(MIN_NUMEL - 1)
     assert torch.equal(mish(x), F.mish(x))  # the fused kernel itself: bit for bit
     assert isinstance(Mish(), torch.nn.Mish) and repr(Mish()) == "Mish()"
+
+
+def test_under_vmap_as_the_twin_critics_run():
+    """torch.func.vmap over stacked inputs (TorchRL's twin critics) with gradients through it."""
+    x = (torch.randn(2, MIN_NUMEL + 8, dtype=torch.float64) * 3).requires_grad_()
+    y = torch.func.vmap(mish)(x)
+    torch.testing.assert_close(y, F.mish(x), atol=1e-12, rtol=1e-12)
+    (g,) = torch.autograd.grad(y.sum(), x)
+    (g_ref,) = torch.autograd.grad(F.mish(x).sum(), x)
+    torch.testing.assert_close(g, g_ref, atol=1e-12, rtol=1e-12)

@@ -9,8 +9,10 @@ this form computes the same function in about a quarter of the time at the UNet'
 keeps tanh(softplus(x)) and sigmoid(x) for the backward (two more tensors per activation).
 
 Where the fused kernel is the better one it is used unchanged: off the CPU (one kernel on a
-GPU), inside ``torch.compile`` (inductor fuses it), and for small tensors (below
-:data:`MIN_NUMEL` elements the seven elementwise ops cost more in dispatch than they save).
+GPU), inside ``torch.compile`` (inductor fuses it), for small tensors (below
+:data:`MIN_NUMEL` elements the seven elementwise ops cost more in dispatch than they save), and
+under torch.func transforms (the twin critics' vmap: a vmap-ready form of this Function ran
+at half its speed here).
 x is clamped at 20 inside the exponential: beyond it tanh(softplus(x)) is 1 in float32 and
 float64, and eˣ would overflow.
 
@@ -60,8 +62,8 @@ def mish(x: Tensor) -> Tensor:
     tensor([0.0000, 0.8651])
     """
     if (x.device.type != "cpu" or x.numel() < MIN_NUMEL or not x.is_floating_point()
-            or torch.compiler.is_compiling()):
-        return F.mish(x)
+            or torch.compiler.is_compiling() or torch._C._are_functorch_transforms_active()):
+        return F.mish(x)  # (under vmap / func transforms, e.g. the twin critics: torch's own)
     return _CpuMish.apply(x)
 
 
