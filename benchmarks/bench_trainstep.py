@@ -67,11 +67,11 @@ from torchrl_hdp.train import make_loss_step  # noqa: E402
 try:
     from benchmarks import bench_peers as bp
     from benchmarks.bench_profiles import top_ops
-    from benchmarks.common import RESULTS_DIR, header, md_table, write_result
+    from benchmarks.common import RESULTS_DIR, header, md_table, optimiser_step, write_result
 except ImportError:  # run as a script
     import bench_peers as bp
     from bench_profiles import top_ops
-    from common import RESULTS_DIR, header, md_table, write_result
+    from common import RESULTS_DIR, header, md_table, optimiser_step, write_result
 
 #: torch.compile backend of the compiled steps (``--backend``; aot_eager for a quick check)
 BACKEND = ["inductor"]
@@ -133,12 +133,7 @@ class Step:
         self.first_s = time.perf_counter() - t0
 
     def __call__(self) -> float:
-        self.opt.zero_grad(set_to_none=True)
-        out = self.fn(self.batch)
-        loss = out["loss_actor_bc"] + out["loss_actor_q"]
-        loss.backward()
-        self.opt.step()
-        return loss.item()
+        return optimiser_step(self.fn, self.opt, self.batch).item()
 
 
 def same_loss(steps: dict[str, object]) -> str:

@@ -31,6 +31,26 @@ def time_call(fn: Callable[[], object], repeats: int = 20, warmup: int = 3) -> t
     return statistics.median(times), min(times), max(times)
 
 
+def optimiser_step(loss_fn: Callable[[object], object], optimiser: torch.optim.Optimizer,
+                   batch: object) -> torch.Tensor:
+    """One training step: zero the gradients, the sum of ``loss_fn(batch)``'s ``loss_*``
+    entries, its backward, the optimiser's step; returns that sum, detached.
+
+    >>> w = torch.nn.Parameter(torch.tensor([2.0]))
+    >>> opt = torch.optim.SGD([w], lr=0.5)
+    >>> float(optimiser_step(lambda b: {"loss_a": (w * b).sum(), "q": w}, opt, torch.ones(1)))
+    2.0
+    >>> float(w)  # 2 - 0.5 * d(w)/dw
+    1.5
+    """
+    optimiser.zero_grad(set_to_none=True)
+    out = loss_fn(batch)
+    loss = sum(v for k, v in out.items() if k.startswith("loss_"))
+    loss.backward()
+    optimiser.step()
+    return loss.detach()
+
+
 def machine_line() -> str:
     """One line naming the machine, torch version and thread count."""
     cpu = platform.processor() or "unknown CPU"

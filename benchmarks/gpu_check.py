@@ -72,8 +72,10 @@ from torchrl_hdp.train import TrainConfig, Trainer, resolve_device
 
 try:
     from benchmarks.bench_pointnet import measure as measure_pointnet
+    from benchmarks.common import optimiser_step
 except ImportError:  # run as a script
     from bench_pointnet import measure as measure_pointnet
+    from common import optimiser_step
 
 T_O, T_P, T_A, T_R = 2, 16, 8, 8
 
@@ -206,11 +208,7 @@ def compiled_training_step(device: torch.device, quick: bool, steps: int) -> dic
         opt = torch.optim.AdamW(loss.actor_loss.parameters(), lr=1e-4)
 
         def step(fn=fn, opt=opt) -> torch.Tensor:
-            opt.zero_grad(set_to_none=True)
-            value = fn(data)["loss_actor_bc"]
-            value.backward()
-            opt.step()
-            return value.detach()
+            return optimiser_step(fn, opt, data)  # loss_actor_bc (+ loss_actor_q = 0)
 
         torch.manual_seed(3)
         t0 = time.perf_counter()
