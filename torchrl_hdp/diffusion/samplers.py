@@ -19,7 +19,8 @@ from ..distributed import batch_randn
 from .schedule import NoiseSchedule
 
 __all__ = ["Denoiser", "SamplerConfig", "ddim_loop", "ddim_sample", "ddim_timesteps", "ddpm_loop",
-           "ddpm_sample", "initial_noise", "noise_draws", "sample", "sampler_loop"]
+           "chain_steps", "ddpm_sample", "initial_noise", "noise_draws", "sample",
+           "sampler_loop"]
 
 Denoiser = Callable[[Tensor, Tensor], Tensor]
 
@@ -272,6 +273,20 @@ def sampler_loop(
     return ddpm_loop(schedule, clip_sample=config.clip_sample)
 
 
+def chain_steps(schedule: NoiseSchedule, config: SamplerConfig | None = None) -> list[int]:
+    """The diffusion steps ``config``'s chain queries the ε-network at, noisiest first: all K
+    for DDPM, :func:`ddim_timesteps` for DDIM.
+
+    >>> chain_steps(NoiseSchedule(10), SamplerConfig("ddim", 5))
+    [8, 6, 4, 2, 0]
+    """
+    config = config or SamplerConfig()
+    K = schedule.num_steps
+    if config.kind == "ddim":
+        return ddim_timesteps(K, config.num_inference_steps or K)
+    return list(range(K - 1, -1, -1))
+
+
 def noise_draws(schedule: NoiseSchedule, config: SamplerConfig | None = None) -> int:
     """How many N(0, I) draws :func:`sampler_loop`'s chain takes after x^K (its ``noise(i)``
     for ``i`` in ``range(n)``): K − 1 for DDPM, none for DDIM with ``eta = 0``.
@@ -280,11 +295,9 @@ def noise_draws(schedule: NoiseSchedule, config: SamplerConfig | None = None) ->
     (9, 0)
     """
     config = config or SamplerConfig()
-    if config.kind == "ddim":
-        n = len(ddim_timesteps(schedule.num_steps, config.num_inference_steps
-                               or schedule.num_steps))
-        return n - 1 if config.eta > 0 else 0
-    return schedule.num_steps - 1
+    if config.kind == "ddim" and config.eta <= 0:
+        return 0
+    return len(chain_steps(schedule, config)) - 1
 
 
 def sample(

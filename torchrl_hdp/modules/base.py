@@ -15,7 +15,7 @@ from torch import Tensor, nn
 
 from .._checks import check_trailing, fetch
 from ..diffusion import NoiseSchedule, SamplerConfig, sample
-from ..diffusion.samplers import ddim_timesteps
+from ..diffusion.samplers import chain_steps
 from .encoder import ObservationEncoder
 from .planning import DenoiserPlans
 
@@ -254,10 +254,7 @@ class ConditionalDiffusionModule(ObservationModule):
         prepare = getattr(self.denoiser, "prepare", None)
         if prepare is None:
             return lambda x, k: self.predict_noise(x, k, cond)
-        K = self.schedule.num_steps
-        cfg = self.sampler
-        steps = (ddim_timesteps(K, cfg.num_inference_steps or K) if cfg.kind == "ddim"
-                 else range(K))
+        K, steps = self.schedule.num_steps, chain_steps(self.schedule, self.sampler)
         if self.plans is not None and not grad:
             return self.plans.denoiser(self.denoiser, cond, steps, K)
         return prepare(cond, steps, K)

@@ -28,7 +28,7 @@ from torch import Tensor, nn
 
 from ..diffusion import NoiseSchedule, SamplerConfig
 from ..diffusion.samplers import (
-    ddim_timesteps,
+    chain_steps,
     initial_noise,
     noise_draws,
     sample,
@@ -154,9 +154,7 @@ class DenoiserPlans:
         """x⁰ by ``config``'s chain (:func:`~torchrl_hdp.diffusion.sample`) over this plan, no
         gradients. With ``compile`` the chain is one compiled call; its noise is drawn first,
         in the chain's order, so the numbers are the eager sampler's (to float rounding)."""
-        K = schedule.num_steps
-        steps = (ddim_timesteps(K, config.num_inference_steps or K) if config.kind == "ddim"
-                 else range(K))
+        K, steps = schedule.num_steps, chain_steps(schedule, config)
         if not self.compiles:
             return sample(self.denoiser(net, cond, steps, K), shape, schedule, config,
                           generator=generator, x_init=x_init, dtype=dtype)
