@@ -31,10 +31,12 @@ method) at equal size: the same 1-D UNet shape (down dims (32, 64, 128), two
 residual blocks per level - LeRobot's fixed count -, kernel 5, GroupNorm 8,
 step embedding 128, FiLM scale and bias), horizon 16, n_obs_steps 2,
 n_action_steps 8, DDPM with 100 squared-cosine train timesteps, ε-prediction,
-clipped samples, the Push-T low-dim observation (20-D: 9 T keypoints + agent xy;
-LeRobot takes it state-only as ``observation.state`` = agent xy and
-``observation.environment_state`` = keypoints), one batch of normalised
-Push-T-shaped windows given to both. Timed: one training step (zero_grad +
+clipped samples, one batch of normalised windows given to both, at two tasks'
+shapes (``SHAPES``): the Push-T low-dim observation (20-D: 9 T keypoints + agent
+xy; LeRobot takes it state-only as ``observation.state`` = agent xy and
+``observation.environment_state`` = keypoints) with 2-D actions, and the 3-D
+tasks' low-dim shapes (Can/Square: 13-D proprioception + 14-D object state,
+10-D actions). Timed: one training step (zero_grad +
 loss + backward + optimiser step; ours with the Trainer's fused AdamW, LeRobot
 with its default optimiser preset - ``torch.optim.Adam``, lr 1e-4, betas
 (0.95, 0.999), weight decay 1e-6 - and with ``AdamW(fused=True)`` of the same
@@ -63,6 +65,7 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from types import SimpleNamespace
 
 import torch
@@ -75,9 +78,9 @@ from torchrl_hdp.modules import Actor, Guider
 from torchrl_hdp.objectives import HDPActorLoss
 
 try:
-    from benchmarks.common import header, write_result
+    from benchmarks.common import header, optimiser_step, write_result
 except ImportError:  # run as a script
-    from common import header, write_result
+    from common import header, optimiser_step, write_result
 
 SAMPLE_ATOL = 1e-5
 SAMPLE_RTOL = 1e-5
@@ -363,21 +366,57 @@ def interleaved_cpu(fns: dict[str, Callable[[], object]], repeats: int, warmup: 
     return out
 
 
+@dataclass(frozen=True)
+class PeerShape:
+    """A task's low-dim Diffusion Policy shapes, and how LeRobot takes its observation.
+
+    Our observation window is ``(B, T_o, env_dim + state_dim)``; LeRobot's state-only policy
+    takes the same numbers as ``observation.state`` (the robot's) and
+    ``observation.environment_state`` (the object's). ``env_first``: where the object's part
+    sits in our observation.
+    """
+
+    name: str
+    env_dim: int
+    state_dim: int
+    action_dim: int
+    env_first: bool
+
+    @property
+    def obs_dim(self) -> int:
+        return self.env_dim + self.state_dim
+
+    def split(self, obs: Tensor) -> tuple[Tensor, Tensor]:
+        """(state, environment state) of an observation window."""
+        e, s = self.env_dim, self.state_dim
+        if self.env_first:
+            return obs[..., e:], obs[..., :e]
+        return obs[..., :s], obs[..., s:]
+
+
 # Push-T low-dim layout (Diffusion Policy's): 9 keypoints (18) then the agent's xy (2)
 PUSHT_OBS, PUSHT_KEYPOINTS, PUSHT_ACT, T_O, T_P, T_A = 20, 18, 2, 2, 16, 8
+#: the training hyperparameters of every timed AdamW (the Trainer's Actor defaults)
+HP = dict(lr=1e-4, betas=(0.95, 0.999), weight_decay=1e-6)
+PUSHT = PeerShape("Push-T", PUSHT_KEYPOINTS, PUSHT_OBS - PUSHT_KEYPOINTS, PUSHT_ACT, True)
+# the robomimic tasks' low-dim layout (our `model.point_encoder=none`, Diffusion Policy's
+# robomimic low-dim): proprioception (13) then Can/Square's object state (14); 10-D actions
+THREE_D = PeerShape("3-D (Can/Square low-dim)", 14, 13, 10, False)
+SHAPES = (PUSHT, THREE_D)
 
 
 def lerobot_policy(lr: SimpleNamespace, down_dims: tuple[int, ...], K: int,
-                   scheduler: str = "DDPM", inference_steps: int | None = None):
-    """LeRobot's state-only DiffusionPolicy for Push-T low-dim at our DP's size."""
+                   scheduler: str = "DDPM", inference_steps: int | None = None,
+                   shape: PeerShape = PUSHT):
+    """LeRobot's state-only DiffusionPolicy for ``shape`` at our DP's size."""
     ft, pf = lr.FeatureType, lr.PolicyFeature
     cfg = lr.DiffusionConfig(
         n_obs_steps=T_O, horizon=T_P, n_action_steps=T_A,
         input_features={
-            "observation.state": pf(type=ft.STATE, shape=(PUSHT_OBS - PUSHT_KEYPOINTS,)),
-            "observation.environment_state": pf(type=ft.ENV, shape=(PUSHT_KEYPOINTS,)),
+            "observation.state": pf(type=ft.STATE, shape=(shape.state_dim,)),
+            "observation.environment_state": pf(type=ft.ENV, shape=(shape.env_dim,)),
         },
-        output_features={"action": pf(type=ft.ACTION, shape=(PUSHT_ACT,))},
+        output_features={"action": pf(type=ft.ACTION, shape=(shape.action_dim,))},
         down_dims=tuple(down_dims), kernel_size=5, n_groups=8, diffusion_step_embed_dim=128,
         use_film_scale_modulation=True, noise_scheduler_type=scheduler, num_train_timesteps=K,
         beta_schedule="squaredcos_cap_v2", prediction_type="epsilon", clip_sample=True,
@@ -386,10 +425,11 @@ def lerobot_policy(lr: SimpleNamespace, down_dims: tuple[int, ...], K: int,
     return lr.DiffusionPolicy(cfg), cfg
 
 
-def lerobot_batch(obs: Tensor, act: Tensor | None = None) -> dict[str, Tensor]:
-    """Our (B, T_o, 20) observation window (and (B, T_p, 2) chunk) as LeRobot's batch dict."""
-    batch = {"observation.state": obs[..., PUSHT_KEYPOINTS:],
-             "observation.environment_state": obs[..., :PUSHT_KEYPOINTS]}
+def lerobot_batch(obs: Tensor, act: Tensor | None = None,
+                  shape: PeerShape = PUSHT) -> dict[str, Tensor]:
+    """Our (B, T_o, obs_dim) observation window (and (B, T_p, A) chunk) as LeRobot's batch."""
+    state, env = shape.split(obs)
+    batch = {"observation.state": state, "observation.environment_state": env}
     if act is not None:
         batch["action"] = act
         batch["action_is_pad"] = torch.zeros(act.shape[:2], dtype=torch.bool)
@@ -400,35 +440,42 @@ def _n_params(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())
 
 
-def bench_lerobot(lr: SimpleNamespace, batch: int, down_dims: tuple[int, ...], K: int,
-                  ddim_steps: int, repeats: int, inner: int) -> list[dict]:
-    """Training step and batch-1 sampling, ours vs LeRobot's, CPU ms per repeat."""
+def dp_actor(shape: PeerShape, down_dims: tuple[int, ...], K: int) -> Actor:
+    """Our Diffusion Policy (the ``dp`` method's Actor) at LeRobot's UNet shape, seeded."""
     torch.manual_seed(0)
-    ours_actor = Actor(PUSHT_OBS, PUSHT_ACT, 0, T_O, T_P, down_dims=down_dims, n_res_blocks=2,
-                       kernel_size=5, n_groups=8, step_embed_dim=128, num_diffusion_steps=K)
+    return Actor(shape.obs_dim, shape.action_dim, 0, T_O, T_P, down_dims=down_dims,
+                 n_res_blocks=2, kernel_size=5, n_groups=8, step_embed_dim=128,
+                 num_diffusion_steps=K)
+
+
+def dp_batch(shape: PeerShape, batch: int) -> TensorDict:
+    """A seeded batch of normalised windows (values in [-1, 1]) of ``shape``."""
+    g = torch.Generator().manual_seed(2)
+    return TensorDict({
+        "observation": torch.rand(batch, T_O, shape.obs_dim, generator=g) * 2 - 1,
+        "action": torch.rand(batch, T_P, shape.action_dim, generator=g) * 2 - 1}, [batch])
+
+
+def bench_lerobot(lr: SimpleNamespace, batch: int, down_dims: tuple[int, ...], K: int,
+                  ddim_steps: int, repeats: int, inner: int,
+                  shape: PeerShape = PUSHT) -> list[dict]:
+    """Training step and batch-1 sampling, ours vs LeRobot's, CPU ms per repeat."""
+    ours_actor = dp_actor(shape, down_dims, K)
     ours = HDPActorLoss(ours_actor, None, eta=0.0)
-    policy, cfg = lerobot_policy(lr, down_dims, K)
+    policy, cfg = lerobot_policy(lr, down_dims, K, shape=shape)
     policy_fused = copy.deepcopy(policy)
     n_ours, n_lr = _n_params(ours_actor), _n_params(policy.diffusion)
 
-    g = torch.Generator().manual_seed(2)  # normalised data lies in [-1, 1] on both sides
-    obs = torch.rand(batch, T_O, PUSHT_OBS, generator=g) * 2 - 1
-    act = torch.rand(batch, T_P, PUSHT_ACT, generator=g) * 2 - 1
-    td = TensorDict({"observation": obs, "action": act}, [batch])
-    lr_batch = lerobot_batch(obs, act)
+    td = dp_batch(shape, batch)  # the same normalised windows on both sides
+    obs = td["observation"]
+    lr_batch = lerobot_batch(obs, td["action"], shape)
 
-    hp = dict(lr=1e-4, betas=(0.95, 0.999), weight_decay=1e-6)
-    opt_ours = torch.optim.AdamW(ours.parameters(), fused=True, **hp)  # the Trainer's
+    opt_ours = torch.optim.AdamW(ours.parameters(), fused=True, **HP)  # the Trainer's
     opt_default = cfg.get_optimizer_preset().build(policy.get_optim_params())
-    opt_fused = torch.optim.AdamW(policy_fused.get_optim_params(), fused=True, **hp)
+    opt_fused = torch.optim.AdamW(policy_fused.get_optim_params(), fused=True, **HP)
 
     def step_ours() -> float:
-        opt_ours.zero_grad(set_to_none=True)
-        out = ours(td)
-        loss = out["loss_actor_bc"] + out["loss_actor_q"]
-        loss.backward()
-        opt_ours.step()
-        return loss.item()
+        return optimiser_step(ours, opt_ours, td).item()
 
     def lerobot_step(pol, opt) -> Callable[[], float]:
         def step() -> float:
@@ -446,11 +493,13 @@ def bench_lerobot(lr: SimpleNamespace, batch: int, down_dims: tuple[int, ...], K
     first = {name: fn() for name, fn in steps.items()}  # ε-MSE of an untrained net: about 1
     train = interleaved_cpu(steps, repeats, warmup=2, inner=inner)
     opt_label = f"{type(opt_default).__name__}, its preset"
-    rows = [dict(what=f"training step, batch {batch}, vs LeRobot's default optimiser "
+    rows = [dict(what=f"{shape.name}: training step, batch {batch}, vs LeRobot's default "
+                      "optimiser "
                       f"({type(opt_default).__name__})", peer_label=f"LeRobot ({opt_label})",
                  ours=train["ours"], peer=train["default"], target=None, first=first,
                  peer_key="default"),
-            dict(what=f"training step, batch {batch}, vs LeRobot with fused AdamW",
+            dict(what=f"{shape.name}: training step, batch {batch}, vs LeRobot with fused "
+                      "AdamW",
                  peer_label="LeRobot (fused AdamW)",
                  ours=train["ours"], peer=train["fused"], target=0.8, first=first,
                  peer_key="fused")]
@@ -459,11 +508,11 @@ def bench_lerobot(lr: SimpleNamespace, batch: int, down_dims: tuple[int, ...], K
     td1 = TensorDict({"observation": obs1}, [1])
     for kind, n_steps in (("ddpm", K), ("ddim", ddim_steps)):
         ours_actor.sampler = SamplerConfig(kind, None if kind == "ddpm" else n_steps)
-        lr_pol, _ = lerobot_policy(lr, down_dims, K, kind.upper(), n_steps)
+        lr_pol, _ = lerobot_policy(lr, down_dims, K, kind.upper(), n_steps, shape)
         lr_pol.load_state_dict(policy.state_dict())
         lr_pol.eval()
         ours_actor.eval()
-        b1 = lerobot_batch(obs1)
+        b1 = lerobot_batch(obs1, shape=shape)
 
         def sample_ours() -> Tensor:
             with torch.no_grad():
@@ -474,15 +523,15 @@ def bench_lerobot(lr: SimpleNamespace, batch: int, down_dims: tuple[int, ...], K
                 return pol.diffusion.generate_actions(b1)
 
         a_ours, a_lr = sample_ours(), sample_lr()
-        shapes_ok = (tuple(a_ours.shape) == (1, T_P, PUSHT_ACT)
-                     and tuple(a_lr.shape) == (1, T_A, PUSHT_ACT)
+        shapes_ok = (tuple(a_ours.shape) == (1, T_P, shape.action_dim)
+                     and tuple(a_lr.shape) == (1, T_A, shape.action_dim)
                      and bool(a_ours.isfinite().all()) and bool(a_lr.isfinite().all()))
         if not shapes_ok:
             raise RuntimeError(f"unexpected samples: ours {tuple(a_ours.shape)}, LeRobot "
                                f"{tuple(a_lr.shape)}")
         res = interleaved_cpu({"ours": sample_ours, "peer": sample_lr}, repeats, warmup=2)
         label = f"DDPM {K} steps" if kind == "ddpm" else f"DDIM {n_steps} of K={K}"
-        rows.append(dict(what=f"batch-1 sampling, {label}",
+        rows.append(dict(what=f"{shape.name}: batch-1 sampling, {label}",
                          peer_label="LeRobot (`generate_actions`)", ours=res["ours"],
                          peer=res["peer"], target=0.8 if kind == "ddpm" else None,
                          first=None, peer_key="peer"))
@@ -516,14 +565,20 @@ def lerobot_rows(lr: SimpleNamespace, rows: list[dict], dims: tuple[int, ...]) -
 
 
 LEROBOT_SETUP = (
-    "Setup (c). Both sides get the same batch of Push-T-shaped windows, already normalised "
-    "to [-1, 1] (uniform random values: the cost of these networks does not depend on the "
-    "values). Ours: `Actor(20, 2, contact_dim=0, down_dims, n_res_blocks=2)` (the `dp` "
-    "method's Actor at LeRobot's UNet shape) trained by `HDPActorLoss(actor, None, eta=0)` "
-    "with the Trainer's `AdamW(fused=True)`; its input checks are on (the default). LeRobot: "
-    "`DiffusionPolicy(DiffusionConfig(...))` with `observation.state` (agent xy, 2-D) and "
-    "`observation.environment_state` (the 9 keypoints, 18-D), `policy.forward(batch)` as its "
-    "training loss. What differs, and is not timed: LeRobot 0.4.4 normalises in a separate "
+    "Setup (c). Both sides get the same batch of windows of the task's shapes, already "
+    "normalised to [-1, 1] (uniform random values: the cost of these networks does not depend "
+    "on the values). Push-T: 20-D observation, 2-D actions; LeRobot takes the observation as "
+    "`observation.state` (agent xy, 2-D) and `observation.environment_state` (the 9 "
+    "keypoints, 18-D). 3-D: the robomimic tasks' low-dim shapes (our `model.point_encoder="
+    "none`, Diffusion Policy's robomimic low-dim): 27-D observation = 13-D proprioception "
+    "(`observation.state`) + Can/Square's 14-D object state (`observation.environment_state`), "
+    "10-D actions (position, 6-D rotation, gripper). LeRobot has no point-cloud encoder, so "
+    "the 3-D rows compare the low-dim policy at those shapes. Ours: `Actor(obs_dim, "
+    "action_dim, contact_dim=0, down_dims, n_res_blocks=2)` (the `dp` method's Actor at "
+    "LeRobot's UNet shape) trained by `HDPActorLoss(actor, None, eta=0)` with the Trainer's "
+    "`AdamW(fused=True)`; its input checks are on (the default). LeRobot: "
+    "`DiffusionPolicy(DiffusionConfig(...))` with those two inputs, `policy.forward(batch)` "
+    "as its training loss. What differs, and is not timed: LeRobot 0.4.4 normalises in a separate "
     "preprocessor pipeline (`make_diffusion_pre_post_processors`), ours in the data pipeline "
     "and env transforms, so neither normalisation is in the step; its training loop also "
     "clips the gradient norm (10) and steps a cosine LR schedule, ours steps the LR schedule "
@@ -598,10 +653,12 @@ def _lerobot_section(args: argparse.Namespace, repeats: int, batch: int) -> str:
         md += f"LeRobot's DiffusionPolicy was skipped: {lr}.\n\n"
     else:
         inner = 1 if args.quick else args.lerobot_inner
-        rows = bench_lerobot(lr, batch, dims, K, ddim_steps, repeats, inner)
-        lines = lerobot_rows(lr, rows, dims)
-        for line in lines:
-            print(line, flush=True)
+        lines = []
+        for shape in SHAPES:
+            rows = bench_lerobot(lr, batch, dims, K, ddim_steps, repeats, inner, shape)
+            lines += lerobot_rows(lr, rows, dims)
+            for line in lines[-len(rows):]:
+                print(line, flush=True)
         md += (
             f"Each side timed {repeats}× after 2 warm-up calls, in turn (the order rotates "
             f"every repeat); CPU ms per call, median (min–max)"

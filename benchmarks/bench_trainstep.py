@@ -10,10 +10,11 @@
    this process per step (``time.process_time``; wall beside it), one step = zero_grad + loss
    + backward + optimiser step:
 
-   - Diffusion Policy at LeRobot's shape: ours eager with the previous ``(B, C, T)`` UNet
-     layout, ours eager (channels-last), ours eager with a ``foreach`` AdamW instead of the
-     Trainer's fused one, ours compiled (``make_loss_step(compile=True)``: what
-     ``train.compile=true`` runs), and LeRobot 0.4.4's ``DiffusionPolicy`` with a fused AdamW;
+   - Diffusion Policy at LeRobot's UNet shape, at Push-T's and at the 3-D tasks' low-dim
+     shapes (bench_peers ``SHAPES``): ours eager (channels-last), ours compiled
+     (``make_loss_step(compile=True)``: what ``train.compile=true`` runs) and LeRobot 0.4.4's
+     ``DiffusionPolicy`` with a fused AdamW; at Push-T's also ours eager with the previous
+     ``(B, C, T)`` UNet layout and with a ``foreach`` AdamW instead of the Trainer's fused one;
    - the diffusion-BC step of bench_peers (b): TorchRL's ``DiffusionActor`` +
      ``DiffusionBCLoss`` against our ``HDPActorLoss`` on the same MLP, eager and compiled;
    - the HDP Actor step (as profiled): eager against compiled.
@@ -76,15 +77,14 @@ except ImportError:  # run as a script
 #: torch.compile backend of the compiled steps (``--backend``; aot_eager for a quick check)
 BACKEND = ["inductor"]
 PROFILE_TITLE = "## Profiles of the training step (bench_trainstep)"
-HP = dict(lr=1e-4, betas=(0.95, 0.999), weight_decay=1e-6)
+HP = bp.HP
 
 
 # ------------------------------------------------------------------ the steps
-def dp_loss(dims: tuple[int, ...], K: int, layout: str) -> HDPLoss:
+def dp_loss(dims: tuple[int, ...], K: int, layout: str,
+            shape: bp.PeerShape = bp.PUSHT) -> HDPLoss:
     """Our Diffusion Policy at LeRobot's UNet shape (bench_peers (c)), seeded."""
-    torch.manual_seed(0)
-    actor = Actor(bp.PUSHT_OBS, bp.PUSHT_ACT, 0, bp.T_O, bp.T_P, down_dims=dims, n_res_blocks=2,
-                  kernel_size=5, n_groups=8, step_embed_dim=128, num_diffusion_steps=K)
+    actor = bp.dp_actor(shape, dims, K)
     actor.denoiser.layout = layout
     return HDPLoss(None, actor, None, eta=0.0)
 
@@ -199,23 +199,28 @@ def table(title: str, times: dict, pairs: list[tuple[str, str, str, float | None
     return f"### {title}\n\n" + "\n".join(lines) + f"\n\n{extra}- wall ms (median): {walls}\n\n"
 
 
-def bench_dp(lr, dims, K, batch, repeats, inner) -> str:
-    b = batch_of(batch)
+def bench_dp(lr, dims, K, batch, repeats, inner, shape: bp.PeerShape = bp.PUSHT) -> str:
+    """The DP step at ``shape``; at Push-T's also the previous layout and a foreach AdamW."""
+    b = bp.dp_batch(shape, batch)
+    more = shape == bp.PUSHT
     steps: dict[str, Callable[[], float]] = {
-        "ours (B, C, T) layout": Step(dp_loss(dims, K, "ncw"), b),
-        "ours eager": Step(dp_loss(dims, K, "auto"), b),
-        "ours eager, foreach AdamW": Step(dp_loss(dims, K, "auto"), b, optim="foreach"),
-        "ours compiled": Step(dp_loss(dims, K, "auto"), b, compile=True),
+        "ours (B, C, T) layout": Step(dp_loss(dims, K, "ncw", shape), b),
+        "ours eager": Step(dp_loss(dims, K, "auto", shape), b),
+        "ours eager, foreach AdamW": Step(dp_loss(dims, K, "auto", shape), b, optim="foreach"),
+        "ours compiled": Step(dp_loss(dims, K, "auto", shape), b, compile=True),
     }
+    if not more:
+        for name in ("ours (B, C, T) layout", "ours eager, foreach AdamW"):
+            del steps[name]
     notes = {"compile": f"{steps['ours compiled'].first_s:.1f} s wall for the first compiled "
                         f"step ({BACKEND[0]}, default mode; see the cache line above)",
              "same first loss (same weights, same seed)": same_loss(steps)}
     have_lerobot = not isinstance(lr, str)
     if have_lerobot:
-        policy, _ = bp.lerobot_policy(lr, dims, K)
+        policy, _ = bp.lerobot_policy(lr, dims, K, shape=shape)
         policy.train()
         opt = torch.optim.AdamW(policy.get_optim_params(), fused=True, **HP)
-        lr_batch = bp.lerobot_batch(b["observation"], b["action"])
+        lr_batch = bp.lerobot_batch(b["observation"], b["action"], shape)
 
         def lerobot_step() -> float:
             opt.zero_grad(set_to_none=True)
@@ -232,20 +237,21 @@ def bench_dp(lr, dims, K, batch, repeats, inner) -> str:
     else:
         notes["LeRobot"] = f"skipped: {lr}"
     times = bp.interleaved_cpu(steps, repeats, warmup=2, inner=inner)
-    pairs = [("ours eager, (B, C, T) layout / ours eager", "ours (B, C, T) layout",
-              "ours eager", None),
-             ("ours compiled / ours eager", "ours compiled", "ours eager", None),
-             ("ours eager foreach AdamW / ours eager fused", "ours eager, foreach AdamW",
-              "ours eager", None)]
+    pairs = [("ours compiled / ours eager", "ours compiled", "ours eager", None)]
+    if more:
+        pairs = [("ours eager, (B, C, T) layout / ours eager", "ours (B, C, T) layout",
+                  "ours eager", None)] + pairs + [
+            ("ours eager foreach AdamW / ours eager fused", "ours eager, foreach AdamW",
+             "ours eager", None)]
     if have_lerobot:
         pairs = [("ours eager / LeRobot (fused AdamW)", "ours eager", "LeRobot, fused AdamW",
                   0.8),
                  ("ours compiled / LeRobot (fused AdamW)", "ours compiled",
-                  "LeRobot, fused AdamW", 0.8),
+                  "LeRobot, fused AdamW", 0.8)] + ([
                  ("ours eager, previous (B, C, T) layout / LeRobot", "ours (B, C, T) layout",
-                  "LeRobot, fused AdamW", None)] + pairs
-    title = (f"Diffusion Policy training step, UNet {dims} x 2 res blocks, batch {batch}, "
-             f"K = {K}")
+                  "LeRobot, fused AdamW", None)] if more else []) + pairs
+    title = (f"{shape.name}: Diffusion Policy training step, UNet {dims} x 2 res blocks, "
+             f"batch {batch}, K = {K} (obs {shape.obs_dim}, action {shape.action_dim})")
     return table(title, times, pairs, notes)
 
 
@@ -341,8 +347,8 @@ def main(argv: list[str] | None = None) -> str:
            "median (min–max); ratios per round.\n\n")
     full = not q and {"dp", "bc", "hdp"} <= set(args.parts)
     jobs = [("profile", lambda: profile_section(dims_dp, dims_hdp, batch, args.rows)),
-            ("dp", lambda: bench_dp(bp.import_lerobot(), dims_dp, K, batch,
-                                    repeats, inner)),
+            ("dp", lambda: "".join(bench_dp(bp.import_lerobot(), dims_dp, K, batch, repeats,
+                                            inner, shape) for shape in bp.SHAPES)),
             ("bc", lambda: bench_bc(batch, repeats, 1 if q else 5)),
             ("hdp", lambda: bench_hdp(dims_hdp, batch, repeats, max(1, inner // 2)))]
     for name, job in jobs:

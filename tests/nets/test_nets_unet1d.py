@@ -159,3 +159,57 @@ def test_layout_auto_and_bad_layout():
     with pytest.raises(ValueError, match=r"layout must be one of \('auto', 'channels_last', "
                                          r"'ncw'\), got 'nwc'"):
         ConditionalUnet1D(2, 0, layout="nwc")
+
+
+@pytest.mark.parametrize("k, bias, T", [(1, True, 4), (3, True, 7), (5, False, 16), (5, True, 2)])
+def test_window_gemm_is_conv1d_with_gradients(k, bias, T):
+    """float64: the GEMM over time windows is torch's Conv1d (zero padding k // 2), and so are
+    its gradients for the input, the weight and the bias."""
+    from torchrl_hdp.nets.unet1d_blocks import to_cl, window_gemm
+
+    torch.manual_seed(0)
+    conv = nn.Conv1d(6, 5, k, padding=k // 2, bias=bias).double()
+    x = torch.randn(3, 6, T, dtype=torch.float64, requires_grad=True)
+    w_out = torch.randn(3, 5, T, dtype=torch.float64)
+
+    def grads(fn):
+        conv.zero_grad()
+        x.grad = None
+        y = fn()
+        (y * w_out).sum().backward()
+        return [y.detach(), x.grad.clone()] + [p.grad.clone() for p in conv.parameters()]
+
+    ours = grads(lambda: window_gemm(to_cl(x), conv.weight, conv.bias, k // 2).squeeze(2))
+    ref = grads(lambda: conv(x))
+    for a, b in zip(ours, ref, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-12)
+
+
+def test_unet_with_every_conv_as_window_gemm_equals_the_ncw_blocks(monkeypatch):
+    """The channels-last forward with each stride-1 convolution as a GEMM (forced) and with
+    none (forced) agree with the (B, C, T) blocks, outputs and gradients, in float64."""
+    from torchrl_hdp.nets import unet1d_blocks
+
+    torch.manual_seed(0)
+    net = ConditionalUnet1D(3, 6, 16, (8, 16, 32), kernel_size=5, n_groups=4,
+                            layout="channels_last").double()
+    x = torch.randn(4, 16, 3, dtype=torch.float64, requires_grad=True)
+    k, g = torch.randint(0, 10, (4,)), torch.randn(4, 6, dtype=torch.float64)
+
+    def grads(fn):
+        net.zero_grad()
+        x.grad = None
+        y = fn()
+        y.pow(2).sum().backward()
+        return [y.detach(), x.grad.clone()] + [p.grad.clone() for p in net.parameters()]
+
+    ref = grads(lambda: _ncw_reference(net, x, k, g))
+    calls = []
+    for force in (True, False):
+        monkeypatch.setattr(unet1d_blocks, "gemm_wins",
+                            lambda *a, force=force: calls.append(a) or force)
+        for a, b in zip(grads(lambda: net(x, k, g)), ref, strict=True):
+            torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-10)
+    # every stride-1 Conv1d of the net was asked, in both passes
+    n_convs = sum(isinstance(m, nn.Conv1d) and m.stride == (1,) for m in net.modules())
+    assert len(calls) == 2 * n_convs and n_convs > 10

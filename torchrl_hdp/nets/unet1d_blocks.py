@@ -25,7 +25,8 @@ from torch import Tensor, nn
 
 from torchrl_hdp.nets.activations import Mish, mish
 
-__all__ = ["Conv1dBlock", "ConditionalResidualBlock1D", "conv_cl", "to_cl"]
+__all__ = ["Conv1dBlock", "ConditionalResidualBlock1D", "conv_cl", "gemm_wins", "to_cl",
+           "window_gemm"]
 
 
 def to_cl(x: Tensor) -> Tensor:
@@ -34,9 +35,52 @@ def to_cl(x: Tensor) -> Tensor:
     return x.unsqueeze(2).contiguous(memory_format=torch.channels_last)
 
 
+def gemm_wins(c_in: int, c_out: int, t: int, k: int) -> bool:
+    """Whether a GEMM over time windows trains a stride-1 ``Conv1d(c_in, c_out, k)`` on
+    ``t`` steps faster than oneDNN's convolution on this layout.
+
+    Measured forward + backward at batch 64 and 256, one thread (trainstep_notes.md, 7): the
+    GEMM wins at short horizons and for 1x1 convolutions (oneDNN's fixed cost per call), the
+    convolution at long horizons with few output channels.
+    """
+    if k == 1:
+        return c_in >= 32
+    return t <= 4 or (t <= 8 and (c_out > c_in or c_out == c_in >= 128))
+
+
+def window_gemm(x: Tensor, weight: Tensor, bias: Tensor | None, padding: int) -> Tensor:
+    """A stride-1 1-D convolution of channels-last ``(B, C, 1, T)`` activations as one GEMM:
+    the zero-padded time windows ``(B T, C k)`` times the weight ``(C k, C_out)``.
+
+    Channels-last storage is ``(B, T, C)``, so the windows are a strided view of it and the
+    output ``(B T, C_out)`` is the channels-last ``(B, C_out, 1, T)`` result as it stands.
+
+    >>> conv = nn.Conv1d(3, 4, 5, padding=2).double()
+    >>> x = torch.randn(2, 3, 7, dtype=torch.float64)
+    >>> y = window_gemm(to_cl(x), conv.weight, conv.bias, 2).squeeze(2)
+    >>> torch.allclose(y, conv(x))
+    True
+    """
+    B, C, _, T = x.shape
+    c_out, _, k = weight.shape
+    xt = x.permute(0, 2, 3, 1).reshape(B, T, C)
+    if k > 1:
+        xt = F.pad(xt, (0, 0, padding, padding)).unfold(1, k, 1)  # (B, T, C, k)
+    cols, w = xt.reshape(B * T, C * k), weight.reshape(c_out, C * k).t()
+    y = cols @ w if bias is None else torch.addmm(bias, cols, w)
+    return y.view(B, 1, T, c_out).permute(0, 3, 1, 2)
+
+
 def conv_cl(conv: nn.Conv1d | nn.ConvTranspose1d, x: Tensor) -> Tensor:
-    """``conv`` applied to channels-last ``(B, C, 1, T)`` activations, as a 2-D convolution
-    with a height-1 kernel (the module's own weight, viewed)."""
+    """``conv`` applied to channels-last ``(B, C, 1, T)`` activations: a 2-D convolution
+    with a height-1 kernel (the module's own weight, viewed), or on the CPU, where
+    :func:`gemm_wins` says so, the same function as :func:`window_gemm`."""
+    k = conv.kernel_size[0]
+    if (isinstance(conv, nn.Conv1d) and x.device.type == "cpu" and conv.stride[0] == 1
+            and conv.dilation[0] == 1 and conv.groups == 1 and conv.padding_mode == "zeros"
+            and not isinstance(conv.padding, str) and 2 * conv.padding[0] == k - 1
+            and gemm_wins(x.shape[1], conv.out_channels, x.shape[3], k)):
+        return window_gemm(x, conv.weight, conv.bias, conv.padding[0])
     w = conv.weight.unsqueeze(2)
     if isinstance(conv, nn.ConvTranspose1d):
         return F.conv_transpose2d(x, w, conv.bias, (1, conv.stride[0]), (0, conv.padding[0]),
