@@ -80,7 +80,7 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     repeats = 3 if args.quick else args.repeats
     n_points = 64 if args.quick else 1024
-    rows, targets, floors = [], [], []
+    rows, floors = [], []
     bandwidth = read_bandwidth(64 if args.quick else 512)
     gemm_rate = gemm_weight_rate(repeats=5 if args.quick else 50)
     with torch.inference_mode(), set_exploration_type(ExplorationType.RANDOM):
@@ -119,9 +119,6 @@ def main() -> None:
             for label, fn in cases:
                 t = time_call(fn, repeats=repeats)
                 rows.append(f"| {name} | {label} | {fmt(t)} |")
-                if label.startswith("HDPPolicy"):
-                    targets.append(f"| {name}: {label} | {t[0]:.1f} ms | ≤ 40 ms | "
-                                   f"{'yes' if t[0] <= 40 else 'no'} |")
                 print(rows[-1], flush=True)
             rows.append(f"| {name} | (Actor params: {n_params:.2f} M) | |")
             rows.append(f"| {name} | (FLOPs of one default HDPPolicy call: "
@@ -136,10 +133,12 @@ def main() -> None:
     md += (f"Median (min–max) of {repeats} calls after 3 warm-up calls, batch 1, CPU, "
            "`torch.inference_mode`, RANDOM exploration.\n\n"
            "| task | call | latency ms |\n|---|---|---|\n" + "\n".join(rows) + "\n\n"
-           "Target (performance issue): the default HDPPolicy call (Guider DDPM 100 + Actor "
-           "DDPM 10) in ≤ 40 ms. At the FLOP count above that needs a sustained ~25 GFLOP/s "
-           "of batch-1 GEMMs; the DDIM rows are the "
-           "distribution-preserving options (their Push-T score cost: `bench_eval`). "
+           "These are the modules as built, fp32, no plan settings. The target for the "
+           "default-quality plan (Guider DDPM 100 + Actor DDPM 10 in ≤ 40 ms) is judged in "
+           "[planning.md](planning.md), where the settings that keep the default's chains "
+           "(fp16 Actor weights, compiled chains) are timed side by side and scored. At the "
+           "FLOP count above, 40 ms needs a sustained ~25 GFLOP/s of batch-1 GEMMs; the DDIM "
+           "rows change the chains (their Push-T score cost: planning.md). "
            "At batch 1 the Actor's GEMMs have one row per time step (M ≤ 16), so each "
            "denoising step reads every UNet weight from memory (they are larger than this "
            f"machine's 8 MiB L3 cache): a plain read of 512 MiB runs at {bandwidth:.1f} GB/s, "
@@ -147,8 +146,7 @@ def main() -> None:
            f"through {gemm_rate:.1f} GB/s of weights. Weight traffic alone: "
            + "; ".join(floors) + ". The rest of a call is the Guider's 100 steps, the "
            "GroupNorm/Mish element-wise work and the small GEMMs' overhead (profile: "
-           "`bench_profiles`).\n\n"
-           "| call | median | target | met |\n|---|---|---|---|\n" + "\n".join(targets) + "\n")
+           "`bench_profiles`).\n")
     if not args.quick:
         write_result("modules", md)
     print(md)

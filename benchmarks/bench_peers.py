@@ -163,6 +163,9 @@ def sampler_cases(quick: bool) -> list[dict]:
     with torch.inference_mode():
         g_cond = guider.condition(obs)
         a_cond = actor.condition(obs, None, contact)
+    # the peer's loop calls the UNet as Diffusion Policy's code runs it: torch's Conv1d on
+    # (B, C, T) ("ncw"); our CPU forward's GEMM convolutions are part of our side's speed
+    actor.denoiser.layout = "ncw"
     g_eps = lambda x, k: guider.predict_noise(x, k, g_cond)  # noqa: E731
     a_eps = lambda x, k: actor.predict_noise(x, k, a_cond)  # noqa: E731
     # how our modules sample (their denoiser_for): the ε-network's prepare(cond, steps, K) -
@@ -721,7 +724,10 @@ def _sampler_and_bc(args: argparse.Namespace, repeats: int, batch: int, inner: i
     md += (
         "Setup. (a) Same ε-network object on both sides (our Actor's UNet, our Guider's MLP), "
         "`torch.inference_mode`, batch 1; the diffusers side is Diffusion Policy's "
-        "`conditional_sample` loop (`set_timesteps` + `step(..., generator=g)` each call) with "
+        "`conditional_sample` loop (`set_timesteps` + `step(..., generator=g)` each call) "
+        "calling the network as that code does (the UNet's `layout=\"ncw\"`: torch's "
+        "`Conv1d` on `(B, C, T)`; our CPU forward's GEMM convolutions would be our work on "
+        "both sides), with "
         "`DDPMScheduler(squaredcos_cap_v2, epsilon, clip_sample=True, fixed_small)` / "
         "`DDIMScheduler(..., set_alpha_to_one=True, steps_offset=0)`, η = 0; x^K and every "
         "per-step noise come from one generator seeded alike on both sides, and the samples are "

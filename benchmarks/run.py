@@ -3,6 +3,8 @@
     python -m benchmarks.run                 # run every benchmark, then rebuild RESULTS.md
     python -m benchmarks.run --only modules  # one benchmark
     python -m benchmarks.run --skip tilt     # every benchmark but one
+    python -m benchmarks.run --speed         # the speed set (modules, peers, trainstep,
+                                             # planning latency) in one run
     python -m benchmarks.run --collect       # only rebuild RESULTS.md from the saved pages
 
 Each script writes its own page (with date, machine, thread count and the exact
@@ -24,6 +26,7 @@ import posixpath
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from torchrl_hdp._io import atomic_path
@@ -41,7 +44,12 @@ SCRIPTS = {"modules": "bench_modules.py", "peers": "bench_peers.py",
            "data": "bench_data.py", "pusht_env": "bench_pusht.py",
            "robosuite_env": "bench_robosuite.py", "scaling": "bench_scaling.py",
            "eval": "bench_eval.py", "ddp": "bench_ddp.py", "profiles": "bench_profiles.py",
-           "tilt": "bench_tilt.py", "planning": "bench_planning.py"}
+           "tilt": "bench_tilt.py", "planning": "bench_planning.py",
+           "trainstep": "bench_trainstep.py"}
+#: arguments a script runs with in the suite (the rest: its defaults)
+ARGS = {"planning": ["--compile"], "trainstep": ["--repeats", "11"]}
+#: the speed issue's set: one suite run gives all its numbers together
+SPEED = ["modules", "peers", "trainstep", "planning"]
 HEAD = ("# Benchmark results\n\n"
         "Written by `python -m benchmarks.run` from `benchmarks/results/*.md`; each "
         "section names the command, machine, thread count and date that produced it.\n")
@@ -128,13 +136,16 @@ def main() -> None:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--only", action="append", choices=sorted(SCRIPTS))
     parser.add_argument("--skip", action="append", default=[], choices=sorted(SCRIPTS))
+    parser.add_argument("--speed", action="store_true",
+                        help=f"the speed benchmarks only: {', '.join(SPEED)}")
     parser.add_argument("--collect", action="store_true")
     args = parser.parse_args()
     if not args.collect:
-        for name in [n for n in args.only or list(SCRIPTS) if n not in args.skip]:
-            print(f"== {name}", flush=True)
-            subprocess.run([sys.executable, str(HERE / SCRIPTS[name])], check=True,
-                           cwd=HERE.parent)
+        only = args.only or (SPEED if args.speed else list(SCRIPTS))
+        for name in [n for n in only if n not in args.skip]:
+            print(f"== {name} {time.strftime('%H:%M:%S')}", flush=True)
+            subprocess.run([sys.executable, str(HERE / SCRIPTS[name]), *ARGS.get(name, [])],
+                           check=True, cwd=HERE.parent)
     print(f"wrote {collect()}")
 
 

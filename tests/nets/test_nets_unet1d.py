@@ -213,3 +213,17 @@ def test_unet_with_every_conv_as_window_gemm_equals_the_ncw_blocks(monkeypatch):
     # every stride-1 Conv1d of the net was asked, in both passes
     n_convs = sum(isinstance(m, nn.Conv1d) and m.stride == (1,) for m in net.modules())
     assert len(calls) == 2 * n_convs and n_convs > 10
+
+
+def test_window_gradients_by_gradcheck_and_twice():
+    """The windows' hand-written backward: gradcheck (float64), and a second derivative."""
+    from torchrl_hdp.nets.unet1d_blocks import _Windows
+
+    torch.manual_seed(0)
+    x = torch.randn(2, 5, 3, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda v: _Windows.apply(v, 3, 1), (x,))
+    assert torch.autograd.gradgradcheck(lambda v: _Windows.apply(v, 5, 2), (x,))
+    # row (b, t) holds x[b, t - 2 .. t + 2], zeros outside: by hand for one row
+    w = _Windows.apply(x, 5, 2).view(2, 5, 5, 3)
+    torch.testing.assert_close(w[1, 0, 2:], x[1, :3])
+    assert not w[1, 0, :2].any()

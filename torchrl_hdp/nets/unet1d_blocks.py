@@ -25,8 +25,8 @@ from torch import Tensor, nn
 
 from torchrl_hdp.nets.activations import Mish, mish
 
-__all__ = ["Conv1dBlock", "ConditionalResidualBlock1D", "conv_cl", "gemm_wins", "to_cl",
-           "window_gemm"]
+__all__ = ["Conv1dBlock", "ConditionalResidualBlock1D", "conv_cl", "gemm_wins",
+           "padded_windows", "to_cl", "window_gemm"]
 
 
 def to_cl(x: Tensor) -> Tensor:
@@ -40,19 +40,63 @@ def gemm_wins(c_in: int, c_out: int, t: int, k: int) -> bool:
     ``t`` steps faster than oneDNN's convolution on this layout.
 
     Measured forward + backward at batch 64 and 256, one thread (trainstep_notes.md, 7): the
-    GEMM wins at short horizons and for 1x1 convolutions (oneDNN's fixed cost per call), the
-    convolution at long horizons with few output channels.
+    GEMM wins at short horizons, for wide layers and for 1x1 convolutions (oneDNN's fixed
+    cost per call), the convolution at long horizons with few channels.
     """
     if k == 1:
         return c_in >= 32
-    return t <= 4 or (t <= 8 and (c_out > c_in or c_out == c_in >= 128))
+    return t <= 4 or (t <= 8 and c_out >= 64) or (c_in >= 128 and c_out >= 128)
+
+
+def padded_windows(x: Tensor, k: int, padding: int, stride: int = 1) -> Tensor:
+    """The zero-padded time windows of ``x`` (B, T, C), tap-major: ``(B T_out, k C)`` with row
+    ``(b, t)`` = ``x[b, s - p], ..., x[b, s - p + k - 1]`` for ``s = t stride`` (zeros outside).
+
+    Each window is a run of whole rows of the padded input, so the copy moves rows (the
+    ``(C, k)`` order of a Conv1d's stored weight would gather element by element: 24 vs 4 µs
+    per window matrix at batch 1). Pair it with the weight as ``weight.transpose(1, 2)``.
+
+    >>> padded_windows(torch.arange(3.0).view(1, 3, 1), 3, 1).tolist()
+    [[0.0, 0.0, 1.0], [0.0, 1.0, 2.0], [1.0, 2.0, 0.0]]
+    """
+    B, T, C = x.shape
+    zeros = x.new_zeros(B, padding, C)
+    xp = torch.cat((zeros, x, zeros), 1)  # contiguous (B, T + 2 p, C)
+    t_out = (T + 2 * padding - k) // stride + 1
+    return xp.as_strided((B, t_out, k * C), ((T + 2 * padding) * C, stride * C, 1)).reshape(
+        B * t_out, k * C)
+
+
+class _Windows(torch.autograd.Function):
+    """:func:`padded_windows` at stride 1, with a backward that adds the ``k`` taps' gradients
+    back at their shifts (``k`` slice adds; autograd's generic ``as_strided`` / ``unfold``
+    backward was 7 % of a DP step, profiles.md)."""
+
+    @staticmethod
+    def forward(x: Tensor, k: int, padding: int) -> Tensor:
+        return padded_windows(x, k, padding)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output) -> None:
+        x, ctx.k, ctx.padding = inputs
+        ctx.shape = x.shape
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> tuple[Tensor, None, None]:
+        B, T, C = ctx.shape
+        k, p = ctx.k, ctx.padding
+        taps = grad.view(B, T, k, C)
+        out = grad.new_zeros(B, T + 2 * p, C)
+        for j in range(k):
+            out[:, j:j + T] += taps[:, :, j]
+        return out[:, p:p + T], None, None
 
 
 def window_gemm(x: Tensor, weight: Tensor, bias: Tensor | None, padding: int) -> Tensor:
     """A stride-1 1-D convolution of channels-last ``(B, C, 1, T)`` activations as one GEMM:
-    the zero-padded time windows ``(B T, C k)`` times the weight ``(C k, C_out)``.
+    the zero-padded time windows ``(B T, k C)`` times the weight in that order ``(k C, C_out)``.
 
-    Channels-last storage is ``(B, T, C)``, so the windows are a strided view of it and the
+    Channels-last storage is ``(B, T, C)``: each window is a run of whole rows of it, and the
     output ``(B T, C_out)`` is the channels-last ``(B, C_out, 1, T)`` result as it stands.
 
     >>> conv = nn.Conv1d(3, 4, 5, padding=2).double()
@@ -64,9 +108,8 @@ def window_gemm(x: Tensor, weight: Tensor, bias: Tensor | None, padding: int) ->
     B, C, _, T = x.shape
     c_out, _, k = weight.shape
     xt = x.permute(0, 2, 3, 1).reshape(B, T, C)
-    if k > 1:
-        xt = F.pad(xt, (0, 0, padding, padding)).unfold(1, k, 1)  # (B, T, C, k)
-    cols, w = xt.reshape(B * T, C * k), weight.reshape(c_out, C * k).t()
+    cols = _Windows.apply(xt, k, padding) if k > 1 else xt.reshape(B * T, C)
+    w = weight.transpose(1, 2).reshape(c_out, k * C).t()  # (k C, C_out), the windows' order
     y = cols @ w if bias is None else torch.addmm(bias, cols, w)
     return y.view(B, 1, T, c_out).permute(0, 3, 1, 2)
 
