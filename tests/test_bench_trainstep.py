@@ -22,7 +22,7 @@ def _restore_seed():
 def test_quick_run_completes_with_equal_first_losses(tmp_path):
     md = bench_trainstep.main(["--quick", "--parts", "dp", "bc", "hdp", "--backend",
                                "aot_eager", "--cache-dir", str(tmp_path)])
-    assert md.count("### ") == 3
+    assert md.count("### ") == 4  # DP at Push-T's and at the 3-D shapes, BC, HDP
     # every "Δ" (distance of a variant's first loss to the first variant's) is rounding
     deltas = [float(d) for d in re.findall(r"Δ ([0-9.e+-]+)\)", md)]
-    assert len(deltas) == 4 + 3 + 2 and max(deltas) < 1e-5
+    assert len(deltas) == 4 + 2 + 3 + 2 and max(deltas) < 1e-5
