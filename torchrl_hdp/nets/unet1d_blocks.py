@@ -48,13 +48,14 @@ def gemm_wins(c_in: int, c_out: int, t: int, k: int) -> bool:
     return t <= 4 or (t <= 8 and c_out >= 64) or (c_in >= 128 and c_out >= 128)
 
 
-def padded_windows(x: Tensor, k: int, padding: int, stride: int = 1) -> Tensor:
-    """The zero-padded time windows of ``x`` (B, T, C), tap-major: ``(B T_out, k C)`` with row
-    ``(b, t)`` = ``x[b, s - p], ..., x[b, s - p + k - 1]`` for ``s = t stride`` (zeros outside).
+def padded_windows(x: Tensor, k: int, padding: int) -> Tensor:
+    """The zero-padded time windows of ``x`` (B, T, C), tap-major: ``(B T, k C)`` with row
+    ``(b, t)`` = ``x[b, t - p], ..., x[b, t - p + k - 1]`` (zeros outside).
 
     Each window is a run of whole rows of the padded input, so the copy moves rows (the
-    ``(C, k)`` order of a Conv1d's stored weight would gather element by element: 24 vs 4 µs
-    per window matrix at batch 1). Pair it with the weight as ``weight.transpose(1, 2)``.
+    ``(C, k)`` order of a Conv1d's stored weight gathers element by element: 24 vs 4 µs per
+    window matrix at batch 1, and slower in training). Pair it with the weight as
+    ``weight.transpose(1, 2)``.
 
     >>> padded_windows(torch.arange(3.0).view(1, 3, 1), 3, 1).tolist()
     [[0.0, 0.0, 1.0], [0.0, 1.0, 2.0], [1.0, 2.0, 0.0]]
@@ -62,9 +63,7 @@ def padded_windows(x: Tensor, k: int, padding: int, stride: int = 1) -> Tensor:
     B, T, C = x.shape
     zeros = x.new_zeros(B, padding, C)
     xp = torch.cat((zeros, x, zeros), 1)  # contiguous (B, T + 2 p, C)
-    t_out = (T + 2 * padding - k) // stride + 1
-    return xp.as_strided((B, t_out, k * C), ((T + 2 * padding) * C, stride * C, 1)).reshape(
-        B * t_out, k * C)
+    return xp.as_strided((B, T, k * C), ((T + 2 * padding) * C, C, 1)).reshape(B * T, k * C)
 
 
 class _Windows(torch.autograd.Function):

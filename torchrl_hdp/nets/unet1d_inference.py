@@ -9,10 +9,10 @@ Two things make the plain module slow inside a denoising loop at small batch on 
 * at batch 1 PyTorch's ``conv1d`` picks its generic im2col kernel for the short (4-16 step)
   sequences, which costs several times the matrix product it amounts to (bench_profiles:
   ``_slow_conv2d_forward``, 65 % of a planning call). Here activations stay time-major
-  ``(B, T, C)``; a convolution of kernel ``K`` is one ``addmm`` of the ``(B*T, K*C)`` windows
-  (an overlapping strided view of the padded input, gathered row by row) with the weight in
-  that window order (copied once, when the plan is built); the transposed up-sampling
-  convolution is one matrix product and two shifted adds.
+  ``(B, T, C)``; a convolution of kernel ``K`` is one ``addmm`` of the ``(B*T, C*K)`` windows
+  (an overlapping strided view of the padded input, gathered in the weight's own order) with
+  the stored weight, never copied; the transposed up-sampling convolution is one matrix
+  product and two shifted adds.
 
 Everything is plain differentiable torch, so the result also carries gradients when asked
 (the iterative-denoising ablation). Equal to the module's ``forward`` up to float rounding
@@ -38,32 +38,35 @@ from torch import Tensor, nn
 # The blocks, not the UNet: unet1d imports this module (ConditionalUnet1D.prepare), so this one
 # reads the UNet through its attributes and never imports it back.
 from torchrl_hdp.nets.quant import PackedLinear, check_weight_format
-from torchrl_hdp.nets.unet1d_blocks import ConditionalResidualBlock1D, padded_windows
+from torchrl_hdp.nets.unet1d_blocks import ConditionalResidualBlock1D
 
 __all__ = ["UnetPlan", "prepare_unet"]
 
 
 def _conv_weight(conv: nn.Conv1d, fmt: str = "fp32") -> tuple[PackedLinear, int, int, int]:
-    """``(the GEMM (K*C_in) -> C_out with the bias, K, stride, padding)`` of a Conv1d.
+    """``(the GEMM (C_in*K) -> C_out with the bias, K, stride, padding)`` of a Conv1d.
 
-    The GEMM's columns are in window order ``(K, C_in)``, tap-major (see :func:`_conv`): a
-    copy of the stored ``(C_out, C_in, K)`` weight, made when the plan is built (in the
-    autograd graph when gradients are on, so they still reach the parameter).
+    In fp32 the GEMM reads the stored weight as a ``(C_out, C_in*K)`` view, never a copy.
     """
     w = conv.weight  # (C_out, C_in, K)
-    lin = PackedLinear(w.transpose(1, 2).reshape(w.shape[0], -1), conv.bias, fmt)
+    lin = PackedLinear(w.reshape(w.shape[0], -1), conv.bias, fmt)
     return lin, w.shape[-1], conv.stride[0], conv.padding[0]
 
 
 def _conv(x: Tensor, spec: tuple) -> Tensor:
-    """Conv1d on time-major ``x`` (B, T, C): one GEMM of the strided windows
-    (:func:`~torchrl_hdp.nets.unet1d_blocks.padded_windows`, the weight in their order)."""
+    """Conv1d on time-major ``x`` (B, T, C): one GEMM of the strided windows.
+
+    Window ``(b, t)`` holds ``x_pad[b, t*stride + j, c]`` at ``(c, j)``, the weight's own
+    ``(C_in, K)`` order, so the weight is used as it is stored.
+    """
     lin, K, stride, pad = spec
     B, T, C = x.shape
     if K == 1:
         return lin(x.reshape(B * T, C)).view(B, T, -1)
-    cols = padded_windows(x, K, pad, stride)
-    return lin(cols).view(B, cols.shape[0] // B, -1)
+    xp = F.pad(x, (0, 0, pad, pad)).contiguous()  # the windows below assume (B, T, C) strides
+    T_out = (T + 2 * pad - K) // stride + 1
+    cols = xp.as_strided((B, T_out, C, K), ((T + 2 * pad) * C, stride * C, 1, C))
+    return lin(cols.reshape(B * T_out, C * K)).view(B, T_out, -1)
 
 
 def _upsample(x: Tensor, spec: tuple) -> Tensor:
