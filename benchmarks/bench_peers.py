@@ -451,12 +451,15 @@ def dp_actor(shape: PeerShape, down_dims: tuple[int, ...], K: int) -> Actor:
                  num_diffusion_steps=K)
 
 
-def dp_batch(shape: PeerShape, batch: int) -> TensorDict:
-    """A seeded batch of normalised windows (values in [-1, 1]) of ``shape``."""
+def dp_batch(shape: PeerShape, batch: int, contact_dim: int = 0) -> TensorDict:
+    """A seeded batch of normalised windows (values in [-1, 1]) of ``shape``, with an
+    ``objective_contact`` of ``contact_dim`` entries when that is not 0 (the HDP steps)."""
     g = torch.Generator().manual_seed(2)
-    return TensorDict({
-        "observation": torch.rand(batch, T_O, shape.obs_dim, generator=g) * 2 - 1,
-        "action": torch.rand(batch, T_P, shape.action_dim, generator=g) * 2 - 1}, [batch])
+    entries = {"observation": torch.rand(batch, T_O, shape.obs_dim, generator=g) * 2 - 1,
+               "action": torch.rand(batch, T_P, shape.action_dim, generator=g) * 2 - 1}
+    if contact_dim:
+        entries["objective_contact"] = torch.rand(batch, contact_dim, generator=g) * 2 - 1
+    return TensorDict(entries, [batch])
 
 
 def bench_lerobot(lr: SimpleNamespace, batch: int, down_dims: tuple[int, ...], K: int,

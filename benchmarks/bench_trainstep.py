@@ -77,7 +77,6 @@ except ImportError:  # run as a script
 #: torch.compile backend of the compiled steps (``--backend``; aot_eager for a quick check)
 BACKEND = ["inductor"]
 PROFILE_TITLE = "## Profiles of the training step (bench_trainstep)"
-HP = bp.HP
 
 
 # ------------------------------------------------------------------ the steps
@@ -96,15 +95,6 @@ def hdp_loss(dims: tuple[int, ...]) -> HDPLoss:
                   num_diffusion_steps=10)
     critic = Critic(bp.PUSHT_OBS, bp.PUSHT_ACT, 3, bp.T_O, 4, hidden_dims=(256, 256))
     return HDPLoss(None, actor, critic, eta=1e-3)
-
-
-def batch_of(n: int, contact: bool = False) -> TensorDict:
-    g = torch.Generator().manual_seed(2)  # normalised data lie in [-1, 1]
-    entries = {"observation": torch.rand(n, bp.T_O, bp.PUSHT_OBS, generator=g) * 2 - 1,
-               "action": torch.rand(n, bp.T_P, bp.PUSHT_ACT, generator=g) * 2 - 1}
-    if contact:
-        entries["objective_contact"] = torch.rand(n, 3, generator=g) * 2 - 1
-    return TensorDict(entries, [n])
 
 
 class Step:
@@ -126,7 +116,7 @@ class Step:
             self.opt = torch.optim.Adam(params, lr=1e-4)
         else:
             self.opt = torch.optim.AdamW(params, fused=optim == "fused" or None,
-                                         foreach=optim == "foreach" or None, **HP)
+                                         foreach=optim == "foreach" or None, **bp.HP)
         torch.manual_seed(seed)
         t0 = time.perf_counter()
         self.first_loss = self()
@@ -158,7 +148,7 @@ def profile_section(dims_dp: tuple[int, ...], dims_hdp: tuple[int, ...], batch: 
              (f"HDP Actor step (Actor {dims_hdp}, twin critic, oneshot Q), batch {batch}",
               hdp_loss(dims_hdp), True)]
     for title, loss, contact in cases:
-        step = Step(loss, batch_of(batch, contact))
+        step = Step(loss, bp.dp_batch(bp.PUSHT, batch, 3 if contact else 0))
         table, total = top_ops(step, rows)
         text += f"\n### {title}\n\nTotal self CPU time {total:.0f} ms.\n\n{table}\n"
         print(f"profiled: {title}", flush=True)
@@ -202,16 +192,15 @@ def table(title: str, times: dict, pairs: list[tuple[str, str, str, float | None
 def bench_dp(lr, dims, K, batch, repeats, inner, shape: bp.PeerShape = bp.PUSHT) -> str:
     """The DP step at ``shape``; at Push-T's also the previous layout and a foreach AdamW."""
     b = bp.dp_batch(shape, batch)
-    more = shape == bp.PUSHT
-    steps: dict[str, Callable[[], float]] = {
-        "ours (B, C, T) layout": Step(dp_loss(dims, K, "ncw", shape), b),
-        "ours eager": Step(dp_loss(dims, K, "auto", shape), b),
-        "ours eager, foreach AdamW": Step(dp_loss(dims, K, "auto", shape), b, optim="foreach"),
-        "ours compiled": Step(dp_loss(dims, K, "auto", shape), b, compile=True),
-    }
-    if not more:
-        for name in ("ours (B, C, T) layout", "ours eager, foreach AdamW"):
-            del steps[name]
+    pusht = shape == bp.PUSHT
+    steps: dict[str, Callable[[], float]] = {}
+    if pusht:
+        steps["ours (B, C, T) layout"] = Step(dp_loss(dims, K, "ncw", shape), b)
+    steps["ours eager"] = Step(dp_loss(dims, K, "auto", shape), b)
+    if pusht:
+        steps["ours eager, foreach AdamW"] = Step(dp_loss(dims, K, "auto", shape), b,
+                                                  optim="foreach")
+    steps["ours compiled"] = Step(dp_loss(dims, K, "auto", shape), b, compile=True)
     notes = {"compile": f"{steps['ours compiled'].first_s:.1f} s wall for the first compiled "
                         f"step ({BACKEND[0]}, default mode; see the cache line above)",
              "same first loss (same weights, same seed)": same_loss(steps)}
@@ -219,7 +208,7 @@ def bench_dp(lr, dims, K, batch, repeats, inner, shape: bp.PeerShape = bp.PUSHT)
     if have_lerobot:
         policy, _ = bp.lerobot_policy(lr, dims, K, shape=shape)
         policy.train()
-        opt = torch.optim.AdamW(policy.get_optim_params(), fused=True, **HP)
+        opt = torch.optim.AdamW(policy.get_optim_params(), fused=True, **bp.HP)
         lr_batch = bp.lerobot_batch(b["observation"], b["action"], shape)
 
         def lerobot_step() -> float:
@@ -237,19 +226,17 @@ def bench_dp(lr, dims, K, batch, repeats, inner, shape: bp.PeerShape = bp.PUSHT)
     else:
         notes["LeRobot"] = f"skipped: {lr}"
     times = bp.interleaved_cpu(steps, repeats, warmup=2, inner=inner)
-    pairs = [("ours compiled / ours eager", "ours compiled", "ours eager", None)]
-    if more:
-        pairs = [("ours eager, (B, C, T) layout / ours eager", "ours (B, C, T) layout",
-                  "ours eager", None)] + pairs + [
-            ("ours eager foreach AdamW / ours eager fused", "ours eager, foreach AdamW",
-             "ours eager", None)]
-    if have_lerobot:
-        pairs = [("ours eager / LeRobot (fused AdamW)", "ours eager", "LeRobot, fused AdamW",
-                  0.8),
-                 ("ours compiled / LeRobot (fused AdamW)", "ours compiled",
-                  "LeRobot, fused AdamW", 0.8)] + ([
-                 ("ours eager, previous (B, C, T) layout / LeRobot", "ours (B, C, T) layout",
-                  "LeRobot, fused AdamW", None)] if more else []) + pairs
+    pairs = [("ours eager / LeRobot (fused AdamW)", "ours eager", "LeRobot, fused AdamW", 0.8),
+             ("ours compiled / LeRobot (fused AdamW)", "ours compiled", "LeRobot, fused AdamW",
+              0.8),
+             ("ours eager, previous (B, C, T) layout / LeRobot", "ours (B, C, T) layout",
+              "LeRobot, fused AdamW", None),
+             ("ours eager, (B, C, T) layout / ours eager", "ours (B, C, T) layout",
+              "ours eager", None),
+             ("ours compiled / ours eager", "ours compiled", "ours eager", None),
+             ("ours eager foreach AdamW / ours eager fused", "ours eager, foreach AdamW",
+              "ours eager", None)]
+    pairs = [row for row in pairs if row[1] in steps and row[2] in steps]  # those timed here
     title = (f"{shape.name}: Diffusion Policy training step, UNet {dims} x 2 res blocks, "
              f"batch {batch}, K = {K} (obs {shape.obs_dim}, action {shape.action_dim})")
     return table(title, times, pairs, notes)
@@ -305,7 +292,7 @@ def bench_bc(batch, repeats, inner) -> str:
 
 
 def bench_hdp(dims, batch, repeats, inner) -> str:
-    b = batch_of(batch, contact=True)
+    b = bp.dp_batch(bp.PUSHT, batch, contact_dim=3)
     steps = {"ours eager": Step(hdp_loss(dims), b),
              "ours compiled": Step(hdp_loss(dims), b, compile=True)}
     times = bp.interleaved_cpu(steps, repeats, warmup=1, inner=inner)

@@ -16,6 +16,9 @@ def _restore_seed():
     state = torch.get_rng_state()
     yield
     torch.set_rng_state(state)
+    # dynamo keeps what it learnt of the shapes it traced here (dynamic sizes); a later
+    # test's compile in the same process (the Trainer's docstring example) then fails
+    torch._dynamo.reset()
 
 
 @pytest.mark.slow  # dynamo traces each compiled variant (aot_eager: no codegen), ~1 min

@@ -25,8 +25,8 @@ from torch import Tensor, nn
 
 from torchrl_hdp.nets.activations import Mish, mish
 
-__all__ = ["Conv1dBlock", "ConditionalResidualBlock1D", "conv_cl", "gemm_wins",
-           "padded_windows", "to_cl", "window_gemm"]
+__all__ = ["Conv1dBlock", "ConditionalResidualBlock1D", "conv_cl", "gemm_wins", "to_cl",
+           "window_gemm"]
 
 
 def to_cl(x: Tensor) -> Tensor:
@@ -48,32 +48,23 @@ def gemm_wins(c_in: int, c_out: int, t: int, k: int) -> bool:
     return t <= 4 or (t <= 8 and c_out >= 64) or (c_in >= 128 and c_out >= 128)
 
 
-def padded_windows(x: Tensor, k: int, padding: int) -> Tensor:
-    """The zero-padded time windows of ``x`` (B, T, C), tap-major: ``(B T, k C)`` with row
-    ``(b, t)`` = ``x[b, t - p], ..., x[b, t - p + k - 1]`` (zeros outside).
-
-    Each window is a run of whole rows of the padded input, so the copy moves rows (the
-    ``(C, k)`` order of a Conv1d's stored weight gathers element by element: 24 vs 4 µs per
-    window matrix at batch 1, and slower in training). Pair it with the weight as
-    ``weight.transpose(1, 2)``.
-
-    >>> padded_windows(torch.arange(3.0).view(1, 3, 1), 3, 1).tolist()
-    [[0.0, 0.0, 1.0], [0.0, 1.0, 2.0], [1.0, 2.0, 0.0]]
-    """
-    B, T, C = x.shape
-    zeros = x.new_zeros(B, padding, C)
-    xp = torch.cat((zeros, x, zeros), 1)  # contiguous (B, T + 2 p, C)
-    return xp.as_strided((B, T, k * C), ((T + 2 * padding) * C, C, 1)).reshape(B * T, k * C)
-
-
 class _Windows(torch.autograd.Function):
-    """:func:`padded_windows` at stride 1, with a backward that adds the ``k`` taps' gradients
-    back at their shifts (``k`` slice adds; autograd's generic ``as_strided`` / ``unfold``
-    backward was 7 % of a DP step, profiles.md)."""
+    """``x`` (B, T, C) -> its zero-padded time windows ``(B T, k C)``, tap-major: row ``(b, t)``
+    is ``x[b, t - p], ..., x[b, t - p + k - 1]`` (zeros outside).
+
+    Each window is a run of whole rows of the padded input, so the forward copies rows (the
+    ``(C, k)`` order of a Conv1d's stored weight gathers element by element: 24 vs 4 µs per
+    window matrix at batch 1, and slower in training); pair it with the weight as
+    ``weight.transpose(1, 2)``. The backward adds the ``k`` taps' gradients back at their
+    shifts (``k`` slice adds; autograd's generic ``as_strided`` / ``unfold`` backward was 7 %
+    of a DP step, profiles.md)."""
 
     @staticmethod
     def forward(x: Tensor, k: int, padding: int) -> Tensor:
-        return padded_windows(x, k, padding)
+        B, T, C = x.shape
+        zeros = x.new_zeros(B, padding, C)
+        xp = torch.cat((zeros, x, zeros), 1)  # contiguous (B, T + 2 p, C)
+        return xp.as_strided((B, T, k * C), ((T + 2 * padding) * C, C, 1)).reshape(B * T, k * C)
 
     @staticmethod
     def setup_context(ctx, inputs, output) -> None:
